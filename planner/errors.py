@@ -1,0 +1,99 @@
+"""One exception hierarchy for the whole library.
+
+Every error carries the data a caller needs to react (the offending field, the
+valid alternatives, the sample where planning failed). The command line maps
+`InputError` to exit code 2 and every other `PlannerError` to exit code 1.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable, Sequence
+
+
+def close_matches(word: str, choices: Iterable[str], n: int = 3) -> list[str]:
+    """Names in `choices` that look like `word` (for did-you-mean messages)."""
+    return difflib.get_close_matches(str(word), list(choices), n=n, cutoff=0.5)
+
+
+class PlannerError(Exception):
+    """Base of every error redplan raises on purpose."""
+
+
+class InputError(PlannerError):
+    """Bad input: a task file, a parameter, an argument. CLI exit code 2."""
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        self.field = field
+        self.message = message
+        super().__init__(f"{field}: {message}" if field else message)
+
+
+class UnknownNameError(InputError):
+    """A name that does not exist; lists the names that do."""
+
+    def __init__(self, kind: str, name: str, valid: Sequence[str], *, field: str | None = None):
+        self.kind = kind
+        self.name = name
+        self.valid = list(valid)
+        close = close_matches(name, self.valid)
+        hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+        shown = ", ".join(self.valid[:40]) + (" ..." if len(self.valid) > 40 else "")
+        super().__init__(f"unknown {kind} {name!r}.{hint} Valid: {shown}", field=field)
+
+
+class MissingExtraError(InputError):
+    """An optional dependency is needed; says how to install it."""
+
+    def __init__(self, package: str, extra: str, what: str) -> None:
+        self.package = package
+        self.extra = extra
+        super().__init__(
+            f"{what} needs the optional package {package!r}; install it with "
+            f"pip install 'redplan[{extra}]' (or: pip install {package})"
+        )
+
+
+class CriterionParameterError(InputError):
+    """A criterion parameter has the wrong length, sign or value."""
+
+    def __init__(self, criterion: str, parameter: str, message: str) -> None:
+        self.criterion = criterion
+        self.parameter = parameter
+        super().__init__(f"criterion {criterion!r}, parameter {parameter!r}: {message}")
+
+
+class PlanningError(PlannerError):
+    """Planning failed. CLI exit code 1."""
+
+    def __init__(self, message: str, *, sample: int | None = None, time: float | None = None):
+        self.sample = sample
+        self.time = time
+        where = ""
+        if sample is not None:
+            where = f" (sample {sample}" + (f", t = {time:.6g} s" if time is not None else "") + ")"
+        super().__init__(message + where)
+
+
+class UnreachablePathError(PlanningError):
+    """The end-effector path leaves the workspace; names the first bad sample."""
+
+
+class SolverError(PlanningError):
+    """The NLP solver did not converge to a usable solution."""
+
+    def __init__(self, message: str, *, status: str = "", **kwargs) -> None:
+        self.status = status
+        super().__init__(message, **kwargs)
+
+
+class TimingError(PlanningError):
+    """Time parameterisation is impossible under the given limits."""
+
+    def __init__(self, message: str, *, joint: str | None = None, **kwargs) -> None:
+        self.joint = joint
+        super().__init__(message, **kwargs)
+
+
+class OutputError(InputError):
+    """The output destination cannot be written (a bad argument). CLI exit code 2."""

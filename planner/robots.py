@@ -1,0 +1,457 @@
+"""Robot models: the patent's planar arms, example-robot-data robots and any URDF.
+
+A `Robot` wraps a Pinocchio `Model` whose every joint has one degree of freedom
+(revolute, prismatic, or continuous = unbounded revolute). redplan's joint
+vector q has one entry per joint, in Pinocchio's order: continuous joints are
+plain angles in radians, converted to Pinocchio's (cos, sin) pair by
+`Robot.pin_q`. Locked joints (grippers, fingers) are removed with Pinocchio's
+reduced model.
+
+User angles theta (design.md §1): theta = q, or for planar serial chains with
+`joint_coordinates: absolute`, theta_i = q_1 + ... + q_i, i.e. q = S theta.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+from importlib import metadata
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pinocchio as pin
+
+from planner.errors import InputError, MissingExtraError, UnknownNameError
+
+log = logging.getLogger(__name__)
+
+JointKind = Literal["revolute", "prismatic", "continuous"]
+Coordinates = Literal["relative", "absolute"]
+
+#: example-robot-data robots: URDF inside the package, default task frame and
+#: joints locked by default (grippers and fingers are not part of the arm).
+ERD_ROBOTS: dict[str, tuple[str, str, dict[str, float]]] = {
+    "panda": (
+        "panda_description/urdf/panda.urdf",
+        "panda_hand_tcp",
+        {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0},
+    ),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef", {}),
+    "talos_left_arm": (
+        "talos_data/robots/talos_left_arm.urdf",
+        "gripper_left_base_link",
+        {"gripper_left_joint": 0.0},
+    ),
+    "ur3": ("ur_description/urdf/ur3_robot.urdf", "tool0", {}),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0", {}),
+    "ur10": ("ur_description/urdf/ur10_robot.urdf", "tool0", {}),
+    "kinova": ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector", {}),
+    "z1": ("z1_description/urdf/z1.urdf", "link06", {"jointGripper": 0.0}),
+    "double_pendulum": (
+        "double_pendulum_description/urdf/double_pendulum.urdf",
+        "link2",
+        {},
+    ),
+}
+
+_PLANAR = re.compile(r"^planar(\d+)r?$")
+_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
+
+#: the patent's reference arm (design.md §11)
+PLANAR_LINK_LENGTH = 1.0  # m
+PLANAR_LINK_MASS = 10.0  # kg
+PLANAR_FRICTION = 30.0  # N m s / rad
+GRAVITY = 9.81  # m / s^2
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One single-DOF joint of the (reduced) Pinocchio model."""
+
+    name: str
+    kind: JointKind
+    axis: np.ndarray  # unit axis in the joint frame
+    pin_id: int
+    idx_q: int  # index into Pinocchio's configuration vector
+    idx_v: int  # index into redplan's q (= Pinocchio's tangent index)
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A robot as redplan sees it. Arrays are in model joint coordinates q (SI)."""
+
+    name: str
+    model: pin.Model
+    frame: str
+    joints: tuple[Joint, ...]
+    lower: np.ndarray  # rad or m; -inf where unbounded
+    upper: np.ndarray
+    velocity_limit: np.ndarray  # rad/s or m/s; inf where unknown
+    effort_limit: np.ndarray  # N m or N; inf where unknown
+    viscous_friction: np.ndarray  # N m s/rad
+    coordinates: Coordinates = "relative"
+    source: Path | None = None
+    sha256: str | None = None
+    planar_chain: bool = False
+    locked: Mapping[str, float] = field(default_factory=dict)
+
+    # ---- sizes and names -------------------------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+    @property
+    def joint_names(self) -> list[str]:
+        return [j.name for j in self.joints]
+
+    @cached_property
+    def frame_names(self) -> list[str]:
+        names: list[str] = []
+        for f in self.model.frames:
+            if f.name not in names and f.name != "universe":
+                names.append(f.name)
+        return names
+
+    def frame_id(self, frame: str | None = None, *, field: str = "robot.frame") -> int:
+        frame = frame or self.frame
+        if frame not in self.frame_names:
+            raise UnknownNameError("frame", frame, self.frame_names, field=field)
+        return self.model.getFrameId(frame)
+
+    def joint_index(self, joint: str | int, *, field: str = "joint") -> int:
+        """0-based index of a joint given by name or 1-based index."""
+        if isinstance(joint, (int, np.integer)) and not isinstance(joint, bool):
+            if not 1 <= int(joint) <= self.n:
+                raise InputError(f"joint index {joint} outside 1..{self.n}", field=field)
+            return int(joint) - 1
+        if joint not in self.joint_names:
+            raise UnknownNameError("joint", str(joint), self.joint_names, field=field)
+        return self.joint_names.index(joint)
+
+    # ---- coordinates -----------------------------------------------------
+    @cached_property
+    def S(self) -> np.ndarray:
+        """q = S theta (identity for relative coordinates)."""
+        if self.coordinates == "relative":
+            return np.eye(self.n)
+        return np.eye(self.n) - np.eye(self.n, k=-1)
+
+    @cached_property
+    def S_inv(self) -> np.ndarray:
+        if self.coordinates == "relative":
+            return np.eye(self.n)
+        return np.tril(np.ones((self.n, self.n)))
+
+    def theta(self, q: np.ndarray) -> np.ndarray:
+        """User angles from model coordinates (works on (n,) and (N, n))."""
+        return np.asarray(q) @ self.S_inv.T
+
+    def q_from_theta(self, theta: np.ndarray) -> np.ndarray:
+        return np.asarray(theta) @ self.S.T
+
+    def pin_q(self, q: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration vector for redplan joint vector q (n,)."""
+        q = np.asarray(q, dtype=float)
+        out = pin.neutral(self.model)
+        for j in self.joints:
+            if j.kind == "continuous":
+                out[j.idx_q] = np.cos(q[j.idx_v])
+                out[j.idx_q + 1] = np.sin(q[j.idx_v])
+            else:
+                out[j.idx_q] = q[j.idx_v]
+        return out
+
+    # ---- derived robots ----------------------------------------------------
+    def with_coordinates(self, coordinates: Coordinates) -> Robot:
+        if coordinates == self.coordinates:
+            return self
+        if coordinates == "absolute" and not self.planar_chain:
+            raise InputError(
+                "absolute joint coordinates need a planar serial chain of revolute joints "
+                f"about parallel axes; {self.name!r} is not one",
+                field="robot.joint_coordinates",
+            )
+        return replace(self, coordinates=coordinates)
+
+    def with_frame(self, frame: str | None) -> Robot:
+        if frame is None:
+            return self
+        self.frame_id(frame)
+        return replace(self, frame=frame)
+
+    def with_limits(
+        self,
+        position: Mapping[str, Sequence[float]] | None = None,
+        *,
+        field: str = "robot.joint_limits",
+    ) -> Robot:
+        """Narrow the position limits (SI units). Must stay inside the model's own."""
+        if not position:
+            return self
+        lower, upper = self.lower.copy(), self.upper.copy()
+        for name, (lo, hi) in position.items():
+            i = self.joint_index(name, field=f"{field}.{name}")
+            if not lo < hi:
+                raise InputError(f"lower limit {lo} must be below upper {hi}", field=f"{field}.{name}")
+            tol = 1e-9
+            if lo < self.lower[i] - tol or hi > self.upper[i] + tol:
+                raise InputError(
+                    f"[{lo:.6g}, {hi:.6g}] lies outside the model's own limits "
+                    f"[{self.lower[i]:.6g}, {self.upper[i]:.6g}] (SI units)",
+                    field=f"{field}.{name}",
+                )
+            lower[i], upper[i] = lo, hi
+        return replace(self, lower=lower, upper=upper)
+
+    # ---- numerics (Pinocchio) ---------------------------------------------
+    def frame_placement(self, q: np.ndarray, frame: str | None = None) -> pin.SE3:
+        data = self.model.createData()
+        fid = self.frame_id(frame)
+        pin.framesForwardKinematics(self.model, data, self.pin_q(q))
+        return data.oMf[fid].copy()
+
+
+# ---------------------------------------------------------------------------
+# construction
+# ---------------------------------------------------------------------------
+
+
+def _joint_kind(jm: pin.JointModel) -> tuple[JointKind, np.ndarray]:
+    short = jm.shortname()
+    m = re.fullmatch(r"JointModel(R|P|RUB)([XYZ])", short)
+    if m:
+        kind = {"R": "revolute", "P": "prismatic", "RUB": "continuous"}[m.group(1)]
+        return kind, _AXES[m.group(2)].copy()  # type: ignore[return-value]
+    ext = jm.extract()
+    if short == "JointModelRevoluteUnaligned":
+        return "revolute", np.asarray(ext.axis, dtype=float)
+    if short == "JointModelPrismaticUnaligned":
+        return "prismatic", np.asarray(ext.axis, dtype=float)
+    if short == "JointModelRevoluteUnboundedUnaligned":
+        return "continuous", np.asarray(ext.axis, dtype=float)
+    raise InputError(
+        f"joint type {short} is not supported (only single-DOF revolute, prismatic and "
+        "continuous joints; lock the others with robot.lock)",
+        field="robot.model",
+    )
+
+
+def _is_planar_chain(model: pin.Model, joints: Sequence[Joint]) -> bool:
+    """Serial chain of revolute joints whose world axes stay parallel."""
+    if any(j.kind == "prismatic" for j in joints):
+        return False
+    for k, j in enumerate(joints):
+        if model.parents[j.pin_id] != (joints[k - 1].pin_id if k else 0):
+            return False
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        qq = pin.randomConfiguration(model) if np.all(np.isfinite(model.upperPositionLimit)) else (
+            pin.neutral(model)
+        )
+        if not np.all(np.isfinite(model.upperPositionLimit)):
+            for j in joints:
+                if j.kind != "continuous":
+                    qq[j.idx_q] = rng.uniform(-3, 3)
+        pin.forwardKinematics(model, data, qq)
+        axes = [data.oMi[j.pin_id].rotation @ j.axis for j in joints]
+        if any(abs(abs(float(a @ axes[0])) - 1.0) > 1e-9 for a in axes):
+            return False
+    return True
+
+
+def robot_from_model(
+    model: pin.Model,
+    *,
+    name: str,
+    frame: str,
+    source: Path | None = None,
+    locked: Mapping[str, float] | None = None,
+    viscous_friction: np.ndarray | None = None,
+) -> Robot:
+    """Wrap a Pinocchio model (locked joints already removed)."""
+    joints: list[Joint] = []
+    for jid in range(1, model.njoints):
+        jm = model.joints[jid]
+        if jm.nv == 0:
+            continue
+        if jm.nv != 1:
+            raise InputError(
+                f"joint {model.names[jid]!r} has {jm.nv} DOF; only single-DOF joints are supported",
+                field="robot.model",
+            )
+        kind, axis = _joint_kind(jm)
+        joints.append(Joint(model.names[jid], kind, axis / np.linalg.norm(axis), jid, jm.idx_q, jm.idx_v))
+    n = len(joints)
+    lower = np.full(n, -np.inf)
+    upper = np.full(n, np.inf)
+    for j in joints:
+        if j.kind != "continuous":
+            lo, hi = model.lowerPositionLimit[j.idx_q], model.upperPositionLimit[j.idx_q]
+            # URDFs without limits come in as +-huge or 0/0; treat both as unbounded
+            if np.isfinite(lo) and np.isfinite(hi) and hi > lo and hi - lo < 1e10:
+                lower[j.idx_v], upper[j.idx_v] = lo, hi
+    vel = np.array([model.velocityLimit[j.idx_v] for j in joints], dtype=float)
+    eff = np.array([model.effortLimit[j.idx_v] for j in joints], dtype=float)
+    vel[~(vel > 0) | (vel > 1e10)] = np.inf
+    eff[~(eff > 0) | (eff > 1e10)] = np.inf
+    fric = (
+        np.asarray(viscous_friction, dtype=float)
+        if viscous_friction is not None
+        else np.array([model.damping[j.idx_v] for j in joints], dtype=float)
+    )
+    sha = hashlib.sha256(source.read_bytes()).hexdigest() if source is not None else None
+    robot = Robot(
+        name=name,
+        model=model,
+        frame=frame,
+        joints=tuple(joints),
+        lower=lower,
+        upper=upper,
+        velocity_limit=vel,
+        effort_limit=eff,
+        viscous_friction=fric,
+        source=source,
+        sha256=sha,
+        planar_chain=_is_planar_chain(model, joints),
+        locked=dict(locked or {}),
+    )
+    robot.frame_id(frame, field="robot.frame")
+    return robot
+
+
+def planar_arm(
+    n: int = 3,
+    lengths: Sequence[float] | None = None,
+    masses: Sequence[float] | None = None,
+    friction: float = PLANAR_FRICTION,
+) -> Robot:
+    """The patent's planar arm family (design.md §11).
+
+    Revolute joints about z in the vertical x-y plane, link i a thin uniform rod
+    of length l_i [m] and mass m_i [kg] along its x axis (centre of mass at
+    l_i / 2, inertia m_i l_i^2 / 12 about the centre), gravity 9.81 m/s^2 along
+    -y, viscous friction `friction` [N m s/rad] at every joint, joints q1..qN,
+    frames link1..linkN (at each link's end) and `tip` (end of the last link).
+    """
+    if n < 1:
+        raise InputError("a planar arm needs at least one link", field="robot.model")
+    lengths = [PLANAR_LINK_LENGTH] * n if lengths is None else [float(v) for v in lengths]
+    masses = [PLANAR_LINK_MASS] * n if masses is None else [float(v) for v in masses]
+    if len(lengths) != n or len(masses) != n:
+        raise InputError(f"planar{n}r needs {n} link lengths and masses", field="robot.links")
+    if min(lengths) <= 0 or min(masses) <= 0:
+        raise InputError("link lengths and masses must be positive", field="robot.links")
+    model = pin.Model()
+    model.name = f"planar{n}r"
+    model.gravity = pin.Motion(np.array([0.0, -GRAVITY, 0.0]), np.zeros(3))
+    parent = 0
+    offset = 0.0
+    for i, (length, mass) in enumerate(zip(lengths, masses, strict=True), start=1):
+        placement = pin.SE3(np.eye(3), np.array([offset, 0.0, 0.0]))
+        jid = model.addJoint(
+            parent,
+            pin.JointModelRZ(),
+            placement,
+            f"q{i}",
+            np.array([np.inf]),
+            np.array([np.inf]),
+            np.array([-1e12]),
+            np.array([1e12]),
+        )
+        inertia = np.diag([0.0, mass * length**2 / 12.0, mass * length**2 / 12.0])
+        model.appendBodyToJoint(jid, pin.Inertia(mass, np.array([length / 2, 0, 0]), inertia), pin.SE3.Identity())
+        model.addFrame(
+            pin.Frame(f"link{i}", jid, 0, pin.SE3(np.eye(3), np.array([length, 0, 0])), pin.FrameType.OP_FRAME)
+        )
+        parent, offset = jid, length
+    model.addFrame(
+        pin.Frame("tip", parent, 0, pin.SE3(np.eye(3), np.array([lengths[-1], 0, 0])), pin.FrameType.OP_FRAME)
+    )
+    model.damping = np.full(n, friction)
+    return robot_from_model(model, name=f"planar{n}r", frame="tip", viscous_friction=np.full(n, friction))
+
+
+def erd_root() -> Path:
+    """Folder of example-robot-data's robots, or a MissingExtraError."""
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError as exc:
+        raise MissingExtraError("example-robot-data", "robots", "example-robot-data robots") from exc
+    root = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    if not root.is_dir():
+        raise MissingExtraError("example-robot-data", "robots", "example-robot-data robots")
+    return root
+
+
+def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str) -> tuple[pin.Model, dict[str, float]]:
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+    except (RuntimeError, ValueError) as exc:
+        raise InputError(f"cannot read URDF {path}: {exc}", field=field) from exc
+    if not lock:
+        return model, {}
+    ids = []
+    ref = pin.neutral(model)
+    names = list(model.names)
+    for jname, value in lock.items():
+        if jname not in names:
+            raise UnknownNameError("joint", jname, names[1:], field="robot.lock")
+        jid = model.getJointId(jname)
+        jm = model.joints[jid]
+        if jm.nq != 1:
+            raise InputError(f"only single-DOF joints can be locked, not {jname!r}", field="robot.lock")
+        ref[jm.idx_q] = float(value)
+        ids.append(jid)
+    return pin.buildReducedModel(model, ids, ref), dict(lock)
+
+
+def robot_names() -> list[str]:
+    return ["planar3r", "planarNr (N >= 1)", *ERD_ROBOTS]
+
+
+def load_robot(
+    spec: str,
+    *,
+    frame: str | None = None,
+    lock: Mapping[str, float] | None = None,
+    coordinates: Coordinates = "relative",
+    lengths: Sequence[float] | None = None,
+    masses: Sequence[float] | None = None,
+    base_dir: Path | None = None,
+) -> Robot:
+    """Load a robot by built-in name, example-robot-data name or URDF path.
+
+    `lock` values are in SI units (rad or m). Default locks of example-robot-data
+    robots (grippers, fingers) are kept unless overridden by name.
+    """
+    m = _PLANAR.match(spec)
+    if m:
+        if lock:
+            raise InputError("planar arms have no joints to lock", field="robot.lock")
+        robot = planar_arm(int(m.group(1)), lengths, masses)
+    elif spec in ERD_ROBOTS:
+        rel, default_frame, default_lock = ERD_ROBOTS[spec]
+        path = erd_root() / rel
+        merged = {**default_lock, **dict(lock or {})}
+        model, locked = _load_urdf(path, merged, field="robot.model")
+        robot = robot_from_model(model, name=spec, frame=default_frame, source=path, locked=locked)
+    elif spec.endswith(".urdf") or "/" in spec:
+        path = Path(spec)
+        if not path.is_absolute() and base_dir is not None:
+            path = base_dir / path
+        if not path.is_file():
+            raise InputError(f"URDF file {str(path)!r} does not exist", field="robot.model")
+        model, locked = _load_urdf(path, dict(lock or {}), field="robot.model")
+        # default task frame: the last frame of the model (usually the tool)
+        robot = robot_from_model(
+            model, name=path.stem, frame=model.frames[len(model.frames) - 1].name, source=path, locked=locked
+        )
+    else:
+        raise UnknownNameError("robot", spec, ["planar3r", "planar<N>r", *ERD_ROBOTS], field="robot.model")
+    return robot.with_frame(frame).with_coordinates(coordinates)
