@@ -1,0 +1,199 @@
+"""Kinematic functions of design.md §3: optimality conditions and direct functions.
+
+For a criterion L(q) the additional task is its stationarity on the self-motion
+manifold {q : f(q) = Y_d}:
+
+- cofactor form (r = 1):   Phi(q) = N_e(q) dL/dtheta = 0, N_e the generalised
+  cross product of the rows of J_e (its i-th entry is (-1)^(i+1) times the
+  determinant of J_e without column i), so N_e J_e^T = 0;
+- multiplier form (any r): dL/dq - J_e^T lambda - (dh/dq)^T mu = 0 with
+  multipliers lambda (m) and mu (one per direct function h at the same level).
+
+Direct functions h(q) = h_d add rows of their own; with both present,
+stationarity is taken on the smaller manifold where f and h are fixed.
+
+Second-order classification uses the reduced Hessian of the Lagrangian
+Z^T (d2L/dq2 - sum lambda_i d2e_i/dq2 - sum mu_j d2h_j/dq2) Z, Z an orthonormal
+basis of the null space of the active constraint Jacobian.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+Form = Literal["cofactor", "multiplier"]
+SampleClass = Literal["min", "max", "saddle", "degenerate", "none"]
+
+
+def cofactor_vector(A: ca.SX) -> ca.SX:
+    """Generalised cross product of the k = n - 1 rows of A (k x n): N with A N = 0.
+
+    N_i = (-1)^i det(A without column i) (0-based i). For the planar 3R arm in
+    absolute angles, J = [[-s1, -s2, -s3], [c1, c2, c3]] gives
+    N = [sin(th3 - th2), sin(th1 - th3), sin(th2 - th1)].
+    """
+    k, n = A.shape
+    if k != n - 1:
+        raise ValueError(f"cofactor vector needs n - 1 rows, got {k} x {n}")
+    cols = []
+    for i in range(n):
+        keep = [j for j in range(n) if j != i]
+        sub = A[:, keep]
+        cols.append((-1) ** i * (_det(sub) if k > 0 else ca.SX(1)))
+    return ca.vertcat(*cols)
+
+
+def _det(A: ca.SX) -> ca.SX:
+    """Determinant by Laplace expansion with shared minors (k <= 7 is cheap)."""
+    k = A.shape[0]
+    if k == 1:
+        return A[0, 0]
+    if k == 2:
+        return A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    # dynamic programming over column subsets, expanding rows top to bottom
+    minors: dict[tuple[int, ...], ca.SX] = {(c,): A[k - 1, c] for c in range(k)}
+    for size in range(2, k + 1):
+        row = k - size
+        new: dict[tuple[int, ...], ca.SX] = {}
+        for cols in itertools.combinations(range(k), size):
+            acc = ca.SX(0)
+            for pos, c in enumerate(cols):
+                rest = cols[:pos] + cols[pos + 1 :]
+                acc += (-1) ** pos * A[row, c] * minors[rest]
+            new[cols] = acc
+        minors = new
+    return minors[tuple(range(k))]
+
+
+def null_basis(A: np.ndarray, r: int) -> np.ndarray:
+    """Orthonormal basis (n x r) of the null space of A (k x n, full row rank)."""
+    _, _, Vt = np.linalg.svd(A)
+    return Vt[A.shape[0] :].T if r == A.shape[1] - A.shape[0] else Vt[-r:].T
+
+
+@dataclass
+class StationarityModel:
+    """Symbolic and numeric optimality conditions for one priority level.
+
+    q: model coordinates; S: q = S theta; L: combined criterion of the level
+    (None when the level only tracks direct functions); e: task residual e(q; p);
+    J: geometric task Jacobian (model coordinates); h: direct functions (k).
+    """
+
+    q: ca.SX
+    p: ca.SX
+    S: np.ndarray
+    L: ca.SX | None
+    e: ca.SX
+    J: ca.SX
+    h: ca.SX  # k x 1 (possibly 0 x 1)
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[0]
+
+    @property
+    def m(self) -> int:
+        return self.e.shape[0]
+
+    @property
+    def k(self) -> int:
+        return self.h.shape[0]
+
+    @property
+    def r_left(self) -> int:
+        """Degrees of freedom the optimisation part acts on."""
+        return self.n - self.m - self.k
+
+    @cached_property
+    def A_user(self) -> ca.SX:
+        """Constraint Jacobian rows [J; dh/dq^T] in user coordinates."""
+        Su = ca.DM(self.S)
+        rows = [self.J @ Su]
+        if self.k:
+            rows.append(ca.jacobian(self.h, self.q) @ Su)
+        return ca.vertcat(*rows)
+
+    @cached_property
+    def grad_user(self) -> ca.SX:
+        return ca.DM(self.S).T @ ca.gradient(self.L, self.q)
+
+    def phi_cofactor(self) -> ca.SX:
+        """Phi = N(A) dL/dtheta (1 row); needs r_left == 1."""
+        return ca.dot(cofactor_vector(self.A_user), self.grad_user)
+
+    def phi_multiplier(self, lam: ca.SX) -> ca.SX:
+        """dL/dq - [de/dq; dh/dq]^T [lambda; mu] (n rows)."""
+        C = ca.vertcat(ca.jacobian(self.e, self.q), ca.jacobian(self.h, self.q)) if self.k else ca.jacobian(
+            self.e, self.q
+        )
+        return ca.gradient(self.L, self.q) - C.T @ lam
+
+    # ---- numerics over many samples -------------------------------------------------
+    @cached_property
+    def _report_fn(self) -> ca.Function:
+        outs = [self.A_user, self.grad_user if self.L is not None else ca.SX.zeros(self.n)]
+        if self.L is not None and self.r_left == 1:
+            outs.append(cofactor_vector(self.A_user))
+        else:
+            outs.append(ca.SX.zeros(self.n))
+        return ca.Function("report", [self.q], outs)
+
+    @cached_property
+    def _lagrangian_fn(self) -> ca.Function:
+        lam = ca.SX.sym("lam", self.m + self.k)
+        c = ca.vertcat(self.e, self.h) if self.k else self.e
+        Lag = self.L - ca.dot(lam, c)
+        H = ca.hessian(Lag, self.q)[0]
+        return ca.Function("lag", [self.q, self.p, lam], [H, ca.jacobian(c, self.q), ca.gradient(self.L, self.q)])
+
+    def residuals(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Reporting residual per sample: (N x r_left) values of Z^T dL/dtheta, and the
+        relative residual |Z^T dL/dtheta| / |dL/dtheta| (Z orthonormal; for r_left = 1
+        its sign follows the cofactor vector)."""
+        N = len(Q)
+        r = max(self.r_left, 0)
+        out = np.zeros((N, r))
+        rel = np.zeros(N)
+        if self.L is None or r == 0:
+            return out, rel
+        for k, q in enumerate(Q):
+            A, g, cof = (np.array(x) for x in self._report_fn(q))
+            g = g.ravel()
+            Z = null_basis(A, r)
+            if r == 1:
+                cof = cof.ravel()
+                if Z[:, 0] @ cof < 0:
+                    Z = -Z
+            out[k] = Z.T @ g
+            rel[k] = np.linalg.norm(out[k]) / max(np.linalg.norm(g), 1e-300)
+        return out, rel
+
+    def classify(self, Q: np.ndarray, P: np.ndarray, *, rtol: float = 1e-7) -> list[SampleClass]:
+        """Class of every sample from the reduced Hessian of the Lagrangian."""
+        if self.L is None or self.r_left <= 0:
+            return ["none"] * len(Q)
+        out: list[SampleClass] = []
+        zero = np.zeros(self.m + self.k)
+        for q, p in zip(Q, P, strict=True):
+            _, C, g = (np.array(x) for x in self._lagrangian_fn(q, p, zero))
+            lam = np.linalg.lstsq(C.T, g.ravel(), rcond=None)[0]
+            H = np.array(self._lagrangian_fn(q, p, lam)[0])
+            Z = null_basis(C, self.r_left)
+            ev = np.linalg.eigvalsh(Z.T @ H @ Z)
+            tol = rtol * max(np.linalg.norm(H, 2), 1e-12)
+            if np.all(ev > tol):
+                out.append("min")
+            elif np.all(ev < -tol):
+                out.append("max")
+            elif np.any(np.abs(ev) <= tol):
+                out.append("degenerate")
+            else:
+                out.append("saddle")
+        return out

@@ -1,0 +1,201 @@
+"""Task coordinates Y = f(q) of design.md §2: the rows the path prescribes.
+
+Rows, in this order:
+- position components of the task frame's origin in the world, any subset of x, y, z [m];
+- `phi`, the planar orientation (sum of link angles of a planar chain) [rad];
+- `orientation: full`: 3 rows, the rotation error;
+- `orientation: axis`: 2 rows, the task frame's axis must point along a direction.
+
+Two Jacobians are kept apart on purpose:
+- the constraint residual e(q; p_k) = 0 with per-sample parameters p_k, smooth
+  everywhere the task is met (orientation uses vee(skew(R_d^T R)), which equals
+  log3(R_d^T R) to first order, and sin(phi - phi_d) for planar angles);
+- the geometric task Jacobian J(q) (world-aligned rows) that criteria use. Both
+  have the same null space where the task is met.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from planner.errors import InputError
+from planner.symbolic import SymbolicModel
+
+Orientation = Literal["none", "full", "axis"]
+_POS = {"x": 0, "y": 1, "z": 2}
+_AXIS = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass(frozen=True)
+class TaskSpaceSpec:
+    coordinates: tuple[str, ...] = ("x", "y")
+    orientation: Orientation = "none"
+    axis: str = "z"
+
+    @property
+    def positions(self) -> tuple[str, ...]:
+        return tuple(c for c in self.coordinates if c in _POS)
+
+    @property
+    def has_phi(self) -> bool:
+        return "phi" in self.coordinates
+
+    @property
+    def labels(self) -> list[str]:
+        rows = list(self.positions) + (["phi"] if self.has_phi else [])
+        if self.orientation == "full":
+            rows += ["rx", "ry", "rz"]
+        elif self.orientation == "axis":
+            rows += [f"{self.axis}_perp1", f"{self.axis}_perp2"]
+        return rows
+
+    @property
+    def units(self) -> list[str]:
+        return ["m" if r in _POS else "rad" for r in self.labels]
+
+    @property
+    def m(self) -> int:
+        return len(self.labels)
+
+
+def perpendicular_basis(d: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors b1, b2 with (b1, b2, d) right-handed; b1 = normalize(ref x d)."""
+    d = d / np.linalg.norm(d)
+    b1 = np.cross(ref, d)
+    b1 /= np.linalg.norm(b1)
+    return b1, np.cross(d, b1)
+
+
+def least_aligned_axis(d: np.ndarray) -> np.ndarray:
+    """The world axis least aligned with d (a reference that never becomes parallel)."""
+    e = np.zeros(3)
+    e[int(np.argmin(np.abs(d)))] = 1.0
+    return e
+
+
+class TaskSpace:
+    """Task rows of one frame of one robot. Parameters per sample: see `param_size`."""
+
+    def __init__(self, sym: SymbolicModel, spec: TaskSpaceSpec, frame: str | None = None,
+                 axis_reference: np.ndarray | None = None) -> None:
+        self.sym = sym
+        self.spec = spec
+        self.frame = frame or sym.robot.frame
+        if spec.m == 0:
+            raise InputError("the path prescribes no task coordinates", field="path.coordinates")
+        unknown = [c for c in spec.coordinates if c not in (*_POS, "phi")]
+        if unknown:
+            raise InputError(f"unknown coordinates {unknown}; use x, y, z or phi", field="path.coordinates")
+        if spec.has_phi and not sym.robot.planar_chain:
+            raise InputError("coordinate 'phi' needs a planar chain", field="path.coordinates")
+        if spec.has_phi and spec.orientation != "none":
+            raise InputError("'phi' and 'orientation' exclude each other", field="path.orientation")
+        # reference for the perpendicular basis of the axis rows (fixed per task)
+        self.axis_reference = np.array([1.0, 0, 0]) if axis_reference is None else axis_reference
+        self.pose = sym.frame_pose(self.frame)
+        self.q = sym.q
+
+    @property
+    def m(self) -> int:
+        return self.spec.m
+
+    @property
+    def param_size(self) -> int:
+        """Per-sample parameters: positions, phi_d, then R_d (9) or b1, b2 (6)."""
+        k = len(self.spec.positions) + int(self.spec.has_phi)
+        return k + {"none": 0, "full": 9, "axis": 6}[self.spec.orientation]
+
+    @cached_property
+    def axis_vector(self) -> ca.SX:
+        return self.pose.R[:, _AXIS[self.spec.axis]]
+
+    # ---- symbolic ------------------------------------------------------------
+    @cached_property
+    def jacobian(self) -> ca.SX:
+        """Geometric task Jacobian J(q), m x n, model coordinates."""
+        Jf = self.sym.frame_jacobian(self.frame)
+        rows = [Jf[_POS[c], :] for c in self.spec.positions]
+        if self.spec.has_phi:
+            rows.append(Jf[5, :])
+        if self.spec.orientation == "full":
+            rows.append(Jf[3:6, :])
+        elif self.spec.orientation == "axis":
+            a = self.axis_vector
+            b1 = ca.cross(ca.DM(self.axis_reference), a)
+            b1 = b1 / ca.norm_2(b1)
+            b2 = ca.cross(a, b1)
+            rows += [b1.T @ Jf[3:6, :], b2.T @ Jf[3:6, :]]
+        return ca.vertcat(*rows)
+
+    def residual(self, p: ca.SX) -> ca.SX:
+        """e(q; p): zero exactly where the task is met."""
+        R, pos = self.pose.R, self.pose.p
+        rows = [pos[_POS[c]] - p[i] for i, c in enumerate(self.spec.positions)]
+        k = len(self.spec.positions)
+        if self.spec.has_phi:
+            phi_d = p[k]
+            rows.append(R[1, 0] * ca.cos(phi_d) - R[0, 0] * ca.sin(phi_d))
+            k += 1
+        if self.spec.orientation == "full":
+            Rd = ca.reshape(p[k : k + 9], 3, 3)
+            E = Rd.T @ R
+            rows += [0.5 * (E[2, 1] - E[1, 2]), 0.5 * (E[0, 2] - E[2, 0]), 0.5 * (E[1, 0] - E[0, 1])]
+        elif self.spec.orientation == "axis":
+            a = self.axis_vector
+            rows += [ca.dot(p[k : k + 3], a), ca.dot(p[k + 3 : k + 6], a)]
+        return ca.vertcat(*rows)
+
+    # ---- numeric ---------------------------------------------------------------
+    def sample_params(self, positions: np.ndarray, phi: np.ndarray | None,
+                      rotations: np.ndarray | None, directions: np.ndarray | None) -> np.ndarray:
+        """N x param_size matrix of per-sample parameters."""
+        cols = [np.atleast_2d(positions).reshape(len(positions), -1)] if self.spec.positions else []
+        N = len(positions) if self.spec.positions else len(phi if phi is not None else (
+            rotations if rotations is not None else directions))
+        if self.spec.has_phi:
+            cols.append(np.asarray(phi).reshape(N, 1))
+        if self.spec.orientation == "full":
+            # column-major reshape to match ca.reshape
+            cols.append(np.stack([R.T.ravel() for R in rotations]))
+        elif self.spec.orientation == "axis":
+            bs = [np.concatenate(perpendicular_basis(d, self.axis_reference)) for d in directions]
+            cols.append(np.stack(bs))
+        return np.hstack(cols) if cols else np.zeros((N, 0))
+
+    @cached_property
+    def _pose_fn(self) -> ca.Function:
+        return ca.Function("pose", [self.q], [self.pose.R, self.pose.p])
+
+    def values(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Task-coordinate values per sample: positions, phi (unwrapped), rotations."""
+        Rs, ps = [], []
+        for q in Q:
+            R, p = self._pose_fn(q)
+            Rs.append(np.array(R))
+            ps.append(np.array(p).ravel())
+        Rs_a, ps_a = np.array(Rs), np.array(ps)
+        pos = ps_a[:, [_POS[c] for c in self.spec.positions]] if self.spec.positions else np.zeros((len(Q), 0))
+        phi = np.unwrap(np.arctan2(Rs_a[:, 1, 0], Rs_a[:, 0, 0]))
+        return pos, phi, Rs_a
+
+    def errors(self, Q: np.ndarray, positions: np.ndarray, phi: np.ndarray | None,
+               rotations: np.ndarray | None, directions: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Per-sample position error norm [m] and orientation error angle [rad]."""
+        pos, phi_q, Rs = self.values(Q)
+        e_pos = np.linalg.norm(pos - positions, axis=1) if self.spec.positions else np.zeros(len(Q))
+        e_rot = np.zeros(len(Q))
+        if self.spec.has_phi:
+            e_rot = np.abs(np.angle(np.exp(1j * (phi_q - np.asarray(phi)))))
+        elif self.spec.orientation == "full":
+            tr = np.einsum("kji,kji->k", rotations, Rs)  # trace(R_d^T R)
+            e_rot = np.arccos(np.clip((tr - 1) / 2, -1, 1))
+        elif self.spec.orientation == "axis":
+            a = Rs[:, :, _AXIS[self.spec.axis]]
+            d = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+            e_rot = np.arccos(np.clip(np.einsum("ki,ki->k", a, d), -1, 1))
+        return e_pos, e_rot

@@ -1,0 +1,27 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.robots import load_robot
+
+
+def random_q(robot, rng, n=1):
+    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    return rng.uniform(lo, hi, size=(n, robot.n))
+
+
+@pytest.fixture(scope="session")
+def planar3r():
+    return load_robot("planar3r")
+
+
+@pytest.fixture(scope="session")
+def planar3r_abs():
+    return load_robot("planar3r", coordinates="absolute")
+
+
+@pytest.fixture(scope="session")
+def panda():
+    return load_robot("panda")
