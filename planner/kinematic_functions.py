@@ -155,15 +155,21 @@ class StationarityModel:
 
     def residuals(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Reporting residual per sample: (N x r_left) values of Z^T dL/dtheta, and the
-        relative residual |Z^T dL/dtheta| / |dL/dtheta| (Z orthonormal; for r_left = 1
-        its sign follows the cofactor vector)."""
+        relative residual |Z^T dL/dtheta| / max_k |dL/dtheta(q_k)| (Z orthonormal; for
+        r_left = 1 its sign follows the cofactor vector). The denominator is the
+        criterion's gradient scale along the plan, not the local gradient, which
+        vanishes at unconstrained optima."""
         N = len(Q)
         r = max(self.r_left, 0)
         out = np.zeros((N, r))
         rel = np.zeros(N)
+        gnorm = np.zeros(N)
         if self.L is None or r == 0:
             return out, rel
+        Lval = ca.Function("L", [self.q], [self.L])
+        Lmax = 0.0
         for k, q in enumerate(Q):
+            Lmax = max(Lmax, abs(float(Lval(q))))
             A, g, cof = (np.array(x) for x in self._report_fn(q))
             g = g.ravel()
             Z = null_basis(A, r)
@@ -172,7 +178,10 @@ class StationarityModel:
                 if Z[:, 0] @ cof < 0:
                     Z = -Z
             out[k] = Z.T @ g
-            rel[k] = np.linalg.norm(out[k]) / max(np.linalg.norm(g), 1e-300)
+            gnorm[k] = np.linalg.norm(g)
+        # floor: where the criterion sits at an unconstrained optimum everywhere, its gradient
+        # is zero and so is any meaningful residual
+        rel = np.linalg.norm(out, axis=1) / max(gnorm.max(), 1e-8 * (1.0 + Lmax))
         return out, rel
 
     def classify(self, Q: np.ndarray, P: np.ndarray, *, rtol: float = 1e-7) -> list[SampleClass]:

@@ -1,0 +1,232 @@
+"""Initial guess by continuation along the path (design.md §6, §12).
+
+At every sample the top level's square KKT system [dL/dq - C^T mu; e; h - hd] = 0
+is solved by Newton's method from a secant predictor. A sample is accepted when
+Newton converges, the step from the previous sample stays below `max_step`,
+joint limits hold and (for minimised criteria) the reduced Hessian says the
+point is not a maximum or saddle. Otherwise a per-sample Ipopt problem
+(minimise the top level subject to the task and the joint limits, close to the
+previous sample) finds the constrained optimum, which may lie on another branch
+of stationary points (a fold, design.md §12), or, where tracked functions cannot
+be met, their weighted least-squares compromise (the fallback of §5).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from planner.errors import UnreachablePathError
+from planner.formulation import Formulation
+from planner.kinematic_functions import null_basis
+
+log = logging.getLogger(__name__)
+
+NEWTON_TOL = 1e-11
+NEWTON_MAX_IT = 25
+
+
+@dataclass
+class SampleSolution:
+    q: np.ndarray
+    z: np.ndarray
+    ok: bool  # hard rows met
+    newton: bool  # solved by Newton (not by the per-sample optimiser)
+
+
+@dataclass
+class ContinuationResult:
+    Q: np.ndarray  # N x n
+    Z: np.ndarray  # N x z_size (q and KKT multipliers)
+    newton_samples: int
+    optimiser_samples: list[int] = field(default_factory=list)  # branch switches
+    fallback: list[int] = field(default_factory=list)  # hard rows not met
+    unreachable: list[int] = field(default_factory=list)
+
+
+class SampleSolver:
+    """Newton and per-sample optimisation for one problem (built once)."""
+
+    def __init__(self, form: Formulation) -> None:
+        self.form = form
+        pr = form.problem
+        self.n, self.m, self.k = form.n, form.m, form.k
+        self.lower = np.where(np.isfinite(pr.robot.lower), pr.robot.lower, -np.inf)
+        self.upper = np.where(np.isfinite(pr.robot.upper), pr.robot.upper, np.inf)
+        self.max_step = pr.options.max_step
+        self.sense_min = form.has_L
+        self.hd = pr.levels[0].h_target
+
+    # ---- Newton --------------------------------------------------------------------
+    def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
+        z = z0.copy()
+        f = self.form.kkt
+        F, Jz = f(z, p, self.hd, q_prev)
+        F = np.array(F).ravel()
+        norm = np.abs(F).max()
+        for _ in range(NEWTON_MAX_IT):
+            if norm < NEWTON_TOL:
+                return z, True
+            try:
+                dz = np.linalg.solve(np.array(Jz), -F)
+            except np.linalg.LinAlgError:
+                return z, False
+            if not np.all(np.isfinite(dz)):
+                return z, False
+            # damped step: halve until the residual decreases
+            step = 1.0
+            for _ in range(12):
+                zt = z + step * dz
+                Ft, Jt = f(zt, p, self.hd, q_prev)
+                Ft = np.array(Ft).ravel()
+                nt = np.abs(Ft).max()
+                if nt < norm or nt < NEWTON_TOL:
+                    break
+                step *= 0.5
+            else:
+                return z, False
+            z, F, Jz, norm = zt, Ft, Jt, nt
+        return z, norm < NEWTON_TOL * 10
+
+    def is_minimum(self, z: np.ndarray, p: np.ndarray) -> bool:
+        """Reduced Hessian of the Lagrangian is not negative in any direction (min or degenerate)."""
+        fH = self.form.lagrangian_hessian
+        if fH is None:
+            return True
+        q, mu = z[: self.n], z[self.n :]
+        H, C = (np.array(x) for x in fH(q, mu, p, self.hd))
+        Z = null_basis(C, self.n - C.shape[0])
+        ev = np.linalg.eigvalsh(Z.T @ H @ Z)
+        return bool(ev.min() >= -1e-7 * max(np.abs(ev).max(), 1e-12))
+
+    def initial_multipliers(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Least-squares KKT multipliers at q (mu with dL/dq = C^T mu)."""
+        extra = self.form.z_size - self.n
+        if extra == 0:
+            return q.copy()
+        F, Jz = self.form.kkt(np.concatenate([q, np.zeros(extra)]), p, self.hd, q)
+        g = np.array(F).ravel()[: self.n]
+        CT = -np.array(Jz)[: self.n, self.n :]  # top block of dF/dmu is -C^T
+        return np.concatenate([q, np.linalg.lstsq(CT, g, rcond=None)[0]])
+
+    # ---- per-sample optimiser ---------------------------------------------------------
+    @cached_property
+    def _ipopt(self) -> Callable[..., dict]:
+        form = self.form
+        pr = form.problem
+        q = form.q
+        qprev = ca.SX.sym("qprev", self.n)
+        wreg = ca.SX.sym("wreg")
+        top = pr.levels[0]
+        J = ca.SX(0)
+        if form.has_L:
+            J += top.L
+        if top.directs:
+            J += 1e3 * ca.sumsqr((top.h - form.hd) * ca.DM(top.h_weight))
+        J += wreg * ca.sumsqr(q - qprev)
+        nlp = {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+                "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
+        return ca.nlpsol("sample", "ipopt", nlp, opts)
+
+    def optimise(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, wreg: float) -> tuple[np.ndarray, bool]:
+        lb = np.where(np.isfinite(self.lower), self.lower, -1e20)
+        ub = np.where(np.isfinite(self.upper), self.upper, 1e20)
+        x0 = np.clip(q0, lb, ub)
+        sol = self._ipopt(x0=x0, p=np.concatenate([p, self.hd, q_prev, [wreg]]), lbx=lb, ubx=ub,
+                          lbg=0, ubg=0)
+        stats = self._ipopt.stats()
+        q = np.array(sol["x"]).ravel()
+        feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
+        return q, bool(stats["success"] or feasible)
+
+    def hard_rows_ok(self, q: np.ndarray, p: np.ndarray) -> bool:
+        """Top-level direct functions met (stationarity is checked by Newton/KKT)."""
+        if not self.k:
+            return True
+        top = self.form.top
+        h = np.array(self.form.level_functions[0](q)[1]).ravel()
+        return bool(np.abs(h).max() <= 1e-8 * max(1.0, float(np.abs(top.h_weight * top.h_target).max())))
+
+    # ---- one sample ---------------------------------------------------------------------
+    def solve_sample(self, guess: np.ndarray, z_prev: np.ndarray | None, p: np.ndarray,
+                     q_prev: np.ndarray, check_step: bool) -> SampleSolution:
+        z0 = z_prev.copy() if z_prev is not None else self.initial_multipliers(guess, p)
+        z0[: self.n] = guess
+        z, ok = self.newton(z0, p, q_prev)
+        q = z[: self.n]
+        if ok and self._acceptable(q, z, p, q_prev, check_step):
+            return SampleSolution(q, z, True, True)
+        # constrained optimum near the previous sample; then polish its stationarity by Newton
+        wreg = 1e-8 if self.form.has_L else 1e-6
+        q_opt, feasible = self.optimise(q_prev, p, q_prev, wreg)
+        if not feasible:
+            q_opt2, feasible = self.optimise(guess, p, q_prev, wreg)
+            q_opt = q_opt2 if feasible else q_opt
+        if not feasible:
+            return SampleSolution(q_opt, np.concatenate([q_opt, z0[self.n :]]), False, False)
+        z1, ok1 = self.newton(self.initial_multipliers(q_opt, p), p, q_prev)
+        if ok1 and np.abs(z1[: self.n] - q_opt).max() < 1e-4 and self._acceptable(
+                z1[: self.n], z1, p, q_prev, check_step):
+            return SampleSolution(z1[: self.n], z1, True, False)
+        z_opt = self.initial_multipliers(q_opt, p)
+        # with L, a constrained optimum that Newton cannot polish is fine only where a joint
+        # limit holds it (the stationarity is then with respect to the bound)
+        at_limit = bool(np.any(np.abs(q_opt - self.lower) < 1e-7) or np.any(np.abs(q_opt - self.upper) < 1e-7))
+        ok = self.hard_rows_ok(q_opt, p) and (not self.form.has_L or at_limit)
+        return SampleSolution(q_opt, z_opt, ok, False)
+
+    def _acceptable(self, q, z, p, q_prev, check_step: bool) -> bool:
+        if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
+            return False
+        if check_step and np.abs(q - q_prev).max() > self.max_step:
+            return False
+        return not (self.sense_min and not self.is_minimum(z, p))
+
+
+def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[int], None] | None = None,
+                 fixed_first: bool = False) -> ContinuationResult:
+    """Solve every sample in order, warm-started from the previous ones."""
+    pr = form.problem
+    P = pr.params
+    N = len(P)
+    solver = SampleSolver(form)
+    Q = np.zeros((N, form.n))
+    Z = np.zeros((N, form.z_size))
+    res = ContinuationResult(Q, Z, 0)
+    z_prev = None
+    for k in range(N):
+        if k == 0:
+            guess, q_prev = q_first, q_first
+        elif k == 1:
+            guess, q_prev = Q[0], Q[0]
+        else:
+            guess, q_prev = 2 * Q[k - 1] - Q[k - 2], Q[k - 1]
+        sol = solver.solve_sample(guess, z_prev, P[k], q_prev, check_step=True)
+        if not sol.newton:
+            # where the task itself cannot be met the path is unreachable
+            e_pos, e_rot = pr.taskspace.errors(sol.q[None], pr.samples.positions[k : k + 1],
+                                               None if pr.samples.phi is None else pr.samples.phi[k : k + 1],
+                                               None if pr.samples.rotations is None else pr.samples.rotations[k : k + 1],
+                                               None if pr.samples.directions is None else pr.samples.directions[k : k + 1])
+            if max(e_pos[0], e_rot[0]) > 1e-6:
+                raise UnreachablePathError(
+                    f"the path is not reachable: task error {max(e_pos[0], e_rot[0]):.3g} (m or rad) at the "
+                    "closest configuration within the joint limits",
+                    sample=k, time=float(pr.samples.t[k]))
+            if sol.ok:
+                res.optimiser_samples.append(k)
+            else:
+                res.fallback.append(k)
+        else:
+            res.newton_samples += 1
+        Q[k], Z[k] = sol.q, sol.z
+        z_prev = sol.z
+        if progress is not None:
+            progress(k)
+    return res

@@ -1,0 +1,311 @@
+"""Plan a problem: initial configuration, continuation, whole-path NLP, diagnostics.
+
+`plan(problem)` returns a `PlanResult`; it raises a `PlanningError` subclass
+when no plan exists (unreachable path, solver failure) and never returns a plan
+that silently violates a constraint: samples where the top level's hard rows
+are not met are listed in `fallback`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.continuation import ContinuationResult, SampleSolver, continuation
+from planner.errors import PlanningError, SolverError
+from planner.formulation import Formulation
+from planner.problem import Problem
+from planner.transcription import NLPSolution, build_nlp
+
+log = logging.getLogger(__name__)
+
+TASK_TOL = 1e-9  # m / rad, what a plan must meet at every sample
+RESIDUAL_TOL = 1e-8  # relative stationarity residual on non-fallback samples
+
+
+@dataclass
+class StageTimes:
+    initial: float = 0.0
+    continuation: float = 0.0
+    build: float = 0.0
+    solve: float = 0.0
+    report: float = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.initial + self.continuation + self.build + self.solve + self.report
+
+    def as_dict(self) -> dict[str, float]:
+        return {"initial": self.initial, "continuation": self.continuation, "build": self.build,
+                "solve": self.solve, "report": self.report, "total": self.total}
+
+
+@dataclass
+class PlanResult:
+    """A planned joint path with its diagnostics (design.md §6)."""
+
+    problem: Problem
+    Q: np.ndarray  # N x n model coordinates
+    status: str  # "optimal" | "fallback"
+    solver_status: str
+    iterations: int
+    times: StageTimes
+    task_error: np.ndarray  # N, max of position [m] and orientation [rad] error
+    residual: np.ndarray  # N x r_left reporting residual Z^T dL/dtheta (top level)
+    residual_rel: np.ndarray  # N, relative to |dL/dtheta|
+    tracking_error: np.ndarray  # N x k, top-level h - h_d
+    sample_class: list[str]
+    fallback: list[int]
+    switched: list[int]  # samples solved by the per-sample optimiser (branch switches)
+    active_limits: np.ndarray  # N x n bool
+    level_integrals: np.ndarray
+    form: str
+    method: str
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self.problem.robot.theta(self.Q)
+
+    @property
+    def worst_task_error(self) -> float:
+        return float(self.task_error.max(initial=0.0))
+
+    @property
+    def worst_residual(self) -> float:
+        ok = np.ones(len(self.Q), dtype=bool)
+        ok[self.fallback] = False
+        return float(self.residual_rel[ok].max(initial=0.0))
+
+    @property
+    def max_joint_step(self) -> float:
+        return float(np.abs(np.diff(self.Q, axis=0)).max(initial=0.0))
+
+    def integrated(self, name: str | None = None) -> float:
+        """sum_k L(q_k) of the top level's first objective (or of criterion `name`)."""
+        term = next((t for lv in self.problem.levels for t in lv.objectives + lv.directs
+                     if name is None or t.bound.name == name), None)
+        if term is None:
+            raise KeyError(name)
+        return float(term.bound.values(self.Q).sum())
+
+
+def _stationary_ok(result: PlanResult) -> None:
+    bad = [k for k in range(len(result.Q)) if k not in result.fallback and result.residual_rel[k] > RESIDUAL_TOL
+           and not result.active_limits[k].any()]
+    if bad:
+        result.fallback = sorted(set(result.fallback) | set(bad))
+        result.messages.append(f"{len(bad)} sample(s) missed the optimality condition; listed as fallback")
+
+
+def initial_optimal(problem: Problem, *, starts: int | None = None, seed: int = 0) -> np.ndarray:
+    """Global optimum of the top level over the self-motion manifold at s_0 (multi-start)."""
+    form = Formulation(problem)
+    solver = SampleSolver(form)
+    robot = problem.robot
+    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    rng = np.random.default_rng(seed)
+    p0 = problem.params[0]
+    best, best_val = None, np.inf
+    n_starts = starts or problem.options.starts
+    f_top = form.level_functions[0]
+    for x0 in rng.uniform(lo, hi, size=(n_starts, robot.n)):
+        q, ok = solver.optimise(x0, p0, x0, 0.0)
+        if not ok:
+            continue
+        q = wrap_unbounded(robot, q)
+        e_pos, e_rot = problem.task_errors(q[None]) if problem.samples.N == 1 else (
+            _first_errors(problem, q))
+        if max(e_pos[0], e_rot[0]) > 1e-8:
+            continue
+        L, h = f_top(q)
+        val = float(L) + float(np.sum(np.array(h) ** 2))
+        if val < best_val - 1e-12:
+            best, best_val = q, val
+    if best is None:
+        raise PlanningError("no configuration reaches the path's first point within the joint limits",
+                            sample=0, time=float(problem.samples.t[0]))
+    return best
+
+
+def wrap_unbounded(robot, q: np.ndarray) -> np.ndarray:
+    """Unbounded revolute joints into (-pi, pi]: the same configuration, a sane number."""
+    q = q.copy()
+    for j in robot.joints:
+        i = j.idx_v
+        if j.kind != "prismatic" and not np.isfinite(robot.lower[i]) and not np.isfinite(robot.upper[i]):
+            q[i] = np.angle(np.exp(1j * q[i]))
+    return q
+
+
+def _first_errors(problem: Problem, q: np.ndarray):
+    s = problem.samples
+    return problem.taskspace.errors(q[None], s.positions[:1], None if s.phi is None else s.phi[:1],
+                                    None if s.rotations is None else s.rotations[:1],
+                                    None if s.directions is None else s.directions[:1])
+
+
+def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None = None,
+         verbose: bool = False) -> PlanResult:
+    """Plan `problem`. `progress(stage, done, total)` is called as work proceeds."""
+    times = StageTimes()
+    messages: list[str] = []
+    t0 = time.perf_counter()
+    if problem.q_start is None:
+        q_first = initial_optimal(problem)
+        problem = problem.with_q0(q_first)  # scales and targets refer to the initial configuration
+        messages.append("initial configuration: global optimum at s_0 over the self-motion manifold")
+    else:
+        q_first = problem.q_start
+    times.initial = time.perf_counter() - t0
+    form = Formulation(problem)
+    N = problem.samples.N
+
+    t0 = time.perf_counter()
+    if problem.options.search == "global":
+        from planner.globalsearch import global_continuation
+
+        cont = global_continuation(form, progress=progress)
+        messages.append("global branch search by dynamic programming over the self-motion manifold")
+    else:
+        cb = (lambda k: progress("continuation", k + 1, N)) if progress else None
+        cont = continuation(form, q_first, progress=cb)
+    times.continuation = time.perf_counter() - t0
+    if cont.optimiser_samples:
+        messages.append(f"{len(cont.optimiser_samples)} sample(s) left the Newton branch (fold or limit) and "
+                        f"were solved by per-sample optimisation: {_ranges(cont.optimiser_samples)}")
+
+    method = problem.options.method
+    t0 = time.perf_counter()
+    nlp = build_nlp(form, N, method=method, verbose=verbose)
+    times.build = time.perf_counter() - t0
+
+    x0 = nlp.pack(cont.Q, _lam_from(cont, form) if nlp.n_lam else None)
+    windows = _step_windows(cont.Q, problem.options.max_step)
+    if windows:
+        messages.append(f"joint steps above max_step at samples {_ranges(windows)} (square-root singularity or "
+                        "fold): the criterion is minimised there under the step bound")
+    fallback = np.array(sorted(set(cont.fallback) | set(windows)), dtype=int)
+    cont.fallback = fallback.tolist()
+    t0 = time.perf_counter()
+    sol, integrals = _solve_levels(nlp, x0, fallback, problem, method)
+    times.solve = time.perf_counter() - t0
+
+    Q = sol.Q
+    e_nlp = _task_error(problem, Q)
+    if not sol.success or e_nlp.max() > TASK_TOL:
+        e_cont = _task_error(problem, cont.Q)
+        if e_cont.max() <= TASK_TOL and method == "stationarity":
+            messages.append(f"whole-path NLP ended with {sol.status}; kept the continuation solution")
+            Q = cont.Q
+        elif e_nlp.max() > 1e-6:
+            k = int(np.argmax(e_nlp))
+            raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e_nlp[k]:.3g} (m or rad)",
+                              status=sol.status, sample=k, time=float(problem.samples.t[k]))
+
+    t0 = time.perf_counter()
+    result = _diagnose(problem, form, Q, sol, integrals, cont, times, messages, method)
+    times.report = time.perf_counter() - t0
+    return result
+
+
+def _ranges(idx: list[int]) -> str:
+    if not idx:
+        return "none"
+    out, start, prev = [], idx[0], idx[0]
+    for i in [*idx[1:], None]:
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        out.append(f"{start}-{prev}" if prev > start else f"{start}")
+        if i is not None:
+            start = prev = i
+    return ", ".join(out)
+
+
+def _step_windows(Q: np.ndarray, max_step: float) -> list[int]:
+    """Samples around every joint step above max_step, wide enough to spread the jump."""
+    if len(Q) < 2:
+        return []
+    steps = np.abs(np.diff(Q, axis=0)).max(axis=1)
+    out: set[int] = set()
+    for k in np.flatnonzero(steps > max_step):
+        w = int(np.ceil(steps[k] / max_step)) + 2
+        out.update(range(max(0, k - w), min(len(Q), k + w + 2)))
+    return sorted(out)
+
+
+def _lam_from(cont: ContinuationResult, form: Formulation) -> np.ndarray:
+    # the KKT multipliers of the continuation are the multiplier form's lambda
+    return cont.Z[:, form.n : form.n + form.n_lam]
+
+
+def _task_error(problem: Problem, Q: np.ndarray) -> np.ndarray:
+    e_pos, e_rot = problem.task_errors(Q)
+    return np.maximum(e_pos, e_rot)
+
+
+def _solve_levels(nlp, x0, fallback, problem: Problem, method: str) -> tuple[NLPSolution, np.ndarray]:
+    """Lexicographic priorities: optimise level j with every earlier level bounded by its optimum."""
+    n_lv = nlp.n_levels
+    bounds = np.full(n_lv, np.inf)
+    first = 1 if method == "stationarity" else 0  # stationarity: the top level is a constraint
+    sol = None
+    if first >= n_lv:
+        sol = nlp.solve(x0, fallback, np.zeros(n_lv), bounds)
+        return sol, sol.integrals
+    for j in range(first, n_lv):
+        c = np.zeros(n_lv)
+        c[j] = 1.0
+        sol = nlp.solve(x0, fallback, c, bounds)
+        if not sol.success and sol.status not in ("Solved_To_Acceptable_Level",):
+            log.warning("level %d: %s", j + 1, sol.status)
+        best = sol.integrals[j]
+        bounds[j] = best + problem.options.slack * max(abs(best), 1e-12)
+        x0 = nlp.pack(sol.Q, sol.Lam if nlp.n_lam else None, sol.Slack)
+    return sol, sol.integrals
+
+
+def _diagnose(problem, form, Q, sol, integrals, cont, times, messages, method) -> PlanResult:
+    sm = form.stationarity
+    P = problem.params
+    if form.has_L:
+        residual, rel = sm.residuals(Q)
+        classes = sm.classify(Q, P)
+    else:
+        residual, rel = np.zeros((len(Q), 0)), np.zeros(len(Q))
+        classes = ["none"] * len(Q)
+    top = problem.levels[0]
+    track = np.zeros((len(Q), len(top.directs)))
+    if top.directs:
+        for i, t in enumerate(top.directs):
+            track[:, i] = t.bound.values(Q) - t.bound.target
+    r = problem.robot
+    active = (np.abs(Q - r.lower) < 1e-6) | (np.abs(Q - r.upper) < 1e-6)
+    fallback = list(cont.fallback)
+    if top.directs:
+        tol = 1e-8 * np.maximum(1.0, np.abs(top.h_target))
+        bad = np.flatnonzero((np.abs(track) > tol).any(axis=1))
+        fallback = sorted(set(fallback) | set(bad.tolist()))
+    result = PlanResult(
+        problem=problem, Q=Q, status="optimal", solver_status=sol.status, iterations=sol.iterations,
+        times=times, task_error=_task_error(problem, Q), residual=residual, residual_rel=rel,
+        tracking_error=track, sample_class=classes, fallback=fallback, switched=list(cont.optimiser_samples),
+        active_limits=active, level_integrals=np.asarray(integrals), form=form.form, method=method,
+        messages=messages,
+    )
+    if method == "stationarity":
+        _stationary_ok(result)
+    if result.fallback:
+        result.status = "fallback"
+        result.messages.append(
+            f"the top-priority kinematic function could not be met exactly on {len(result.fallback)} sample(s) "
+            f"({_ranges(result.fallback)}); met in the least-squares sense there")
+    if result.worst_task_error > TASK_TOL:
+        result.messages.append(f"worst task error {result.worst_task_error:.3g} exceeds {TASK_TOL:g}")
+    return result

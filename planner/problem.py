@@ -1,0 +1,320 @@
+"""From a validated task file to a `Problem`: robot, sampled path, prioritised levels.
+
+All values are converted to SI here (angles to radians, angle rates to rad/s).
+A `Problem` is everything the planner needs and nothing it computes.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from planner.criteria import BoundCriterion, make_criterion
+from planner.criteria.base import Context, make_context
+from planner.errors import CriterionParameterError, InputError
+from planner.paths import PathSamples, sample_path
+from planner.robots import Robot, load_robot
+from planner.symbolic import SymbolicModel
+from planner.taskfile import TaskFile
+from planner.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """How the redundancy is resolved (task file `redundancy`, SI units)."""
+
+    method: str = "stationarity"  # or "minimize"
+    form: str = "auto"  # cofactor | multiplier | auto
+    search: str = "local"  # or "global"
+    slack: float = 1e-6
+    smoothness: float = 1e-3
+    max_step: float = np.radians(5.0)  # rad per sample
+    starts: int = 48
+
+
+@dataclass(frozen=True)
+class Term:
+    """One criterion of a level with its weight and scale (design.md §5)."""
+
+    bound: BoundCriterion
+    weight: float
+    scale: float
+    index: int  # position in redundancy.tasks
+
+    @property
+    def sign(self) -> float:
+        return -1.0 if self.bound.sense == "max" else 1.0
+
+
+@dataclass
+class Level:
+    """Criteria sharing one priority: an objective sum w_i L_i / scale_i and direct functions."""
+
+    priority: int
+    objectives: list[Term] = field(default_factory=list)
+    directs: list[Term] = field(default_factory=list)
+
+    @cached_property
+    def L(self) -> ca.SX | None:
+        """Combined objective (minimised; max-sense terms enter with a minus sign)."""
+        if not self.objectives:
+            return None
+        return sum(t.sign * t.weight * t.bound.expr / t.scale for t in self.objectives)
+
+    @cached_property
+    def h(self) -> ca.SX:
+        if not self.directs:
+            return ca.SX(0, 1)
+        return ca.vertcat(*[t.bound.expr for t in self.directs])
+
+    @property
+    def h_target(self) -> np.ndarray:
+        return np.array([t.bound.target for t in self.directs], dtype=float)
+
+    @property
+    def h_weight(self) -> np.ndarray:
+        return np.array([t.weight / t.scale for t in self.directs], dtype=float)
+
+    @property
+    def hard_rows(self) -> int:
+        return len(self.directs) + (1 if self.objectives else 0)
+
+    @property
+    def names(self) -> list[str]:
+        return [t.bound.name for t in self.objectives + self.directs]
+
+
+@dataclass
+class Problem:
+    name: str
+    task: TaskFile
+    text: str
+    robot: Robot
+    sym: SymbolicModel
+    ctx: Context
+    samples: PathSamples
+    levels: list[Level]
+    options: PlanOptions
+    q_start: np.ndarray | None  # given initial configuration (model q), or None for optimal
+    initial_tolerance: float
+    output: Path | None
+    base_dir: Path
+
+    @property
+    def taskspace(self) -> TaskSpace:
+        return self.ctx.task
+
+    @property
+    def n(self) -> int:
+        return self.robot.n
+
+    @property
+    def m(self) -> int:
+        return self.taskspace.m
+
+    @property
+    def r(self) -> int:
+        return self.n - self.m
+
+    @cached_property
+    def params(self) -> np.ndarray:
+        """Per-sample task parameters (N x param_size)."""
+        s = self.samples
+        return self.taskspace.sample_params(s.positions, s.phi, s.rotations, s.directions)
+
+    @property
+    def angle_scale(self) -> float:
+        return np.pi / 180 if self.task.angle_unit == "deg" else 1.0
+
+    def with_q0(self, q0: np.ndarray) -> Problem:
+        """The same problem with criteria re-bound at another initial configuration."""
+        return build_problem(self.task, self.text, self.base_dir, q0_override=q0)
+
+    def task_errors(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = self.samples
+        return self.taskspace.errors(Q, s.positions, s.phi, s.rotations, s.directions)
+
+
+def _angles(values, scale: float) -> np.ndarray:
+    return np.asarray(values, dtype=float) * scale
+
+
+def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, *,
+                  q0_override: np.ndarray | None = None) -> Problem:
+    """Validate a task against its robot and build the `Problem` (SI units)."""
+    base_dir = base_dir or Path.cwd()
+    a = np.pi / 180 if task.angle_unit == "deg" else 1.0
+    rs = task.robot
+    robot = load_robot(
+        rs.model,
+        frame=rs.frame,
+        lock=None,
+        coordinates="relative",
+        lengths=rs.links.lengths if rs.links else None,
+        masses=rs.links.masses if rs.links else None,
+        base_dir=base_dir,
+    ) if not rs.lock else None
+    if robot is None:
+        # lock values are in the file's angle unit for revolute joints: look at the full model first
+        full = load_robot(rs.model, base_dir=base_dir)
+        kinds = {j.name: j.kind for j in full.joints}
+        lock = {k: (v * a if kinds.get(k, "revolute") != "prismatic" else v) for k, v in rs.lock.items()}
+        robot = load_robot(rs.model, frame=rs.frame, lock=lock, base_dir=base_dir)
+    robot = robot.with_coordinates(rs.joint_coordinates)
+    if rs.joint_limits:
+        kinds = {j.name: j.kind for j in robot.joints}
+        lim = {}
+        for k, (lo, hi) in rs.joint_limits.items():
+            s = a if kinds.get(k, "revolute") != "prismatic" else 1.0
+            lim[k] = (lo * s, hi * s)
+        robot = robot.with_limits(lim)
+
+    spec = TaskSpaceSpec(tuple(task.path.coordinates), task.path.orientation, task.path.axis)
+    m = spec.m
+    if robot.n - m <= 0:
+        raise InputError(
+            f"the task has {m} rows ({', '.join(spec.labels)}) and the robot {robot.n} joints: "
+            f"no redundancy (r = n - m = {robot.n - m}); drop task rows or use a robot with more joints",
+            field="path.coordinates",
+        )
+
+    # initial configuration
+    q_start = None
+    if task.initial.angles is not None:
+        th = np.asarray(task.initial.angles, dtype=float)
+        if th.shape != (robot.n,):
+            raise InputError(f"expected {robot.n} angles ({', '.join(robot.joint_names)}), got {th.size}",
+                             field="initial.angles")
+        q_start = robot.q_from_theta(th * a)
+        tol = 1e-9
+        bad = np.flatnonzero((q_start < robot.lower - tol) | (q_start > robot.upper + tol))
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(
+                f"joint {robot.joint_names[i]} at {q_start[i] / a:.6g} {task.angle_unit} lies outside its limits "
+                f"[{robot.lower[i] / a:.6g}, {robot.upper[i] / a:.6g}]",
+                field="initial.angles",
+            )
+    q_ref = q_start if q_start is not None else (
+        q0_override if q0_override is not None else _mid_configuration(robot))
+    if q0_override is not None:
+        q_ref = q0_override
+
+    sym = SymbolicModel(robot)
+    R0 = robot.frame_placement(q_ref).rotation
+    axis_idx = {"x": 0, "y": 1, "z": 2}[spec.axis]
+    have_start = q_start is not None
+    pth = task.path
+    if pth.kind == "circle" and pth.circle is not None and len(pth.circle.center) == 2 and "z" in spec.coordinates:
+        raise InputError("a circle with a 2-D center cannot prescribe z", field="path.circle.center")
+    samples = sample_path(
+        pth.model_dump(exclude_none=True),
+        coordinates=list(spec.coordinates),
+        orientation=spec.orientation,
+        samples=pth.samples,
+        time=pth.time,
+        angle_scale=a,
+        held_rotation=R0 if have_start else None,
+        held_direction=R0[:, axis_idx] if have_start else None,
+    )
+    axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
+    ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref)
+
+    levels = _build_levels(task, ctx, a, robot.n - m)
+    red = task.redundancy
+    options = PlanOptions(
+        method=red.method, form=red.form, search=red.search, slack=red.slack, smoothness=red.smoothness,
+        max_step=red.max_step * a, starts=task.initial.starts,
+    )
+    if options.search == "global" and robot.n - m != 1:
+        raise InputError(f"search: global needs r = 1 (this task has r = {robot.n - m})", field="redundancy.search")
+    if task.initial.optimal and not levels[0].objectives:
+        raise InputError("initial: optimal needs an optimising (min or max) criterion at the top priority",
+                         field="initial")
+    output = None
+    if task.output:
+        output = Path(task.output)
+        if not output.is_absolute():
+            output = base_dir / output
+    problem = Problem(
+        name=task.name or "task",
+        task=task,
+        text=text,
+        robot=robot,
+        sym=sym,
+        ctx=ctx,
+        samples=samples,
+        levels=levels,
+        options=options,
+        q_start=q_start,
+        initial_tolerance=task.initial.tolerance,
+        output=output,
+        base_dir=base_dir,
+    )
+    if q_start is not None:
+        e_pos, e_rot = problem.task_errors(q_start[None])
+        err = max(e_pos[0], e_rot[0])
+        if err > task.initial.tolerance:
+            raise InputError(
+                f"the initial configuration is not on the path: task error {err:.3g} (m or rad) at "
+                f"t = {samples.t[0]:.6g} exceeds initial.tolerance = {task.initial.tolerance:g}",
+                field="initial.angles",
+            )
+    return problem
+
+
+def _mid_configuration(robot: Robot) -> np.ndarray:
+    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi / 4)
+    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi / 4)
+    return 0.5 * (lo + hi)
+
+
+def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]:
+    by_priority: dict[int, Level] = {}
+    for i, entry in enumerate(task.redundancy.tasks):
+        fld = f"redundancy.tasks[{i}]"
+        params = entry.params
+        # angle-valued parameters arrive in the file's unit
+        from planner.criteria import CATALOGUE
+
+        cls = CATALOGUE.get(entry.criterion)
+        if cls is not None:
+            for p in cls.params:
+                if p.angle and params.get(p.name) is not None:
+                    params[p.name] = _angles(params[p.name], a).tolist()
+        if entry.sense is not None:
+            params["sense"] = entry.sense
+        try:
+            crit = make_criterion(entry.criterion, params, field=f"{fld}.criterion")
+            bound = crit.bind(ctx)
+            if bound.sense == "track":
+                _ = bound.target
+        except CriterionParameterError as exc:
+            raise InputError(exc.message, field=f"{fld}.{exc.parameter}") from None
+        except InputError as exc:
+            if exc.field is None or not exc.field.startswith("redundancy"):
+                raise InputError(exc.message, field=f"{fld}") from None
+            raise
+        value0 = ctx.value_at_q0(bound.expr)
+        scale = entry.scale if entry.scale is not None else (abs(value0) if abs(value0) > 1e-12 else 1.0)
+        term = Term(bound, entry.weight, scale, i)
+        level = by_priority.setdefault(entry.priority, Level(entry.priority))
+        (level.directs if bound.sense == "track" else level.objectives).append(term)
+    levels = [by_priority[p] for p in sorted(by_priority)]
+    for lv in levels:
+        k = len(lv.directs)
+        if k > r or (k == r and lv.objectives):
+            raise InputError(
+                f"priority {lv.priority} asks for {k} tracked function(s)"
+                + (" plus an optimality condition" if lv.objectives else "")
+                + f" but the redundancy is only r = {r}",
+                field="redundancy.tasks",
+            )
+    return levels

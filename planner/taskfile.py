@@ -1,0 +1,236 @@
+"""The task file (design.md §10): YAML validated by pydantic.
+
+`load_task(path)` returns a `TaskFile`; every mistake becomes an `InputError`
+whose field is the dotted path of the key (``redundancy.tasks[0].weights``) and
+whose message says what was expected. Unknown keys are errors with a
+did-you-mean suggestion. Values keep the file's units here; `planner.problem`
+converts them to SI.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from planner.errors import InputError, close_matches
+
+PATH_KINDS = ("expression", "line", "circle", "waypoints", "point")
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Links(Strict):
+    lengths: list[float] | None = None
+    masses: list[float] | None = None
+
+
+class RobotSpec(Strict):
+    model: str
+    frame: str | None = None
+    joint_coordinates: Literal["relative", "absolute"] = "relative"
+    lock: dict[str, float] = Field(default_factory=dict)
+    joint_limits: dict[str, tuple[float, float]] = Field(default_factory=dict)
+    links: Links | None = None
+
+
+class Line(Strict):
+    start: list[float]
+    end: list[float]
+
+
+class Circle(Strict):
+    center: list[float]
+    radius: float
+    normal: list[float] = Field(default_factory=lambda: [0.0, 0.0, 1.0])
+    start_angle: float = 0.0
+    turns: float = 1.0
+
+
+class Waypoint(Strict):
+    t: float
+    position: list[float]
+    quaternion: list[float] | None = None
+
+
+class PathSpec(Strict):
+    coordinates: list[Literal["x", "y", "z", "phi"]]
+    orientation: Literal["none", "full", "axis"] = "none"
+    axis: Literal["x", "y", "z"] = "z"
+    time: tuple[float, float] = (0.0, 1.0)
+    samples: int = Field(100, ge=1)
+    expression: dict[str, str] | None = None
+    line: Line | None = None
+    circle: Circle | None = None
+    waypoints: list[Waypoint] | None = None
+    point: list[float] | None = None
+    interpolation: Literal["linear", "cubic"] = "linear"
+    rotation: list[float] | None = None
+    rpy: list[float] | None = None
+    direction: list[float] | None = None
+
+    @field_validator("coordinates")
+    @classmethod
+    def _unique(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError("coordinates must not repeat")
+        return v
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> PathSpec:
+        given = [k for k in PATH_KINDS if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of {', '.join(PATH_KINDS)} (got {given or 'none'})")
+        if given[0] != "point" and not self.time[1] > self.time[0]:
+            raise ValueError(f"time range [{self.time[0]}, {self.time[1]}] must be increasing (t1 > t0)")
+        if not self.coordinates and self.orientation == "none":
+            raise ValueError("coordinates is empty and orientation is none: nothing to track")
+        return self
+
+    @property
+    def kind(self) -> str:
+        return next(k for k in PATH_KINDS if getattr(self, k) is not None)
+
+
+class Initial(Strict):
+    angles: list[float] | None = None
+    optimal: bool = False
+    tolerance: float = Field(1e-6, gt=0)
+    starts: int = Field(48, ge=1)
+
+    @model_validator(mode="after")
+    def _one(self) -> Initial:
+        if (self.angles is None) == (not self.optimal):
+            raise ValueError("give either angles: [...] or optimal: true (or write initial: optimal)")
+        return self
+
+
+class TaskEntry(BaseModel):
+    """One additional task; keys other than the listed ones are criterion parameters."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    criterion: str
+    priority: int = Field(1, ge=1)
+    weight: float = Field(1.0, gt=0)
+    scale: float | None = Field(None, gt=0)
+    sense: Literal["min", "max", "track"] | None = None
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class Redundancy(Strict):
+    method: Literal["stationarity", "minimize"] = "stationarity"
+    form: Literal["auto", "cofactor", "multiplier"] = "auto"
+    search: Literal["local", "global"] = "local"
+    slack: float = Field(1e-6, ge=0)
+    smoothness: float = Field(1e-3, ge=0)
+    max_step: float = Field(5.0, gt=0)  # file's angle unit, per sample
+    tasks: list[TaskEntry] = Field(min_length=1)
+
+
+class Timing(Strict):
+    method: Literal["toppra", "path", "none"] = "toppra"
+    velocity_limit: list[float] | None = None
+    acceleration_limit: list[float] | None = None
+    torque_limit: list[float] | None = None
+    dt: float = Field(0.01, gt=0)
+    payload: float | None = Field(None, ge=0)  # kg at the task frame origin
+    gridpoints: int | None = Field(None, ge=10)
+
+
+class TaskFile(Strict):
+    name: str | None = None
+    description: str | None = None
+    angle_unit: Literal["deg", "rad"] = "deg"
+    robot: RobotSpec
+    path: PathSpec
+    initial: Initial
+    redundancy: Redundancy
+    timing: Timing = Field(default_factory=Timing)
+    output: str | None = None
+
+    @field_validator("initial", mode="before")
+    @classmethod
+    def _optimal_shorthand(cls, v: Any) -> Any:
+        return {"optimal": True} if v == "optimal" else v
+
+
+# ---------------------------------------------------------------------------
+
+_MODELS: dict[str, type[BaseModel]] = {
+    "": TaskFile, "robot": RobotSpec, "robot.links": Links, "path": PathSpec, "path.line": Line,
+    "path.circle": Circle, "path.waypoints": Waypoint, "initial": Initial, "redundancy": Redundancy,
+    "redundancy.tasks": TaskEntry, "timing": Timing,
+}
+
+
+def _dotted(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif str(part).startswith("function-") or part in ("tagged-union",):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _message(err: dict[str, Any]) -> tuple[str, str]:
+    loc = tuple(p for p in err["loc"] if not str(p).startswith("function-"))
+    field = _dotted(loc)
+    kind = err["type"]
+    if kind == "extra_forbidden":
+        parent = ".".join(str(p) for p in loc[:-1] if not isinstance(p, int))
+        model = _MODELS.get(parent)
+        valid = list(model.model_fields) if model else []
+        close = close_matches(str(loc[-1]), valid)
+        hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+        return field, f"unknown key {loc[-1]!r}.{hint} Valid keys: {', '.join(valid)}"
+    if kind == "missing":
+        return field, "this key is required"
+    msg = err["msg"]
+    if "input" in err and kind not in ("value_error",):
+        msg += f" (got {err['input']!r})"
+    return field, msg.removeprefix("Value error, ")
+
+
+def parse_task(data: Any, *, source: str = "task file") -> TaskFile:
+    if not isinstance(data, dict):
+        raise InputError(f"{source} must be a YAML mapping of keys (robot, path, ...)")
+    try:
+        return TaskFile.model_validate(data)
+    except ValidationError as exc:
+        errs = [_message(e) for e in exc.errors()]
+        field, msg = errs[0]
+        more = "".join(f"\n  {f}: {m}" for f, m in errs[1:6])
+        raise InputError(msg + more, field=field or None) from None
+
+
+def read_task_text(path: Path) -> str:
+    if not path.exists():
+        raise InputError(f"task file {str(path)!r} does not exist", field="TASK")
+    if path.is_dir():
+        raise InputError(f"{str(path)!r} is a folder, not a task file", field="TASK")
+    return path.read_text()
+
+
+def load_task(path: str | Path) -> tuple[TaskFile, str]:
+    """Read and validate a task file; returns the model and the file's text."""
+    path = Path(path)
+    text = read_task_text(path)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise InputError(f"invalid YAML{where}: {exc.problem}", field=str(path)) from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"invalid YAML: {exc}", field=str(path)) from None
+    return parse_task(data, source=str(path)), text

@@ -1,0 +1,211 @@
+"""The whole-path NLP (design.md §6): build once, inspect, then solve.
+
+Decision variables per sample k: q_k (n), multipliers lam_k (multiplier form
+only) and slacks s_k of the top level's hard rows. Constraints per sample:
+e(q_k; p_k) = 0 (the path, always exact) and hard_rows(q_k, lam_k) - s_k = 0.
+The slacks are fixed to zero by their bounds except on fallback samples, where
+they are free and penalised, so the hard rows are met in the weighted
+least-squares sense exactly there (design.md §5). Joint limits are bounds.
+One integral constraint per level, I_j <= ub_j, carries the lexicographic
+priorities (ub_j = inf until level j has been optimised).
+
+Joint steps between neighbouring samples are bounded by `max_step` (linear
+constraints), so the plan stays on one continuous branch.
+
+Cost: sum_j c_j I_j + smoothness * (N - 1) * sum_k |q_{k+1} - q_k|^2
+      + (1 / (N - 1)) sum_{k in fallback} [w_f |s_k|^2 + L_top(q_k)],
+with I_j = (1 / (N - 1)) sum_k [L_j(q_k) + |tracking residual_j(q_k)|^2]. On
+fallback samples the top criterion is minimised directly (the `minimize`
+formulation), which is what copes with folds and square-root singularities.
+The per-sample functions are SX, mapped over samples as MX: building does not
+grow with N, and the path data (p_k, targets, weights, bounds) are parameters,
+so one build serves every solve of the same structure.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from planner.formulation import Formulation
+
+log = logging.getLogger(__name__)
+
+FALLBACK_WEIGHT = 1e3
+
+
+@dataclass
+class NLPSolution:
+    Q: np.ndarray
+    Lam: np.ndarray
+    Slack: np.ndarray
+    status: str
+    success: bool
+    iterations: int
+    solve_time: float
+    objective: float
+    integrals: np.ndarray
+
+
+@dataclass
+class WholePathNLP:
+    """A built (not yet solved) whole-path NLP. Inspect `nlp`, `sizes`, `x0` freely."""
+
+    form: Formulation
+    N: int
+    method: str
+    nlp: dict
+    solver: ca.Function
+    n_x: int
+    n_g: int
+    n_rows: int
+    build_time: float
+    stage: ca.Function
+    options: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return self.form.n
+
+    @property
+    def n_lam(self) -> int:
+        return self.form.n_lam if self.method == "stationarity" else 0
+
+    @property
+    def n_levels(self) -> int:
+        return len(self.form.problem.levels)
+
+    @property
+    def sizes(self) -> dict[str, int]:
+        return {"variables": self.n_x, "constraints": self.n_g, "samples": self.N,
+                "hard_rows_per_sample": self.n_rows, "multipliers_per_sample": self.n_lam}
+
+    # ---- packing --------------------------------------------------------------------
+    def pack(self, Q: np.ndarray, Lam: np.ndarray | None = None, Slack: np.ndarray | None = None) -> np.ndarray:
+        Lam = np.zeros((self.N, self.n_lam)) if Lam is None or self.n_lam == 0 else Lam
+        Slack = np.zeros((self.N, self.n_rows)) if Slack is None else Slack
+        return np.concatenate([Q.ravel(), Lam.ravel(), Slack.ravel()])
+
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        a = self.N * self.n
+        b = a + self.N * self.n_lam
+        return (x[:a].reshape(self.N, self.n), x[a:b].reshape(self.N, self.n_lam),
+                x[b:].reshape(self.N, self.n_rows))
+
+    def bounds(self, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r = self.form.problem.robot
+        lo = np.where(np.isfinite(r.lower), r.lower, -np.inf)
+        hi = np.where(np.isfinite(r.upper), r.upper, np.inf)
+        free = np.zeros((self.N, self.n_rows), dtype=bool)
+        free[np.asarray(fallback, dtype=int)] = True
+        lbx = self.pack(np.tile(lo, (self.N, 1)), np.full((self.N, self.n_lam), -np.inf),
+                        np.where(free, -np.inf, 0.0))
+        ubx = self.pack(np.tile(hi, (self.N, 1)), np.full((self.N, self.n_lam), np.inf),
+                        np.where(free, np.inf, 0.0))
+        return lbx, ubx
+
+    def parameters(self, cost_levels: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+        pr = self.form.problem
+        P = pr.params
+        HD = np.tile(pr.levels[0].h_target, (self.N, 1))
+        mask = np.zeros(self.N)
+        mask[np.asarray(fallback, dtype=int)] = 1.0
+        return np.concatenate([P.ravel(), HD.ravel(), cost_levels, mask])
+
+    # ---- solving ----------------------------------------------------------------------
+    def solve(self, x0: np.ndarray, fallback: np.ndarray, cost_levels: np.ndarray,
+              level_bounds: np.ndarray) -> NLPSolution:
+        lbx, ubx = self.bounds(fallback)
+        x0 = np.clip(x0, lbx, ubx)
+        n_int = self.n_levels
+        n_steps = self.n * (self.N - 1)
+        n_eq = self.n_g - n_int - n_steps
+        step = self.form.problem.options.max_step
+        lbg = np.concatenate([np.zeros(n_eq), np.full(n_steps, -step), np.full(n_int, -np.inf)])
+        ubg = np.concatenate([np.zeros(n_eq), np.full(n_steps, step), level_bounds])
+        t0 = time.perf_counter()
+        sol = self.solver(x0=x0, p=self.parameters(cost_levels, fallback), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        dt = time.perf_counter() - t0
+        st = self.solver.stats()
+        x = np.array(sol["x"]).ravel()
+        Q, Lam, Sl = self.unpack(x)
+        g = np.array(sol["g"]).ravel()
+        return NLPSolution(Q, Lam, Sl, st.get("return_status", "unknown"), bool(st.get("success", False)),
+                           int(st.get("iter_count", 0)), dt, float(sol["f"]), g[-n_int:])
+
+
+def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbose: bool = False) -> WholePathNLP:
+    """Build the whole-path NLP for N samples (no solve)."""
+    t0 = time.perf_counter()
+    pr = form.problem
+    n = form.n
+    q, p, hd = form.q, form.p, form.hd
+    if method == "stationarity":
+        rows = form.hard_rows
+        lam = form.lam
+    else:  # minimize: only tracked functions are hard; objectives go into the cost
+        rows = form.top.h - hd if form.k else ca.SX(0, 1)
+        lam = ca.SX(0, 1)
+    n_rows = rows.shape[0]
+    sl = ca.SX.sym("s", n_rows)
+    n_levels = len(pr.levels)
+    lev = []
+    for j, f in enumerate(form.level_functions):
+        L, h = f(q)
+        # the top level's tracked functions are hard rows; lower levels' enter the cost
+        lev.append(L + (ca.sumsqr(h) if j > 0 else 0))
+    scale = ca.DM(form.hard_row_scale if method == "stationarity" else
+                  np.array([t.scale for t in form.top.directs]))
+    # slack penalty: tracked rows are met in the least-squares sense on fallback samples; the
+    # optimality rows get a tiny weight only (there the top criterion itself enters the cost)
+    w_rows = np.ones(n_rows)
+    if method == "stationarity":
+        w_rows[form.k :] = 1e-6
+    top_L = form.top.L if (form.has_L and method == "stationarity") else ca.SX(0)
+    stage = ca.Function(
+        "stage", [q, lam, sl, p, hd],
+        [ca.vertcat(form.e, rows - sl), ca.vertcat(*lev),
+         ca.sumsqr(ca.DM(np.sqrt(w_rows)) * sl / scale) if n_rows else ca.SX(0), top_L],
+    )
+    F = stage.map(N)
+    Qm = ca.MX.sym("Q", n, N)
+    Lm = ca.MX.sym("L", lam.shape[0], N)
+    Sm = ca.MX.sym("S", n_rows, N)
+    Pm = ca.MX.sym("P", p.shape[0], N)
+    Hm = ca.MX.sym("H", hd.shape[0], N)
+    cm = ca.MX.sym("c", n_levels)
+    mask = ca.MX.sym("mask", 1, N)  # 1 on fallback samples
+    g_stage, levels, fb, Ltop = F(Qm, Lm, Sm, Pm, Hm)
+    ds = 1.0 / max(N - 1, 1)
+    integrals = ca.sum2(levels) * ds  # n_levels x 1
+    smooth = ca.sumsqr(Qm[:, 1:] - Qm[:, :-1]) / ds if N > 1 else 0
+    cost = (ca.dot(cm, integrals) + pr.options.smoothness * smooth
+            + FALLBACK_WEIGHT * ca.sum2(fb) * ds + ca.sum2(mask * Ltop) * ds)
+    # row-major per sample: transpose so each sample's variables are contiguous
+    x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
+    steps = ca.vec(Qm[:, 1:] - Qm[:, :-1]) if N > 1 else ca.MX(0, 1)
+    g = ca.vertcat(ca.vec(g_stage), steps, integrals)
+    pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
+    nlp = {"x": x, "f": cost, "g": g, "p": pvec}
+    opts = {
+        "ipopt.print_level": 5 if verbose else 0,
+        "print_time": False,
+        "ipopt.sb": "yes",
+        "ipopt.tol": 1e-10,
+        "ipopt.constr_viol_tol": 1e-11,
+        "ipopt.max_iter": 500,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.mu_init": 1e-6,
+        "ipopt.warm_start_bound_push": 1e-9,
+        "ipopt.warm_start_mult_bound_push": 1e-9,
+        "ipopt.bound_relax_factor": 0.0,
+    }
+    solver = ca.nlpsol("whole_path", "ipopt", nlp, opts)
+    out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
+                       time.perf_counter() - t0, stage, opts)
+    log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
+    return out
