@@ -192,10 +192,14 @@ class TaskSpace:
         if self.spec.has_phi:
             e_rot = np.abs(np.angle(np.exp(1j * (phi_q - np.asarray(phi)))))
         elif self.spec.orientation == "full":
-            tr = np.einsum("kji,kji->k", rotations, Rs)  # trace(R_d^T R)
-            e_rot = np.arccos(np.clip((tr - 1) / 2, -1, 1))
+            # angle of R_d^T R from atan2(|sin|, cos): accurate near zero, unlike arccos
+            E = np.einsum("kji,kjl->kil", rotations, Rs)
+            sin = 0.5 * np.linalg.norm(np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
+                                                 E[:, 1, 0] - E[:, 0, 1]], axis=1), axis=1)
+            cos = 0.5 * (np.einsum("kii->k", E) - 1)
+            e_rot = np.arctan2(sin, cos)
         elif self.spec.orientation == "axis":
             a = Rs[:, :, _AXIS[self.spec.axis]]
             d = directions / np.linalg.norm(directions, axis=1, keepdims=True)
-            e_rot = np.arccos(np.clip(np.einsum("ki,ki->k", a, d), -1, 1))
+            e_rot = np.arctan2(np.linalg.norm(np.cross(a, d), axis=1), np.einsum("ki,ki->k", a, d))
         return e_pos, e_rot

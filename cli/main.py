@@ -1,0 +1,276 @@
+"""The `redplan` command line (design.md §9). Thin: parse, call the library, map errors.
+
+Exit codes: 0 success; 1 planning failed; 2 bad input (task file, arguments,
+output destination); 3 internal error (a bug: please report it, --debug shows
+the traceback).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+from collections.abc import Callable, Iterator
+from functools import wraps
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from planner.errors import InputError, PlannerError
+
+log = logging.getLogger("redplan")
+
+
+class State:
+    verbose = False
+    quiet = False
+    debug = False
+
+
+def _configure_logging(verbose: bool, quiet: bool) -> None:
+    level = logging.DEBUG if verbose else (logging.ERROR if quiet else logging.WARNING)
+    root = logging.getLogger()
+    for h in list(root.handlers):
+        root.removeHandler(h)
+    if sys.stderr.isatty():
+        from rich.logging import RichHandler
+
+        handler: logging.Handler = RichHandler(show_path=False, show_time=False)
+    else:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    root.addHandler(handler)
+    root.setLevel(level)
+    for noisy in ("toppra", "matplotlib", "distributed", "asyncio", "h5py"):
+        logging.getLogger(noisy).setLevel(max(level, logging.WARNING))
+
+
+def _fail(code: int, message: str) -> None:
+    click.echo(f"error: {message}", err=True)
+    sys.exit(code)
+
+
+def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Map library errors to exit codes; tracebacks only with --debug."""
+
+    @wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except (click.exceptions.Exit, click.ClickException, SystemExit):
+            raise
+        except InputError as exc:
+            if State.debug:
+                raise
+            _fail(2, str(exc))
+        except PlannerError as exc:
+            if State.debug:
+                raise
+            _fail(1, f"planning failed: {exc}")
+        except KeyboardInterrupt:
+            _fail(130, "interrupted; nothing was written")
+        except Exception as exc:  # a bug, not a user mistake
+            if State.debug:
+                raise
+            _fail(3, f"internal error {type(exc).__name__}: {exc} (run with --debug for the traceback)")
+
+    return wrapper
+
+
+@contextlib.contextmanager
+def progress_bar(enabled: bool) -> Iterator[Callable[[str, int, int], None] | None]:
+    """A rich progress bar on a terminal; nothing otherwise."""
+    if not enabled or not sys.stderr.isatty():
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=Console(stderr=True), transient=True) as prog:
+        tasks: dict[str, Any] = {}
+
+        def update(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = prog.add_task(stage, total=total)
+            prog.update(tasks[stage], completed=done, total=total)
+
+        yield update
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--verbose", "-v", is_flag=True, help="Show solver output and debug logs.")
+@click.option("--quiet", "-q", is_flag=True, help="Print errors only.")
+@click.option("--debug", is_flag=True, help="Show tracebacks of errors.")
+@click.version_option(package_name="redplan")
+def cli(verbose: bool, quiet: bool, debug: bool) -> None:
+    """redplan: offline configuration-control motion planning for redundant arms.
+
+    Describe a task in YAML (robot, end-effector path, what the spare degrees of
+    freedom should achieve) and run `redplan plan task.yaml`.
+    """
+    State.verbose, State.quiet, State.debug = verbose, quiet, debug
+    _configure_logging(verbose, quiet)
+
+
+def _echo(text: str) -> None:
+    if not State.quiet:
+        click.echo(text)
+
+
+@cli.command()
+@click.argument("task", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), help="Plan file (.h5); default: the task's output.")
+@click.option("--plot", type=click.Path(path_type=Path), help="Also write the standard figure (PNG).")
+@click.option("--samples", type=int, help="Override path.samples.")
+@handle_errors
+def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None) -> None:
+    """Plan one task file and write the plan to HDF5.
+
+    Example: redplan plan problems/patent/case_3_2_gravity.yaml -o out.h5 --plot out.png
+    """
+    from planner.api import run
+
+    with progress_bar(not State.quiet) as prog:
+        out = run(task, output=output, samples=samples, plot=plot, progress=prog, verbose=State.verbose)
+    r, tm = out.result, out.timed
+    lines = [
+        f"plan {r.problem.name}: {r.status} (solver {r.solver_status}, {r.iterations} iterations, "
+        f"{r.times.total:.2f} s)",
+        f"  samples {len(r.Q)}, worst task error {r.worst_task_error:.2e} m|rad, "
+        f"worst residual {r.worst_residual:.2e} (relative)",
+    ]
+    if tm is not None:
+        lines.append(f"  trajectory {tm.duration:.3f} s ({tm.method}), peak torque ratio {tm.peak_torque_ratio:.3f}, "
+                     f"velocity {tm.usage['velocity']:.3f}, acceleration {tm.usage['acceleration']:.3f}")
+    for m in r.messages + (tm.messages if tm else []):
+        lines.append(f"  note: {m}")
+    lines.append(f"  written {out.output}")
+    if out.figure:
+        lines.append(f"  figure {out.figure}")
+    _echo("\n".join(lines))
+
+
+@cli.command()
+@click.argument("task", type=click.Path(path_type=Path))
+@handle_errors
+def check(task: Path) -> None:
+    """Validate a task file without planning.
+
+    Example: redplan check problems/patent/case_3_2_gravity.yaml
+    """
+    from planner.api import load_problem
+
+    pr = load_problem(task)
+    levels = "; ".join(f"priority {lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
+    _echo(f"ok: {pr.name}: robot {pr.robot.name} (n = {pr.n}), task rows {pr.taskspace.spec.labels} "
+          f"(m = {pr.m}, r = {pr.r}), {pr.samples.N} samples; {levels}")
+
+
+@cli.command()
+@click.argument("plan_file", metavar="PLAN.h5", type=click.Path(path_type=Path))
+@handle_errors
+def inspect(plan_file: Path) -> None:
+    """Print the summary of a plan file.
+
+    Example: redplan inspect results/patent/case_3_2_gravity.h5
+    """
+    from planner.export import read_plan
+
+    p = read_plan(plan_file)
+    a, s, tr = p.attrs, p.group_attrs.get("solver", {}), p.group_attrs.get("trajectory", {})
+    crit = p.criteria
+    lines = [
+        f"{plan_file}: {a.get('name')} ({a['format']} v{a['format_version']}, redplan {a['redplan_version']}, "
+        f"{a['created']})",
+        f"  robot {a['robot']}, frame {a['frame']}, joints {', '.join(a['joint_names'])} ({a['joint_coordinates']})",
+        f"  status {a['status']}; solver {s.get('status')} in {s.get('iterations')} iterations, "
+        f"{s.get('time_total', float('nan')):.3f} s; form {s.get('form')}, method {s.get('method')}",
+        f"  samples {len(p['path/t'])}, worst task error {s.get('worst_task_error', float('nan')):.2e}, "
+        f"worst residual {s.get('worst_residual', float('nan')):.2e}, "
+        f"fallback samples {len(p['solver/fallback_samples'])}",
+        f"  sample classes: " + ", ".join(f"{c} {n}" for c, n in zip(*np.unique(p['path/sample_class'],
+                                                                                return_counts=True), strict=True)),
+        f"  trajectory: {tr.get('method')}, duration {tr.get('duration', 0.0):.3f} s, "
+        f"{len(p['trajectory/t'])} samples"
+        + (f", peak use velocity {tr['usage_velocity']:.3f} acceleration {tr['usage_acceleration']:.3f} "
+           f"torque {tr['usage_torque']:.3f}" if "usage_torque" in tr else ""),
+        "  criteria (start -> end, integral):",
+    ]
+    for name, v in crit.items():
+        lines.append(f"    {name:22s} {v[0]:12.6g} -> {v[-1]:12.6g}   sum {v.sum():.6g} "
+                     f"[{p.units[f'path/criteria/{name}']}]")
+    _echo("\n".join(lines))
+
+
+@cli.command()
+@click.argument("plan_file", metavar="PLAN.h5", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True, help="Figure file (PNG).")
+@handle_errors
+def plot(plan_file: Path, output: Path) -> None:
+    """Draw the standard figure of a plan file.
+
+    Example: redplan plot results/patent/case_3_2_gravity.h5 -o fig.png
+    """
+    from planner.export import check_writable, read_plan
+    from planner.figures import plot_plan
+
+    p = read_plan(plan_file)
+    check_writable(output)
+    _echo(f"figure {plot_plan(p, output)}")
+
+
+@cli.command()
+@handle_errors
+def criteria() -> None:
+    """List the criteria with their parameters, units and sense.
+
+    Example: redplan criteria
+    """
+    from planner.criteria import CATALOGUE
+
+    lines = []
+    for name, cls in CATALOGUE.items():
+        senses = "/".join(cls.senses)
+        lines.append(f"{name}  [{cls.unit}]  sense {cls.default_sense} ({senses})")
+        lines.append(f"    {cls.summary}: {cls.formula}")
+        for p in cls.params:
+            ln = {"n": "per joint", "m": "per task row", "scalar": "number", "entry": "[i, j]",
+                  "joint": "name or index", "choice": "|".join(p.choices)}[p.length]
+            dflt = "" if p.default is None else f", default {p.default}"
+            lines.append(f"    - {p.name} ({ln}, {p.unit}{dflt}): {p.doc}")
+    _echo("\n".join(lines))
+
+
+@cli.command()
+@handle_errors
+def robots() -> None:
+    """List the robots redplan can load, with joints and default frames.
+
+    Example: redplan robots
+    """
+    from planner.errors import MissingExtraError
+    from planner.robots import ERD_ROBOTS, load_robot
+
+    r = load_robot("planar3r")
+    lines = [f"planar3r        n = {r.n}  frame {r.frame}  (built in; planarNr for N links)"]
+    for name in ERD_ROBOTS:
+        try:
+            rb = load_robot(name)
+        except MissingExtraError as exc:
+            lines.append(f"{name:15s} (not installed: {exc})")
+            continue
+        locked = f", locked {', '.join(rb.locked)}" if rb.locked else ""
+        lines.append(f"{name:15s} n = {rb.n}  frame {rb.frame}{locked}")
+    lines.append("any URDF file: robot.model: path/to/robot.urdf")
+    _echo("\n".join(lines))
+
+
+def main() -> None:
+    cli(prog_name="redplan")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""The whole pipeline for one task file: task -> problem -> plan -> timed trajectory -> file.
+
+Everything the command line does for `redplan plan` and `redplan check`, as
+functions a script can call.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from planner.export import check_writable, read_plan, write_plan
+from planner.planning import PlanResult, plan
+from planner.problem import Problem, build_problem
+from planner.taskfile import TaskFile, load_task
+from planner.timing import TimedTrajectory, time_plan
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Outcome:
+    result: PlanResult
+    timed: TimedTrajectory | None
+    output: Path | None
+    figure: Path | None
+
+
+def load_problem(task_path: str | Path, *, samples: int | None = None,
+                 overrides: Callable[[TaskFile], TaskFile] | None = None) -> Problem:
+    """Read, validate and build a task file (no planning)."""
+    task_path = Path(task_path)
+    task, text = load_task(task_path)
+    if samples is not None:
+        from planner.errors import InputError
+
+        if samples < 1:
+            raise InputError("must be at least 1", field="--samples")
+        task = task.model_copy(update={"path": task.path.model_copy(update={"samples": samples})})
+    if overrides is not None:
+        task = overrides(task)
+    return build_problem(task, text, task_path.resolve().parent)
+
+
+def default_output(problem: Problem, task_path: Path) -> Path:
+    return problem.output or task_path.with_suffix(".h5")
+
+
+def run(task_path: str | Path, *, output: str | Path | None = None, samples: int | None = None,
+        plot: str | Path | None = None, progress: Callable[[str, int, int], None] | None = None,
+        verbose: bool = False, problem: Problem | None = None) -> Outcome:
+    """Plan one task file and write its plan (and figure). Raises PlannerError subclasses."""
+    task_path = Path(task_path)
+    problem = problem or load_problem(task_path, samples=samples)
+    out = Path(output) if output is not None else default_output(problem, task_path)
+    check_writable(out)  # before any planning: never plan for nothing
+    if plot is not None:
+        check_writable(Path(plot))
+    result = plan(problem, progress=progress, verbose=verbose)
+    timed = time_plan(result)
+    write_plan(out, result, timed)
+    fig = None
+    if plot is not None:
+        from planner.figures import plot_plan
+
+        fig = plot_plan(read_plan(out), plot)
+    return Outcome(result, timed, out, fig)

@@ -1,0 +1,265 @@
+"""Time parameterisation of a planned joint path (design.md §7).
+
+`toppra`: time-optimal under joint velocity, acceleration and torque limits
+with TOPP-RA. Torques come from Pinocchio's inverse dynamics (`rnea`, with the
+task's payload as a point mass at the task frame). Viscous friction V qd is
+linear in the path speed sd, which TOPP-RA's canonical form (linear in sd^2)
+cannot express, so it is handled by tighten-and-resolve:
+
+1. solve without friction: path speed profile sd_1(s);
+2. tighten each torque limit pointwise by the largest friction the first
+   profile can cause, V |q'(s)| sd_1(s), and solve again: sd_2 <= sd_1 because
+   the feasible set only shrank, hence |V q' sd_2| <= V |q'| sd_1 and the real
+   torque (rigid body + friction) stays within the original limit.
+
+Every trajectory is then verified independently: tau is recomputed with
+Pinocchio from the sampled q, qd, qdd plus friction and each limit's largest
+use ratio is recorded; a ratio above 1 + 1e-3 triggers a re-solve with the
+offending limit scaled down (at most three times).
+
+`path`: the path's own time law; velocities and accelerations from a cubic
+spline of the joint path; violated limits are reported, not fixed.
+
+All limits refer to the model joints q (the actuators), in SI units.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+import toppra as ta
+import toppra.algorithm as ta_algo
+import toppra.constraint as ta_con
+from scipy.interpolate import CubicSpline
+from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
+
+from planner.errors import InputError, TimingError
+from planner.robots import Robot
+
+log = logging.getLogger(__name__)
+ta.setup_logging("WARNING")
+logging.getLogger("toppra").setLevel(logging.WARNING)
+
+VERIFY_RTOL = 1e-3
+
+
+@dataclass(frozen=True)
+class TimingLimits:
+    velocity: np.ndarray  # rad/s or m/s per model joint; inf = none
+    acceleration: np.ndarray
+    torque: np.ndarray  # N m or N
+
+
+@dataclass
+class TimedTrajectory:
+    method: str
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    limits: TimingLimits
+    usage: dict[str, float]  # largest |use| / limit per kind
+    grid_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    grid_sd: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    messages: list[str] = field(default_factory=list)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+
+    @property
+    def peak_torque_ratio(self) -> float:
+        return self.usage.get("torque", float("nan"))
+
+
+class Dynamics:
+    """Inverse dynamics with payload and viscous friction (model coordinates)."""
+
+    def __init__(self, robot: Robot, payload: float = 0.0) -> None:
+        self.robot = robot
+        model = robot.model.copy()
+        if payload > 0:
+            f = model.frames[robot.frame_id()]
+            model.appendBodyToJoint(f.parentJoint, pin.Inertia(payload, np.zeros(3), np.zeros((3, 3))),
+                                    f.placement)
+        self.model = model
+        self.data = model.createData()
+        self.V = robot.viscous_friction
+
+    def rnea(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Rigid-body torque (no friction)."""
+        return pin.rnea(self.model, self.data, self.robot.pin_q(q), qd, qdd).copy()
+
+    def torque(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """tau = M qdd + C qd + G + V qd for rows of q, qd, qdd."""
+        q, qd, qdd = np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(qdd)
+        return np.array([self.rnea(a, b, c) + self.V * b for a, b, c in zip(q, qd, qdd, strict=True)])
+
+
+class _TorqueConstraint(ta_con.SecondOrderConstraint):
+    """Two-sided torque limits, tightened pointwise by a friction bound."""
+
+    def __init__(self, dyn: Dynamics, limit: np.ndarray, friction_bound) -> None:
+        n = len(limit)
+        self.dyn = dyn
+        self.limit = limit
+        self.friction_bound = friction_bound  # s-grid -> (N, n) friction torque bound
+        F = np.vstack([np.eye(n), -np.eye(n)])
+        super().__init__(dyn.rnea, lambda _: F, lambda _: np.concatenate([limit, limit]), n,
+                         discretization_scheme=ta_con.DiscretizationType.Interpolation)
+
+    def compute_constraint_params(self, path, gridpoints):
+        n = self.dof
+        p, ps, pss = path(gridpoints), path(gridpoints, 1), path(gridpoints, 2)
+        zero = np.zeros(n)
+        c = np.array([self.dyn.rnea(x, zero, zero) for x in p])
+        a = np.array([self.dyn.rnea(x, zero, y) for x, y in zip(p, ps, strict=True)]) - c
+        b = np.array([self.dyn.rnea(x, y, z) for x, y, z in zip(p, ps, pss, strict=True)]) - c
+        fb = self.friction_bound(gridpoints, ps)
+        lim = self.limit[None, :] - fb
+        F = np.repeat(np.vstack([np.eye(n), -np.eye(n)])[None], len(gridpoints), axis=0)
+        g = np.hstack([lim, lim])
+        return canlinear_colloc_to_interpolate(a, b, c, F, g, None, None, gridpoints)
+
+
+def resolve_limits(robot: Robot, velocity, acceleration, torque, *, need_acceleration: bool) -> TimingLimits:
+    """Limits in SI for the model joints: the task's values, else the URDF's.
+
+    Timing limits are always SI (rad/s, rad/s^2, N m; m/s, m/s^2, N for prismatic
+    joints), as URDFs and drive data sheets state them, whatever `angle_unit` says.
+    """
+    n = robot.n
+
+    def vec(v, name: str, default: np.ndarray) -> np.ndarray:
+        if v is None:
+            return default.astype(float)
+        a = np.asarray(v, dtype=float)
+        if a.shape != (n,):
+            raise InputError(f"expected {n} values, one per joint ({', '.join(robot.joint_names)}), got {a.size}",
+                             field=f"timing.{name}")
+        if np.any(~(a > 0)):
+            raise InputError(f"limits must be positive, got {a.tolist()}", field=f"timing.{name}")
+        return a
+
+    vel = vec(velocity, "velocity_limit", robot.velocity_limit)
+    acc = vec(acceleration, "acceleration_limit", np.full(n, np.inf))
+    tau = vec(torque, "torque_limit", robot.effort_limit)
+    if need_acceleration and not np.all(np.isfinite(acc)):
+        raise InputError("TOPP-RA timing needs acceleration limits (the model has none): give "
+                         f"{n} values", field="timing.acceleration_limit")
+    if need_acceleration and not np.all(np.isfinite(vel)):
+        raise InputError(f"the model has no velocity limits: give {n} values", field="timing.velocity_limit")
+    return TimingLimits(vel, acc, tau)
+
+
+def verify(dyn: Dynamics, q, qd, qdd, limits: TimingLimits) -> tuple[np.ndarray, dict[str, float]]:
+    """Recompute tau independently and return it with the largest use ratio per limit."""
+    tau = dyn.torque(q, qd, qdd)
+    usage = {
+        "velocity": float(np.max(np.abs(qd) / limits.velocity)),
+        "acceleration": float(np.max(np.abs(qdd) / limits.acceleration)),
+        "torque": float(np.max(np.abs(tau) / limits.torque)),
+    }
+    return tau, usage
+
+
+def _check_static(dyn: Dynamics, Q: np.ndarray, t: np.ndarray, limits: TimingLimits) -> None:
+    """A limit too small to hold the arm still can never be met: say where."""
+    zero = np.zeros(Q.shape[1])
+    for k, q in enumerate(Q):
+        g = dyn.rnea(q, zero, zero)
+        bad = np.flatnonzero(np.abs(g) > limits.torque)
+        if bad.size:
+            j = int(bad[0])
+            name = dyn.robot.joint_names[j]
+            raise TimingError(
+                f"torque limit {limits.torque[j]:.6g} N m of joint {name} cannot hold the arm against gravity "
+                f"({abs(g[j]):.6g} N m needed)", joint=name, sample=k, time=float(t[k]))
+
+
+def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray, limits: TimingLimits,
+                  *, dt: float, payload: float = 0.0, gridpoints: int | None = None) -> TimedTrajectory:
+    dyn = Dynamics(robot, payload)
+    _check_static(dyn, Q, t_path, limits)
+    path = ta.SplineInterpolator(s, Q, bc_type="natural") if len(s) > 2 else ta.SplineInterpolator(s, Q)
+    n_grid = gridpoints or int(np.clip(3 * len(s), 200, 1500))
+    grid = np.linspace(s[0], s[-1], n_grid)
+    V = dyn.V
+    scale = {"velocity": 1.0, "acceleration": 1.0, "torque": 1.0}
+    messages: list[str] = []
+    sd_bound = None
+    for _attempt in range(8):
+        vel, acc, tau_lim = (limits.velocity * scale["velocity"], limits.acceleration * scale["acceleration"],
+                             limits.torque * scale["torque"])
+        cons = [ta_con.JointVelocityConstraint(np.column_stack([-vel, vel])),
+                ta_con.JointAccelerationConstraint(np.column_stack([-acc, acc]))]
+        torque_on = bool(np.all(np.isfinite(tau_lim)))
+        sd_grid = None
+        for stage in ("plain", "tightened") if torque_on and np.any(V > 0) else ("plain",):
+            c_all = list(cons)
+            if torque_on:
+                if stage == "plain":
+                    def fb(g, ps):
+                        return np.zeros_like(ps)
+                else:
+                    prev_s, prev_sd = grid, sd_bound
+
+                    def fb(g, ps, prev_s=prev_s, prev_sd=prev_sd):
+                        return V[None, :] * np.abs(ps) * np.interp(g, prev_s, prev_sd)[:, None]
+                c_all.append(_TorqueConstraint(dyn, tau_lim, fb))
+            inst = ta_algo.TOPPRA(c_all, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+            traj = inst.compute_trajectory(0, 0)
+            data = inst.problem_data
+            if traj is None or data.sd_vec is None:
+                raise TimingError(f"TOPP-RA found no feasible time law ({data.return_code.value}) under the "
+                                  "velocity, acceleration and torque limits")
+            sd_grid = np.asarray(data.sd_vec, dtype=float)
+            sd_bound = sd_grid
+        duration = float(traj.duration)
+        t = np.arange(0.0, duration, dt)
+        if duration - t[-1] > 1e-9:
+            t = np.append(t, duration)
+        q, qd, qdd = traj(t), traj(t, 1), traj(t, 2)
+        tau, usage = verify(dyn, q, qd, qdd, limits)
+        over = {k: v for k, v in usage.items() if v > 1 + VERIFY_RTOL}
+        if not over:
+            return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, messages)
+        for k, v in over.items():
+            scale[k] *= 0.995 / v
+        messages.append(f"verification found {over}; re-solved with tightened limits")
+    raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {over}")
+
+
+def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingLimits, *, dt: float,
+                payload: float = 0.0) -> TimedTrajectory:
+    dyn = Dynamics(robot, payload)
+    spline = CubicSpline(t_path, Q, axis=0)
+    t = np.arange(t_path[0], t_path[-1], dt)
+    if t_path[-1] - t[-1] > 1e-9:
+        t = np.append(t, t_path[-1])
+    q, qd, qdd = spline(t), spline(t, 1), spline(t, 2)
+    tau, usage = verify(dyn, q, qd, qdd, limits)
+    msgs = [f"the path's time law uses {k} up to {v:.3g} x its limit" for k, v in usage.items() if v > 1 + VERIFY_RTOL]
+    return TimedTrajectory("path", t - t[0], q, qd, qdd, tau, limits, usage, messages=msgs)
+
+
+def time_plan(result) -> TimedTrajectory | None:
+    """Time-parameterise a `PlanResult` as its task file's `timing` section says."""
+    pr = result.problem
+    tm = pr.task.timing
+    if tm.method == "none" or pr.samples.N < 2:
+        return None
+    payload = tm.payload
+    if payload is None:
+        payload = next((float(t.bound.criterion.values["mass"]) for lv in pr.levels for t in lv.objectives
+                        if t.bound.name == "payload_gravity"), 0.0)
+    limits = resolve_limits(pr.robot, tm.velocity_limit, tm.acceleration_limit, tm.torque_limit,
+                            need_acceleration=tm.method == "toppra")
+    if tm.method == "path":
+        return path_timing(pr.robot, result.Q, pr.samples.t, limits, dt=tm.dt, payload=payload)
+    return toppra_timing(pr.robot, result.Q, pr.samples.s, pr.samples.t, limits, dt=tm.dt, payload=payload,
+                         gridpoints=tm.gridpoints)
