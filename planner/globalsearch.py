@@ -1,0 +1,178 @@
+"""Global branch search for r = 1 (design.md §6, `search: global`).
+
+1. Sample the self-motion manifold at every path sample: fix one joint (the one
+   the self-motion moves most) at `grid` values and solve the square system
+   [e(q; p_k); q_j - v] = 0 by Newton, continuing each (v, branch) along the
+   path and seeding new branches from random configurations at the start.
+2. Dynamic programming over neighbouring samples: the path of least summed
+   top-level criterion whose joint steps stay below 2 max_step (the grid is
+   coarse; the polish restores max_step).
+3. Polish: every sample is moved to the stationary point next to its DP node
+   (the same per-sample solver as the continuation), then the caller solves
+   the whole-path NLP.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from planner.continuation import ContinuationResult, SampleSolver
+from planner.errors import PlanningError
+from planner.formulation import Formulation
+from planner.kinematic_functions import cofactor_vector
+
+log = logging.getLogger(__name__)
+
+
+def _wrap_mask(robot) -> np.ndarray:
+    return np.array([j.kind != "prismatic" and not np.isfinite(robot.lower[j.idx_v])
+                     and not np.isfinite(robot.upper[j.idx_v]) for j in robot.joints])
+
+
+def _dist(A: np.ndarray, B: np.ndarray, wrap: np.ndarray) -> np.ndarray:
+    """max-norm joint distance between rows of A (K x n) and B (L x n), 2 pi-periodic where `wrap`."""
+    D = np.abs(A[:, None, :] - B[None, :, :])
+    D[..., wrap] = np.minimum(D[..., wrap] % (2 * np.pi), 2 * np.pi - D[..., wrap] % (2 * np.pi))
+    return D.max(axis=2)
+
+
+def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_seed: int = 0,
+                   progress: Callable[[str, int, int], None] | None = None) -> tuple[list[np.ndarray], int]:
+    """Configurations on the self-motion manifold at every sample (list of K_k x n)."""
+    pr = form.problem
+    robot = pr.robot
+    n = robot.n
+    q, p = form.q, form.p
+    P = pr.params
+    N = len(P)
+    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    # joint the self-motion moves most (cofactor vector at the start configuration)
+    q_ref = pr.q_start if pr.q_start is not None else 0.5 * (lo + hi)
+    N_fn = ca.Function("N", [q], [cofactor_vector(pr.taskspace.jacobian)])
+    jsw = int(np.argmax(np.abs(np.array(N_fn(q_ref)).ravel())))
+    v_sym = ca.SX.sym("v")
+    F = ca.vertcat(form.e, q[jsw] - v_sym)
+    f = ca.Function("sweep", [q, p, v_sym], [F, ca.jacobian(F, q)])
+    values = np.linspace(lo[jsw], hi[jsw], grid, endpoint=not (hi[jsw] - lo[jsw] >= 2 * np.pi - 1e-9))
+    wrap = _wrap_mask(robot)
+    rng = np.random.default_rng(rng_seed)
+
+    fmaps: dict[int, ca.Function] = {}
+
+    def newton(X: np.ndarray, pk: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """Batched Newton over rows of X; rows that fail come back as NaN."""
+        K = len(X)
+        fm = fmaps.get(K)
+        if fm is None:
+            fm = fmaps[K] = f.map(K)
+        X = X.copy()
+        done = np.zeros(K, dtype=bool)
+        Pk = np.repeat(pk[:, None], K, axis=1)
+        for _ in range(30):
+            Fv, Jv = fm(X.T, Pk, V[None, :])
+            Fv = np.array(Fv).T  # K x n
+            Jv = np.array(Jv).reshape(n, K, n).transpose(1, 0, 2)  # K x n x n
+            done |= np.abs(Fv).max(axis=1) < 1e-11
+            if done.all():
+                break
+            ok = ~done & (np.abs(np.linalg.det(Jv)) > 1e-14)
+            dx = np.zeros_like(X)
+            if ok.any():
+                dx[ok] = np.linalg.solve(Jv[ok], -Fv[ok][..., None])[..., 0]
+            X = X + np.clip(np.nan_to_num(dx), -0.5, 0.5)
+        X[~done] = np.nan
+        return X
+
+    def wrapped(X: np.ndarray) -> np.ndarray:
+        X = X.copy()
+        X[:, wrap] = np.angle(np.exp(1j * X[:, wrap]))
+        return X
+
+    nodes: list[np.ndarray] = []
+    branch_q = np.zeros((0, n))
+    branch_v = np.zeros(0)
+    for k in range(N):
+        starts_q, starts_v = [branch_q], [branch_v]
+        if k == 0 or k % 25 == 0:
+            # (re)seed: random starts at every grid value find branches that appear later
+            reps = seeds if k == 0 else 2
+            X0 = rng.uniform(lo, hi, size=(grid * reps, n))
+            V0 = np.tile(values, reps)
+            X0[:, jsw] = V0
+            starts_q.append(X0)
+            starts_v.append(V0)
+        X0, V0 = np.vstack(starts_q), np.concatenate(starts_v)
+        X = wrapped(newton(X0, P[k], V0)) if len(X0) else X0
+        good = np.isfinite(X).all(axis=1)
+        good &= np.all(X >= robot.lower - 1e-9, axis=1) & np.all(X <= robot.upper + 1e-9, axis=1)
+        X, V = X[good], V0[good]
+        # distinct configurations only (rounded to 1e-6 rad)
+        _, keep = np.unique(np.round(X * 1e6).astype(np.int64), axis=0, return_index=True)
+        keep = np.sort(keep)
+        branch_q, branch_v = X[keep], V[keep]
+        if not len(keep):
+            raise PlanningError("global search: no configuration reaches the path here",
+                                sample=k, time=float(pr.samples.t[k]))
+        nodes.append(branch_q.copy())
+        if progress:
+            progress("global search", k + 1, N)
+    return nodes, jsw
+
+
+def dynamic_programming(nodes: list[np.ndarray], costs: list[np.ndarray], max_step: float,
+                        wrap: np.ndarray) -> list[int]:
+    """Index of the chosen node at every sample: least summed cost, steps <= max_step."""
+    acc = costs[0].copy()
+    back: list[np.ndarray] = []
+    for k in range(1, len(nodes)):
+        D = _dist(nodes[k], nodes[k - 1], wrap)  # K_k x K_{k-1}
+        tot = np.where(D <= max_step, acc[None, :], np.inf)
+        j = np.argmin(tot, axis=1)
+        best = tot[np.arange(len(j)), j]
+        back.append(j)
+        acc = best + costs[k]
+    if not np.isfinite(acc).any():
+        raise PlanningError("global search: no continuous branch connects the path's samples; "
+                            "raise redundancy.max_step or the number of samples")
+    path = [int(np.argmin(acc))]
+    for j in reversed(back):
+        path.append(int(j[path[-1]]))
+    return path[::-1]
+
+
+def global_continuation(form: Formulation, *, grid: int = 120,
+                        progress: Callable[[str, int, int], None] | None = None) -> ContinuationResult:
+    pr = form.problem
+    robot = pr.robot
+    nodes, _ = sweep_manifold(form, grid=grid, progress=progress)
+    L, h = form.level_functions[0](form.q)
+    allq = np.vstack(nodes)
+    cost_all = np.array(ca.Function("c", [form.q], [L + ca.sumsqr(h)]).map(len(allq))(allq.T)).ravel()
+    costs = np.split(cost_all, np.cumsum([len(K) for K in nodes])[:-1])
+    wrap = _wrap_mask(robot)
+    choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)
+    Qdp = np.array([nodes[k][i] for k, i in enumerate(choice)])
+    # unwrap so the path has no 2 pi jumps
+    Qdp[:, wrap] = np.unwrap(Qdp[:, wrap], axis=0)
+    solver = SampleSolver(form)
+    N = len(Qdp)
+    Q = np.zeros_like(Qdp)
+    Z = np.zeros((N, form.z_size))
+    res = ContinuationResult(Q, Z, 0)
+    for k in range(N):
+        q_prev = Q[k - 1] if k else Qdp[0]
+        sol = solver.solve_sample(Qdp[k], None, pr.params[k], q_prev, check_step=False)
+        Q[k], Z[k] = sol.q, sol.z
+        if sol.newton:
+            res.newton_samples += 1
+        elif sol.ok:
+            res.optimiser_samples.append(k)
+        else:
+            res.fallback.append(k)
+    log.info("global search: DP cost %.6g over %d samples", sum(c[i] for c, i in zip(costs, choice, strict=True)), N)
+    return res
