@@ -61,6 +61,16 @@ class SampleSolver:
         self.max_step = pr.options.max_step
         self.sense_min = form.has_L
         self.hd = pr.levels[0].h_target
+        # unbounded revolute joints: the same configuration exists every 2 pi
+        self.periodic = np.array([j.kind != "prismatic" and not np.isfinite(pr.robot.lower[j.idx_v])
+                                  and not np.isfinite(pr.robot.upper[j.idx_v]) for j in pr.robot.joints])
+
+    def nearest_turn(self, q: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """q with every unbounded revolute joint moved to the turn nearest `ref`."""
+        q = q.copy()
+        d = q[self.periodic] - ref[self.periodic]
+        q[self.periodic] = ref[self.periodic] + np.angle(np.exp(1j * d))
+        return q
 
     # ---- Newton --------------------------------------------------------------------
     def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -141,9 +151,26 @@ class SampleSolver:
         sol = self._ipopt(x0=x0, p=np.concatenate([p, self.hd, q_prev, [wreg]]), lbx=lb, ubx=ub,
                           lbg=0, ubg=0)
         stats = self._ipopt.stats()
-        q = np.array(sol["x"]).ravel()
+        q = self.nearest_turn(np.array(sol["x"]).ravel(), q_prev)
         feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
         return q, bool(stats["success"] or feasible)
+
+    def best_of(self, starts: list[np.ndarray], p: np.ndarray, q_prev: np.ndarray,
+                wreg: float) -> tuple[np.ndarray, bool]:
+        """Per-sample optimum from several starts: the lowest objective, and among
+        (nearly) equal objectives the one nearest the previous sample (no branch jumps)."""
+        cands = []
+        f = self.form.level_functions[0]
+        for x0 in starts:
+            q, ok = self.optimise(x0, p, q_prev, wreg)
+            if ok:
+                L, h = f(q)
+                cands.append((float(L) + float(np.sum(np.array(h) ** 2)), float(np.abs(q - q_prev).max()), q))
+        if not cands:
+            return self.optimise(q_prev, p, q_prev, wreg)[0], False
+        best = min(c[0] for c in cands)
+        tol = 1e-6 * max(1.0, abs(best))
+        return min((c for c in cands if c[0] <= best + tol), key=lambda c: c[1])[2], True
 
     def hard_rows_ok(self, q: np.ndarray, p: np.ndarray) -> bool:
         """Top-level direct functions met (stationarity is checked by Newton/KKT)."""
@@ -164,10 +191,7 @@ class SampleSolver:
             return SampleSolution(q, z, True, True)
         # constrained optimum near the previous sample; then polish its stationarity by Newton
         wreg = 1e-8 if self.form.has_L else 1e-6
-        q_opt, feasible = self.optimise(q_prev, p, q_prev, wreg)
-        if not feasible:
-            q_opt2, feasible = self.optimise(guess, p, q_prev, wreg)
-            q_opt = q_opt2 if feasible else q_opt
+        q_opt, feasible = self.best_of([guess, q_prev], p, q_prev, wreg)
         if not feasible:
             return SampleSolution(q_opt, np.concatenate([q_opt, z0[self.n :]]), False, False)
         z1, ok1 = self.newton(self.initial_multipliers(q_opt, p), p, q_prev)

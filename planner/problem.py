@@ -35,7 +35,7 @@ class PlanOptions:
     search: str = "local"  # or "global"
     slack: float = 1e-6
     smoothness: float = 1e-3
-    max_step: float = np.radians(5.0)  # rad per sample
+    max_step: float = np.radians(5.0)  # rad per sample (auto: 5 deg at N >= 200, wider below)
     starts: int = 48
 
 
@@ -231,7 +231,8 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
     red = task.redundancy
     options = PlanOptions(
         method=red.method, form=red.form, search=red.search, slack=red.slack, smoothness=red.smoothness,
-        max_step=red.max_step * a, starts=task.initial.starts,
+        max_step=red.max_step * a if red.max_step is not None else auto_max_step(samples.N),
+        starts=task.initial.starts,
     )
     if options.search == "global" and robot.n - m != 1:
         raise InputError(f"search: global needs r = 1 (this task has r = {robot.n - m})", field="redundancy.search")
@@ -268,6 +269,11 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
                 field="initial.angles",
             )
     return problem
+
+
+def auto_max_step(N: int) -> float:
+    """Default joint step bound: 5 deg per sample at N >= 200, i.e. 995 deg over the path below."""
+    return float(np.radians(5.0) * max(1.0, 199.0 / max(N - 1, 1)))
 
 
 def _mid_configuration(robot: Robot) -> np.ndarray:

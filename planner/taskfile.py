@@ -130,7 +130,7 @@ class Redundancy(Strict):
     search: Literal["local", "global"] = "local"
     slack: float = Field(1e-6, ge=0)
     smoothness: float = Field(1e-3, ge=0)
-    max_step: float = Field(5.0, gt=0)  # file's angle unit, per sample
+    max_step: float | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto
     tasks: list[TaskEntry] = Field(min_length=1)
 
 

@@ -161,15 +161,17 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
     scale = ca.DM(form.hard_row_scale if method == "stationarity" else
                   np.array([t.scale for t in form.top.directs]))
     # slack penalty: tracked rows are met in the least-squares sense on fallback samples; the
-    # optimality rows get a tiny weight only (there the top criterion itself enters the cost)
+    # optimality rows are free there (the top criterion itself enters the cost), so the plan
+    # does not depend on the form; a tiny penalty on multipliers keeps them determined
     w_rows = np.ones(n_rows)
     if method == "stationarity":
-        w_rows[form.k :] = 1e-6
+        w_rows[form.k :] = 0.0
     top_L = form.top.L if (form.has_L and method == "stationarity") else ca.SX(0)
     stage = ca.Function(
         "stage", [q, lam, sl, p, hd],
         [ca.vertcat(form.e, rows - sl), ca.vertcat(*lev),
-         ca.sumsqr(ca.DM(np.sqrt(w_rows)) * sl / scale) if n_rows else ca.SX(0), top_L],
+         (ca.sumsqr(ca.DM(np.sqrt(w_rows)) * sl / scale) if n_rows else ca.SX(0)) + 1e-12 * ca.sumsqr(lam),
+         top_L],
     )
     F = stage.map(N)
     Qm = ca.MX.sym("Q", n, N)

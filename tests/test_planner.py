@@ -1,0 +1,178 @@
+"""Planner acceptance (issue 4) through the Python API."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize, minimize_scalar
+
+from planner.errors import InputError, PlanningError, UnreachablePathError
+from planner.planning import plan
+from tests.helpers import patent, planar_task, planar_tip, problem_from
+
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def plans():
+    return {c: plan(patent(c)) for c in ("3_1", "3_2", "3_3", "3_4")}
+
+
+@pytest.mark.parametrize("case", ["3_1", "3_2", "3_3", "3_4"])
+def test_patent_cases_track_and_stay_stationary(plans, case):
+    r = plans[case]
+    assert r.worst_task_error <= 1e-9
+    ok = np.setdiff1d(np.arange(len(r.Q)), r.fallback)
+    assert len(ok) > len(r.Q) // 2
+    assert r.residual_rel[ok].max(initial=0) <= 1e-8
+    if case in ("3_3", "3_4"):
+        # the kinematic function (M_11, c_22) is held constant where it is held
+        assert np.abs(r.tracking_error[ok]).max() <= 1e-8 * max(1.0, abs(r.problem.levels[0].h_target[0]))
+    assert len(r.sample_class) == len(r.Q) and set(r.sample_class) <= {"min", "max", "saddle", "degenerate", "none"}
+    if case in ("3_1", "3_2"):
+        assert r.sample_class.count("min") == len(r.Q)
+    assert r.max_joint_step <= np.radians(5) + 1e-9
+
+
+def test_case_3_3_holds_the_closed_form_inertia(plans):
+    r = plans["3_3"]
+    q = r.Q  # relative joints
+    M11 = 40 + 30 * np.cos(q[:, 1]) + 10 * np.cos(q[:, 2]) + 10 * np.cos(q[:, 1] + q[:, 2])
+    np.testing.assert_allclose(M11, 30.0, atol=1e-8)
+
+
+def test_case_3_4_holds_the_closed_form_compliance(plans):
+    th = plans["3_4"].theta
+    c22 = 10 * (np.cos(th) ** 2).sum(axis=1)
+    np.testing.assert_allclose(c22, 10.0, atol=1e-8)
+
+
+def _per_sample_reference(problem) -> float:
+    """Minimise L = (5 g cos th3)^2 subject to the tip at every sample (SLSQP, warm start)."""
+    th = np.radians([45.0, -45.0, 90.0])
+    total = 0.0
+    for y in problem.samples.positions:
+        res = minimize(lambda x: (5 * G * np.cos(x[2])) ** 2, th,
+                       jac=lambda x: np.array([0, 0, -50 * G**2 * np.cos(x[2]) * np.sin(x[2])]),
+                       constraints=[{"type": "eq", "fun": lambda x, y=y: planar_tip(x) - y,
+                                     "jac": lambda x: np.vstack([-np.sin(x), np.cos(x)])}],
+                       method="SLSQP", options={"ftol": 1e-12, "maxiter": 200})
+        th = res.x
+        total += res.fun
+    return total
+
+
+def test_case_3_2_close_to_per_sample_reference(plans):
+    r = plans["3_2"]
+    ref = _per_sample_reference(r.problem)
+    got = r.integrated("gravity")
+    assert got <= 1.02 * ref
+    assert np.degrees(r.max_joint_step) <= 5 + 1e-6
+    # the fold of design.md §12 is reported, not hidden
+    assert r.status == "fallback" and r.fallback
+
+
+@pytest.mark.parametrize("crit,limits", [
+    ({"criterion": "sensitivity", "joint_errors": [5, 1, 1], "weights": [0, 1]}, {"q1": [45, 135], "q3": [0, 180]}),
+    ({"criterion": "impact", "normal": [0, 1], "approach_velocity": [0, 1]}, {"q1": [45, 135], "q3": [0, 180]}),
+    ({"criterion": "gravity", "weights": [1, 1, 1]}, {"q1": [60, 135], "q3": [0, 180]}),
+    ({"criterion": "ee_mass"}, {"q1": [45, 135], "q3": [0, 180]}),
+])
+def test_initial_optimal_is_the_global_optimum(crit, limits):
+    tip = np.array([0.0, (1 + np.sqrt(7)) / np.sqrt(2)])
+    d = planar_task(path={"coordinates": ["x", "y"], "point": tip.tolist()},
+                    redundancy={"tasks": [crit]})
+    d["robot"]["joint_limits"] = limits
+    pr = problem_from(d)
+    r = plan(pr)
+    b = r.problem.levels[0].objectives[0].bound
+    sign = -1 if b.sense == "max" else 1
+
+    def ik(t1):  # th1 -> elbow-up configuration of links 2-3, or None
+        w = tip - [np.cos(t1), np.sin(t1)]
+        dist = np.linalg.norm(w)
+        if dist > 2:
+            return None
+        a, c = np.arctan2(w[1], w[0]), np.arccos(dist / 2)
+        th = np.array([t1, a - c, a + c])  # th2 < th3: q3 = th3 - th2 >= 0
+        return th
+
+    lo, hi = np.radians(limits["q1"])
+    sweep = [t for t in np.linspace(lo, hi, 20001) if ik(t) is not None]
+    vals = [sign * b.value(r.problem.robot.q_from_theta(ik(t))) for t in sweep]
+    i = int(np.argmin(vals))
+    a_, b_ = sweep[max(i - 1, 0)], sweep[min(i + 1, len(sweep) - 1)]
+    best = minimize_scalar(lambda t: sign * b.value(r.problem.robot.q_from_theta(ik(t))),
+                           bounds=(a_, b_), method="bounded", options={"xatol": 1e-10}).x
+    np.testing.assert_allclose(np.degrees(r.theta[0]), np.degrees(ik(best)), atol=0.01)
+
+
+def test_bounds_exclude_unconstrained_optimum():
+    """th1 limited to [100, 135] deg: the optimum sits on the bound, and is found."""
+    tip = [0.0, (1 + np.sqrt(7)) / np.sqrt(2)]
+    d = planar_task(path={"coordinates": ["x", "y"], "point": tip},
+                    redundancy={"tasks": [{"criterion": "sensitivity", "joint_errors": [5, 1, 1], "weights": [0, 1]}]})
+    d["robot"]["joint_limits"] = {"q1": [100, 135], "q3": [0, 180]}
+    r = plan(problem_from(d))
+    assert np.degrees(r.theta[0, 0]) == pytest.approx(100.0, abs=0.01)
+
+
+def test_cofactor_and_multiplier_forms_agree():
+    for case in ("3_1", "3_2"):
+        pr = patent(case, samples=80)
+        a = plan(pr)
+        task = pr.task.model_copy(update={"redundancy": pr.task.redundancy.model_copy(update={"form": "multiplier"})})
+        from planner.problem import build_problem
+
+        b = plan(build_problem(task, pr.text, pr.base_dir))
+        assert a.form == "cofactor" and b.form == "multiplier"
+        assert np.abs(a.Q - b.Q).max() <= 1e-6
+
+
+def test_cofactor_and_multiplier_stationary_points_coincide():
+    """On a fixed tip point, both forms solved from the same start reach the same configuration."""
+    tip = [1.2, 0.9]
+    for form in ("cofactor", "multiplier"):
+        d = planar_task(path={"coordinates": ["x", "y"], "point": tip},
+                        redundancy={"form": form, "tasks": [{"criterion": "gravity", "weights": [0, 0, 1]}]})
+        r = plan(problem_from(d))
+        assert r.form == form
+        if form == "cofactor":
+            q_cof = r.Q[0]
+        else:
+            np.testing.assert_allclose(r.Q[0], q_cof, atol=1e-8)
+    th = r.theta[0]
+    assert abs(np.sin(th[1] - th[0]) * np.sin(2 * th[2])) < 1e-8
+
+
+def test_global_search_beats_a_worse_local_branch():
+    init = {"angles": [84.98, -73.41, 34.21], "tolerance": 1e-3}
+    local = plan(problem_from(planar_task(initial=init)))
+    glob = plan(problem_from(planar_task(initial=init, redundancy={"search": "global",
+                                                                   "tasks": [{"criterion": "gravity"}]})))
+    assert glob.integrated() < 0.95 * local.integrated()
+    assert np.degrees(glob.max_joint_step) <= 5 + 1e-6
+    assert glob.worst_task_error <= 1e-9
+
+
+def test_unreachable_path_names_first_sample():
+    d = planar_task(path={"coordinates": ["x", "y"], "time": [0, 1], "samples": 21,
+                          "line": {"start": [2.0, 0.0], "end": [3.5, 0.0]}},
+                    initial={"angles": [60, -60, 0]})
+    with pytest.raises(UnreachablePathError) as e:
+        plan(problem_from(d))
+    assert e.value.sample is not None and 0 < e.value.sample < 21
+    t = e.value.time
+    # x = 2 + 1.5 t: the named sample is the first one beyond the arm's 3 m reach
+    assert 2.0 + 1.5 * t > 3.0 and 2.0 + 1.5 * (t - 0.05) <= 3.0
+
+
+def test_too_many_hard_rows_is_an_input_error():
+    d = planar_task(redundancy={"tasks": [{"criterion": "joint_inertia", "joint": 1},
+                                          {"criterion": "compliance", "entry": [1, 1]}]})
+    with pytest.raises(InputError, match="redundancy"):
+        problem_from(d)
+
+
+def test_planning_errors_are_planner_errors():
+    assert issubclass(UnreachablePathError, PlanningError)
