@@ -37,6 +37,7 @@ class SampleSolution:
     z: np.ndarray
     ok: bool  # hard rows met
     newton: bool  # solved by Newton (not by the per-sample optimiser)
+    at_limit: bool = False
 
 
 @dataclass
@@ -46,7 +47,7 @@ class ContinuationResult:
     newton_samples: int
     optimiser_samples: list[int] = field(default_factory=list)  # branch switches
     fallback: list[int] = field(default_factory=list)  # hard rows not met
-    unreachable: list[int] = field(default_factory=list)
+    limited: list[int] = field(default_factory=list)  # a joint limit holds the optimum
 
 
 class SampleSolver:
@@ -203,7 +204,7 @@ class SampleSolver:
         # limit holds it (the stationarity is then with respect to the bound)
         at_limit = bool(np.any(np.abs(q_opt - self.lower) < 1e-7) or np.any(np.abs(q_opt - self.upper) < 1e-7))
         ok = self.hard_rows_ok(q_opt, p) and (not self.form.has_L or at_limit)
-        return SampleSolution(q_opt, z_opt, ok, False)
+        return SampleSolution(q_opt, z_opt, ok, False, at_limit)
 
     def _acceptable(self, q, z, p, q_prev, check_step: bool) -> bool:
         if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
@@ -231,7 +232,8 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
             guess, q_prev = Q[0], Q[0]
         else:
             guess, q_prev = 2 * Q[k - 1] - Q[k - 2], Q[k - 1]
-        sol = solver.solve_sample(guess, z_prev, P[k], q_prev, check_step=True)
+        # sample 0 has no predecessor: the given start need not be stationary
+        sol = solver.solve_sample(guess, z_prev, P[k], q_prev, check_step=k > 0)
         if not sol.newton:
             # where the task itself cannot be met the path is unreachable
             e_pos, e_rot = pr.taskspace.errors(sol.q[None], pr.samples.positions[k : k + 1],
@@ -243,6 +245,8 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
                     f"the path is not reachable: task error {max(e_pos[0], e_rot[0]):.3g} (m or rad) at the "
                     "closest configuration within the joint limits",
                     sample=k, time=float(pr.samples.t[k]))
+            if sol.at_limit:
+                res.limited.append(k)
             if sol.ok:
                 res.optimiser_samples.append(k)
             else:

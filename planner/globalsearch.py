@@ -168,6 +168,8 @@ def global_continuation(form: Formulation, *, grid: int = 120,
         q_prev = Q[k - 1] if k else Qdp[0]
         sol = solver.solve_sample(Qdp[k], None, pr.params[k], q_prev, check_step=False)
         Q[k], Z[k] = sol.q, sol.z
+        if sol.at_limit:
+            res.limited.append(k)
         if sol.newton:
             res.newton_samples += 1
         elif sol.ok:

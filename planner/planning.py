@@ -77,7 +77,10 @@ class PlanResult:
 
     @property
     def worst_residual(self) -> float:
-        ok = np.ones(len(self.Q), dtype=bool)
+        """Largest relative stationarity residual where it must vanish: not on fallback
+        samples, and not where a joint limit holds the optimum (stationarity is then with
+        respect to the bound)."""
+        ok = ~self.active_limits.any(axis=1)
         ok[self.fallback] = False
         return float(self.residual_rel[ok].max(initial=0.0))
 
@@ -190,10 +193,14 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     if windows:
         messages.append(f"joint steps above max_step at samples {_ranges(windows)} (square-root singularity or "
                         "fold): the criterion is minimised there under the step bound")
-    fallback = np.array(sorted(set(cont.fallback) | set(windows)), dtype=int)
-    cont.fallback = fallback.tolist()
+    cont.fallback = sorted(set(cont.fallback) | set(windows))
+    # where a joint limit holds the optimum, stationarity holds with respect to the bound:
+    # those samples minimise the criterion directly too, but are not fallback samples
+    free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
+    if cont.limited:
+        messages.append(f"joint limits hold the optimum at samples {_ranges(cont.limited)}")
     t0 = time.perf_counter()
-    sol, integrals = _solve_levels(nlp, x0, fallback, problem, method)
+    sol, integrals = _solve_levels(nlp, x0, free, problem, method)
     times.solve = time.perf_counter() - t0
 
     Q = sol.Q
@@ -254,19 +261,20 @@ def _solve_levels(nlp, x0, fallback, problem: Problem, method: str) -> tuple[NLP
     """Lexicographic priorities: optimise level j with every earlier level bounded by its optimum."""
     n_lv = nlp.n_levels
     bounds = np.full(n_lv, np.inf)
-    first = 1 if method == "stationarity" else 0  # stationarity: the top level is a constraint
+    # stationarity: the top level is a constraint (plus its criterion on fallback samples),
+    # solved first with no level in the cost; minimize: level 1 is the first cost
+    order = [None, *range(1, n_lv)] if method == "stationarity" else list(range(n_lv))
     sol = None
-    if first >= n_lv:
-        sol = nlp.solve(x0, fallback, np.zeros(n_lv), bounds)
-        return sol, sol.integrals
-    for j in range(first, n_lv):
+    for j in order:
         c = np.zeros(n_lv)
-        c[j] = 1.0
+        if j is not None:
+            c[j] = 1.0
         sol = nlp.solve(x0, fallback, c, bounds)
-        if not sol.success and sol.status not in ("Solved_To_Acceptable_Level",):
-            log.warning("level %d: %s", j + 1, sol.status)
-        best = sol.integrals[j]
-        bounds[j] = best + problem.options.slack * max(abs(best), 1e-12)
+        if not sol.success:
+            log.warning("level %s: %s", 1 if j is None else j + 1, sol.status)
+        jj = 0 if j is None else j
+        best = sol.integrals[jj]
+        bounds[jj] = best + problem.options.slack * max(abs(best), 1e-12)
         x0 = nlp.pack(sol.Q, sol.Lam if nlp.n_lam else None, sol.Slack)
     return sol, sol.integrals
 

@@ -176,3 +176,40 @@ def test_too_many_hard_rows_is_an_input_error():
 
 def test_planning_errors_are_planner_errors():
     assert issubclass(UnreachablePathError, PlanningError)
+
+
+def _panda_task(tasks, *, coords_only=False, N=100):
+    d = {
+        "robot": {"model": "panda"},
+        "path": {"coordinates": ["x", "y", "z"], "time": [0, 3], "samples": N,
+                 "line": {"start": [0.45, -0.25, 0.45], "end": [0.45, 0.25, 0.35]}},
+        "initial": "optimal",
+        "redundancy": {"tasks": tasks},
+        "timing": {"method": "none"},
+    }
+    if not coords_only:
+        d["path"].update({"orientation": "full", "rpy": [180, 0, 0]})
+    return d
+
+
+def test_panda_pose_line_gravity():
+    r = plan(problem_from(_panda_task([{"criterion": "gravity"}])))
+    rob = r.problem.robot
+    assert r.problem.r == 1 and r.form == "cofactor"
+    assert r.worst_task_error <= 1e-9
+    assert r.worst_residual <= 1e-8
+    assert np.all(r.Q >= rob.lower - 1e-9) and np.all(r.Q <= rob.upper + 1e-9)
+    assert set(r.sample_class) == {"min"}
+
+
+def test_panda_position_two_levels_keeps_level_one():
+    one = plan(problem_from(_panda_task([{"criterion": "gravity"}], coords_only=True)))
+    two = plan(problem_from(_panda_task([{"criterion": "gravity"}, {"criterion": "posture", "priority": 2}],
+                                        coords_only=True)))
+    assert two.problem.r == 4 and two.form == "multiplier"
+    assert two.worst_task_error <= 1e-9
+    slack = two.problem.options.slack
+    assert two.level_integrals[0] <= one.level_integrals[0] * (1 + slack) + 1e-12
+    # and level 2 was optimised: not worse than where level 1 alone left it
+    post = two.problem.levels[1].objectives[0].bound
+    assert post.values(two.Q).sum() <= post.values(one.Q).sum() + 1e-9
