@@ -1,0 +1,157 @@
+"""Timing and the HDF5 plan file (issue 5): limits re-checked from the file itself."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from planner.api import run
+from planner.errors import TimingError
+from planner.export import read_plan, write_plan
+from planner.planning import plan
+from planner.robots import load_robot
+from planner.timing import time_plan
+from tests.helpers import PATENT, ROOT, problem_from
+
+RTOL = 1e-3
+
+
+def _recheck(path, robot, payload=0.0):
+    """Recompute tau with Pinocchio from the file's q, qd, qdd (+ friction): max use ratios."""
+    p = read_plan(path)
+    q, qd, qdd, tau = (p[f"trajectory/{k}"] for k in ("q", "qd", "qdd", "tau"))
+    t = p["trajectory/t"]
+    assert np.all(np.diff(t) > 0)
+    model = robot.model.copy()
+    if payload:
+        f = model.frames[robot.frame_id()]
+        model.appendBodyToJoint(f.parentJoint, pin.Inertia(payload, np.zeros(3), np.zeros((3, 3))), f.placement)
+    data = model.createData()
+    tau_ref = np.array([pin.rnea(model, data, robot.pin_q(a), b, c) + robot.viscous_friction * b
+                        for a, b, c in zip(q, qd, qdd, strict=True)])
+    np.testing.assert_allclose(tau, tau_ref, atol=1e-8 * max(1.0, np.abs(tau_ref).max()))
+    # qd is the derivative of q (central differences on the exported samples)
+    dt = np.diff(t)
+    fd = (q[2:] - q[:-2]) / (t[2:] - t[:-2])[:, None]
+    assert np.abs(fd - qd[1:-1]).max() <= 0.05 * max(np.abs(qd).max(), 1e-9) + 2 * dt.max() * np.abs(qdd).max()
+    lim = {k: p[f"trajectory/{k}_limit"] for k in ("velocity", "acceleration", "torque")}
+    return {
+        "velocity": np.max(np.abs(qd) / lim["velocity"]),
+        "acceleration": np.max(np.abs(qdd) / lim["acceleration"]),
+        "torque": np.max(np.abs(tau_ref) / lim["torque"]),
+    }
+
+
+@pytest.mark.parametrize("task", [PATENT / "case_3_2_gravity.yaml",
+                                  ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"])
+def test_exported_trajectory_respects_limits_and_is_time_optimal(tmp_path, task):
+    out = run(task, output=tmp_path / "plan.h5")
+    use = _recheck(out.output, out.result.problem.robot)
+    assert max(use.values()) <= 1 + RTOL, use
+    assert max(use.values()) >= 0.99, use  # some limit is active: time-optimal, not merely feasible
+
+
+def test_friction_is_in_the_verified_torque(tmp_path):
+    out = run(PATENT / "case_3_2_gravity.yaml", output=tmp_path / "p.h5")
+    p = read_plan(out.output)
+    qd = p["trajectory/qd"]
+    assert np.abs(30 * qd).max() > 10  # friction matters on this arm: tens of N m
+
+
+def test_torque_limit_too_small_for_gravity(tmp_path):
+    d = {
+        "robot": {"model": "planar3r", "joint_coordinates": "absolute"},
+        "path": {"coordinates": ["x", "y"], "time": [0, 2], "samples": 40,
+                 "line": {"start": [2.0, 0.5], "end": [2.0, -0.5]}},
+        "initial": "optimal",
+        "redundancy": {"tasks": [{"criterion": "gravity"}]},
+        "timing": {"velocity_limit": [2, 2, 2], "acceleration_limit": [10, 10, 10], "torque_limit": [50, 50, 50]},
+    }
+    r = plan(problem_from(d))
+    with pytest.raises(TimingError) as e:
+        time_plan(r)
+    assert e.value.sample is not None and e.value.joint in ("q1", "q2", "q3")
+    assert "gravity" in str(e.value)
+
+
+def test_round_trip_and_plain_h5py(tmp_path):
+    out = run(PATENT / "case_3_2_gravity.yaml", output=tmp_path / "p.h5", samples=60)
+    p = read_plan(out.output)
+    r = out.result
+    np.testing.assert_array_equal(p["path/q"], r.Q)
+    np.testing.assert_array_equal(p["path/t"], r.problem.samples.t)
+    np.testing.assert_array_equal(p["trajectory/q"], out.timed.q)
+    with h5py.File(out.output, "r") as f:
+        assert f.attrs["format"] == "redplan-plan" and f.attrs["format_version"] == 1
+        for k in ("redplan_version", "created", "robot", "frame", "joint_names", "joint_coordinates",
+                  "task", "robot_sha256", "status"):
+            assert k in f.attrs
+        for name, unit in [("path/s", "-"), ("path/t", "s"), ("path/q", "rad"), ("path/theta", "rad"),
+                           ("trajectory/t", "s"), ("trajectory/qd", "rad/s"), ("trajectory/tau", "N m")]:
+            assert f[name].attrs["unit"] == unit
+        for name in ("path/y_desired", "path/y", "path/task_error", "path/phi", "path/sample_class",
+                     "trajectory/qdd", "solver"):
+            assert name in f
+        assert f["path/y"].shape == (60, 2) and f["path/phi"].shape[0] == 60
+        assert "gravity" in f["path/criteria"] and "impact" in f["path/criteria"]
+        assert f["path/criteria/impact"].attrs["unit"] == "N s"
+        assert "status" in f["solver"].attrs and "time_solve" in f["solver"].attrs
+
+
+def test_failed_run_leaves_earlier_file_untouched(tmp_path):
+    good = tmp_path / "p.h5"
+    run(PATENT / "case_3_3_inertia.yaml", output=good, samples=40)
+    before = good.read_bytes()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((PATENT / "case_3_3_inertia.yaml").read_text().replace(
+        "torque_limit: [600, 600, 600]", "torque_limit: [1, 1, 1]"))
+    with pytest.raises(TimingError):
+        run(bad, output=good, samples=40)
+    assert good.read_bytes() == before
+    assert [x.name for x in tmp_path.iterdir() if x.name.startswith(".")] == []
+
+
+def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
+    from planner import export
+
+    out = run(PATENT / "case_3_3_inertia.yaml", output=tmp_path / "a.h5", samples=30)
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(export, "link_points", boom)
+    with pytest.raises(KeyboardInterrupt):
+        write_plan(tmp_path / "b.h5", out.result, out.timed)
+    assert not (tmp_path / "b.h5").exists()
+    assert [x.name for x in tmp_path.iterdir()] == ["a.h5"]
+
+
+def test_path_timing_keeps_time_law_and_reports_violations(tmp_path):
+    task = (PATENT / "case_3_3_inertia.yaml").read_text().replace("method: toppra", "method: path").replace(
+        "velocity_limit: [2, 2, 2]", "velocity_limit: [0.1, 0.1, 0.1]")
+    f = tmp_path / "t.yaml"
+    f.write_text(task)
+    out = run(f, output=tmp_path / "p.h5", samples=50)
+    tm = out.timed
+    assert tm.method == "path" and tm.duration == pytest.approx(4 * np.pi)
+    assert any("velocity" in m for m in tm.messages)
+
+
+@pytest.mark.parametrize("task", [PATENT / "case_3_2_gravity.yaml",
+                                  ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"])
+def test_figure_for_planar_and_spatial(tmp_path, task):
+    out = run(task, output=tmp_path / "p.h5", plot=tmp_path / "p.png", samples=40)
+    assert out.figure.exists() and out.figure.stat().st_size > 20_000
+    assert out.figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_panda_payload_enters_the_torques(tmp_path):
+    task = (ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml").read_text().replace(
+        "  method: toppra", "  method: toppra\n  payload: 2.0")
+    f = tmp_path / "t.yaml"
+    f.write_text(task)
+    out = run(f, output=tmp_path / "p.h5", samples=40)
+    use = _recheck(out.output, load_robot("panda"), payload=2.0)
+    assert max(use.values()) <= 1 + RTOL
