@@ -191,7 +191,7 @@ def inspect(plan_file: Path) -> None:
         f"  samples {len(p['path/t'])}, worst task error {s.get('worst_task_error', float('nan')):.2e}, "
         f"worst residual {s.get('worst_residual', float('nan')):.2e}, "
         f"fallback samples {len(p['solver/fallback_samples'])}",
-        f"  sample classes: " + ", ".join(f"{c} {n}" for c, n in zip(*np.unique(p['path/sample_class'],
+        "  sample classes: " + ", ".join(f"{c} {n}" for c, n in zip(*np.unique(p['path/sample_class'],
                                                                                 return_counts=True), strict=True)),
         f"  trajectory: {tr.get('method')}, duration {tr.get('duration', 0.0):.3f} s, "
         f"{len(p['trajectory/t'])} samples"

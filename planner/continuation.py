@@ -38,6 +38,7 @@ class SampleSolution:
     ok: bool  # hard rows met
     newton: bool  # solved by Newton (not by the per-sample optimiser)
     at_limit: bool = False
+    side: np.ndarray | None = None  # -1 / +1 where a joint is held at its lower / upper limit
 
 
 @dataclass
@@ -48,6 +49,7 @@ class ContinuationResult:
     optimiser_samples: list[int] = field(default_factory=list)  # branch switches
     fallback: list[int] = field(default_factory=list)  # hard rows not met
     limited: list[int] = field(default_factory=list)  # a joint limit holds the optimum
+    sides: dict[int, np.ndarray] = field(default_factory=dict)  # active bounds of limited samples
 
 
 class SampleSolver:
@@ -75,42 +77,46 @@ class SampleSolver:
 
     # ---- Newton --------------------------------------------------------------------
     def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
-        z = z0.copy()
-        f = self.form.kkt
-        F, Jz = f(z, p, self.hd, q_prev)
-        F = np.array(F).ravel()
-        norm = np.abs(F).max()
-        for _ in range(NEWTON_MAX_IT):
-            if norm < NEWTON_TOL:
-                return z, True
-            try:
-                dz = np.linalg.solve(np.array(Jz), -F)
-            except np.linalg.LinAlgError:
-                return z, False
-            if not np.all(np.isfinite(dz)):
-                return z, False
-            # damped step: halve until the residual decreases
-            step = 1.0
-            for _ in range(12):
-                zt = z + step * dz
-                Ft, Jt = f(zt, p, self.hd, q_prev)
-                Ft = np.array(Ft).ravel()
-                nt = np.abs(Ft).max()
-                if nt < norm or nt < NEWTON_TOL:
-                    break
-                step *= 0.5
-            else:
-                return z, False
-            z, F, Jz, norm = zt, Ft, Jt, nt
-        return z, norm < NEWTON_TOL * 10
+        def fun(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            F, Jz = self.form.kkt(z, p, self.hd, q_prev)
+            return np.array(F).ravel(), np.array(Jz)
 
-    def is_minimum(self, z: np.ndarray, p: np.ndarray) -> bool:
-        """Reduced Hessian of the Lagrangian is not negative in any direction (min or degenerate)."""
+        return damped_newton(fun, z0)
+
+    def newton_active(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray,
+                      side: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Newton on the KKT system with the joints where side != 0 held at their bound
+        (side -1: lower, +1: upper); unknowns [q; mu; nu], nu the bound multipliers."""
+        A = np.flatnonzero(side)
+        n, nz = self.n, self.form.z_size
+        E = np.zeros((n, len(A)))
+        E[A, np.arange(len(A))] = 1.0
+        b = np.where(side[A] < 0, self.lower[A], self.upper[A])
+
+        def fun(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            z, nu = w[:nz], w[nz:]
+            F, Jz = self.form.kkt(z, p, self.hd, q_prev)
+            F, Jz = np.array(F).ravel(), np.array(Jz)
+            F[:n] -= E @ nu
+            top = np.hstack([Jz, np.zeros((nz, len(A)))])
+            top[:n, nz:] = -E
+            bottom = np.hstack([E.T, np.zeros((len(A), nz - n + len(A)))])
+            return np.concatenate([F, z[A] - b]), np.vstack([top, bottom])
+
+        return damped_newton(fun, np.concatenate([z0, np.zeros(len(A))]))
+
+    def is_minimum(self, z: np.ndarray, p: np.ndarray, side: np.ndarray | None = None) -> bool:
+        """Reduced Hessian of the Lagrangian is not negative in any direction (min or degenerate);
+        joints held at a bound (side != 0) are constraints too."""
         fH = self.form.lagrangian_hessian
         if fH is None:
             return True
-        q, mu = z[: self.n], z[self.n :]
+        q, mu = z[: self.n], z[self.n : self.form.z_size]
         H, C = (np.array(x) for x in fH(q, mu, p, self.hd))
+        if side is not None and side.any():
+            C = np.vstack([C, np.eye(self.n)[np.flatnonzero(side)]])
+            if C.shape[0] >= self.n:
+                return True
         Z = null_basis(C, self.n - C.shape[0])
         ev = np.linalg.eigvalsh(Z.T @ H @ Z)
         return bool(ev.min() >= -1e-7 * max(np.abs(ev).max(), 1e-12))
@@ -190,6 +196,14 @@ class SampleSolver:
         q = z[: self.n]
         if ok and self._acceptable(q, z, p, q_prev, check_step):
             return SampleSolution(q, z, True, True)
+        if self.form.has_L:
+            # a joint limit may hold the optimum: Newton with the active bounds as equalities
+            side = self.bound_side(q_prev)
+            if ok:
+                side = np.where(q < self.lower, -1, np.where(q > self.upper, 1, side))
+            got = self.solve_active(z0, p, q_prev, side, check_step)
+            if got is not None:
+                return got
         # constrained optimum near the previous sample; then polish its stationarity by Newton
         wreg = 1e-8 if self.form.has_L else 1e-6
         q_opt, feasible = self.best_of([guess, q_prev], p, q_prev, wreg)
@@ -204,7 +218,40 @@ class SampleSolver:
         # limit holds it (the stationarity is then with respect to the bound)
         at_limit = bool(np.any(np.abs(q_opt - self.lower) < 1e-7) or np.any(np.abs(q_opt - self.upper) < 1e-7))
         ok = self.hard_rows_ok(q_opt, p) and (not self.form.has_L or at_limit)
-        return SampleSolution(q_opt, z_opt, ok, False, at_limit)
+        return SampleSolution(q_opt, z_opt, ok, False, at_limit, self.bound_side(q_opt) if at_limit else None)
+
+    def bound_side(self, q: np.ndarray, tol: float = 1e-7) -> np.ndarray:
+        """-1 / +1 where q sits at its lower / upper limit, else 0."""
+        return np.where(np.abs(q - self.lower) < tol, -1, np.where(np.abs(q - self.upper) < tol, 1, 0))
+
+    def solve_active(self, z0, p, q_prev, side, check_step: bool) -> SampleSolution | None:
+        """Active-set Newton: add violated joints, drop bounds with the wrong multiplier sign."""
+        if not side.any():
+            return None
+        nz = self.form.z_size
+        for _ in range(4):
+            w, ok = self.newton_active(z0, p, q_prev, side)
+            if not ok:
+                return None
+            q, nu = w[: self.n], w[nz:]
+            A = np.flatnonzero(side)
+            wrong = A[nu * -side[A] < -1e-10]  # lower bound needs nu >= 0, upper nu <= 0
+            if wrong.size:
+                side = side.copy()
+                side[wrong] = 0
+                if not side.any():
+                    return None
+                continue
+            viol = (q < self.lower - 1e-9) | (q > self.upper + 1e-9)
+            if viol.any():
+                side = np.where(q < self.lower - 1e-9, -1, np.where(q > self.upper + 1e-9, 1, side))
+                continue
+            if check_step and np.abs(q - q_prev).max() > self.max_step:
+                return None
+            if not self.is_minimum(w, p, side):
+                return None
+            return SampleSolution(q, w[:nz], True, True, True, side)
+        return None
 
     def _acceptable(self, q, z, p, q_prev, check_step: bool) -> bool:
         if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
@@ -212,6 +259,35 @@ class SampleSolver:
         if check_step and np.abs(q - q_prev).max() > self.max_step:
             return False
         return not (self.sense_min and not self.is_minimum(z, p))
+
+
+def damped_newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                  w0: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Newton's method with step halving on the max-norm of the residual."""
+    w = w0.copy()
+    F, J = fun(w)
+    norm = np.abs(F).max(initial=0.0)
+    for _ in range(NEWTON_MAX_IT):
+        if norm < NEWTON_TOL:
+            return w, True
+        try:
+            dw = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            return w, False
+        if not np.all(np.isfinite(dw)):
+            return w, False
+        step = 1.0
+        for _ in range(12):
+            wt = w + step * dw
+            Ft, Jt = fun(wt)
+            nt = np.abs(Ft).max(initial=0.0)
+            if nt < norm or nt < NEWTON_TOL:
+                break
+            step *= 0.5
+        else:
+            return w, False
+        w, F, J, norm = wt, Ft, Jt, nt
+    return w, norm < NEWTON_TOL * 10
 
 
 def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[int], None] | None = None,
@@ -234,19 +310,18 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
             guess, q_prev = 2 * Q[k - 1] - Q[k - 2], Q[k - 1]
         # sample 0 has no predecessor: the given start need not be stationary
         sol = solver.solve_sample(guess, z_prev, P[k], q_prev, check_step=k > 0)
+        if sol.at_limit:
+            res.limited.append(k)
+            if sol.side is not None:
+                res.sides[k] = sol.side
         if not sol.newton:
             # where the task itself cannot be met the path is unreachable
-            e_pos, e_rot = pr.taskspace.errors(sol.q[None], pr.samples.positions[k : k + 1],
-                                               None if pr.samples.phi is None else pr.samples.phi[k : k + 1],
-                                               None if pr.samples.rotations is None else pr.samples.rotations[k : k + 1],
-                                               None if pr.samples.directions is None else pr.samples.directions[k : k + 1])
+            e_pos, e_rot = pr.task_errors(sol.q[None], slice(k, k + 1))
             if max(e_pos[0], e_rot[0]) > 1e-6:
                 raise UnreachablePathError(
                     f"the path is not reachable: task error {max(e_pos[0], e_rot[0]):.3g} (m or rad) at the "
                     "closest configuration within the joint limits",
                     sample=k, time=float(pr.samples.t[k]))
-            if sol.at_limit:
-                res.limited.append(k)
             if sol.ok:
                 res.optimiser_samples.append(k)
             else:

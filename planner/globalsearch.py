@@ -109,7 +109,7 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
         X0, V0 = np.vstack(starts_q), np.concatenate(starts_v)
         X = wrapped(newton(X0, P[k], V0)) if len(X0) else X0
         good = np.isfinite(X).all(axis=1)
-        good &= np.all(X >= robot.lower - 1e-9, axis=1) & np.all(X <= robot.upper + 1e-9, axis=1)
+        good &= np.all(robot.lower - 1e-9 <= X, axis=1) & np.all(robot.upper + 1e-9 >= X, axis=1)
         X, V = X[good], V0[good]
         # distinct configurations only (rounded to 1e-6 rad)
         _, keep = np.unique(np.round(X * 1e6).astype(np.int64), axis=0, return_index=True)
@@ -131,7 +131,7 @@ def dynamic_programming(nodes: list[np.ndarray], costs: list[np.ndarray], max_st
     back: list[np.ndarray] = []
     for k in range(1, len(nodes)):
         D = _dist(nodes[k], nodes[k - 1], wrap)  # K_k x K_{k-1}
-        tot = np.where(D <= max_step, acc[None, :], np.inf)
+        tot = np.where(max_step >= D, acc[None, :], np.inf)
         j = np.argmin(tot, axis=1)
         best = tot[np.arange(len(j)), j]
         back.append(j)
@@ -170,6 +170,8 @@ def global_continuation(form: Formulation, *, grid: int = 120,
         Q[k], Z[k] = sol.q, sol.z
         if sol.at_limit:
             res.limited.append(k)
+            if sol.side is not None:
+                res.sides[k] = sol.side
         if sol.newton:
             res.newton_samples += 1
         elif sol.ok:

@@ -179,10 +179,7 @@ def sample_path(
     kind = next(k for k in ("expression", "line", "circle", "waypoints", "point") if path.get(k) is not None)
     pos_coords = [c for c in coordinates if c != "phi"]
     n_pos = len(pos_coords)
-    if kind == "point":
-        t = np.array([t0])
-    else:
-        t = np.linspace(t0, t1, samples) if samples > 1 else np.array([t0])
+    t = np.linspace(t0, t1, samples) if kind != "point" and samples > 1 else np.array([t0])
     s = (t - t0) / (t1 - t0) if t1 > t0 else np.zeros_like(t)
     N = len(t)
     values = np.zeros((N, len(coordinates)))  # in the order of `coordinates`, file units

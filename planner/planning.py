@@ -122,8 +122,7 @@ def initial_optimal(problem: Problem, *, starts: int | None = None, seed: int = 
         if not ok:
             continue
         q = wrap_unbounded(robot, q)
-        e_pos, e_rot = problem.task_errors(q[None]) if problem.samples.N == 1 else (
-            _first_errors(problem, q))
+        e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
         if max(e_pos[0], e_rot[0]) > 1e-8:
             continue
         L, h = f_top(q)
@@ -144,13 +143,6 @@ def wrap_unbounded(robot, q: np.ndarray) -> np.ndarray:
         if j.kind != "prismatic" and not np.isfinite(robot.lower[i]) and not np.isfinite(robot.upper[i]):
             q[i] = np.angle(np.exp(1j * q[i]))
     return q
-
-
-def _first_errors(problem: Problem, q: np.ndarray):
-    s = problem.samples
-    return problem.taskspace.errors(q[None], s.positions[:1], None if s.phi is None else s.phi[:1],
-                                    None if s.rotations is None else s.rotations[:1],
-                                    None if s.directions is None else s.directions[:1])
 
 
 def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None = None,
@@ -200,7 +192,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     if cont.limited:
         messages.append(f"joint limits hold the optimum at samples {_ranges(cont.limited)}")
     t0 = time.perf_counter()
-    sol, integrals = _solve_levels(nlp, x0, free, problem, method)
+    sol, integrals = _solve_levels(nlp, x0, free, problem, method, cont.sides)
     times.solve = time.perf_counter() - t0
 
     Q = sol.Q
@@ -257,7 +249,8 @@ def _task_error(problem: Problem, Q: np.ndarray) -> np.ndarray:
     return np.maximum(e_pos, e_rot)
 
 
-def _solve_levels(nlp, x0, fallback, problem: Problem, method: str) -> tuple[NLPSolution, np.ndarray]:
+def _solve_levels(nlp, x0, fallback, problem: Problem, method: str,
+                  sides: dict[int, np.ndarray] | None = None) -> tuple[NLPSolution, np.ndarray]:
     """Lexicographic priorities: optimise level j with every earlier level bounded by its optimum."""
     n_lv = nlp.n_levels
     bounds = np.full(n_lv, np.inf)
@@ -269,7 +262,7 @@ def _solve_levels(nlp, x0, fallback, problem: Problem, method: str) -> tuple[NLP
         c = np.zeros(n_lv)
         if j is not None:
             c[j] = 1.0
-        sol = nlp.solve(x0, fallback, c, bounds)
+        sol = nlp.solve(x0, fallback, c, bounds, sides)
         if not sol.success:
             log.warning("level %s: %s", 1 if j is None else j + 1, sol.status)
         jj = 0 if j is None else j

@@ -137,9 +137,15 @@ class Problem:
         """The same problem with criteria re-bound at another initial configuration."""
         return build_problem(self.task, self.text, self.base_dir, q0_override=q0)
 
-    def task_errors(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def task_errors(self, Q: np.ndarray, rows: slice | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and orientation [rad] errors of Q against the samples `rows` (default all)."""
         s = self.samples
-        return self.taskspace.errors(Q, s.positions, s.phi, s.rotations, s.directions)
+        rows = rows if rows is not None else slice(None)
+
+        def sel(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[rows]
+
+        return self.taskspace.errors(Q, s.positions[rows], sel(s.phi), sel(s.rotations), sel(s.directions))
 
 
 def _angles(values, scale: float) -> np.ndarray:

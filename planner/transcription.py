@@ -96,16 +96,20 @@ class WholePathNLP:
         return (x[:a].reshape(self.N, self.n), x[a:b].reshape(self.N, self.n_lam),
                 x[b:].reshape(self.N, self.n_rows))
 
-    def bounds(self, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def bounds(self, fallback: np.ndarray, sides: dict[int, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Variable bounds; joints held at a limit on sample k (sides[k] = -1 / +1) are fixed there."""
         r = self.form.problem.robot
         lo = np.where(np.isfinite(r.lower), r.lower, -np.inf)
         hi = np.where(np.isfinite(r.upper), r.upper, np.inf)
+        LO, HI = np.tile(lo, (self.N, 1)), np.tile(hi, (self.N, 1))
+        for k, side in (sides or {}).items():
+            LO[k, side > 0] = hi[side > 0]
+            HI[k, side < 0] = lo[side < 0]
         free = np.zeros((self.N, self.n_rows), dtype=bool)
         free[np.asarray(fallback, dtype=int)] = True
-        lbx = self.pack(np.tile(lo, (self.N, 1)), np.full((self.N, self.n_lam), -np.inf),
-                        np.where(free, -np.inf, 0.0))
-        ubx = self.pack(np.tile(hi, (self.N, 1)), np.full((self.N, self.n_lam), np.inf),
-                        np.where(free, np.inf, 0.0))
+        lbx = self.pack(LO, np.full((self.N, self.n_lam), -np.inf), np.where(free, -np.inf, 0.0))
+        ubx = self.pack(HI, np.full((self.N, self.n_lam), np.inf), np.where(free, np.inf, 0.0))
         return lbx, ubx
 
     def parameters(self, cost_levels: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -118,8 +122,8 @@ class WholePathNLP:
 
     # ---- solving ----------------------------------------------------------------------
     def solve(self, x0: np.ndarray, fallback: np.ndarray, cost_levels: np.ndarray,
-              level_bounds: np.ndarray) -> NLPSolution:
-        lbx, ubx = self.bounds(fallback)
+              level_bounds: np.ndarray, sides: dict[int, np.ndarray] | None = None) -> NLPSolution:
+        lbx, ubx = self.bounds(fallback, sides)
         x0 = np.clip(x0, lbx, ubx)
         n_int = self.n_levels
         n_steps = self.n * (self.N - 1)

@@ -198,7 +198,7 @@ def test_panda_pose_line_gravity():
     assert r.problem.r == 1 and r.form == "cofactor"
     assert r.worst_task_error <= 1e-9
     assert r.worst_residual <= 1e-8
-    assert np.all(r.Q >= rob.lower - 1e-9) and np.all(r.Q <= rob.upper + 1e-9)
+    assert np.all(rob.lower - 1e-9 <= r.Q) and np.all(rob.upper + 1e-9 >= r.Q)
     assert set(r.sample_class) == {"min"}
 
 

@@ -340,8 +340,9 @@ class JointLimits(Criterion):
         if not finite.any():
             raise CriterionParameterError(self.name, "-", f"robot {ctx.robot.name!r} has no finite joint limits")
         q = ctx.sym.q
-        mid, rng = 0.5 * (lo + hi), hi - lo
-        return ca.sum1(ca.vertcat(*[((q[i] - mid[i]) / rng[i]) ** 2 for i in np.flatnonzero(finite)]))
+        idx = np.flatnonzero(finite)
+        mid, rng = 0.5 * (lo[idx] + hi[idx]), hi[idx] - lo[idx]
+        return ca.sum1(ca.vertcat(*[((q[i] - c) / w) ** 2 for i, c, w in zip(idx, mid, rng, strict=True)]))
 
 
 class Posture(Criterion):
