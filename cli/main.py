@@ -268,6 +268,43 @@ def robots() -> None:
     _echo("\n".join(lines))
 
 
+@cli.command()
+@click.argument("tasks", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--criteria", "criteria_list", default="", help="Comma-separated criteria to plan for and score on.")
+@click.option("--criteria-file", type=click.Path(path_type=Path), help="YAML: criterion -> {parameter: value}.")
+@click.option("-o", "--output", "out_dir", type=click.Path(path_type=Path), default=Path("batch"),
+              show_default=True, help="Output folder.")
+@click.option("--workers", type=int, default=0, help="Local worker processes (default: number of cores).")
+@click.option("--scheduler", help="Dask scheduler address (tcp://host:port): run on that cluster.")
+@handle_errors
+def batch(tasks: tuple[Path, ...], criteria_list: str, criteria_file: Path | None, out_dir: Path, workers: int,
+          scheduler: str | None) -> None:
+    """Plan every task (file or folder) as written and under every listed criterion,
+    and score every plan on every criterion. Writes DIR/summary.csv, summary.md,
+    summary.png and one plan file per job; a rerun skips finished jobs.
+
+    Example: redplan batch problems/patent --criteria gravity,compliance,impact -o out/batch
+    """
+    from planner.batch import run_batch
+
+    crits = [c.strip() for c in criteria_list.split(",") if c.strip()]
+    bar = None
+    with progress_bar(not State.quiet) as prog:
+        if prog is not None:
+            def bar(done: int, failed: int, total: int) -> None:
+                prog(f"jobs ({failed} failed)", done, total)
+        rep = run_batch(list(tasks), crits, out_dir, workers=workers, scheduler=scheduler,
+                        criteria_file=criteria_file, progress=bar)
+    _echo(f"batch: {len(rep.rows)} jobs: planned {rep.planned}, skipped {rep.skipped} (unchanged), "
+          f"failed {rep.failed}, not applicable {rep.not_applicable}\n"
+          + "\n".join(f"  {k}: {v}" for k, v in rep.files.items()))
+    for r in rep.rows:
+        if r.get("status") == "error":
+            click.echo(f"error: job {r.get('job')}: {r.get('error')}", err=True)
+    if rep.failed:
+        sys.exit(1)
+
+
 def main() -> None:
     cli(prog_name="redplan")
 

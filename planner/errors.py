@@ -28,6 +28,10 @@ class InputError(PlannerError):
         self.message = message
         super().__init__(f"{field}: {message}" if field else message)
 
+    def __str__(self) -> str:
+        # the field may be filled in by a caller that knows where the value came from
+        return f"{self.field}: {self.message}" if self.field else self.message
+
 
 class UnknownNameError(InputError):
     """A name that does not exist; lists the names that do."""
@@ -61,6 +65,10 @@ class CriterionParameterError(InputError):
         self.criterion = criterion
         self.parameter = parameter
         super().__init__(f"criterion {criterion!r}, parameter {parameter!r}: {message}")
+
+
+class NotApplicableError(CriterionParameterError):
+    """The criterion cannot apply to this robot or task (not a mistake in its parameters)."""
 
 
 class PlanningError(PlannerError):

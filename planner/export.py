@@ -55,8 +55,9 @@ def _ds(group: h5py.Group, name: str, data: Any, unit: str, **attrs: Any) -> Non
         d.attrs[k] = v
 
 
-def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | None) -> Path:
-    """Write the plan atomically; returns the final path."""
+def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | None,
+               extra_attrs: dict[str, Any] | None = None) -> Path:
+    """Write the plan atomically; returns the final path. `extra_attrs` go on the root."""
     path = Path(path)
     check_writable(path)
     pr = result.problem
@@ -82,6 +83,8 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
             a["robot_sha256"] = robot.sha256 or ""
             a["status"] = result.status
             a["messages"] = np.array(result.messages or [""], dtype=object)
+            for k, v in (extra_attrs or {}).items():
+                a[k] = v
             units = ["m" if j.kind == "prismatic" else "rad" for j in robot.joints]
             g = f.create_group("path")
             _ds(g, "s", pr.samples.s, "-")

@@ -16,7 +16,7 @@ import numpy as np
 
 from planner.criteria import BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
-from planner.errors import CriterionParameterError, InputError
+from planner.errors import CriterionParameterError, InputError, NotApplicableError
 from planner.paths import PathSamples, sample_path
 from planner.robots import Robot, load_robot
 from planner.symbolic import SymbolicModel
@@ -308,6 +308,9 @@ def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]
             bound = crit.bind(ctx)
             if bound.sense == "track":
                 _ = bound.target
+        except NotApplicableError as exc:
+            exc.field = f"{fld}.{exc.parameter}"
+            raise
         except CriterionParameterError as exc:
             raise InputError(exc.message, field=f"{fld}.{exc.parameter}") from None
         except InputError as exc:

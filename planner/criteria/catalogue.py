@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 
 from planner.criteria.base import Context, Criterion, Param, Sense, as_entry
-from planner.errors import CriterionParameterError
+from planner.errors import CriterionParameterError, NotApplicableError
 
 
 def _diag(w: np.ndarray) -> ca.DM:
@@ -147,7 +147,7 @@ class EEMass(Criterion):
         A = ctx.Lambda_inv
         if variant == "spectral":
             if ctx.m > 3:
-                raise CriterionParameterError(
+                raise NotApplicableError(
                     self.name, "variant", f"'spectral' needs at most 3 task rows (have {ctx.m}); use 'trace'"
                 )
             sigma1 = ca.sqrt(sym_eig_extreme(ctx.J @ ctx.J.T, "max"))
@@ -295,7 +295,7 @@ class Impact(Criterion):
         if nrm is None:
             npos = len(ctx.task.spec.positions)
             if npos == 0:
-                raise CriterionParameterError(self.name, "normal", "needed when the task has no position rows")
+                raise NotApplicableError(self.name, "normal", "needed when the task has no position rows")
             nrm = np.zeros(ctx.m)
             nrm[npos - 1] = 1.0
         if np.linalg.norm(nrm) == 0:
@@ -338,7 +338,7 @@ class JointLimits(Criterion):
         lo, hi = ctx.robot.lower, ctx.robot.upper
         finite = np.isfinite(lo) & np.isfinite(hi)
         if not finite.any():
-            raise CriterionParameterError(self.name, "-", f"robot {ctx.robot.name!r} has no finite joint limits")
+            raise NotApplicableError(self.name, "-", f"robot {ctx.robot.name!r} has no finite joint limits")
         q = ctx.sym.q
         idx = np.flatnonzero(finite)
         mid, rng = 0.5 * (lo[idx] + hi[idx]), hi[idx] - lo[idx]

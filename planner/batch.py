@@ -1,0 +1,436 @@
+"""Batch comparison of criteria (design.md §9 `redplan batch`).
+
+Every task is planned as written and once per listed criterion (the criterion
+replacing the task's top-priority additional tasks); every plan is scored on
+every listed criterion (integral over the path time and maximum) plus its
+execution metrics. Jobs run in a local process pool or on a Dask cluster and
+give identical summaries either way: each job's row is computed by the job
+itself and stored inside its plan file, so
+
+- a job's output is complete exactly when its plan file exists (atomic write),
+- a rerun skips every job whose file carries the same content hash (task text,
+  criterion, parameters, redplan version), and rebuilds the summary from the
+  stored rows,
+- an interrupted or partly failed batch loses no finished result.
+
+Wall-clock times vary run to run, so they go to `timings.csv`, not to the
+summaries.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import logging
+import os
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import yaml
+from scipy.integrate import trapezoid
+
+from planner.criteria import CATALOGUE
+from planner.errors import InputError, NotApplicableError, PlannerError
+
+log = logging.getLogger(__name__)
+
+AS_WRITTEN = "as_written"
+SUMMARY_FIELDS = ["job", "task", "criterion", "status", "error", "samples", "duration_s", "peak_torque_ratio",
+                  "worst_task_error", "worst_residual", "fallback_samples", "solver_iterations"]
+FLOAT_FMT = "{:.9g}"
+
+
+@dataclass(frozen=True)
+class Job:
+    task: str  # path of the task file
+    criterion: str | None  # None: the task as written
+    params: dict[str, Any]
+    output: str
+    scored: tuple[str, ...]
+    score_params: dict[str, dict[str, Any]]
+    key: str  # content hash
+
+    @property
+    def name(self) -> str:
+        return Path(self.output).stem
+
+
+@dataclass
+class BatchReport:
+    rows: list[dict[str, Any]]
+    planned: int = 0
+    skipped: int = 0
+    failed: int = 0
+    not_applicable: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+    files: dict[str, Path] = field(default_factory=dict)
+
+
+def expand_tasks(paths: Iterable[str | Path]) -> list[Path]:
+    out: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            out.extend(sorted(p.glob("*.yaml")) + sorted(p.glob("*.yml")))
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise InputError(f"{str(p)!r} is neither a task file nor a folder", field="TASK")
+    if not out:
+        raise InputError("no task files given", field="TASK")
+    return out
+
+
+def _version() -> str:
+    from planner.export import redplan_version
+
+    return redplan_version()
+
+
+def make_jobs(tasks: Sequence[Path], criteria: Sequence[str], out_dir: Path,
+              criteria_params: dict[str, dict[str, Any]] | None = None) -> list[Job]:
+    """One job per task as written plus one per (task, criterion)."""
+    criteria_params = criteria_params or {}
+    for c in criteria:
+        if c not in CATALOGUE:
+            from planner.errors import UnknownNameError
+
+            raise UnknownNameError("criterion", c, list(CATALOGUE), field="--criteria")
+    scored = tuple(criteria) if criteria else tuple(CATALOGUE)
+    score_params = {c: dict(criteria_params.get(c, {})) for c in scored}
+    jobs = []
+    for t in tasks:
+        text = Path(t).read_text()
+        for crit in [None, *criteria]:
+            params = dict(criteria_params.get(crit, {})) if crit else {}
+            blob = json.dumps({"task": text, "criterion": crit, "params": params, "scored": scored,
+                               "score_params": score_params, "version": _version()}, sort_keys=True, default=str)
+            key = hashlib.sha256(blob.encode()).hexdigest()
+            name = f"{Path(t).stem}__{crit or AS_WRITTEN}"
+            jobs.append(Job(str(t), crit, params, str(out_dir / f"{name}.h5"), scored, score_params, key))
+    return jobs
+
+
+def _override(job: Job):
+    """Task-file transform: the job's criterion replaces the top-priority tasks."""
+    from planner.taskfile import TaskEntry
+
+    def apply(task):
+        if job.criterion is None:
+            return task
+        top = min(e.priority for e in task.redundancy.tasks)
+        rest = [e for e in task.redundancy.tasks if e.priority != top]
+        entry = TaskEntry(criterion=job.criterion, priority=top, **job.params)
+        return task.model_copy(update={"redundancy": task.redundancy.model_copy(update={"tasks": [entry, *rest]})})
+
+    return apply
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return FLOAT_FMT.format(v)
+    return v
+
+
+def score(problem, Q: np.ndarray, scored: Sequence[str], score_params: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """Integral over path time and maximum of every scored criterion along Q."""
+    from planner.criteria import make_criterion
+
+    t = problem.samples.t
+    row: dict[str, Any] = {}
+    for name in scored:
+        try:
+            params = dict(score_params.get(name, {}))
+            cls = CATALOGUE[name]
+            for p in cls.params:  # file units, like a task file
+                if p.angle and params.get(p.name) is not None:
+                    params[p.name] = (np.asarray(params[p.name], float) * problem.angle_scale).tolist()
+            vals = make_criterion(name, params).bind(problem.ctx).values(Q)
+        except PlannerError:
+            row[f"{name}_int"], row[f"{name}_max"] = "", ""
+            continue
+        integral = float(trapezoid(vals, t)) if len(t) > 1 else float(vals[0])
+        row[f"{name}_int"], row[f"{name}_max"] = integral, float(vals.max())
+    return row
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Plan one job (in whatever process) and return its summary row; never raises."""
+    import logging as _logging
+
+    _logging.getLogger("toppra").setLevel(_logging.WARNING)
+    base = {"job": job.name, "task": Path(job.task).stem, "criterion": job.criterion or AS_WRITTEN}
+    t0 = time.perf_counter()
+    try:
+        from planner.api import load_problem
+        from planner.export import write_plan
+        from planner.planning import plan
+        from planner.timing import time_plan
+
+        problem = load_problem(job.task, overrides=_override(job))
+        result = plan(problem)
+        timed = time_plan(result)
+        row = {
+            **base, "status": result.status, "error": "", "samples": len(result.Q),
+            "duration_s": timed.duration if timed else 0.0,
+            "peak_torque_ratio": timed.peak_torque_ratio if timed else "",
+            "worst_task_error": result.worst_task_error, "worst_residual": result.worst_residual,
+            "fallback_samples": len(result.fallback), "solver_iterations": result.iterations,
+            **score(result.problem, result.Q, job.scored, job.score_params),
+        }
+        row = {k: _fmt(v) for k, v in row.items()}
+        write_plan(job.output, result, timed, extra_attrs={"batch_key": job.key, "batch_row": json.dumps(row)})
+    except NotApplicableError as exc:
+        row = {**base, "status": "n/a", "error": str(exc)}
+    except PlannerError as exc:
+        row = {**base, "status": "error", "error": str(exc)}
+    except Exception as exc:  # a bug in one job must not stop the batch
+        row = {**base, "status": "error", "error": f"internal error {type(exc).__name__}: {exc}"}
+    row["_time"] = time.perf_counter() - t0
+    return row
+
+
+def finished_row(job: Job) -> dict[str, Any] | None:
+    """The stored row of a complete plan file with the same content hash, else None."""
+    p = Path(job.output)
+    if not p.is_file():
+        return None
+    try:
+        with h5py.File(p, "r") as f:
+            if f.attrs.get("batch_key") != job.key:
+                return None
+            return json.loads(f.attrs["batch_row"])
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _execute(jobs: list[Job], workers: int, scheduler: str | None,
+             progress: Callable[[int, int, int], None] | None) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    failed = 0
+
+    def done(row: dict[str, Any]) -> None:
+        nonlocal failed
+        rows.append(row)
+        failed += row.get("status") == "error"
+        if progress:
+            progress(len(rows), failed, len(jobs))
+
+    if not jobs:
+        return rows
+    if scheduler:
+        try:
+            from distributed import Client, as_completed as dask_completed
+        except ImportError as exc:
+            from planner.errors import MissingExtraError
+
+            raise MissingExtraError("dask[distributed]", "dask", "--scheduler") from exc
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}", field="--scheduler") from None
+        with client:
+            futures = client.map(run_job, jobs, pure=False)
+            for fut in dask_completed(futures):
+                try:
+                    done(fut.result())
+                except Exception as exc:  # a worker died for good
+                    done({"job": "?", "status": "error", "error": f"worker failed: {exc}"})
+        return rows
+    if workers <= 1:
+        for job in jobs:
+            done(run_job(job))
+        return rows
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futs = {pool.submit(run_job, j): j for j in jobs}
+        for fut in as_completed(futs):
+            job = futs[fut]
+            try:
+                done(fut.result())
+            except BrokenProcessPool as exc:
+                done({"job": job.name, "task": Path(job.task).stem, "criterion": job.criterion or AS_WRITTEN,
+                      "status": "error", "error": f"worker process died: {exc}"})
+    return rows
+
+
+def run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: str | Path, *, workers: int = 0,
+              scheduler: str | None = None, criteria_file: str | Path | None = None,
+              progress: Callable[[int, int, int], None] | None = None) -> BatchReport:
+    out_dir = Path(out_dir)
+    from planner.export import check_writable
+
+    check_writable(out_dir / "summary.csv")
+    params: dict[str, dict[str, Any]] = {}
+    if criteria_file:
+        try:
+            params = yaml.safe_load(Path(criteria_file).read_text()) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise InputError(f"cannot read criteria file: {exc}", field="--criteria-file") from None
+        if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
+            raise InputError("expected a mapping criterion -> {parameter: value}", field="--criteria-file")
+    jobs = make_jobs(expand_tasks(tasks), list(criteria), out_dir, params)
+    report = BatchReport(rows=[])
+    todo = []
+    for j in jobs:
+        row = finished_row(j)
+        if row is None:
+            todo.append(j)
+        else:
+            report.rows.append(row)
+            report.skipped += 1
+    workers = workers or os.cpu_count() or 1
+    new_rows = _execute(todo, workers, scheduler, progress)
+    report.planned = sum(1 for r in new_rows if r.get("status") not in ("error", "n/a"))
+    report.rows.extend(new_rows)
+    report.failed = sum(1 for r in report.rows if r.get("status") == "error")
+    report.not_applicable = sum(1 for r in report.rows if r.get("status") == "n/a")
+    report.timings = {r["job"]: float(r.pop("_time")) for r in report.rows if "_time" in r}
+    order = {j.name: i for i, j in enumerate(jobs)}
+    report.rows.sort(key=lambda r: order.get(r.get("job", ""), len(order)))
+    scored = jobs[0].scored if jobs else ()
+    report.files = write_summaries(report, out_dir, scored)
+    return report
+
+
+# ---------------------------------------------------------------------------
+# summaries
+# ---------------------------------------------------------------------------
+
+def _columns(scored: Sequence[str]) -> list[str]:
+    return SUMMARY_FIELDS + [f"{c}_{k}" for c in scored for k in ("int", "max")]
+
+
+def write_summaries(report: BatchReport, out_dir: Path, scored: Sequence[str]) -> dict[str, Path]:
+    cols = _columns(scored)
+    csv_path = out_dir / "summary.csv"
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        w.writeheader()
+        for r in report.rows:
+            w.writerow({c: r.get(c, "") for c in cols})
+    os.replace(tmp, csv_path)
+    md = out_dir / "summary.md"
+    md.write_text(_markdown(report.rows, scored))
+    timings = out_dir / "timings.csv"
+    with timings.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["job", "wall_time_s"])
+        for k, v in sorted(report.timings.items()):
+            w.writerow([k, f"{v:.3f}"])
+    files = {"csv": csv_path, "md": md, "timings": timings}
+    png = out_dir / "summary.png"
+    if _heatmap(report.rows, scored, png):
+        files["png"] = png
+    return files
+
+
+def _sense(name: str) -> str:
+    return CATALOGUE[name].default_sense
+
+
+def _best_marks(rows: list[dict[str, Any]], scored: Sequence[str]) -> set[tuple[str, str]]:
+    """(job, column) pairs that are best among the plans of the same task."""
+    marks = set()
+    by_task: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r.get("status") not in ("error", "n/a"):
+            by_task.setdefault(r["task"], []).append(r)
+    for group in by_task.values():
+        for c in scored:
+            col = f"{c}_int"
+            vals = [(float(r[col]), r["job"]) for r in group if r.get(col) not in ("", None)]
+            if not vals:
+                continue
+            best = max(v for v, _ in vals) if _sense(c) == "max" else min(v for v, _ in vals)
+            tol = 1e-6 * max(abs(best), 1e-12)
+            marks.update((j, col) for v, j in vals if abs(v - best) <= tol)
+        for col, sense in (("duration_s", "min"), ("peak_torque_ratio", "min")):
+            vals = [(float(r[col]), r["job"]) for r in group if r.get(col) not in ("", None)]
+            if vals:
+                best = min(v for v, _ in vals)
+                marks.update((j, col) for v, j in vals if v == best)
+    return marks
+
+
+def _markdown(rows: list[dict[str, Any]], scored: Sequence[str]) -> str:
+    marks = _best_marks(rows, scored)
+    head = ["task", "optimised for", "status", "duration [s]", "peak torque", "task error", "residual",
+            *[f"{c} (int)" for c in scored]]
+    keys = ["task", "criterion", "status", "duration_s", "peak_torque_ratio", "worst_task_error", "worst_residual",
+            *[f"{c}_int" for c in scored]]
+    lines = ["# Batch summary", "",
+             "Each row is one plan; `optimised for` is the criterion that replaced the task's top priority "
+             "(`as_written`: the task file itself). Criterion columns are integrals over the path time; "
+             "**bold** marks the best plan of the same task for that column (max for maximised criteria). "
+             "Errors and criteria that do not apply are listed below the table.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    notes = []
+    for r in rows:
+        if r.get("status") in ("error", "n/a"):
+            notes.append(f"- `{r.get('job')}`: {r.get('status')}: {r.get('error')}")
+            continue
+        cells = []
+        for k in keys:
+            v = r.get(k, "")
+            if isinstance(v, str) and v and k not in ("task", "criterion", "status"):
+                try:
+                    v = f"{float(v):.4g}"
+                except ValueError:
+                    pass
+            cells.append(f"**{v}**" if (r["job"], k) in marks else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    if notes:
+        lines += ["", "## Errors and criteria that do not apply", "", *notes]
+    return "\n".join(lines) + "\n"
+
+
+def _heatmap(rows: list[dict[str, Any]], scored: Sequence[str], out: Path) -> bool:
+    ok = [r for r in rows if r.get("status") not in ("error", "n/a")]
+    if not ok or not scored:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(r["task"] for r in ok))
+    fig, axes = plt.subplots(len(tasks), 1, figsize=(max(7.0, 1.5 + 0.9 * len(scored)), 1.2 + 0.5 * len(ok)),
+                             squeeze=False, constrained_layout=True)
+    for ax, task in zip(axes[:, 0], tasks, strict=True):
+        group = [r for r in ok if r["task"] == task]
+        M = np.full((len(group), len(scored)), np.nan)
+        for i, r in enumerate(group):
+            for j, c in enumerate(scored):
+                v = r.get(f"{c}_int", "")
+                if v not in ("", None):
+                    M[i, j] = float(v)
+        # per column: 0 = best plan of this task, 1 = worst (sense-aware)
+        N = np.full_like(M, np.nan)
+        for j, c in enumerate(scored):
+            col = M[:, j]
+            if np.all(np.isnan(col)):
+                continue
+            lo, hi = np.nanmin(col), np.nanmax(col)
+            span = hi - lo if hi > lo else 1.0
+            N[:, j] = (col - lo) / span if _sense(c) != "max" else (hi - col) / span
+        ax.imshow(N, cmap="RdYlGn_r", vmin=0, vmax=1, aspect="auto")
+        ax.set_xticks(range(len(scored)), scored, rotation=45, ha="right", fontsize=7)
+        ax.set_yticks(range(len(group)), [r["criterion"] for r in group], fontsize=7)
+        ax.set_title(f"{task}: criterion optimised (rows) scored on (columns); green = best", fontsize=8)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return True
+
+
+def report_dict(report: BatchReport) -> dict[str, Any]:
+    d = asdict(report)
+    d["files"] = {k: str(v) for k, v in report.files.items()}
+    return d
