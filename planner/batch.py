@@ -19,6 +19,7 @@ summaries.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import json
@@ -227,7 +228,8 @@ def _execute(jobs: list[Job], workers: int, scheduler: str | None,
         return rows
     if scheduler:
         try:
-            from distributed import Client, as_completed as dask_completed
+            from distributed import Client
+            from distributed import as_completed as dask_completed
         except ImportError as exc:
             from planner.errors import MissingExtraError
 
@@ -352,7 +354,7 @@ def _best_marks(rows: list[dict[str, Any]], scored: Sequence[str]) -> set[tuple[
             best = max(v for v, _ in vals) if _sense(c) == "max" else min(v for v, _ in vals)
             tol = 1e-6 * max(abs(best), 1e-12)
             marks.update((j, col) for v, j in vals if abs(v - best) <= tol)
-        for col, sense in (("duration_s", "min"), ("peak_torque_ratio", "min")):
+        for col in ("duration_s", "peak_torque_ratio"):  # both: lower is better
             vals = [(float(r[col]), r["job"]) for r in group if r.get(col) not in ("", None)]
             if vals:
                 best = min(v for v, _ in vals)
@@ -381,10 +383,8 @@ def _markdown(rows: list[dict[str, Any]], scored: Sequence[str]) -> str:
         for k in keys:
             v = r.get(k, "")
             if isinstance(v, str) and v and k not in ("task", "criterion", "status"):
-                try:
+                with contextlib.suppress(ValueError):
                     v = f"{float(v):.4g}"
-                except ValueError:
-                    pass
             cells.append(f"**{v}**" if (r["job"], k) in marks else str(v))
         lines.append("| " + " | ".join(cells) + " |")
     if notes:
