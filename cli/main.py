@@ -305,6 +305,49 @@ def batch(tasks: tuple[Path, ...], criteria_list: str, criteria_file: Path | Non
         sys.exit(1)
 
 
+@cli.command()
+@click.option("--problems", type=click.Path(path_type=Path), default=Path("problems"), show_default=True,
+              help="Folder with patent/ and robots/ task files.")
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("results"), show_default=True)
+@click.option("--only", multiple=True, help="Only these problems (file stems); repeatable.")
+@click.option("--no-batch", is_flag=True, help="Skip the criteria batches.")
+@click.option("--workers", type=int, default=0, help="Batch worker processes (default: number of cores).")
+@handle_errors
+def results(problems: Path, output: Path, only: tuple[str, ...], no_batch: bool, workers: int) -> None:
+    """Regenerate results/: every problem's plan and figure, the criteria batches and
+    results/README.md.
+
+    Example: redplan results
+    """
+    from planner.results import regenerate
+
+    path = regenerate(problems, output, only=list(only) or None, batch=not no_batch, workers=workers,
+                      progress=(lambda s: log.info("results: %s", s)))
+    _echo(f"written {path}")
+
+
+@cli.command()
+@click.option("--quick", is_flag=True, help="A small subset (under two minutes), one repeat.")
+@click.option("--repeats", type=int, help="Repeats per measurement (default 3, quick 1).")
+@click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write the report as JSON.")
+@click.option("--markdown", "md_path", type=click.Path(path_type=Path), help="Write the report as markdown.")
+@handle_errors
+def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None) -> None:
+    """Benchmark redplan against gradient projection, per-sample SLSQP and a
+    dynamic-programming reference on the same problems, in one process.
+
+    Example: redplan bench --quick --markdown out/bench.md
+    """
+    from planner.bench import markdown, run_bench, write_outputs
+
+    rep = run_bench(quick=quick, repeats=repeats, progress=lambda s: log.info("bench: %s", s))
+    files = write_outputs(rep, json_path, md_path)
+    if not files:
+        _echo(markdown(rep))
+    else:
+        _echo("\n".join(f"written {f}" for f in files))
+
+
 def main() -> None:
     cli(prog_name="redplan")
 

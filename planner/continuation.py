@@ -147,7 +147,8 @@ class SampleSolver:
             J += 1e3 * ca.sumsqr((top.h - form.hd) * ca.DM(top.h_weight))
         J += wreg * ca.sumsqr(q - qprev)
         nlp = {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+        opts = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
+                "ipopt.tol": 1e-12,
                 "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
         return ca.nlpsol("sample", "ipopt", nlp, opts)
 

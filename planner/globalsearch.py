@@ -1,9 +1,9 @@
 """Global branch search for r = 1 (design.md §6, `search: global`).
 
-1. Sample the self-motion manifold at every path sample: fix one joint (the one
-   the self-motion moves most) at `grid` values and solve the square system
-   [e(q; p_k); q_j - v] = 0 by Newton, continuing each (v, branch) along the
-   path and seeding new branches from random configurations at the start.
+1. Sample the self-motion manifold at every path sample: fix one joint at `grid`
+   values and solve the square system [e(q; p_k); q_j - v] = 0 by Newton,
+   continuing each (v, branch) along the path and reseeding from random
+   configurations every 25 samples; once per joint, and take the union.
 2. Dynamic programming over neighbouring samples: the path of least summed
    top-level criterion whose joint steps stay below 2 max_step (the grid is
    coarse; the polish restores max_step).
@@ -23,7 +23,6 @@ import numpy as np
 from planner.continuation import ContinuationResult, SampleSolver
 from planner.errors import PlanningError
 from planner.formulation import Formulation
-from planner.kinematic_functions import cofactor_vector
 
 log = logging.getLogger(__name__)
 
@@ -34,15 +33,43 @@ def _wrap_mask(robot) -> np.ndarray:
 
 
 def _dist(A: np.ndarray, B: np.ndarray, wrap: np.ndarray) -> np.ndarray:
-    """max-norm joint distance between rows of A (K x n) and B (L x n), 2 pi-periodic where `wrap`."""
-    D = np.abs(A[:, None, :] - B[None, :, :])
-    D[..., wrap] = np.minimum(D[..., wrap] % (2 * np.pi), 2 * np.pi - D[..., wrap] % (2 * np.pi))
-    return D.max(axis=2)
+    """max-norm joint distance between rows of A (K x n) and B (L x n), 2 pi-periodic where `wrap`.
+
+    Periodic entries are expected in [-pi, pi); one joint at a time keeps the work 2-D.
+    """
+    D = np.zeros((len(A), len(B)))
+    for j in range(A.shape[1]):
+        Dj = np.abs(A[:, j, None] - B[None, :, j])
+        if wrap[j]:
+            np.minimum(Dj, 2 * np.pi - Dj, out=Dj)
+        np.maximum(D, Dj, out=D)
+    return D
 
 
 def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_seed: int = 0,
-                   progress: Callable[[str, int, int], None] | None = None) -> tuple[list[np.ndarray], int]:
-    """Configurations on the self-motion manifold at every sample (list of K_k x n)."""
+                   progress: Callable[[str, int, int], None] | None = None) -> list[np.ndarray]:
+    """Configurations on the self-motion manifold at every sample (list of K_k x n).
+
+    One sweep per joint: where the curve turns with respect to one joint its nodes thin
+    out (the other joints move like a square root there), but not with respect to the
+    others, so the union samples the whole curve densely enough for the DP to pass.
+    """
+    per_joint = [_sweep_joint(form, j, grid=grid, seeds=seeds, rng_seed=rng_seed + j,
+                              progress=progress) for j in range(form.problem.robot.n)]
+    wrap = _wrap_mask(form.problem.robot)
+    nodes = []
+    for parts in zip(*per_joint, strict=True):
+        X = np.vstack(parts)
+        Xr = X.copy()
+        Xr[:, wrap] = np.angle(np.exp(1j * Xr[:, wrap]))
+        _, keep = np.unique(np.round(Xr * 1e6).astype(np.int64), axis=0, return_index=True)
+        nodes.append(X[np.sort(keep)])
+    return nodes
+
+
+def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed: int,
+                 progress: Callable[[str, int, int], None] | None) -> list[np.ndarray]:
+    """Manifold samples with joint `jsw` fixed at `grid` values, continued along the path."""
     pr = form.problem
     robot = pr.robot
     n = robot.n
@@ -51,10 +78,6 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
     N = len(P)
     lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
     hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
-    # joint the self-motion moves most (cofactor vector at the start configuration)
-    q_ref = pr.q_start if pr.q_start is not None else 0.5 * (lo + hi)
-    N_fn = ca.Function("N", [q], [cofactor_vector(pr.taskspace.jacobian)])
-    jsw = int(np.argmax(np.abs(np.array(N_fn(q_ref)).ravel())))
     v_sym = ca.SX.sym("v")
     F = ca.vertcat(form.e, q[jsw] - v_sym)
     f = ca.Function("sweep", [q, p, v_sym], [F, ca.jacobian(F, q)])
@@ -120,8 +143,8 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
                                 sample=k, time=float(pr.samples.t[k]))
         nodes.append(branch_q.copy())
         if progress:
-            progress("global search", k + 1, N)
-    return nodes, jsw
+            progress(f"global search (joint {jsw + 1})", k + 1, N)
+    return nodes
 
 
 def dynamic_programming(nodes: list[np.ndarray], costs: list[np.ndarray], max_step: float,
@@ -149,7 +172,7 @@ def global_continuation(form: Formulation, *, grid: int = 120,
                         progress: Callable[[str, int, int], None] | None = None) -> ContinuationResult:
     pr = form.problem
     robot = pr.robot
-    nodes, _ = sweep_manifold(form, grid=grid, progress=progress)
+    nodes = sweep_manifold(form, grid=grid, progress=progress)
     L, h = form.level_functions[0](form.q)
     allq = np.vstack(nodes)
     cost_all = np.array(ca.Function("c", [form.q], [L + ca.sumsqr(h)]).map(len(allq))(allq.T)).ravel()

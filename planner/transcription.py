@@ -200,6 +200,7 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
     opts = {
         "ipopt.print_level": 5 if verbose else 0,
         "print_time": False,
+        "show_eval_warnings": verbose,
         "ipopt.sb": "yes",
         "ipopt.tol": 1e-10,
         "ipopt.constr_viol_tol": 1e-11,

@@ -320,7 +320,8 @@ class Manipulability(Criterion):
     senses = ("max", "min")
 
     def expression(self, ctx: Context) -> ca.SX:
-        return ca.sqrt(ca.fmax(ca.det(ctx.J @ ctx.J.T), 0))
+        # floored so that the gradient stays finite at singular configurations
+        return ca.sqrt(ca.fmax(ca.det(ctx.J @ ctx.J.T), 1e-16))
 
 
 class JointLimits(Criterion):

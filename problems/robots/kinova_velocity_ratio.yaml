@@ -1,16 +1,19 @@
-# Kinova Jaco 2 (6 joints), position only (r = 3): keep the tip speed per unit
-# joint speed of the shoulder joints high (velocity_ratio, sense max) while the
-# tip moves along a line.
+# Kinova Jaco 2 (6 joints) with its tool pointing down (orientation: axis,
+# 5 rows, r = 1): keep the tip speed per unit joint speed of the two shoulder
+# joints high (velocity_ratio, sense max) while the tip moves along a line.
 name: kinova-velocity-ratio
 robot:
   model: kinova
 path:
   coordinates: [x, y, z]
+  orientation: axis
+  axis: z
+  direction: [0, 0, -1]
   time: [0, 4]
   samples: 100
   line:
-    start: [0.35, -0.2, 0.5]
-    end: [0.35, 0.2, 0.5]
+    start: [0.4, -0.2, 0.3]
+    end: [0.4, 0.2, 0.3]
 initial: optimal
 redundancy:
   tasks:

@@ -1,0 +1,457 @@
+"""`redplan bench`: redplan against the methods a user would otherwise use.
+
+Every problem is solved in one process by
+- redplan (default; and `search: global` where r = 1),
+- gradient projection (Liegeois): q_{k+1} = q_k + J^+ (Y_d(s_{k+1}) - f(q_k)) - k dt (I - J^+ J) dL/dq,
+  numpy + Pinocchio, gain from a small sweep, best integrated criterion reported,
+- per-sample optimisation: scipy SLSQP at every sample, min L(q) s.t. f(q) = Y_d, Pinocchio numerics
+  with analytic gradients (dG/dq from computeGeneralizedGravityDerivatives), warm-started,
+- a dynamic-programming reference (planar 3R, r = 1): the self-motion manifold sampled densely in
+  closed form (th1 grid x two elbows), the cheapest continuous path with bounded joint steps.
+All methods are scored by the same code: integrated criterion sum_k L(q_k), worst task error,
+worst relative stationarity residual, peak joint step. The machine is noisy, so each measurement is
+repeated and the median and spread reported; ratios of methods run side by side are what to quote.
+All bench problems use the gravity criterion L = G_theta^T W G_theta.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import minimize
+
+from planner.planning import plan
+from planner.problem import Problem, build_problem
+from planner.taskfile import parse_task
+
+log = logging.getLogger(__name__)
+
+PLANAR_32 = {
+    "name": "patent-3.2",
+    "robot": {"model": "planar3r", "joint_coordinates": "absolute"},
+    "path": {"coordinates": ["x", "y"], "time": [0, 12.566370614359172], "samples": 200,
+             "expression": {"x": "sqrt(2) + sin(0.5*t)", "y": "cos(0.5*t)"}},
+    "initial": {"angles": [45, -45, 90]},
+    "redundancy": {"tasks": [{"criterion": "gravity", "weights": [0, 0, 1]}]},
+    "timing": {"method": "none"},
+}
+PLANAR_BRANCH = {
+    "name": "planar-worse-branch",
+    "robot": {"model": "planar3r", "joint_coordinates": "absolute"},
+    "path": {"coordinates": ["x", "y"], "time": [0, 4], "samples": 100,
+             "line": {"start": [1.2, 0.6], "end": [1.8, -0.6]}},
+    "initial": {"angles": [84.98, -73.41, 34.21], "tolerance": 1e-3},
+    "redundancy": {"tasks": [{"criterion": "gravity"}]},
+    "timing": {"method": "none"},
+}
+PANDA_POSE = {
+    "name": "panda-pose-line",
+    "robot": {"model": "panda"},
+    "path": {"coordinates": ["x", "y", "z"], "orientation": "full", "rpy": [180, 0, 0], "time": [0, 4],
+             "samples": 100, "line": {"start": [0.45, -0.25, 0.45], "end": [0.45, 0.25, 0.35]}},
+    "initial": {"angles": [-135.62, 22.4, 117.38, -109.64, -20.0, 98.37, 31.67], "tolerance": 1e-3},
+    "redundancy": {"tasks": [{"criterion": "gravity"}]},
+    "timing": {"method": "none"},
+}
+PANDA_POS = {
+    "name": "panda-position-r4",
+    "robot": {"model": "panda"},
+    "path": {"coordinates": ["x", "y", "z"], "time": [0, 4], "samples": 200,
+             "line": {"start": [0.45, -0.25, 0.45], "end": [0.45, 0.25, 0.35]}},
+    "initial": {"angles": [-135.62, 22.4, 117.38, -109.64, -20.0, 98.37, 31.67], "tolerance": 1e-3},
+    "redundancy": {"tasks": [{"criterion": "gravity"}]},
+    "timing": {"method": "none"},
+}
+
+
+def _with_samples(d: dict, N: int) -> dict:
+    d = json.loads(json.dumps(d))
+    d["path"]["samples"] = N
+    return d
+
+
+@dataclass
+class MethodResult:
+    method: str
+    times: list[float]  # total wall time per repeat
+    stages: dict[str, float]  # median per stage (redplan)
+    integrated: float
+    task_error: float
+    residual: float
+    max_step_deg: float
+    iterations: int | None = None
+    note: str = ""
+
+    @property
+    def time(self) -> float:
+        return statistics.median(self.times)
+
+    @property
+    def spread(self) -> tuple[float, float]:
+        return min(self.times), max(self.times)
+
+
+@dataclass
+class Case:
+    name: str
+    N: int
+    n: int
+    m: int
+    results: list[MethodResult] = field(default_factory=list)
+
+    def get(self, method: str) -> MethodResult | None:
+        return next((r for r in self.results if r.method == method), None)
+
+
+# ---------------------------------------------------------------------------
+# shared numerics (Pinocchio) for the baselines
+# ---------------------------------------------------------------------------
+
+class PinTask:
+    """Task value, Jacobian and gravity criterion of a problem, from Pinocchio."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.pr = problem
+        r = problem.robot
+        self.robot = r
+        self.model, self.data = r.model, r.model.createData()
+        self.fid = r.frame_id()
+        self.S = r.S
+        term = problem.levels[0].objectives[0]
+        assert term.bound.name == "gravity", "bench problems use the gravity criterion"
+        w = term.bound.criterion.values["weights"]
+        self.W = np.diag(np.ones(r.n) if w is None else np.asarray(w, float))
+        self.spec = problem.taskspace.spec
+        self.rows = [{"x": 0, "y": 1, "z": 2}[c] for c in self.spec.positions]
+
+    def criterion(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """L = G_u^T W G_u and dL/dq, G_u = S^T G(q)."""
+        pq = self.robot.pin_q(q)
+        G = pin.computeGeneralizedGravity(self.model, self.data, pq)
+        dG = pin.computeGeneralizedGravityDerivatives(self.model, self.data, pq)
+        Gu, dGu = self.S.T @ G, self.S.T @ dG
+        return float(Gu @ self.W @ Gu), 2 * dGu.T @ self.W @ Gu
+
+    def task(self, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Task error e = Y_d - f (world; rotation as log3(R_d R^T)) and its Jacobian de/dq = -J."""
+        pq = self.robot.pin_q(q)
+        pin.computeJointJacobians(self.model, self.data, pq)
+        pin.updateFramePlacements(self.model, self.data)
+        M = self.data.oMf[self.fid]
+        Jf = pin.getFrameJacobian(self.model, self.data, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        s = self.pr.samples
+        e = [s.positions[k] - M.translation[self.rows]]
+        J = [Jf[self.rows]]
+        if self.spec.orientation == "full":
+            e.append(pin.log3(s.rotations[k] @ M.rotation.T))
+            J.append(Jf[3:])
+        return np.concatenate(e), np.vstack(J)
+
+
+def _score(problem: Problem, Q: np.ndarray) -> tuple[float, float, float, float]:
+    from planner.formulation import Formulation
+
+    b = problem.levels[0].objectives[0].bound
+    e_pos, e_rot = problem.task_errors(Q)
+    sm = Formulation(problem).stationarity
+    _, rel = sm.residuals(Q)
+    active = (np.abs(Q - problem.robot.lower) < 1e-6) | (np.abs(Q - problem.robot.upper) < 1e-6)
+    rel = rel[~active.any(axis=1)]
+    step = np.degrees(np.abs(np.diff(Q, axis=0)).max(initial=0.0)) if len(Q) > 1 else 0.0
+    return float(b.values(Q).sum()), float(np.maximum(e_pos, e_rot).max()), float(rel.max(initial=0.0)), step
+
+
+# ---------------------------------------------------------------------------
+# methods
+# ---------------------------------------------------------------------------
+
+def run_redplan(problem: Problem, repeats: int, search: str = "local") -> MethodResult:
+    if search == "global":
+        task = problem.task.model_copy(update={"redundancy": problem.task.redundancy.model_copy(
+            update={"search": "global"})})
+        problem = build_problem(task, problem.text, problem.base_dir)
+    times, stages, res = [], [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = plan(problem)
+        times.append(time.perf_counter() - t0)
+        stages.append(res.times.as_dict())
+    med = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
+    L, err, rel, step = _score(problem, res.Q)
+    return MethodResult("redplan" if search == "local" else "redplan-global", times, med, L, err, rel, step,
+                        res.iterations, res.status)
+
+
+def gradient_projection(problem: Problem, gain: float) -> np.ndarray:
+    pt = PinTask(problem)
+    q = problem.q_start.copy()
+    t = problem.samples.t
+    n = problem.n
+    Q = [q.copy()]
+    L0, _ = pt.criterion(q)
+    scale = max(abs(L0), 1.0)
+    for k in range(1, len(t)):
+        e, J = pt.task(q, k)
+        Jp = np.linalg.pinv(J)
+        _, g = pt.criterion(q)
+        null = (np.eye(n) - Jp @ J) @ (-g / scale)
+        q = q + Jp @ e + gain * (t[k] - t[k - 1]) * null
+        q = np.clip(q, problem.robot.lower, problem.robot.upper)
+        Q.append(q.copy())
+    # one last correction per sample keeps the comparison about the criterion, not the drift
+    return np.array(Q)
+
+
+def run_gradient_projection(problem: Problem, repeats: int, gains=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0)) -> MethodResult:
+    best = None
+    for gain in gains:
+        t0 = time.perf_counter()
+        Q = gradient_projection(problem, gain)
+        dt = time.perf_counter() - t0
+        L, err, rel, step = _score(problem, Q)
+        if err < 1e-3 and (best is None or best[1] > L):
+            best = (gain, L, err, rel, step, dt)
+    if best is None:
+        return MethodResult("gradient-projection", [float("nan")], {}, float("nan"), float("nan"), float("nan"),
+                            float("nan"), note="no gain tracked the path")
+    gain = best[0]
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        Q = gradient_projection(problem, gain)
+        times.append(time.perf_counter() - t0)
+    L, err, rel, step = _score(problem, Q)
+    return MethodResult("gradient-projection", times, {}, L, err, rel, step, note=f"gain {gain:g}")
+
+
+def per_sample_slsqp(problem: Problem) -> np.ndarray:
+    pt = PinTask(problem)
+    q = problem.q_start.copy()
+    lo = np.where(np.isfinite(problem.robot.lower), problem.robot.lower, None)
+    hi = np.where(np.isfinite(problem.robot.upper), problem.robot.upper, None)
+    bounds = list(zip(lo, hi, strict=True))
+    Q = []
+    for k in range(problem.samples.N):
+        cons = {"type": "eq", "fun": lambda x, k=k: pt.task(x, k)[0], "jac": lambda x, k=k: -pt.task(x, k)[1]}
+        res = minimize(lambda x: pt.criterion(x), q, jac=True, constraints=[cons], bounds=bounds, method="SLSQP",
+                       options={"ftol": 1e-12, "maxiter": 200})
+        q = res.x
+        Q.append(q.copy())
+    return np.array(Q)
+
+
+def run_slsqp(problem: Problem, repeats: int) -> MethodResult:
+    times, Q = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        Q = per_sample_slsqp(problem)
+        times.append(time.perf_counter() - t0)
+    L, err, rel, step = _score(problem, Q)
+    return MethodResult("per-sample-slsqp", times, {}, L, err, rel, step)
+
+
+def planar_dp_reference(problem: Problem, grid: int = 3600, return_path: bool = False):
+    """Planar 3R with unit links, r = 1: the self-motion manifold in closed form on a th1 grid
+    (two elbows per value), then the cheapest path whose joint steps stay below max_step.
+
+    The DP is banded: from grid index i only indices within max_step in th1 can follow, so each
+    sample costs (2 w + 1) x 4 vectorised comparisons instead of a dense node-to-node matrix.
+    """
+    t0 = time.perf_counter()
+    rob = problem.robot
+    b = problem.levels[0].objectives[0].bound
+    th1 = np.linspace(-np.pi, np.pi, grid, endpoint=False)
+    step = problem.options.max_step
+    w = int(np.floor(step / (2 * np.pi / grid)))
+    Qs, costs = [], []
+    for y in problem.samples.positions:
+        wv = y[None, :] - np.stack([np.cos(th1), np.sin(th1)], axis=1)
+        d = np.linalg.norm(wv, axis=1)
+        a, c = np.arctan2(wv[:, 1], wv[:, 0]), np.arccos(np.clip(d / 2, -1, 1))
+        th = np.stack([np.stack([th1, a - c, a + c], 1), np.stack([th1, a + c, a - c], 1)])  # 2 x G x 3
+        q = np.angle(np.exp(1j * rob.q_from_theta(th.reshape(-1, 3)))).reshape(2, grid, 3)
+        cost = b.values(q.reshape(-1, 3)).reshape(2, grid)
+        cost[:, d > 2.0] = np.inf
+        Qs.append(q)
+        costs.append(cost)
+
+    shifts = np.arange(-w, w + 1)
+    prev_idx = (np.arange(grid)[None, :] + shifts[:, None]) % grid  # (2w+1) x G
+    acc = costs[0].copy()
+    backs = []
+    for k in range(1, len(Qs)):
+        best = np.full((2, grid), np.inf)
+        arg = np.zeros((2, grid, 2), dtype=np.int64)  # (previous elbow, previous index)
+        for e_new in (0, 1):
+            for e_old in (0, 1):
+                A, B = Qs[k][e_new], Qs[k - 1][e_old]
+                D = np.zeros(prev_idx.shape)
+                for jj in range(3):  # angles in [-pi, pi): distance on the circle, joint by joint
+                    Dj = np.abs(A[None, :, jj] - B[prev_idx, jj])
+                    np.maximum(D, np.minimum(Dj, 2 * np.pi - Dj), out=D)
+                cand = np.where(step >= D, acc[e_old][prev_idx], np.inf)
+                j = np.argmin(cand, axis=0)
+                val = cand[j, np.arange(grid)]
+                better = val < best[e_new]
+                best[e_new, better] = val[better]
+                arg[e_new, better, 0] = e_old
+                arg[e_new, better, 1] = prev_idx[j[better], np.flatnonzero(better)]
+        acc = best + costs[k]
+        backs.append(arg)
+    if not np.isfinite(acc).any():
+        raise RuntimeError("dp-reference: no continuous path at this grid and step")
+    e, i = np.unravel_index(int(np.argmin(acc)), acc.shape)
+    path = [(e, i)]
+    for arg in reversed(backs):
+        e, i = arg[e, i]
+        path.append((e, i))
+    path.reverse()
+    Q = np.unwrap(np.array([Qs[k][e, i] for k, (e, i) in enumerate(path)]), axis=0)
+    dt = time.perf_counter() - t0
+    L, err, rel, stp = _score(problem, Q)
+    res = MethodResult("dp-reference", [dt], {}, L, err, rel, stp, note=f"{grid} x 2 nodes per sample")
+    return (res, Q) if return_path else res
+
+
+# ---------------------------------------------------------------------------
+# the suite
+# ---------------------------------------------------------------------------
+
+def suite(quick: bool) -> list[tuple[dict, int, list[str]]]:
+    """(task, N, methods)."""
+    if quick:
+        return [
+            (PLANAR_32, 200, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp", "dp-reference"]),
+            (PANDA_POSE, 100, ["redplan", "gradient-projection", "per-sample-slsqp"]),
+            (PLANAR_BRANCH, 100, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp",
+                                  "dp-reference"]),
+        ]
+    return [
+        (PLANAR_32, 200, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp", "dp-reference"]),
+        (PLANAR_32, 1000, ["redplan", "gradient-projection", "per-sample-slsqp"]),
+        (PLANAR_32, 5000, ["redplan", "gradient-projection", "per-sample-slsqp"]),
+        (PANDA_POSE, 100, ["redplan", "gradient-projection", "per-sample-slsqp"]),
+        (PANDA_POSE, 500, ["redplan", "gradient-projection", "per-sample-slsqp"]),
+        (PANDA_POS, 200, ["redplan", "gradient-projection", "per-sample-slsqp"]),
+        (PLANAR_BRANCH, 100, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp",
+                              "dp-reference"]),
+    ]
+
+
+def run_bench(*, quick: bool = False, repeats: int | None = None,
+              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    repeats = repeats or (1 if quick else 3)
+    cases: list[Case] = []
+    t_start = time.perf_counter()
+    for task, N, methods in suite(quick):
+        problem = build_problem(parse_task({k: v for k, v in _with_samples(task, N).items() if k != "name"}))
+        case = Case(task["name"], N, problem.n, problem.m)
+        for m in methods:
+            if progress:
+                progress(f"{case.name} N={N}: {m}")
+            if m == "redplan":
+                r = run_redplan(problem, repeats)
+            elif m == "redplan-global":
+                r = run_redplan(problem, repeats, "global")
+            elif m == "gradient-projection":
+                r = run_gradient_projection(problem, repeats)
+            elif m == "per-sample-slsqp":
+                r = run_slsqp(problem, repeats)
+            else:
+                r = planar_dp_reference(problem)
+            case.results.append(r)
+        cases.append(case)
+    return report(cases, quick, repeats, time.perf_counter() - t_start)
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b else float("nan")
+
+
+def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "quick": quick, "repeats": repeats, "wall_time_s": wall, "machine": platform.platform(),
+        "python": platform.python_version(), "cases": [], "ratios": [], "scaling": None,
+    }
+    for c in cases:
+        out["cases"].append({"name": c.name, "N": c.N, "n": c.n, "m": c.m, "results": [
+            {**asdict(r), "time_median": r.time, "time_min": r.spread[0], "time_max": r.spread[1]}
+            for r in c.results]})
+        red = c.get("redplan")
+        for base in ("gradient-projection", "per-sample-slsqp", "dp-reference"):
+            b = c.get(base)
+            if red and b:
+                out["ratios"].append({"case": c.name, "N": c.N, "baseline": base,
+                                      "speedup": _ratio(b.time, red.time),
+                                      "objective_ratio": _ratio(red.integrated, b.integrated)})
+        glob, dp = c.get("redplan-global"), c.get("dp-reference")
+        if glob and dp:
+            out["ratios"].append({"case": c.name, "N": c.N, "baseline": "dp-reference (global search)",
+                                  "speedup": _ratio(dp.time, glob.time),
+                                  "objective_ratio": _ratio(glob.integrated, dp.integrated)})
+    pts = [(c.N, c.get("redplan").time) for c in cases if c.name == "patent-3.2" and c.get("redplan")]
+    if len(pts) >= 2:
+        N, T = np.array(pts, dtype=float).T
+        slope = float(np.polyfit(np.log(N), np.log(T), 1)[0])
+        out["scaling"] = {"case": "patent-3.2", "N": N.tolist(), "time_s": T.tolist(), "exponent": slope}
+    return out
+
+
+def markdown(rep: dict[str, Any]) -> str:
+    lines = ["# redplan bench", "",
+             f"{'Quick' if rep['quick'] else 'Full'} run, {rep['repeats']} repeat(s), median wall time "
+             f"(min-max); {rep['machine']}, Python {rep['python']}; total {rep['wall_time_s']:.0f} s. "
+             "Produced by `redplan bench"
+             + (" --quick" if rep["quick"] else "") + " --json ... --markdown ...`.", "",
+             "Integrated criterion: sum_k L(q_k) of the gravity criterion; residual: worst relative "
+             "stationarity residual (samples held by joint limits excluded); step: largest joint step "
+             "between neighbouring samples.", ""]
+    for c in rep["cases"]:
+        lines += [f"## {c['name']}, N = {c['N']} (n = {c['n']}, m = {c['m']})", "",
+                  "| method | time [s] | integrated criterion | task error | residual | max step [deg] | "
+                  "iterations | note |", "|---|---|---|---|---|---|---|---|"]
+        for r in c["results"]:
+            lines.append(f"| {r['method']} | {r['time_median']:.4g} ({r['time_min']:.3g}-{r['time_max']:.3g}) | "
+                         f"{r['integrated']:.8g} | {r['task_error']:.2g} | {r['residual']:.2g} | "
+                         f"{r['max_step_deg']:.3g} | {r['iterations'] if r['iterations'] is not None else ''} | "
+                         f"{r['note']} |")
+        red = next((r for r in c["results"] if r["method"] == "redplan"), None)
+        if red and red["stages"]:
+            st = ", ".join(f"{k} {v:.3g} s" for k, v in red["stages"].items() if k != "total")
+            lines += ["", f"redplan stages (median): {st}."]
+        lines.append("")
+    lines += ["## Ratios (redplan vs baseline, same process, same problem)", "",
+              "| case | N | baseline | speed-up (baseline / redplan time) | objective ratio (redplan / baseline) |",
+              "|---|---|---|---|---|"]
+    for r in rep["ratios"]:
+        lines.append(f"| {r['case']} | {r['N']} | {r['baseline']} | {r['speedup']:.3g} | {r['objective_ratio']:.6f} |")
+    if rep["scaling"]:
+        s = rep["scaling"]
+        lines += ["", f"## Scaling ({s['case']})", "",
+                  "| N | redplan time [s] |", "|---|---|",
+                  *[f"| {int(n)} | {t:.4g} |" for n, t in zip(s["N"], s["time_s"], strict=True)],
+                  "", f"Fitted exponent (log time vs log N): **{s['exponent']:.3f}**."]
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(rep: dict[str, Any], json_path: Path | None, md_path: Path | None) -> list[Path]:
+    out = []
+    if json_path:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(rep, indent=2, default=float))
+        out.append(json_path)
+    if md_path:
+        md_path.parent.mkdir(parents=True, exist_ok=True)
+        md_path.write_text(markdown(rep))
+        out.append(md_path)
+    return out

@@ -1,0 +1,196 @@
+"""Regenerate `results/` from `problems/` with the project's own pipeline.
+
+`regenerate()` plans every task file as written (plan file + standard figure),
+runs the criteria batches and writes `results/README.md`: one table row per
+problem with numbers formatted so that a rerun on any machine prints the same
+text (tiny residuals are shown as bounds, not as rounding noise).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from planner.errors import PlannerError
+
+log = logging.getLogger(__name__)
+
+#: criteria the batches plan for and score on
+PATENT_BATCH = ["gravity", "mechanical_advantage", "compliance", "sensitivity", "impact", "manipulability",
+                "ee_mass"]
+ROBOT_BATCH = ["gravity", "manipulability", "joint_limits"]
+
+
+@dataclass
+class ProblemRow:
+    group: str
+    name: str
+    robot: str
+    criteria: str
+    status: str
+    task_error: str
+    residual: str
+    duration: str
+    start: str
+    end: str
+    fallback: str
+    notes: list[str]
+    figure: str
+
+    def cells(self) -> list[str]:
+        return [f"`{self.group}/{self.name}`", self.robot, self.criteria, self.status, self.task_error,
+                self.residual, self.duration, self.start, self.end, self.fallback]
+
+
+HEADER = ["problem", "robot", "criteria (priority order)", "status", "task error", "residual", "duration [s]",
+          "criterion at start", "criterion at end", "fallback samples"]
+
+
+def bound(x: float) -> str:
+    """A tiny value as a stable bound (< 1e-12, < 1e-10, ...) or with two digits."""
+    for b in (1e-12, 1e-10, 1e-9, 1e-8):
+        if x < b:
+            return f"< {b:.0e}"
+    return f"{x:.2g}"
+
+
+def sig(x: float, n: int = 5) -> str:
+    if x == 0:
+        return "0"
+    # avoid -0 and rounding noise in the last digits
+    v = float(f"{x:.{n}g}")
+    return f"{v:.{n}g}"
+
+
+def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
+    from planner.api import run
+    from planner.planning import _ranges
+
+    out = out_dir / f"{task.stem}.h5"
+    fig = out_dir / f"{task.stem}.png"
+    try:
+        o = run(task, output=out, plot=fig)
+    except PlannerError as exc:
+        return ProblemRow(group, task.stem, "?", "?", f"failed: {exc}", "", "", "", "", "", "", [], "")
+    r = o.result
+    pr = r.problem
+    top = (pr.levels[0].objectives + pr.levels[0].directs)[0].bound
+    vals = top.values(r.Q)
+    crit = "; ".join(f"{lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
+    notes = [m for m in r.messages if "fallback" in m or "left the Newton" in m or "max_step" in m
+             or "joint limits hold" in m]
+    return ProblemRow(
+        group=group, name=task.stem, robot=pr.robot.name, criteria=crit, status=r.status,
+        task_error=bound(r.worst_task_error), residual=bound(r.worst_residual),
+        duration=sig(o.timed.duration, 4) if o.timed else "-",
+        start=f"{sig(vals[0])} {top.criterion.unit}", end=f"{sig(vals[-1])} {top.criterion.unit}",
+        fallback=_ranges(r.fallback) if r.fallback else "none", notes=notes,
+        figure=f"{group}/{fig.name}",
+    )
+
+
+def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
+                 progress: Callable[[str], None] | None = None) -> list[ProblemRow]:
+    rows = []
+    for group in ("patent", "robots"):
+        folder = problems / group
+        for task in sorted(folder.glob("*.yaml")):
+            if only and task.stem not in only:
+                continue
+            if progress:
+                progress(f"{group}/{task.stem}")
+            (out / group).mkdir(parents=True, exist_ok=True)
+            rows.append(plan_problem(task, out / group, group))
+    return rows
+
+
+def table(rows: Sequence[ProblemRow]) -> str:
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(r.cells()) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def readme(rows: Sequence[ProblemRow], batches: dict[str, Path]) -> str:
+    parts = [
+        "# Results",
+        "",
+        "Everything here is produced by the project's own commands; regenerate it all with",
+        "",
+        "```bash",
+        "redplan results            # plans, figures, batches and this page (bench: redplan bench)",
+        "```",
+        "",
+        "Plan files (`*.h5`) are not committed (they are rebuilt by the command); figures, batch "
+        "summaries and benchmark tables are. Task error is the worst over all samples (m or rad); "
+        "residual is the worst relative stationarity residual |Z^T dL/dtheta| / max |dL/dtheta| on samples "
+        "that are neither fallback nor held by a joint limit; tiny values are shown as bounds so that the "
+        "page is identical on every machine. Durations are TOPP-RA's time-optimal durations.",
+        "",
+        table(rows),
+        "",
+        "## Where a plan cannot hold its kinematic function",
+        "",
+    ]
+    any_note = False
+    for r in rows:
+        if r.notes:
+            any_note = True
+            parts.append(f"- **{r.group}/{r.name}**: " + "; ".join(r.notes) + ".")
+    if not any_note:
+        parts.append("Every plan holds its kinematic function on every sample.")
+    parts += [
+        "",
+        "In the patent's case 3.2 the arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); "
+        "the optimum then moves onto the branch where links 1 and 2 are aligned (th1 = th2), which is a "
+        "square-root singularity of the joint motion at both ends, and returns to th3 = 90 deg for the "
+        "second half of the circle (design.md §12). Around both switches the joints would have to move "
+        "faster than `max_step` per sample, so there the criterion is minimised directly under the joint "
+        "step bound: those are the fallback samples, marked with red crosses in the figure's kinematic-"
+        "function panel. Case 3.1 has the same structure when link 1 can no longer stay vertical.",
+        "",
+        "## Batches: every plan scored on every criterion",
+        "",
+    ]
+    for name, folder in batches.items():
+        parts += [f"### {name}", "", f"[summary table]({folder.name}/summary.md), "
+                  f"[csv]({folder.name}/summary.csv)", "", f"![{name} cross-evaluation]({folder.name}/summary.png)", ""]
+    parts += ["## Figures", ""]
+    for r in rows:
+        if r.figure:
+            parts += [f"### {r.group}/{r.name}", "", f"![{r.name}]({r.figure})", ""]
+    parts += ["## Benchmarks", "", "See [bench/bench.md](bench/bench.md) (produced by `redplan bench`).", ""]
+    return "\n".join(parts)
+
+
+def regenerate(problems: Path = Path("problems"), out: Path = Path("results"), *, only: Sequence[str] | None = None,
+               batch: bool = True, workers: int = 0, progress: Callable[[str], None] | None = None) -> Path:
+    from planner.batch import run_batch
+
+    rows = problem_rows(problems, out, only, progress)
+    batches: dict[str, Path] = {}
+    if batch:
+        for group, crits in (("patent", PATENT_BATCH), ("robots", ROBOT_BATCH)):
+            folder = out / f"batch_{group}"
+            if progress:
+                progress(f"batch {group}")
+            tasks = sorted((problems / group).glob("*.yaml"))
+            if only:
+                tasks = [t for t in tasks if t.stem in only]
+            if tasks:
+                run_batch(tasks, crits, folder, workers=workers)
+                batches[f"{group} problems x {', '.join(crits)}"] = folder
+    path = out / "README.md"
+    path.write_text(readme(rows, batches))
+    return path
+
+
+def table_rows(readme_text: str) -> dict[str, list[str]]:
+    """Problem rows of a results README, by problem name (for comparisons)."""
+    out = {}
+    for line in readme_text.splitlines():
+        if line.startswith("| `"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            out[cells[0].strip("`")] = cells
+    return out
