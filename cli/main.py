@@ -331,8 +331,10 @@ def results(problems: Path, output: Path, only: tuple[str, ...], no_batch: bool,
 @click.option("--repeats", type=int, help="Repeats per measurement (default 3, quick 1).")
 @click.option("--json", "json_path", type=click.Path(path_type=Path), help="Write the report as JSON.")
 @click.option("--markdown", "md_path", type=click.Path(path_type=Path), help="Write the report as markdown.")
+@click.option("--dp-grid", type=click.IntRange(min=36), default=3600, show_default=True,
+              help="th1 grid of the planar dynamic-programming reference.")
 @handle_errors
-def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None) -> None:
+def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None, dp_grid: int) -> None:
     """Benchmark redplan against gradient projection, per-sample SLSQP and a
     dynamic-programming reference on the same problems, in one process.
 
@@ -340,7 +342,7 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
     """
     from planner.bench import markdown, run_bench, write_outputs
 
-    rep = run_bench(quick=quick, repeats=repeats, progress=lambda s: log.info("bench: %s", s))
+    rep = run_bench(quick=quick, repeats=repeats, dp_grid=dp_grid, progress=lambda s: log.info("bench: %s", s))
     files = write_outputs(rep, json_path, md_path)
     if not files:
         _echo(markdown(rep))

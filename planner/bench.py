@@ -348,7 +348,7 @@ def suite(quick: bool) -> list[tuple[dict, int, list[str]]]:
     ]
 
 
-def run_bench(*, quick: bool = False, repeats: int | None = None,
+def run_bench(*, quick: bool = False, repeats: int | None = None, dp_grid: int = 3600,
               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     repeats = repeats or (1 if quick else 3)
     cases: list[Case] = []
@@ -368,7 +368,7 @@ def run_bench(*, quick: bool = False, repeats: int | None = None,
             elif m == "per-sample-slsqp":
                 r = run_slsqp(problem, repeats)
             else:
-                r = planar_dp_reference(problem)
+                r = planar_dp_reference(problem, grid=dp_grid)
             case.results.append(r)
         cases.append(case)
     return report(cases, quick, repeats, time.perf_counter() - t_start)

@@ -135,15 +135,11 @@ class StationarityModel:
         )
         return ca.gradient(self.L, self.q) - C.T @ lam
 
-    # ---- numerics over many samples -------------------------------------------------
+    # ---- numerics over many samples (mapped CasADi functions, batched numpy) ---------------
     @cached_property
     def _report_fn(self) -> ca.Function:
-        outs = [self.A_user, self.grad_user if self.L is not None else ca.SX.zeros(self.n)]
-        if self.L is not None and self.r_left == 1:
-            outs.append(cofactor_vector(self.A_user))
-        else:
-            outs.append(ca.SX.zeros(self.n))
-        return ca.Function("report", [self.q], outs)
+        cof = cofactor_vector(self.A_user) if self.r_left == 1 else ca.SX.zeros(self.n)
+        return ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, cof, self.L])
 
     @cached_property
     def _lagrangian_fn(self) -> ca.Function:
@@ -151,7 +147,15 @@ class StationarityModel:
         c = ca.vertcat(self.e, self.h) if self.k else self.e
         Lag = self.L - ca.dot(lam, c)
         H = ca.hessian(Lag, self.q)[0]
-        return ca.Function("lag", [self.q, self.p, lam], [H, ca.jacobian(c, self.q), ca.gradient(self.L, self.q)])
+        return ca.Function("lag", [self.q, self.p, lam],
+                           [ca.vec(H), ca.vec(ca.jacobian(c, self.q)), ca.gradient(self.L, self.q)])
+
+    def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
+        """f over the rows of every argument; outputs as N x (output size) arrays."""
+        N = len(args[0])
+        outs = f.map(N)(*[np.asarray(a, dtype=float).T for a in args])
+        outs = outs if isinstance(outs, (list, tuple)) else [outs]
+        return [np.array(o).T for o in outs]
 
     def residuals(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Reporting residual per sample: (N x r_left) values of Z^T dL/dtheta, and the
@@ -161,47 +165,45 @@ class StationarityModel:
         vanishes at unconstrained optima."""
         N = len(Q)
         r = max(self.r_left, 0)
-        out = np.zeros((N, r))
-        rel = np.zeros(N)
-        gnorm = np.zeros(N)
         if self.L is None or r == 0:
-            return out, rel
-        Lval = ca.Function("L", [self.q], [self.L])
-        Lmax = 0.0
-        for k, q in enumerate(Q):
-            Lmax = max(Lmax, abs(float(Lval(q))))
-            A, g, cof = (np.array(x) for x in self._report_fn(q))
-            g = g.ravel()
-            Z = null_basis(A, r)
-            if r == 1:
-                cof = cof.ravel()
-                if Z[:, 0] @ cof < 0:
-                    Z = -Z
-            out[k] = Z.T @ g
-            gnorm[k] = np.linalg.norm(g)
+            return np.zeros((N, r)), np.zeros(N)
+        A, g, cof, L = self._mapped(self._report_fn, Q)
+        rows = self.m + self.k
+        A = A.reshape(N, self.n, rows).transpose(0, 2, 1)  # ca.vec is column-major
+        _, _, Vt = np.linalg.svd(A)
+        Z = Vt[:, rows:, :].transpose(0, 2, 1)  # N x n x r
+        if r == 1:
+            flip = np.einsum("ki,ki->k", Z[:, :, 0], cof) < 0
+            Z[flip] *= -1
+        out = np.einsum("kir,ki->kr", Z, g)
         # floor: where the criterion sits at an unconstrained optimum everywhere, its gradient
         # is zero and so is any meaningful residual
-        rel = np.linalg.norm(out, axis=1) / max(gnorm.max(), 1e-8 * (1.0 + Lmax))
-        return out, rel
+        denom = max(np.linalg.norm(g, axis=1).max(), 1e-8 * (1.0 + np.abs(L).max()))
+        return out, np.linalg.norm(out, axis=1) / denom
 
     def classify(self, Q: np.ndarray, P: np.ndarray, *, rtol: float = 1e-7) -> list[SampleClass]:
         """Class of every sample from the reduced Hessian of the Lagrangian."""
+        N = len(Q)
         if self.L is None or self.r_left <= 0:
-            return ["none"] * len(Q)
+            return ["none"] * N
+        rows = self.m + self.k
+        zero = np.zeros((N, rows))
+        _, C, g = self._mapped(self._lagrangian_fn, Q, P, zero)
+        C = C.reshape(N, self.n, rows).transpose(0, 2, 1)  # N x rows x n
+        # least-squares multipliers of dL/dq = C^T lam, batched through the normal equations
+        lam = np.linalg.solve(C @ C.transpose(0, 2, 1), np.einsum("kij,kj->ki", C, g)[..., None])[..., 0]
+        H = self._mapped(self._lagrangian_fn, Q, P, lam)[0].reshape(N, self.n, self.n)
+        _, _, Vt = np.linalg.svd(C)
+        Z = Vt[:, rows:, :].transpose(0, 2, 1)
+        ev = np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Z, H, Z))
+        tol = rtol * np.maximum(np.linalg.norm(H, 2, axis=(1, 2)), 1e-12)[:, None]
         out: list[SampleClass] = []
-        zero = np.zeros(self.m + self.k)
-        for q, p in zip(Q, P, strict=True):
-            _, C, g = (np.array(x) for x in self._lagrangian_fn(q, p, zero))
-            lam = np.linalg.lstsq(C.T, g.ravel(), rcond=None)[0]
-            H = np.array(self._lagrangian_fn(q, p, lam)[0])
-            Z = null_basis(C, self.r_left)
-            ev = np.linalg.eigvalsh(Z.T @ H @ Z)
-            tol = rtol * max(np.linalg.norm(H, 2), 1e-12)
-            if np.all(ev > tol):
+        for e, t in zip(ev, tol, strict=True):
+            if np.all(e > t):
                 out.append("min")
-            elif np.all(ev < -tol):
+            elif np.all(e < -t):
                 out.append("max")
-            elif np.any(np.abs(ev) <= tol):
+            elif np.any(np.abs(e) <= t):
                 out.append("degenerate")
             else:
                 out.append("saddle")

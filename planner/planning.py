@@ -176,11 +176,6 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
                         f"were solved by per-sample optimisation: {_ranges(cont.optimiser_samples)}")
 
     method = problem.options.method
-    t0 = time.perf_counter()
-    nlp = build_nlp(form, N, method=method, verbose=verbose)
-    times.build = time.perf_counter() - t0
-
-    x0 = nlp.pack(cont.Q, _lam_from(cont, form) if nlp.n_lam else None)
     windows = _step_windows(cont.Q, problem.options.max_step)
     if windows:
         messages.append(f"joint steps above max_step at samples {_ranges(windows)} (square-root singularity or "
@@ -191,9 +186,21 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
     if cont.limited:
         messages.append(f"joint limits hold the optimum at samples {_ranges(cont.limited)}")
-    t0 = time.perf_counter()
-    sol, integrals = _solve_levels(nlp, x0, free, problem, method, cont.sides)
-    times.solve = time.perf_counter() - t0
+    if _square_and_solved(form, problem, cont, free, method):
+        # zero degrees of freedom and every constraint met: the NLP's solution is this point
+        sol = NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
+                          "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"),
+                          _integrals(form, cont.Q))
+        integrals = sol.integrals
+        messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
+    else:
+        t0 = time.perf_counter()
+        nlp = build_nlp(form, N, method=method, verbose=verbose)
+        times.build = time.perf_counter() - t0
+        x0 = nlp.pack(cont.Q, _lam_from(cont, form) if nlp.n_lam else None)
+        t0 = time.perf_counter()
+        sol, integrals = _solve_levels(nlp, x0, free, problem, method, cont.sides)
+        times.solve = time.perf_counter() - t0
 
     Q = sol.Q
     e_nlp = _task_error(problem, Q)
@@ -225,6 +232,28 @@ def _ranges(idx: list[int]) -> str:
         if i is not None:
             start = prev = i
     return ", ".join(out)
+
+
+def _square_and_solved(form: Formulation, problem: Problem, cont: ContinuationResult, free: np.ndarray,
+                       method: str) -> bool:
+    """True when the whole-path NLP has no freedom and its starting point is feasible."""
+    if method != "stationarity" or len(problem.levels) > 1 or len(free) or cont.optimiser_samples:
+        return False
+    if cont.newton_samples != problem.samples.N:
+        return False
+    rows = form.m + form.hard_rows.shape[0]
+    if rows != form.n + form.n_lam:
+        return False
+    return bool(_task_error(problem, cont.Q).max() <= TASK_TOL)
+
+
+def _integrals(form: Formulation, Q: np.ndarray) -> np.ndarray:
+    ds = 1.0 / max(len(Q) - 1, 1)
+    out = []
+    for j, f in enumerate(form.level_functions):
+        vals = [float(f(q)[0]) + (float(np.sum(np.array(f(q)[1]) ** 2)) if j else 0.0) for q in Q]
+        out.append(sum(vals) * ds)
+    return np.array(out)
 
 
 def _step_windows(Q: np.ndarray, max_step: float) -> list[int]:

@@ -1,0 +1,38 @@
+"""Build and solve are separate: the NLP can be inspected without running Ipopt."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.formulation import Formulation
+from planner.transcription import build_nlp
+from tests.helpers import patent
+
+
+def test_nlp_structure_without_solving():
+    pr = patent("3_2", samples=50)
+    form = Formulation(pr)
+    nlp = build_nlp(form, 50)
+    sizes = nlp.sizes
+    assert sizes["samples"] == 50 and sizes["multipliers_per_sample"] == 0  # cofactor form
+    assert sizes["hard_rows_per_sample"] == 1
+    # variables: q and one slack per sample; constraints: task + hard rows, joint steps, one integral
+    assert nlp.n_x == 50 * (3 + 1)
+    assert nlp.n_g == 50 * (2 + 1) + 3 * 49 + 1
+    Q = np.tile(pr.q_start, (50, 1))
+    x = nlp.pack(Q)
+    Q2, lam, sl = nlp.unpack(x)
+    np.testing.assert_array_equal(Q2, Q)
+    lbx, ubx = nlp.bounds(np.array([3, 4]))
+    _, _, sl_lo = nlp.unpack(lbx)
+    assert np.isinf(sl_lo[3]).all() and (sl_lo[0] == 0).all()
+
+
+def test_multiplier_form_sizes():
+    pr = patent("3_2", samples=20)
+    task = pr.task.model_copy(update={"redundancy": pr.task.redundancy.model_copy(update={"form": "multiplier"})})
+    from planner.problem import build_problem
+
+    form = Formulation(build_problem(task, pr.text, pr.base_dir))
+    nlp = build_nlp(form, 20)
+    assert nlp.sizes["multipliers_per_sample"] == 2 and nlp.sizes["hard_rows_per_sample"] == 3

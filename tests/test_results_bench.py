@@ -1,0 +1,54 @@
+"""Results regeneration reproduces the committed numbers; the bench report has its structure."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from cli.main import cli
+from planner.results import regenerate, table_rows
+from tests.helpers import ROOT
+
+SUBSET = ["case_3_3_inertia", "case_3_4_compliance", "case_3_6_impact"]
+
+
+def test_regeneration_reproduces_committed_numbers(tmp_path):
+    committed = table_rows((ROOT / "results" / "README.md").read_text())
+    path = regenerate(ROOT / "problems", tmp_path, only=SUBSET, batch=False)
+    fresh = table_rows(path.read_text())
+    assert set(fresh) == {f"patent/{s}" for s in SUBSET}
+    for name, cells in fresh.items():
+        assert cells == committed[name], name
+    assert (tmp_path / "patent" / "case_3_3_inertia.png").stat().st_size > 20_000
+
+
+@pytest.mark.slow
+def test_every_problem_file_plans(tmp_path):
+    for f in sorted((ROOT / "problems").glob("*/*.yaml")):
+        res = CliRunner().invoke(cli, ["plan", str(f), "-o", str(tmp_path / f"{f.stem}.h5")])
+        assert res.exit_code == 0, (f.name, res.output)
+
+
+def test_bench_quick_report_structure(tmp_path, monkeypatch):
+    from planner import bench
+
+    # the structure, not the timings: shrink the quick suite so the test stays fast
+    small = [(bench.PLANAR_BRANCH, 20, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp",
+                                        "dp-reference"])]
+    monkeypatch.setattr(bench, "suite", lambda quick: small)
+    res = CliRunner().invoke(cli, ["bench", "--quick", "--dp-grid", "360", "--json", str(tmp_path / "b.json"),
+                                   "--markdown", str(tmp_path / "b.md")])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "b.json").read_text())
+    assert rep["quick"] is True and len(rep["cases"]) == 1
+    methods = {r["method"] for r in rep["cases"][0]["results"]}
+    assert methods == {"redplan", "redplan-global", "gradient-projection", "per-sample-slsqp", "dp-reference"}
+    for r in rep["cases"][0]["results"]:
+        for k in ("time_median", "time_min", "time_max", "integrated", "task_error", "residual", "max_step_deg"):
+            assert k in r
+    baselines = {r["baseline"] for r in rep["ratios"]}
+    assert {"gradient-projection", "per-sample-slsqp", "dp-reference (global search)"} <= baselines
+    md = (tmp_path / "b.md").read_text()
+    assert "## Ratios" in md and "speed-up" in md
