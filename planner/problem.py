@@ -208,10 +208,8 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
                 f"[{robot.lower[i] / a:.6g}, {robot.upper[i] / a:.6g}]",
                 field="initial.angles",
             )
-    q_ref = q_start if q_start is not None else (
-        q0_override if q0_override is not None else _mid_configuration(robot))
-    if q0_override is not None:
-        q_ref = q0_override
+    # criteria scales and tracked targets refer to this configuration
+    q_ref = next(q for q in (q0_override, q_start, _mid_configuration(robot)) if q is not None)
 
     sym = SymbolicModel(robot)
     R0 = robot.frame_placement(q_ref).rotation
@@ -307,7 +305,7 @@ def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]
             crit = make_criterion(entry.criterion, params, field=f"{fld}.criterion")
             bound = crit.bind(ctx)
             if bound.sense == "track":
-                _ = bound.target
+                _ = bound.target  # evaluated inside the try, so a bad value names its field
         except NotApplicableError as exc:
             exc.field = f"{fld}.{exc.parameter}"
             raise
