@@ -57,8 +57,8 @@ def bound(x: float) -> str:
 
 
 def sig(x: float, n: int = 5) -> str:
-    if x == 0:
-        return "0"
+    if abs(x) < 1e-12:  # zero up to rounding: print the bound, not the noise
+        return "< 1e-12"
     # avoid -0 and rounding noise in the last digits
     v = float(f"{x:.{n}g}")
     return f"{v:.{n}g}"
