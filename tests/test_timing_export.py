@@ -155,3 +155,23 @@ def test_panda_payload_enters_the_torques(tmp_path):
     out = run(f, output=tmp_path / "p.h5", samples=40)
     use = _recheck(out.output, load_robot("panda"), payload=2.0)
     assert max(use.values()) <= 1 + RTOL
+
+
+def test_toppra_needs_acceleration_limits_the_urdf_lacks(tmp_path):
+    task = (ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml").read_text().replace(
+        "  acceleration_limit: [10, 10, 10, 10, 10, 10, 10]\n", "")
+    f = tmp_path / "t.yaml"
+    f.write_text(task)
+    from planner.errors import InputError
+
+    with pytest.raises(InputError) as e:
+        run(f, output=tmp_path / "p.h5", samples=20)
+    assert e.value.field == "timing.acceleration_limit"
+    assert not (tmp_path / "p.h5").exists()
+
+
+def test_urdf_limits_are_the_defaults(tmp_path):
+    out = run(ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml", output=tmp_path / "p.h5", samples=30)
+    lim = out.timed.limits
+    np.testing.assert_allclose(lim.velocity, load_robot("panda").velocity_limit)
+    np.testing.assert_allclose(lim.torque, [87, 87, 87, 87, 12, 12, 12])
