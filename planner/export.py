@@ -91,8 +91,10 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
             _ds(g, "t", pr.samples.t, "s")
             _ds(g, "q", Q, "rad", joint_units=units)
             _ds(g, "theta", result.theta, "rad", joint_units=units)
-            _ds(g, "y_desired", y_d, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units)
-            _ds(g, "y", y, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units)
+            rows = "orientation rows: log3(R_d(s_0)^T R) for full, perpendicular axis components for axis"
+            _ds(g, "y_desired", y_d, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units,
+                description=rows)
+            _ds(g, "y", y, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units, description=rows)
             _ds(g, "task_error", result.task_error, "m|rad")
             top = pr.levels[0]
             phi = np.hstack([result.tracking_error, result.residual])

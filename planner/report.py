@@ -57,8 +57,10 @@ def task_values(problem: Problem, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """y (N x m) and y_desired (N x m) in the rows' order.
 
     Position rows in m, phi in rad; orientation `full` as rotation vectors
-    (log3) of R(q) and R_d; orientation `axis` as the components of the frame
-    axis along the two directions perpendicular to the desired one (desired 0).
+    log3(R_d(s_0)^T R) relative to the first desired orientation (absolute
+    rotation vectors flip sign at half turns, such as a tool pointing down);
+    orientation `axis` as the components of the frame axis along the two
+    directions perpendicular to the desired one (desired 0).
     """
     import pinocchio as pin
 
@@ -71,8 +73,9 @@ def task_values(problem: Problem, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray
         cols_y.append(phi[:, None])
         cols_d.append(smp.phi[:, None])
     if ts.spec.orientation == "full":
-        cols_y.append(np.array([pin.log3(R) for R in Rs]))
-        cols_d.append(np.array([pin.log3(R) for R in smp.rotations]))
+        R0 = smp.rotations[0]
+        cols_y.append(np.array([pin.log3(R0.T @ R) for R in Rs]))
+        cols_d.append(np.array([pin.log3(R0.T @ R) for R in smp.rotations]))
     elif ts.spec.orientation == "axis":
         P = problem.params
         k0 = len(ts.spec.positions)
