@@ -83,10 +83,6 @@ class Level:
         return np.array([t.weight / t.scale for t in self.directs], dtype=float)
 
     @property
-    def hard_rows(self) -> int:
-        return len(self.directs) + (1 if self.objectives else 0)
-
-    @property
     def names(self) -> list[str]:
         return [t.bound.name for t in self.objectives + self.directs]
 
