@@ -64,16 +64,7 @@ class SampleSolver:
         self.max_step = pr.options.max_step
         self.sense_min = form.has_L
         self.hd = pr.levels[0].h_target
-        # unbounded revolute joints: the same configuration exists every 2 pi
-        self.periodic = np.array([j.kind != "prismatic" and not np.isfinite(pr.robot.lower[j.idx_v])
-                                  and not np.isfinite(pr.robot.upper[j.idx_v]) for j in pr.robot.joints])
-
-    def nearest_turn(self, q: np.ndarray, ref: np.ndarray) -> np.ndarray:
-        """q with every unbounded revolute joint moved to the turn nearest `ref`."""
-        q = q.copy()
-        d = q[self.periodic] - ref[self.periodic]
-        q[self.periodic] = ref[self.periodic] + np.angle(np.exp(1j * d))
-        return q
+        self.robot = pr.robot
 
     # ---- Newton --------------------------------------------------------------------
     def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -159,7 +150,7 @@ class SampleSolver:
         sol = self._ipopt(x0=x0, p=np.concatenate([p, self.hd, q_prev, [wreg]]), lbx=lb, ubx=ub,
                           lbg=0, ubg=0)
         stats = self._ipopt.stats()
-        q = self.nearest_turn(np.array(sol["x"]).ravel(), q_prev)
+        q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
         feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
         return q, bool(stats["success"] or feasible)
 

@@ -27,11 +27,6 @@ from planner.formulation import Formulation
 log = logging.getLogger(__name__)
 
 
-def _wrap_mask(robot) -> np.ndarray:
-    return np.array([j.kind != "prismatic" and not np.isfinite(robot.lower[j.idx_v])
-                     and not np.isfinite(robot.upper[j.idx_v]) for j in robot.joints])
-
-
 def _dist(A: np.ndarray, B: np.ndarray, wrap: np.ndarray) -> np.ndarray:
     """max-norm joint distance between rows of A (K x n) and B (L x n), 2 pi-periodic where `wrap`.
 
@@ -56,12 +51,10 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
     """
     per_joint = [_sweep_joint(form, j, grid=grid, seeds=seeds, rng_seed=rng_seed + j,
                               progress=progress) for j in range(form.problem.robot.n)]
-    wrap = _wrap_mask(form.problem.robot)
     nodes = []
     for parts in zip(*per_joint, strict=True):
         X = np.vstack(parts)
-        Xr = X.copy()
-        Xr[:, wrap] = np.angle(np.exp(1j * Xr[:, wrap]))
+        Xr = form.problem.robot.wrap(X)
         _, keep = np.unique(np.round(Xr * 1e6).astype(np.int64), axis=0, return_index=True)
         nodes.append(X[np.sort(keep)])
     return nodes
@@ -82,7 +75,6 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
     F = ca.vertcat(form.e, q[jsw] - v_sym)
     f = ca.Function("sweep", [q, p, v_sym], [F, ca.jacobian(F, q)])
     values = np.linspace(lo[jsw], hi[jsw], grid, endpoint=not (hi[jsw] - lo[jsw] >= 2 * np.pi - 1e-9))
-    wrap = _wrap_mask(robot)
     rng = np.random.default_rng(rng_seed)
 
     fmaps: dict[int, ca.Function] = {}
@@ -111,11 +103,6 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
         X[~done] = np.nan
         return X
 
-    def wrapped(X: np.ndarray) -> np.ndarray:
-        X = X.copy()
-        X[:, wrap] = np.angle(np.exp(1j * X[:, wrap]))
-        return X
-
     nodes: list[np.ndarray] = []
     branch_q = np.zeros((0, n))
     branch_v = np.zeros(0)
@@ -130,7 +117,7 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
             starts_q.append(X0)
             starts_v.append(V0)
         X0, V0 = np.vstack(starts_q), np.concatenate(starts_v)
-        X = wrapped(newton(X0, P[k], V0)) if len(X0) else X0
+        X = robot.wrap(newton(X0, P[k], V0)) if len(X0) else X0
         good = np.isfinite(X).all(axis=1)
         good &= np.all(robot.lower - 1e-9 <= X, axis=1) & np.all(robot.upper + 1e-9 >= X, axis=1)
         X, V = X[good], V0[good]
@@ -177,7 +164,7 @@ def global_continuation(form: Formulation, *, grid: int = 120,
     allq = np.vstack(nodes)
     cost_all = np.array(ca.Function("c", [form.q], [L + ca.sumsqr(h)]).map(len(allq))(allq.T)).ravel()
     costs = np.split(cost_all, np.cumsum([len(K) for K in nodes])[:-1])
-    wrap = _wrap_mask(robot)
+    wrap = robot.periodic
     choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)
     Qdp = np.array([nodes[k][i] for k, i in enumerate(choice)])
     # unwrap so the path has no 2 pi jumps

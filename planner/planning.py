@@ -121,7 +121,7 @@ def initial_optimal(problem: Problem, *, starts: int | None = None, seed: int = 
         q, ok = solver.optimise(x0, p0, x0, 0.0)
         if not ok:
             continue
-        q = wrap_unbounded(robot, q)
+        q = robot.wrap(q)  # the same configuration, a sane number
         e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
         if max(e_pos[0], e_rot[0]) > 1e-8:
             continue
@@ -133,16 +133,6 @@ def initial_optimal(problem: Problem, *, starts: int | None = None, seed: int = 
         raise PlanningError("no configuration reaches the path's first point within the joint limits",
                             sample=0, time=float(problem.samples.t[0]))
     return best
-
-
-def wrap_unbounded(robot, q: np.ndarray) -> np.ndarray:
-    """Unbounded revolute joints into (-pi, pi]: the same configuration, a sane number."""
-    q = q.copy()
-    for j in robot.joints:
-        i = j.idx_v
-        if j.kind != "prismatic" and not np.isfinite(robot.lower[i]) and not np.isfinite(robot.upper[i]):
-            q[i] = np.angle(np.exp(1j * q[i]))
-    return q
 
 
 def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None = None,

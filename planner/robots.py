@@ -154,6 +154,20 @@ class Robot:
     def q_from_theta(self, theta: np.ndarray) -> np.ndarray:
         return np.asarray(theta) @ self.S.T
 
+    @cached_property
+    def periodic(self) -> np.ndarray:
+        """True for unbounded revolute joints: the same configuration exists every 2 pi."""
+        return np.array([j.kind != "prismatic" and not np.isfinite(self.lower[j.idx_v])
+                         and not np.isfinite(self.upper[j.idx_v]) for j in self.joints], dtype=bool)
+
+    def wrap(self, q: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
+        """q (n or N x n) with every periodic joint in (-pi, pi], or on the turn nearest `ref`."""
+        q = np.array(q, dtype=float)
+        base = np.zeros(self.n) if ref is None else np.asarray(ref, dtype=float)
+        d = q[..., self.periodic] - base[..., self.periodic]
+        q[..., self.periodic] = base[..., self.periodic] + np.angle(np.exp(1j * d))
+        return q
+
     def pin_q(self, q: np.ndarray) -> np.ndarray:
         """Pinocchio configuration vector for redplan joint vector q (n,)."""
         q = np.asarray(q, dtype=float)
