@@ -238,11 +238,12 @@ def _square_and_solved(form: Formulation, problem: Problem, cont: ContinuationRe
 
 
 def _integrals(form: Formulation, Q: np.ndarray) -> np.ndarray:
+    """The NLP's level integrals I_j at Q (lower levels include their tracking residuals)."""
     ds = 1.0 / max(len(Q) - 1, 1)
     out = []
     for j, f in enumerate(form.level_functions):
-        vals = [float(f(q)[0]) + (float(np.sum(np.array(f(q)[1]) ** 2)) if j else 0.0) for q in Q]
-        out.append(sum(vals) * ds)
+        L, h = (np.array(x) for x in f.map(len(Q))(Q.T))
+        out.append((L.sum() + (np.sum(h**2) if j else 0.0)) * ds)
     return np.array(out)
 
 
