@@ -97,13 +97,20 @@ class Formulation:
 
     # ---- continuation system (always KKT form) -------------------------------------
     @cached_property
+    def constraints(self) -> ca.SX:
+        """The top level's per-sample equalities c = [e; h - hd] (m + k rows)."""
+        return ca.vertcat(self.e, self.top.h - self.hd) if self.k else self.e
+
+    @cached_property
+    def constraint_jacobian(self) -> ca.SX:
+        return ca.jacobian(self.constraints, self.q)
+
+    @cached_property
     def kkt(self) -> ca.Function:
         """F(z, p, hd, q_prev) and dF/dz, z = [q; mu] (or z = q when square without L)."""
         qprev = ca.SX.sym("qprev", self.n)
         r_free = self.n - self.m - self.k
-        C = ca.vertcat(ca.jacobian(self.e, self.q), ca.jacobian(self.top.h, self.q)) if self.k else ca.jacobian(
-            self.e, self.q)
-        c = ca.vertcat(self.e, self.top.h - self.hd) if self.k else self.e
+        C, c = self.constraint_jacobian, self.constraints
         if self.has_L or r_free > 0:
             L = self.top.L if self.has_L else 0.5 * ca.sumsqr(self.q - qprev)
             mu = ca.SX.sym("mu", self.m + self.k)
@@ -124,9 +131,8 @@ class Formulation:
         if not self.has_L:
             return None
         mu = ca.SX.sym("mu", self.m + self.k)
-        c = ca.vertcat(self.e, self.top.h - self.hd) if self.k else self.e
-        H = ca.hessian(self.top.L - ca.dot(mu, c), self.q)[0]
-        return ca.Function("H", [self.q, mu, self.p, self.hd], [H, ca.jacobian(c, self.q)])
+        H = ca.hessian(self.top.L - ca.dot(mu, self.constraints), self.q)[0]
+        return ca.Function("H", [self.q, mu, self.p, self.hd], [H, self.constraint_jacobian])
 
     # ---- level objectives ------------------------------------------------------------
     @cached_property
