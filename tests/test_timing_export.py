@@ -13,7 +13,7 @@ from planner.export import read_plan, write_plan
 from planner.planning import plan
 from planner.robots import load_robot
 from planner.timing import time_plan
-from tests.helpers import PATENT, ROOT, problem_from
+from tests.helpers import PATENT, ROOT, planar_task, problem_from
 
 RTOL = 1e-3
 
@@ -61,14 +61,11 @@ def test_friction_is_in_the_verified_torque(tmp_path):
 
 
 def test_torque_limit_too_small_for_gravity(tmp_path):
-    d = {
-        "robot": {"model": "planar3r", "joint_coordinates": "absolute"},
-        "path": {"coordinates": ["x", "y"], "time": [0, 2], "samples": 40,
-                 "line": {"start": [2.0, 0.5], "end": [2.0, -0.5]}},
-        "initial": "optimal",
-        "redundancy": {"tasks": [{"criterion": "gravity"}]},
-        "timing": {"velocity_limit": [2, 2, 2], "acceleration_limit": [10, 10, 10], "torque_limit": [50, 50, 50]},
-    }
+    d = planar_task(
+        path={"coordinates": ["x", "y"], "time": [0, 2], "samples": 40,
+              "line": {"start": [2.0, 0.5], "end": [2.0, -0.5]}},
+        timing={"velocity_limit": [2, 2, 2], "acceleration_limit": [10, 10, 10], "torque_limit": [50, 50, 50]},
+    )
     r = plan(problem_from(d))
     with pytest.raises(TimingError) as e:
         time_plan(r)
