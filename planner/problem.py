@@ -157,18 +157,12 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
     robot = load_robot(
         rs.model,
         frame=rs.frame,
-        lock=None,
-        coordinates="relative",
+        lock=rs.lock or None,
+        lock_angle_scale=a,  # lock values of revolute joints are in the file's angle unit
         lengths=rs.links.lengths if rs.links else None,
         masses=rs.links.masses if rs.links else None,
         base_dir=base_dir,
-    ) if not rs.lock else None
-    if robot is None:
-        # lock values are in the file's angle unit for revolute joints: look at the full model first
-        full = load_robot(rs.model, base_dir=base_dir)
-        kinds = {j.name: j.kind for j in full.joints}
-        lock = {k: (v * a if kinds.get(k, "revolute") != "prismatic" else v) for k, v in rs.lock.items()}
-        robot = load_robot(rs.model, frame=rs.frame, lock=lock, base_dir=base_dir)
+    )
     robot = robot.with_coordinates(rs.joint_coordinates)
     if rs.joint_limits:
         kinds = {j.name: j.kind for j in robot.joints}

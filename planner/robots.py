@@ -403,7 +403,10 @@ def erd_root() -> Path:
     return root
 
 
-def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str) -> tuple[pin.Model, dict[str, float]]:
+def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str, angle_scale: float = 1.0,
+               scaled: frozenset[str] = frozenset()) -> tuple[pin.Model, dict[str, float]]:
+    """Model of a URDF with `lock` joints removed; values of the `scaled` revolute joints are
+    multiplied by `angle_scale` (a task file's angle unit), the others are SI."""
     try:
         model = pin.buildModelFromUrdf(str(path))
     except (RuntimeError, ValueError) as exc:
@@ -411,6 +414,7 @@ def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str) -> tuple[pi
     if not lock:
         return model, {}
     ids = []
+    locked: dict[str, float] = {}
     ref = pin.neutral(model)
     names = list(model.names)
     for jname, value in lock.items():
@@ -420,9 +424,12 @@ def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str) -> tuple[pi
         jm = model.joints[jid]
         if jm.nq != 1:
             raise InputError(f"only single-DOF joints can be locked, not {jname!r}", field="robot.lock")
+        if jname in scaled and _joint_kind(jm)[0] != "prismatic":
+            value = float(value) * angle_scale
         ref[jm.idx_q] = float(value)
+        locked[jname] = float(value)
         ids.append(jid)
-    return pin.buildReducedModel(model, ids, ref), dict(lock)
+    return pin.buildReducedModel(model, ids, ref), locked
 
 
 def robot_names() -> list[str]:
@@ -438,10 +445,12 @@ def load_robot(
     lengths: Sequence[float] | None = None,
     masses: Sequence[float] | None = None,
     base_dir: Path | None = None,
+    lock_angle_scale: float = 1.0,
 ) -> Robot:
     """Load a robot by built-in name, example-robot-data name or URDF path.
 
-    `lock` values are in SI units (rad or m). Default locks of example-robot-data
+    `lock` values are in SI units (rad or m), except that revolute ones are multiplied by
+    `lock_angle_scale` (pi / 180 for a task file in degrees). Default locks of example-robot-data
     robots (grippers, fingers) are kept unless overridden by name.
     """
     m = _PLANAR.match(spec)
@@ -453,7 +462,8 @@ def load_robot(
         rel, default_frame, default_lock = ERD_ROBOTS[spec]
         path = erd_root() / rel
         merged = {**default_lock, **dict(lock or {})}
-        model, locked = _load_urdf(path, merged, field="robot.model")
+        model, locked = _load_urdf(path, merged, field="robot.model", angle_scale=lock_angle_scale,
+                                   scaled=frozenset(lock or {}))
         robot = robot_from_model(model, name=spec, frame=default_frame, source=path, locked=locked)
     elif spec.endswith(".urdf") or "/" in spec:
         path = Path(spec)
@@ -461,7 +471,8 @@ def load_robot(
             path = base_dir / path
         if not path.is_file():
             raise InputError(f"URDF file {str(path)!r} does not exist", field="robot.model")
-        model, locked = _load_urdf(path, dict(lock or {}), field="robot.model")
+        model, locked = _load_urdf(path, dict(lock or {}), field="robot.model", angle_scale=lock_angle_scale,
+                                   scaled=frozenset(lock or {}))
         # default task frame: the last frame of the model (usually the tool)
         robot = robot_from_model(
             model, name=path.stem, frame=model.frames[len(model.frames) - 1].name, source=path, locked=locked

@@ -90,3 +90,19 @@ def test_missing_extra_says_how_to_install(monkeypatch):
     monkeypatch.setattr(robots.metadata, "distribution", missing)
     with pytest.raises(MissingExtraError, match=r"redplan\[robots\]"):
         load_robot("panda")
+
+
+def test_task_file_locks_use_its_angle_unit():
+    from planner.problem import build_problem
+    from planner.taskfile import parse_task
+
+    d = {
+        "robot": {"model": "panda", "lock": {"panda_joint7": 45.0, "panda_finger_joint1": 0.02}},
+        "path": {"coordinates": ["x", "y", "z"], "point": [0.4, 0.0, 0.5]},
+        "initial": "optimal", "redundancy": {"tasks": [{"criterion": "gravity"}]}, "timing": {"method": "none"},
+    }
+    r = build_problem(parse_task(d)).robot
+    assert r.n == 6 and "panda_joint7" not in r.joint_names
+    assert r.locked["panda_joint7"] == pytest.approx(np.radians(45.0))
+    assert r.locked["panda_finger_joint1"] == pytest.approx(0.02)  # prismatic: metres
+    assert r.locked["panda_finger_joint2"] == 0.0  # default lock kept
