@@ -159,11 +159,9 @@ class PinTask:
 
 
 def _score(problem: Problem, Q: np.ndarray) -> tuple[float, float, float, float]:
-    from planner.formulation import Formulation
-
     b = problem.levels[0].objectives[0].bound
     e_pos, e_rot = problem.task_errors(Q)
-    sm = Formulation(problem).stationarity
+    sm = problem.formulation.stationarity
     _, rel = sm.residuals(Q)
     active = (np.abs(Q - problem.robot.lower) < 1e-6) | (np.abs(Q - problem.robot.upper) < 1e-6)
     rel = rel[~active.any(axis=1)]

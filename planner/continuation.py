@@ -288,7 +288,7 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
     pr = form.problem
     P = pr.params
     N = len(P)
-    solver = SampleSolver(form)
+    solver = form.sample_solver
     Q = np.zeros((N, form.n))
     Z = np.zeros((N, form.z_size))
     res = ContinuationResult(Q, Z, 0)

@@ -10,8 +10,10 @@ solutions are exactly the stationary points of either form.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -19,10 +21,24 @@ import numpy as np
 from planner.kinematic_functions import StationarityModel
 from planner.problem import Level, Problem
 
+if TYPE_CHECKING:
+    from planner.continuation import SampleSolver
 
-@dataclass
+
+@dataclass(eq=False)
 class Formulation:
+    """The problem's per-sample symbolic functions. Everything derived from them that is
+    expensive to build (CasADi functions, solvers, NLPs) is built on first use and kept here,
+    so planning the same `Problem` again costs only evaluations (`Problem.formulation`)."""
+
     problem: Problem
+    _memo: dict[Any, Any] = field(default_factory=dict, init=False, repr=False)
+
+    def memo(self, key: Any, build: Callable[[], Any]) -> Any:
+        """The object stored under `key`, built by `build()` the first time."""
+        if key not in self._memo:
+            self._memo[key] = build()
+        return self._memo[key]
 
     def __post_init__(self) -> None:
         pr = self.problem
@@ -32,6 +48,13 @@ class Formulation:
         self.hd = ca.SX.sym("hd", len(self.top.directs))
         self.e = pr.taskspace.residual(self.p)
         self.J = pr.taskspace.jacobian
+
+    @cached_property
+    def sample_solver(self) -> SampleSolver:
+        """Newton and per-sample optimisation at one sample (continuation, initial optimum)."""
+        from planner.continuation import SampleSolver
+
+        return SampleSolver(self)
 
     # ---- sizes ------------------------------------------------------------------
     @property
@@ -88,11 +111,16 @@ class Formulation:
             rows.append(self.stationarity.phi_multiplier(self.lam))
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)
 
+    @property
+    def n_hard_rows(self) -> int:
+        """Rows of `hard_rows`, known without building them (the cofactor expression is large)."""
+        return self.k + {"cofactor": 1, "multiplier": self.n, "none": 0}[self.form]
+
     @cached_property
     def hard_row_scale(self) -> np.ndarray:
         """Scale of each hard row for the relative fallback penalty (1 for Phi rows)."""
         out = [t.scale for t in self.top.directs]
-        out += [1.0] * (self.hard_rows.shape[0] - len(out))
+        out += [1.0] * (self.n_hard_rows - len(out))
         return np.array(out)
 
     # ---- continuation system (always KKT form) -------------------------------------

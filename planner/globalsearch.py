@@ -20,7 +20,7 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from planner.continuation import ContinuationResult, SampleSolver
+from planner.continuation import ContinuationResult
 from planner.errors import PlanningError
 from planner.formulation import Formulation
 
@@ -169,7 +169,7 @@ def global_continuation(form: Formulation, *, grid: int = 120,
     Qdp = np.array([nodes[k][i] for k, i in enumerate(choice)])
     # unwrap so the path has no 2 pi jumps
     Qdp[:, wrap] = np.unwrap(Qdp[:, wrap], axis=0)
-    solver = SampleSolver(form)
+    solver = form.sample_solver
     N = len(Qdp)
     Q = np.zeros_like(Qdp)
     Z = np.zeros((N, form.z_size))

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.continuation import ContinuationResult, SampleSolver, continuation
+from planner.continuation import ContinuationResult, continuation
 from planner.errors import PlanningError, SolverError
 from planner.formulation import Formulation
 from planner.problem import Problem
@@ -107,8 +107,8 @@ def _stationary_ok(result: PlanResult) -> None:
 
 def initial_optimal(problem: Problem, *, starts: int | None = None, seed: int = 0) -> np.ndarray:
     """Global optimum of the top level over the self-motion manifold at s_0 (multi-start)."""
-    form = Formulation(problem)
-    solver = SampleSolver(form)
+    form = problem.formulation
+    solver = form.sample_solver
     robot = problem.robot
     lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
     hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
@@ -148,7 +148,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     else:
         q_first = problem.q_start
     times.initial = time.perf_counter() - t0
-    form = Formulation(problem)
+    form = problem.formulation
     N = problem.samples.N
 
     t0 = time.perf_counter()
@@ -176,20 +176,21 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
     if cont.limited:
         messages.append(f"joint limits hold the optimum at samples {_ranges(cont.limited)}")
-    if _square_and_solved(form, problem, cont, free, method):
+    top_solved = _top_level_solved(form, problem, cont, method)
+    if top_solved and len(problem.levels) == 1:
         # zero degrees of freedom and every constraint met: the NLP's solution is this point
-        sol = NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
-                          "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"),
-                          _integrals(form, cont.Q))
+        sol = _continuation_solution(form, cont)
         integrals = sol.integrals
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
     else:
         t0 = time.perf_counter()
-        nlp = build_nlp(form, N, method=method, verbose=verbose)
+        nlp = form.memo(("nlp", N, method, verbose), lambda: build_nlp(form, N, method=method, verbose=verbose))
         times.build = time.perf_counter() - t0
         x0 = nlp.pack(cont.Q, _lam_from(cont, form) if nlp.n_lam else None)
         t0 = time.perf_counter()
-        sol, integrals = _solve_levels(nlp, x0, free, problem, method, cont.sides)
+        # a solved top level is its own optimum: the lower levels start from it
+        first = _continuation_solution(form, cont) if top_solved else None
+        sol, integrals = _solve_levels(nlp, x0, free, problem, method, cont.sides, first)
         times.solve = time.perf_counter() - t0
 
     Q = sol.Q
@@ -224,17 +225,22 @@ def _ranges(idx: list[int]) -> str:
     return ", ".join(out)
 
 
-def _square_and_solved(form: Formulation, problem: Problem, cont: ContinuationResult, free: np.ndarray,
-                       method: str) -> bool:
-    """True when the whole-path NLP has no freedom and its starting point is feasible."""
-    if method != "stationarity" or len(problem.levels) > 1 or len(free) or cont.optimiser_samples:
+def _top_level_solved(form: Formulation, problem: Problem, cont: ContinuationResult, method: str) -> bool:
+    """True when the top level has no freedom left in the whole-path NLP and the continuation
+    already solved it: the system is square and the continuation found a KKT point at every
+    sample (by Newton, by active-set Newton where a joint limit holds the optimum, or by the
+    per-sample optimiser at a limit), with no fallback sample and no joint step above max_step."""
+    if method != "stationarity" or cont.fallback:
         return False
-    if cont.newton_samples != problem.samples.N:
-        return False
-    rows = form.m + form.hard_rows.shape[0]
-    if rows != form.n + form.n_lam:
+    if form.m + form.n_hard_rows != form.n + form.n_lam:
         return False
     return bool(_task_error(problem, cont.Q).max() <= TASK_TOL)
+
+
+def _continuation_solution(form: Formulation, cont: ContinuationResult) -> NLPSolution:
+    N = len(cont.Q)
+    return NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
+                       "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"), _integrals(form, cont.Q))
 
 
 def _integrals(form: Formulation, Q: np.ndarray) -> np.ndarray:
@@ -269,15 +275,21 @@ def _task_error(problem: Problem, Q: np.ndarray) -> np.ndarray:
     return np.maximum(e_pos, e_rot)
 
 
-def _solve_levels(nlp, x0, fallback, problem: Problem, method: str,
-                  sides: dict[int, np.ndarray] | None = None) -> tuple[NLPSolution, np.ndarray]:
-    """Lexicographic priorities: optimise level j with every earlier level bounded by its optimum."""
+def _solve_levels(nlp, x0, fallback, problem: Problem, method: str, sides: dict[int, np.ndarray] | None = None,
+                  first: NLPSolution | None = None) -> tuple[NLPSolution, np.ndarray]:
+    """Lexicographic priorities: optimise level j with every earlier level bounded by its optimum.
+    `first` is the top level's solution when it is already known (then only lower levels are solved)."""
     n_lv = nlp.n_levels
     bounds = np.full(n_lv, np.inf)
     # stationarity: the top level is a constraint (plus its criterion on fallback samples),
     # solved first with no level in the cost; minimize: level 1 is the first cost
     order = [None, *range(1, n_lv)] if method == "stationarity" else list(range(n_lv))
     sol = None
+    if first is not None:
+        order = order[1:]
+        sol = first
+        bounds[0] = _level_bound(first.integrals[0], problem.options.slack)
+        x0 = nlp.pack(first.Q, first.Lam if nlp.n_lam else None)
     for j in order:
         c = np.zeros(n_lv)
         if j is not None:
@@ -286,10 +298,14 @@ def _solve_levels(nlp, x0, fallback, problem: Problem, method: str,
         if not sol.success:
             log.warning("level %s: %s", 1 if j is None else j + 1, sol.status)
         jj = 0 if j is None else j
-        best = sol.integrals[jj]
-        bounds[jj] = best + problem.options.slack * max(abs(best), 1e-12)
+        bounds[jj] = _level_bound(sol.integrals[jj], problem.options.slack)
         x0 = nlp.pack(sol.Q, sol.Lam if nlp.n_lam else None, sol.Slack)
     return sol, sol.integrals
+
+
+def _level_bound(best: float, slack: float) -> float:
+    """How far a lower level may push an optimised level's integral up (relative slack)."""
+    return best + slack * max(abs(best), 1e-12)
 
 
 def _diagnose(problem, form, Q, sol, integrals, cont, times, messages, method) -> PlanResult:

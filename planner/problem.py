@@ -1,7 +1,8 @@
 """From a validated task file to a `Problem`: robot, sampled path, prioritised levels.
 
 All values are converted to SI here (angles to radians, angle rates to rad/s).
-A `Problem` is everything the planner needs and nothing it computes.
+A `Problem` is everything the planner needs and nothing it computes; its symbolic
+functions (`Problem.formulation`) are built on first use and kept for later plans.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import logging
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -22,6 +24,9 @@ from planner.robots import Robot, load_robot
 from planner.symbolic import SymbolicModel
 from planner.taskfile import TaskFile
 from planner.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
+
+if TYPE_CHECKING:
+    from planner.formulation import Formulation
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +129,13 @@ class Problem:
         """Per-sample task parameters (N x param_size)."""
         s = self.samples
         return self.taskspace.sample_params(s.positions, s.phi, s.rotations, s.directions)
+
+    @cached_property
+    def formulation(self) -> Formulation:
+        """The per-sample symbolic functions, built once per problem and reused by every plan."""
+        from planner.formulation import Formulation
+
+        return Formulation(self)
 
     @property
     def angle_scale(self) -> float:
