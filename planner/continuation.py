@@ -112,6 +112,30 @@ class SampleSolver:
         ev = np.linalg.eigvalsh(Z.T @ H @ Z)
         return bool(ev.min() >= -1e-7 * max(np.abs(ev).max(), 1e-12))
 
+    def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray) -> np.ndarray:
+        """`is_minimum` at many samples at once (rows of Z = [q; mu], of P = p), with the
+        joints where side != 0 held at a bound at every sample."""
+        fH = self.form.lagrangian_hessian
+        N = len(Z)
+        if fH is None or N == 0:
+            return np.ones(N, dtype=bool)
+        n, nz = self.n, self.form.z_size
+        H, C = fH.map(N)(Z[:, :n].T, Z[:, n:nz].T, P.T, np.tile(self.hd, (N, 1)).T)
+        rows = C.shape[0]
+        # mapped outputs are horizontal concatenations of the per-sample matrices
+        H = np.array(H).reshape(n, N, n).transpose(1, 0, 2)
+        C = np.array(C).reshape(rows, N, n).transpose(1, 0, 2)
+        if side.any():
+            E = np.eye(n)[np.flatnonzero(side)]
+            C = np.concatenate([C, np.broadcast_to(E, (N, *E.shape))], axis=1)
+            rows = C.shape[1]
+            if rows >= n:
+                return np.ones(N, dtype=bool)
+        _, _, Vt = np.linalg.svd(C)
+        Zb = Vt[:, rows:, :].transpose(0, 2, 1)  # N x n x r, orthonormal null bases
+        ev = np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Zb, H, Zb))
+        return ev.min(axis=1) >= -1e-7 * np.maximum(np.abs(ev).max(axis=1), 1e-12)
+
     def initial_multipliers(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Least-squares KKT multipliers at q (mu with dL/dq = C^T mu)."""
         extra = self.form.z_size - self.n
@@ -282,24 +306,104 @@ def damped_newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
     return w, norm < NEWTON_TOL * 10
 
 
+CHUNKS = (4, 8, 16, 32, 64)  # samples per compiled Newton sweep; the size adapts to failures
+
+
+class NewtonSweep:
+    """Newton's method at a run of consecutive samples in one CasADi call.
+
+    One step of the sweep is the continuation at one sample: the secant predictor
+    q = 2 q_{k-1} - q_{k-2} with the previous multipliers, then (undamped) Newton by CasADi's
+    `rootfinder` on the KKT system with a given set of joints held at a bound,
+        [dL/dq - C^T mu - nu; c; a_i (q_i - b_i) + (1 - a_i) nu_i] = 0,
+    a_i = 1 for a held joint (b_i its bound, nu_i its multiplier), else nu_i = 0. `mapaccum`
+    chains the steps, so a run of samples costs one call into CasADi's virtual machine
+    instead of a Python loop with several calls per Newton iteration. The caller validates
+    the run afterwards (residual, limits, step, multiplier signs, second-order condition)
+    and hands the first rejected sample to `SampleSolver`, whose damped Newton, active-set
+    Newton and per-sample optimiser handle folds and changes of the active set.
+    """
+
+    def __init__(self, form: Formulation) -> None:
+        self.form = form
+        n, nz = form.n, form.z_size
+        n_p, n_h = form.p.shape[0], form.hd.shape[0]
+        w = ca.SX.sym("w", nz + n)  # [q; mu; nu]
+        par = ca.SX.sym("par", n_p + n_h + 3 * n)  # [p; hd; q_prev; a; b]
+        z, nu = w[:nz], w[nz:]
+        a, bnd = par[n_p + n_h + n : n_p + n_h + 2 * n], par[n_p + n_h + 2 * n :]
+        F = form.kkt(z, par[:n_p], par[n_p : n_p + n_h], par[n_p + n_h : n_p + n_h + n])[0]
+        F = ca.vertcat(F[:n] - nu, F[n:], a * (w[:n] - bnd) + (1 - a) * nu)
+        residual = ca.Function("F", [w, par], [F])
+        self.rootfinder = ca.rootfinder("newton_kkt", "newton", residual, {
+            "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
+        X = ca.MX.sym("X", nz + 2 * n)  # [w_{k-1}; q_{k-2}]
+        U = ca.MX.sym("U", n_p + n_h + 2 * n)  # [p_k; hd; a; b]
+        q1, q2 = X[:n], X[nz + n :]
+        pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
+        wk = self.rootfinder(ca.vertcat(2 * q1 - q2, X[n : nz + n]), pk)
+        self.step = ca.Function("sweep_step", [X, U], [ca.vertcat(wk, q1), ca.mmax(ca.fabs(residual(wk, pk)))])
+        self._sweeps: dict[int, ca.Function] = {}
+
+    def sweep(self, size: int) -> ca.Function:
+        if size not in self._sweeps:
+            self._sweeps[size] = self.step.mapaccum(f"sweep{size}", size)
+        return self._sweeps[size]
+
+    def run(self, w_prev: np.ndarray, q_prev2: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """W = [q; mu; nu] (len(U) x (nz + n)) and KKT residual max-norms of the samples
+        whose [p; hd; a; b] are the rows of U."""
+        size = next((c for c in CHUNKS if c >= len(U)), CHUNKS[-1])
+        pad = np.vstack([U, np.repeat(U[-1:], size - len(U), axis=0)])  # repeated last sample: converges at once
+        X, R = self.sweep(size)(np.concatenate([w_prev, q_prev2]), pad.T)
+        return np.array(X)[: self.form.z_size + self.form.n, : len(U)].T, np.array(R).ravel()[: len(U)]
+
+
+def _accepted_prefix(solver: SampleSolver, W: np.ndarray, R: np.ndarray, q_before: np.ndarray,
+                     P: np.ndarray, side: np.ndarray) -> int:
+    """How many leading samples of a sweep meet every test `SampleSolver` applies to a Newton
+    or active-set Newton sample: converged, within the joint limits, step below max_step,
+    bound multipliers of the right sign and (for minimised criteria) a minimum of the
+    reduced Hessian. Vectorised over the sweep."""
+    n, nz = solver.n, solver.form.z_size
+    Q = W[:, :n]
+    ok = np.isfinite(R) & (R <= 10 * NEWTON_TOL) & np.isfinite(W).all(axis=1)
+    ok &= ((Q - solver.lower >= -1e-9) & (solver.upper - Q >= -1e-9)).all(axis=1)
+    steps = np.abs(np.diff(np.vstack([q_before, Q]), axis=0)).max(axis=1)
+    ok &= steps <= solver.max_step
+    A = np.flatnonzero(side)
+    if A.size:  # a lower bound needs nu >= 0, an upper one nu <= 0
+        ok &= (W[:, nz + A] * -side[A] >= -1e-10).all(axis=1)
+    bad = np.flatnonzero(~ok)
+    count = int(bad[0]) if bad.size else len(W)
+    if solver.sense_min and count:
+        mins = solver.are_minima(W[:count, :nz], P[:count], side)
+        bad = np.flatnonzero(~mins)
+        count = int(bad[0]) if bad.size else count
+    return count
+
+
 def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[int], None] | None = None,
-                 fixed_first: bool = False) -> ContinuationResult:
-    """Solve every sample in order, warm-started from the previous ones."""
+                 sweeps: bool = True) -> ContinuationResult:
+    """Solve every sample in order, warm-started from the previous ones: runs of samples by
+    `NewtonSweep`, each rejected sample by `SampleSolver.solve_sample` (every sample with
+    `sweeps=False`, the reference the sweeps are tested against)."""
     pr = form.problem
     P = pr.params
     N = len(P)
     solver = form.sample_solver
+    sweep: NewtonSweep = form.memo("newton_sweep", lambda: NewtonSweep(form))
+    HD = np.tile(pr.levels[0].h_target, (N, 1))
+    bound = {-1: solver.lower, 1: solver.upper}
     Q = np.zeros((N, form.n))
     Z = np.zeros((N, form.z_size))
     res = ContinuationResult(Q, Z, 0)
-    z_prev = None
-    for k in range(N):
+
+    def one_sample(k: int) -> bool:
         if k == 0:
-            guess, q_prev = q_first, q_first
-        elif k == 1:
-            guess, q_prev = Q[0], Q[0]
+            guess, q_prev, z_prev = q_first, q_first, None
         else:
-            guess, q_prev = 2 * Q[k - 1] - Q[k - 2], Q[k - 1]
+            guess, q_prev, z_prev = (Q[0] if k == 1 else 2 * Q[k - 1] - Q[k - 2]), Q[k - 1], Z[k - 1]
         # sample 0 has no predecessor: the given start need not be stationary
         sol = solver.solve_sample(guess, z_prev, P[k], q_prev, check_step=k > 0)
         if sol.at_limit:
@@ -321,7 +425,43 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
         else:
             res.newton_samples += 1
         Q[k], Z[k] = sol.q, sol.z
-        z_prev = sol.z
         if progress is not None:
             progress(k)
+        return sol.newton
+
+    # the start need not be stationary (nor regular), and sample 1's predictor is the start
+    # itself: both go the careful way, as does every sample after one Newton could not solve
+    k, regular = 0, False
+    while k < N and (k < 2 or not regular or not sweeps):
+        regular = one_sample(k)
+        k += 1
+    n = form.n
+    size = CHUNKS[-1]
+    while k < N:
+        stop = min(N, k + size)
+        # the run keeps the previous sample's active bounds (none, mostly)
+        side = res.sides.get(k - 1, np.zeros(n, dtype=int))
+        held = (side != 0).astype(float)
+        b = np.where(side < 0, bound[-1], np.where(side > 0, bound[1], 0.0))
+        U = np.hstack([P[k:stop], HD[k:stop], np.tile(np.concatenate([held, b]), (stop - k, 1))])
+        w_prev = np.concatenate([Z[k - 1], np.zeros(n)])
+        W, R = sweep.run(w_prev, Q[k - 2] if k >= 2 else Q[0], U)
+        good = _accepted_prefix(solver, W, R, Q[k - 1], P[k:stop], side)
+        Z[k : k + good] = W[:good, : form.z_size]
+        Q[k : k + good] = W[:good, :n]
+        res.newton_samples += good
+        if side.any():
+            res.limited.extend(range(k, k + good))
+            res.sides.update({j: side for j in range(k, k + good)})
+        if progress is not None:
+            for j in range(k, k + good):
+                progress(j)
+        k += good
+        if k < stop:  # a rejected sample: the careful path until Newton succeeds, then short sweeps
+            while k < N and not one_sample(k):
+                k += 1
+            k += 1
+            size = CHUNKS[0]
+        else:
+            size = min(2 * size, CHUNKS[-1])
     return res

@@ -60,6 +60,7 @@ BAD = [
      "stiffness"),
     ("negative stiffness", variant(redundancy__tasks=[{"criterion": "compliance", "stiffness": [1, -1, 1]}]), 2,
      "stiffness"),
+    ("entry not a pair", variant(redundancy__tasks=[{"criterion": "compliance", "entry": 0.0}]), 2, "entry"),
     ("negative mass", variant(redundancy__tasks=[{"criterion": "payload_gravity", "mass": -2}]), 2, "mass"),
     ("too many hard rows", variant(redundancy__tasks=[{"criterion": "joint_inertia"},
                                                       {"criterion": "compliance", "entry": [1, 1]}]), 2,

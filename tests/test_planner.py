@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize, minimize_scalar
 
+from planner.bench import PANDA_POS
+from planner.continuation import continuation
 from planner.errors import InputError, PlanningError, UnreachablePathError
 from planner.planning import plan
 from tests.helpers import patent, planar_task, planar_tip, problem_from
@@ -213,3 +215,23 @@ def test_panda_position_two_levels_keeps_level_one():
     # and level 2 was optimised: not worse than where level 1 alone left it
     post = two.problem.levels[1].objectives[0].bound
     assert post.values(two.Q).sum() <= post.values(one.Q).sum() + 1e-9
+
+
+@pytest.mark.parametrize("which", ["3_2", "panda_limits"])
+def test_newton_sweeps_match_the_per_sample_continuation(which):
+    """Case 3.2 has folds and square-root singularities, the Panda task joints held at limits:
+    the sweeps hand every sample they cannot accept to the per-sample path, so the result is
+    the per-sample continuation's."""
+    if which == "3_2":
+        pr = patent("3_2")
+    else:
+        task = {k: v for k, v in PANDA_POS.items() if k != "name"}
+        pr = problem_from({**task, "path": {**task["path"], "samples": 80}})
+    fast = continuation(pr.formulation, pr.q_start)
+    slow = continuation(pr.formulation, pr.q_start, sweeps=False)
+    np.testing.assert_allclose(fast.Q, slow.Q, rtol=0, atol=1e-9)
+    assert (fast.fallback, fast.optimiser_samples) == (slow.fallback, slow.optimiser_samples)
+    assert sorted(fast.limited) == sorted(slow.limited)
+    assert fast.newton_samples == slow.newton_samples
+    if which == "panda_limits":
+        assert len(fast.limited) > 10  # the case exercises sweeps with held joints

@@ -229,7 +229,8 @@ class BoundCriterion:
 def as_entry(criterion: str, value: Sequence[int] | None, m: int) -> tuple[int, int] | None:
     if value is None:
         return None
-    if len(value) != 2 or not all(1 <= int(v) <= m for v in value):
+    ok = isinstance(value, Sequence) and not isinstance(value, str) and len(value) == 2
+    if not ok or not all(isinstance(v, (int, float)) and float(v).is_integer() and 1 <= int(v) <= m for v in value):
         raise CriterionParameterError(criterion, "entry", f"expected [i, j] with 1 <= i, j <= {m}, got {value}")
     return int(value[0]) - 1, int(value[1]) - 1
 
