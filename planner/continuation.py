@@ -69,7 +69,7 @@ class SampleSolver:
     # ---- Newton --------------------------------------------------------------------
     def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
         def fun(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            F, Jz = self.form.kkt(z, p, self.hd, q_prev)
+            F, Jz = self.form.numeric("kkt")(z, p, self.hd, q_prev)
             return np.array(F).ravel(), np.array(Jz)
 
         return damped_newton(fun, z0)
@@ -86,7 +86,7 @@ class SampleSolver:
 
         def fun(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             z, nu = w[:nz], w[nz:]
-            F, Jz = self.form.kkt(z, p, self.hd, q_prev)
+            F, Jz = self.form.numeric("kkt")(z, p, self.hd, q_prev)
             F, Jz = np.array(F).ravel(), np.array(Jz)
             F[:n] -= E @ nu
             top = np.hstack([Jz, np.zeros((nz, len(A)))])
@@ -99,9 +99,9 @@ class SampleSolver:
     def is_minimum(self, z: np.ndarray, p: np.ndarray, side: np.ndarray | None = None) -> bool:
         """Reduced Hessian of the Lagrangian is not negative in any direction (min or degenerate);
         joints held at a bound (side != 0) are constraints too."""
-        fH = self.form.lagrangian_hessian
-        if fH is None:
+        if self.form.lagrangian_hessian is None:
             return True
+        fH = self.form.numeric("lagrangian_hessian")
         q, mu = z[: self.n], z[self.n : self.form.z_size]
         H, C = (np.array(x) for x in fH(q, mu, p, self.hd))
         if side is not None and side.any():
@@ -115,10 +115,10 @@ class SampleSolver:
     def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray) -> np.ndarray:
         """`is_minimum` at many samples at once (rows of Z = [q; mu], of P = p), with the
         joints where side != 0 held at a bound at every sample."""
-        fH = self.form.lagrangian_hessian
         N = len(Z)
-        if fH is None or N == 0:
+        if self.form.lagrangian_hessian is None or N == 0:
             return np.ones(N, dtype=bool)
+        fH = self.form.numeric("lagrangian_hessian")
         n, nz = self.n, self.form.z_size
         H, C = fH.map(N)(Z[:, :n].T, Z[:, n:nz].T, P.T, np.tile(self.hd, (N, 1)).T)
         rows = C.shape[0]
@@ -141,7 +141,7 @@ class SampleSolver:
         extra = self.form.z_size - self.n
         if extra == 0:
             return q.copy()
-        F, Jz = self.form.kkt(np.concatenate([q, np.zeros(extra)]), p, self.hd, q)
+        F, Jz = self.form.numeric("kkt")(np.concatenate([q, np.zeros(extra)]), p, self.hd, q)
         g = np.array(F).ravel()[: self.n]
         CT = -np.array(Jz)[: self.n, self.n :]  # top block of dF/dmu is -C^T
         return np.concatenate([q, np.linalg.lstsq(CT, g, rcond=None)[0]])
@@ -309,22 +309,30 @@ def damped_newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
 CHUNKS = (4, 8, 16, 32, 64)  # samples per compiled Newton sweep; the size adapts to failures
 
 
+SWEEP_NEWTON_IT = 5  # Newton iterations of a compiled sweep step (a good predictor needs 2-3)
+
+
 class NewtonSweep:
     """Newton's method at a run of consecutive samples in one CasADi call.
 
     One step of the sweep is the continuation at one sample: the secant predictor
-    q = 2 q_{k-1} - q_{k-2} with the previous multipliers, then (undamped) Newton by CasADi's
-    `rootfinder` on the KKT system with a given set of joints held at a bound,
+    q = 2 q_{k-1} - q_{k-2} with the previous multipliers, then undamped Newton on the
+    KKT system with a given set of joints held at a bound,
         [dL/dq - C^T mu - nu; c; a_i (q_i - b_i) + (1 - a_i) nu_i] = 0,
     a_i = 1 for a held joint (b_i its bound, nu_i its multiplier), else nu_i = 0. `mapaccum`
-    chains the steps, so a run of samples costs one call into CasADi's virtual machine
-    instead of a Python loop with several calls per Newton iteration. The caller validates
-    the run afterwards (residual, limits, step, multiplier signs, second-order condition)
-    and hands the first rejected sample to `SampleSolver`, whose damped Newton, active-set
-    Newton and per-sample optimiser handle folds and changes of the active set.
+    chains the steps, so a run of samples costs one call instead of a Python loop with
+    several calls per Newton iteration. With a C compiler the step is compiled
+    (`planner.codegen`) and runs `SWEEP_NEWTON_IT` iterations (CasADi's rootfinder cannot
+    be code-generated); in the virtual machine it is CasADi's Newton rootfinder, which
+    stops at convergence. The caller validates the run afterwards (residual, limits, step,
+    multiplier signs, second-order condition) and hands the first rejected sample to
+    `SampleSolver`, whose damped Newton, active-set Newton and per-sample optimiser handle
+    folds and changes of the active set.
     """
 
     def __init__(self, form: Formulation) -> None:
+        from planner.codegen import compiled, compiler
+
         self.form = form
         n, nz = form.n, form.z_size
         n_p, n_h = form.p.shape[0], form.hd.shape[0]
@@ -335,14 +343,23 @@ class NewtonSweep:
         F = form.kkt(z, par[:n_p], par[n_p : n_p + n_h], par[n_p + n_h : n_p + n_h + n])[0]
         F = ca.vertcat(F[:n] - nu, F[n:], a * (w[:n] - bnd) + (1 - a) * nu)
         residual = ca.Function("F", [w, par], [F])
-        self.rootfinder = ca.rootfinder("newton_kkt", "newton", residual, {
-            "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
         X = ca.MX.sym("X", nz + 2 * n)  # [w_{k-1}; q_{k-2}]
         U = ca.MX.sym("U", n_p + n_h + 2 * n)  # [p_k; hd; a; b]
         q1, q2 = X[:n], X[nz + n :]
         pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
-        wk = self.rootfinder(ca.vertcat(2 * q1 - q2, X[n : nz + n]), pk)
-        self.step = ca.Function("sweep_step", [X, U], [ca.vertcat(wk, q1), ca.mmax(ca.fabs(residual(wk, pk)))])
+        wk = ca.vertcat(2 * q1 - q2, X[n : nz + n])
+        self.compiled = compiler() is not None
+        if self.compiled:
+            FJ = ca.Function("FJ", [w, par], [F, ca.jacobian(F, w)])
+            for _ in range(SWEEP_NEWTON_IT):
+                Fi, Ji = FJ(wk, pk)
+                wk = wk - ca.solve(Ji, Fi, "qr")
+        else:
+            rf = ca.rootfinder("newton_kkt", "newton", residual, {
+                "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
+            wk = rf(wk, pk)
+        step = ca.Function("sweep_step", [X, U], [ca.vertcat(wk, q1), ca.mmax(ca.fabs(residual(wk, pk)))])
+        self.step = compiled(step) if self.compiled else step
         self._sweeps: dict[int, ca.Function] = {}
 
     def sweep(self, size: int) -> ca.Function:
@@ -352,11 +369,15 @@ class NewtonSweep:
 
     def run(self, w_prev: np.ndarray, q_prev2: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """W = [q; mu; nu] (len(U) x (nz + n)) and KKT residual max-norms of the samples
-        whose [p; hd; a; b] are the rows of U."""
+        whose [p; hd; a; b] are the rows of U (residual inf where the sweep failed)."""
         size = next((c for c in CHUNKS if c >= len(U)), CHUNKS[-1])
         pad = np.vstack([U, np.repeat(U[-1:], size - len(U), axis=0)])  # repeated last sample: converges at once
-        X, R = self.sweep(size)(np.concatenate([w_prev, q_prev2]), pad.T)
-        return np.array(X)[: self.form.z_size + self.form.n, : len(U)].T, np.array(R).ravel()[: len(U)]
+        nw = self.form.z_size + self.form.n
+        try:
+            X, R = self.sweep(size)(np.concatenate([w_prev, q_prev2]), pad.T)
+        except RuntimeError:  # a singular Newton matrix stops the compiled sweep: the careful path decides
+            return np.full((len(U), nw), np.nan), np.full(len(U), np.inf)
+        return np.array(X)[:nw, : len(U)].T, np.array(R).ravel()[: len(U)]
 
 
 def _accepted_prefix(solver: SampleSolver, W: np.ndarray, R: np.ndarray, q_before: np.ndarray,

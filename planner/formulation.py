@@ -40,6 +40,14 @@ class Formulation:
             self._memo[key] = build()
         return self._memo[key]
 
+    def numeric(self, name: str) -> ca.Function:
+        """The function `name` (a property of this class) for numerical evaluation: compiled
+        C when a compiler is available (`planner.codegen`); the property itself stays
+        symbolic, for building larger expressions."""
+        from planner.codegen import compiled
+
+        return self.memo(("numeric", name), lambda: compiled(getattr(self, name)))
+
     def __post_init__(self) -> None:
         pr = self.problem
         self.q = pr.sym.q

@@ -27,6 +27,8 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
+from planner.codegen import compiled
+
 Form = Literal["cofactor", "multiplier"]
 SampleClass = Literal["min", "max", "saddle", "degenerate", "none"]
 
@@ -139,16 +141,20 @@ class StationarityModel:
     @cached_property
     def _report_fn(self) -> ca.Function:
         cof = cofactor_vector(self.A_user) if self.r_left == 1 else ca.SX.zeros(self.n)
-        return ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, cof, self.L])
+        return compiled(ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, cof, self.L]))
+
+    @cached_property
+    def _constraint_fn(self) -> ca.Function:
+        c = ca.vertcat(self.e, self.h) if self.k else self.e
+        return compiled(ca.Function("constraint_jac", [self.q, self.p],
+                                    [ca.vec(ca.jacobian(c, self.q)), ca.gradient(self.L, self.q)]))
 
     @cached_property
     def _lagrangian_fn(self) -> ca.Function:
         lam = ca.SX.sym("lam", self.m + self.k)
         c = ca.vertcat(self.e, self.h) if self.k else self.e
-        Lag = self.L - ca.dot(lam, c)
-        H = ca.hessian(Lag, self.q)[0]
-        return ca.Function("lag", [self.q, self.p, lam],
-                           [ca.vec(H), ca.vec(ca.jacobian(c, self.q)), ca.gradient(self.L, self.q)])
+        H = ca.hessian(self.L - ca.dot(lam, c), self.q)[0]
+        return compiled(ca.Function("lagrangian_hessian", [self.q, self.p, lam], [ca.vec(H)]))
 
     def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         """f over the rows of every argument; outputs as N x (output size) arrays."""
@@ -187,8 +193,7 @@ class StationarityModel:
         if self.L is None or self.r_left <= 0:
             return ["none"] * N
         rows = self.m + self.k
-        zero = np.zeros((N, rows))
-        _, C, g = self._mapped(self._lagrangian_fn, Q, P, zero)
+        C, g = self._mapped(self._constraint_fn, Q, P)
         C = C.reshape(N, self.n, rows).transpose(0, 2, 1)  # N x rows x n
         # least-squares multipliers of dL/dq = C^T lam, batched through the normal equations
         lam = np.linalg.solve(C @ C.transpose(0, 2, 1), np.einsum("kij,kj->ki", C, g)[..., None])[..., 0]

@@ -199,14 +199,14 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         e_cont = _task_error(problem, cont.Q)
         if e_cont.max() <= TASK_TOL and method == "stationarity":
             messages.append(f"whole-path NLP ended with {sol.status}; kept the continuation solution")
-            Q = cont.Q
+            Q, e_nlp = cont.Q, e_cont
         elif e_nlp.max() > 1e-6:
             k = int(np.argmax(e_nlp))
             raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e_nlp[k]:.3g} (m or rad)",
                               status=sol.status, sample=k, time=float(problem.samples.t[k]))
 
     t0 = time.perf_counter()
-    result = _diagnose(problem, form, Q, sol, integrals, cont, times, messages, method)
+    result = _diagnose(problem, form, Q, e_nlp, sol, integrals, cont, times, messages, method)
     times.report = time.perf_counter() - t0
     return result
 
@@ -308,7 +308,7 @@ def _level_bound(best: float, slack: float) -> float:
     return best + slack * max(abs(best), 1e-12)
 
 
-def _diagnose(problem, form, Q, sol, integrals, cont, times, messages, method) -> PlanResult:
+def _diagnose(problem, form, Q, task_error, sol, integrals, cont, times, messages, method) -> PlanResult:
     sm = form.stationarity
     P = problem.params
     if form.has_L:
@@ -331,7 +331,7 @@ def _diagnose(problem, form, Q, sol, integrals, cont, times, messages, method) -
         fallback = sorted(set(fallback) | set(bad.tolist()))
     result = PlanResult(
         problem=problem, Q=Q, status="optimal", solver_status=sol.status, iterations=sol.iterations,
-        times=times, task_error=_task_error(problem, Q), residual=residual, residual_rel=rel,
+        times=times, task_error=task_error, residual=residual, residual_rel=rel,
         tracking_error=track, sample_class=classes, fallback=fallback, switched=list(cont.optimiser_samples),
         active_limits=active, level_integrals=np.asarray(integrals), form=form.form, method=method,
         messages=messages,

@@ -173,12 +173,10 @@ class TaskSpace:
 
     def values(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Task-coordinate values per sample: positions, phi (unwrapped), rotations."""
-        Rs, ps = [], []
-        for q in Q:
-            R, p = self._pose_fn(q)
-            Rs.append(np.array(R))
-            ps.append(np.array(p).ravel())
-        Rs_a, ps_a = np.array(Rs), np.array(ps)
+        N = len(Q)
+        R, p = self._pose_fn.map(N)(np.asarray(Q, dtype=float).T) if N else (np.zeros((3, 0)), np.zeros((3, 0)))
+        Rs_a = np.array(R).reshape(3, N, 3).transpose(1, 0, 2)  # mapped: horizontal concatenation of the R_k
+        ps_a = np.array(p).T
         pos = ps_a[:, [_POS[c] for c in self.spec.positions]] if self.spec.positions else np.zeros((len(Q), 0))
         phi = np.unwrap(np.arctan2(Rs_a[:, 1, 0], Rs_a[:, 0, 0]))
         return pos, phi, Rs_a

@@ -1,0 +1,97 @@
+"""Per-sample CasADi functions as compiled C, cached on disk.
+
+CasADi evaluates SX functions in a virtual machine; the generated C code of the same
+function runs about ten times faster (design.md §12: the per-sample evaluations are
+the cost of a plan). `compiled(f)` generates the code, compiles it with the system's C
+compiler into a shared library named after the hash of the source and the flags, and
+loads it with `casadi.external`. The library is kept under the cache directory, so a
+problem structure (robot, criteria, task rows, form) is compiled once per machine; plans
+of other paths with the same structure load it in milliseconds.
+
+Configuration (environment):
+- `REDPLAN_COMPILE`: `auto` (default: compile when a C compiler is found), `0` (never:
+  every function runs in the virtual machine, with identical results), `1` (always;
+  a failing compiler is an error then);
+- `REDPLAN_CACHE`: cache directory (default `$XDG_CACHE_HOME/redplan` or `~/.cache/redplan`);
+- `CC`: the compiler (default `cc`).
+Compilation never changes a result: the generated code performs the same IEEE operations.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+
+log = logging.getLogger(__name__)
+
+FLAGS = ("-O1", "-shared", "-fPIC")
+
+
+def compiler() -> str | None:
+    """The C compiler to use, or None when compilation is off or no compiler exists."""
+    mode = os.environ.get("REDPLAN_COMPILE", "auto").strip().lower()
+    if mode in ("0", "off", "no", "false"):
+        return None
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    if cc is None and mode in ("1", "on", "yes", "true"):
+        raise RuntimeError("REDPLAN_COMPILE=1 but no C compiler was found (set CC)")
+    return cc
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("REDPLAN_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "redplan"
+
+
+def compiled(f: ca.Function) -> ca.Function:
+    """`f` evaluated by compiled C code (same inputs, outputs and results), or `f` itself
+    when compilation is off, no compiler exists or compiling fails (logged)."""
+    cc = compiler()
+    if cc is None:
+        return f
+    try:
+        return _load_or_build(f, cc)
+    except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
+        if os.environ.get("REDPLAN_COMPILE", "auto").strip().lower() in ("1", "on", "yes", "true"):
+            raise
+        log.warning("compiling %s failed (%s); using CasADi's virtual machine", f.name(), exc)
+        return f
+
+
+def _load_or_build(f: ca.Function, cc: str) -> ca.Function:
+    name = f.name()
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        cg.add(f)
+        cg.generate(tmp + os.sep)
+        src = Path(tmp, f"{name}.c").read_text()
+    digest = hashlib.sha256("\n".join([src, cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
+    out_dir = cache_dir() / "codegen"
+    lib = out_dir / f"{name}_{digest}.so"
+    if not lib.exists():
+        out_dir.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        fd, tmp_src = tempfile.mkstemp(suffix=".c", dir=out_dir)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(src)
+        tmp_lib = tmp_src[:-2] + ".so"
+        try:
+            subprocess.run([cc, *FLAGS, tmp_src, "-o", tmp_lib, "-lm"], check=True, capture_output=True, text=True)
+            os.replace(tmp_lib, lib)  # atomic: parallel plans may compile the same function
+        finally:
+            for p in (tmp_src, tmp_lib):
+                if os.path.exists(p):
+                    os.unlink(p)
+        log.debug("compiled %s in %.2f s -> %s", name, time.perf_counter() - t0, lib)
+    return ca.external(name, str(lib))
