@@ -8,6 +8,7 @@ are not met are listed in `fallback`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable
@@ -19,7 +20,7 @@ from planner.continuation import ContinuationResult, continuation
 from planner.errors import PlanningError, SolverError
 from planner.formulation import Formulation
 from planner.problem import Problem
-from planner.transcription import NLPSolution, build_nlp
+from planner.transcription import NLPSolution, build_nlp, build_window_nlp
 
 log = logging.getLogger(__name__)
 
@@ -182,6 +183,19 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         sol = _continuation_solution(form, cont)
         integrals = sol.integrals
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
+    elif method == "stationarity" and len(problem.levels) == 1:
+        # the free samples alone: every other one is an isolated solution of its hard rows
+        t0 = time.perf_counter()
+        M = len(free)
+        wnlp = form.memo(("window_nlp", M, verbose), lambda: build_window_nlp(form, M, verbose=verbose))
+        times.build = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        sol = wnlp.solve(cont.Q, _lam_from(cont, form), free, cont.sides)
+        sol = dataclasses.replace(sol, integrals=_integrals(form, sol.Q))
+        integrals = sol.integrals
+        if not sol.success:
+            log.warning("window NLP: %s", sol.status)
+        times.solve = time.perf_counter() - t0
     else:
         t0 = time.perf_counter()
         nlp = form.memo(("nlp", N, method, verbose), lambda: build_nlp(form, N, method=method, verbose=verbose))

@@ -147,6 +147,55 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
     t0 = time.perf_counter()
     pr = form.problem
     n = form.n
+    stage, n_rows, n_lam, n_p, n_h = _stage_function(form, method)
+    n_levels = len(pr.levels)
+    F = stage.map(N)
+    Qm = ca.MX.sym("Q", n, N)
+    Lm = ca.MX.sym("L", n_lam, N)
+    Sm = ca.MX.sym("S", n_rows, N)
+    Pm = ca.MX.sym("P", n_p, N)
+    Hm = ca.MX.sym("H", n_h, N)
+    cm = ca.MX.sym("c", n_levels)
+    mask = ca.MX.sym("mask", 1, N)  # 1 on fallback samples
+    g_stage, levels, fb, Ltop = F(Qm, Lm, Sm, Pm, Hm)
+    ds = 1.0 / max(N - 1, 1)
+    integrals = ca.sum2(levels) * ds  # n_levels x 1
+    smooth = ca.sumsqr(Qm[:, 1:] - Qm[:, :-1]) / ds if N > 1 else 0
+    cost = (ca.dot(cm, integrals) + pr.options.smoothness * smooth
+            + FALLBACK_WEIGHT * ca.sum2(fb) * ds + ca.sum2(mask * Ltop) * ds)
+    # row-major per sample: transpose so each sample's variables are contiguous
+    x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
+    steps = ca.vec(Qm[:, 1:] - Qm[:, :-1]) if N > 1 else ca.MX(0, 1)
+    g = ca.vertcat(ca.vec(g_stage), steps, integrals)
+    pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
+    nlp = {"x": x, "f": cost, "g": g, "p": pvec}
+    solver = ca.nlpsol("whole_path", "ipopt", nlp, _ipopt_options(verbose))
+    out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
+                       time.perf_counter() - t0, stage, _ipopt_options(verbose))
+    log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
+    return out
+
+
+def _ipopt_options(verbose: bool) -> dict:
+    return {
+        "ipopt.print_level": 5 if verbose else 0,
+        "print_time": False,
+        "show_eval_warnings": verbose,
+        "ipopt.sb": "yes",
+        "ipopt.tol": 1e-10,
+        "ipopt.constr_viol_tol": 1e-11,
+        "ipopt.max_iter": 500,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.mu_init": 1e-6,
+        "ipopt.warm_start_bound_push": 1e-9,
+        "ipopt.warm_start_mult_bound_push": 1e-9,
+        "ipopt.bound_relax_factor": 0.0,
+    }
+
+
+def _stage_function(form: Formulation, method: str) -> tuple[ca.Function, int, int, int, int]:
+    """Per-sample pieces of the NLP: stage(q, lam, s, p, hd) -> (equalities [e; rows - s],
+    level values, slack penalty, top criterion), with the sizes (rows, lam, p, hd)."""
     q, p, hd = form.q, form.p, form.hd
     if method == "stationarity":
         rows = form.hard_rows
@@ -156,7 +205,6 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
         lam = ca.SX(0, 1)
     n_rows = rows.shape[0]
     sl = ca.SX.sym("s", n_rows)
-    n_levels = len(pr.levels)
     lev = []
     for j, f in enumerate(form.level_functions):
         L, h = f(q)
@@ -177,42 +225,105 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
          (ca.sumsqr(ca.DM(np.sqrt(w_rows)) * sl / scale) if n_rows else ca.SX(0)) + 1e-12 * ca.sumsqr(lam),
          top_L],
     )
-    F = stage.map(N)
-    Qm = ca.MX.sym("Q", n, N)
-    Lm = ca.MX.sym("L", lam.shape[0], N)
-    Sm = ca.MX.sym("S", n_rows, N)
-    Pm = ca.MX.sym("P", p.shape[0], N)
-    Hm = ca.MX.sym("H", hd.shape[0], N)
-    cm = ca.MX.sym("c", n_levels)
-    mask = ca.MX.sym("mask", 1, N)  # 1 on fallback samples
-    g_stage, levels, fb, Ltop = F(Qm, Lm, Sm, Pm, Hm)
-    ds = 1.0 / max(N - 1, 1)
-    integrals = ca.sum2(levels) * ds  # n_levels x 1
-    smooth = ca.sumsqr(Qm[:, 1:] - Qm[:, :-1]) / ds if N > 1 else 0
-    cost = (ca.dot(cm, integrals) + pr.options.smoothness * smooth
-            + FALLBACK_WEIGHT * ca.sum2(fb) * ds + ca.sum2(mask * Ltop) * ds)
-    # row-major per sample: transpose so each sample's variables are contiguous
+    return stage, n_rows, int(lam.shape[0]), int(p.shape[0]), int(hd.shape[0])
+
+
+@dataclass
+class WindowNLP:
+    """The whole-path NLP restricted to its free samples (fallback and limit-held ones).
+
+    With one level and the stationarity method every other sample is fixed by its square
+    hard rows, which the continuation already met: it is an isolated solution and the
+    whole-path NLP leaves it where it is. Only the free samples are variables then; their
+    fixed neighbours enter as parameters of the step bounds and the smoothness term, so
+    the NLP is as large as the windows, not the path. Same cost and constraints otherwise.
+    """
+
+    form: Formulation
+    M: int
+    solver: ca.Function
+    n_x: int
+    n_g: int
+    n_rows: int
+    build_time: float
+
+    @property
+    def n_lam(self) -> int:
+        return self.form.n_lam
+
+    def solve(self, Q: np.ndarray, Lam: np.ndarray, free: np.ndarray,
+              sides: dict[int, np.ndarray] | None = None) -> NLPSolution:
+        """Re-solve the samples `free` (M of them) of the plan Q (N x n), the rest held."""
+        form, M, n = self.form, self.M, self.form.n
+        pr = form.problem
+        N = len(Q)
+        free = np.asarray(free, dtype=int)
+        is_free = np.zeros(N, dtype=bool)
+        is_free[free] = True
+        prev_fixed = (free > 0) & ~is_free[np.maximum(free - 1, 0)]
+        next_fixed = (free < N - 1) & ~is_free[np.minimum(free + 1, N - 1)]
+        adjacent = np.diff(free) == 1
+        step = pr.options.max_step
+        r = pr.robot
+        lo = np.where(np.isfinite(r.lower), r.lower, -np.inf)
+        hi = np.where(np.isfinite(r.upper), r.upper, np.inf)
+        LO, HI = np.tile(lo, (M, 1)), np.tile(hi, (M, 1))
+        for i, k in enumerate(free):
+            side = (sides or {}).get(int(k))
+            if side is not None:
+                LO[i, side > 0] = hi[side > 0]
+                HI[i, side < 0] = lo[side < 0]
+        inf_l, inf_s = np.full((M, self.n_lam), np.inf), np.full((M, self.n_rows), np.inf)
+        lbx = np.concatenate([LO.ravel(), -inf_l.ravel(), -inf_s.ravel()])
+        ubx = np.concatenate([HI.ravel(), inf_l.ravel(), inf_s.ravel()])
+        x0 = np.concatenate([Q[free].ravel(), Lam[free].ravel() if self.n_lam else [], np.zeros(M * self.n_rows)])
+        x0 = np.clip(x0, lbx, ubx)
+
+        def band(mask: np.ndarray) -> np.ndarray:
+            return np.repeat(np.where(mask, step, np.inf), n)
+
+        n_eq = self.n_g - n * (3 * M - 1)
+        ub = np.concatenate([np.zeros(n_eq), band(adjacent), band(prev_fixed), band(next_fixed)])
+        Qprev = Q[np.maximum(free - 1, 0)]
+        Qnext = Q[np.minimum(free + 1, N - 1)]
+        HD = np.tile(pr.levels[0].h_target, (M, 1))
+        par = np.concatenate([pr.params[free].ravel(), HD.ravel(), Qprev.ravel(), Qnext.ravel(),
+                              adjacent.astype(float), prev_fixed.astype(float), next_fixed.astype(float),
+                              [1.0 / max(N - 1, 1)]])
+        t0 = time.perf_counter()
+        sol = self.solver(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=-ub, ubg=ub)
+        dt = time.perf_counter() - t0
+        st = self.solver.stats()
+        x = np.array(sol["x"]).ravel()
+        Q_out, Lam_out = Q.copy(), Lam.copy()
+        Q_out[free] = x[: M * n].reshape(M, n)
+        if self.n_lam:
+            Lam_out[free] = x[M * n : M * (n + self.n_lam)].reshape(M, self.n_lam)
+        Slack = np.zeros((N, self.n_rows))
+        Slack[free] = x[M * (n + self.n_lam) :].reshape(M, self.n_rows)
+        return NLPSolution(Q_out, Lam_out, Slack, st.get("return_status", "unknown"), bool(st.get("success", False)),
+                           int(st.get("iter_count", 0)), dt, float(sol["f"]), np.full(1, np.nan))
+
+
+def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> WindowNLP:
+    """Build the NLP over M free samples of a one-level stationarity plan (no solve)."""
+    t0 = time.perf_counter()
+    n = form.n
+    stage, n_rows, n_lam, n_p, n_h = _stage_function(form, "stationarity")
+    sym = ca.MX.sym
+    Qm, Lm, Sm = sym("Q", n, M), sym("L", n_lam, M), sym("S", n_rows, M)
+    Pm, Hm, Qprev, Qnext = sym("P", n_p, M), sym("H", n_h, M), sym("Qprev", n, M), sym("Qnext", n, M)
+    w_adj, w_prev, w_next, ds = sym("adj", 1, M - 1), sym("wprev", 1, M), sym("wnext", 1, M), sym("ds")
+    g_stage, _, fb, Ltop = stage.map(M)(Qm, Lm, Sm, Pm, Hm)
+    d_adj, d_prev, d_next = Qm[:, 1:] - Qm[:, :-1], Qm - Qprev, Qm - Qnext
+    smooth = (ca.sum2(w_adj * ca.sum1(d_adj**2)) + ca.sum2(w_prev * ca.sum1(d_prev**2))
+              + ca.sum2(w_next * ca.sum1(d_next**2))) / ds
+    cost = form.problem.options.smoothness * smooth + (FALLBACK_WEIGHT * ca.sum2(fb) + ca.sum2(Ltop)) * ds
+    # per-sample variables contiguous (row-major N x n, like WholePathNLP)
     x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
-    steps = ca.vec(Qm[:, 1:] - Qm[:, :-1]) if N > 1 else ca.MX(0, 1)
-    g = ca.vertcat(ca.vec(g_stage), steps, integrals)
-    pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
-    nlp = {"x": x, "f": cost, "g": g, "p": pvec}
-    opts = {
-        "ipopt.print_level": 5 if verbose else 0,
-        "print_time": False,
-        "show_eval_warnings": verbose,
-        "ipopt.sb": "yes",
-        "ipopt.tol": 1e-10,
-        "ipopt.constr_viol_tol": 1e-11,
-        "ipopt.max_iter": 500,
-        "ipopt.warm_start_init_point": "yes",
-        "ipopt.mu_init": 1e-6,
-        "ipopt.warm_start_bound_push": 1e-9,
-        "ipopt.warm_start_mult_bound_push": 1e-9,
-        "ipopt.bound_relax_factor": 0.0,
-    }
-    solver = ca.nlpsol("whole_path", "ipopt", nlp, opts)
-    out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
-                       time.perf_counter() - t0, stage, opts)
-    log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
+    g = ca.vertcat(ca.vec(g_stage), ca.vec(d_adj), ca.vec(d_prev), ca.vec(d_next))
+    p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
+    solver = ca.nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p}, _ipopt_options(verbose))
+    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0)
+    log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

@@ -36,3 +36,30 @@ def test_multiplier_form_sizes():
     form = Formulation(build_problem(task, pr.text, pr.base_dir))
     nlp = build_nlp(form, 20)
     assert nlp.sizes["multipliers_per_sample"] == 2 and nlp.sizes["hard_rows_per_sample"] == 3
+
+
+def test_window_nlp_solves_what_the_whole_path_nlp_solves():
+    """One level, stationarity: only the free samples of 3.2's fold windows are variables;
+    the whole-path NLP over all 200 samples reaches the same plan."""
+    from planner.continuation import continuation
+    from planner.planning import _step_windows
+    from planner.transcription import build_window_nlp
+
+    pr = patent("3_2")
+    form = pr.formulation
+    cont = continuation(form, pr.q_start)
+    N = len(cont.Q)
+    free = np.array(sorted(set(cont.fallback) | set(_step_windows(cont.Q, pr.options.max_step))))
+    assert 0 < len(free) < N // 4
+    win = build_window_nlp(form, len(free))
+    assert win.n_x == len(free) * (3 + 1)  # sized by the windows, not the path
+    w = win.solve(cont.Q, np.zeros((N, 0)), free)
+    whole = build_nlp(form, N)
+    c = np.zeros(1)
+    full = whole.solve(whole.pack(cont.Q), free, c, np.full(1, np.inf))
+    assert w.success and full.success
+    np.testing.assert_allclose(w.Q, full.Q, atol=1e-6)
+    L = pr.levels[0].objectives[0].bound
+    assert abs(L.values(w.Q).sum() - L.values(full.Q).sum()) <= 1e-8 * L.values(full.Q).sum()
+    held = np.setdiff1d(np.arange(N), free)
+    np.testing.assert_array_equal(w.Q[held], cont.Q[held])
