@@ -30,6 +30,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize
 
+from planner.codegen import compiler
 from planner.planning import plan
 from planner.problem import Problem, build_problem
 from planner.taskfile import parse_task
@@ -91,6 +92,7 @@ class MethodResult:
     max_step_deg: float
     iterations: int | None = None
     note: str = ""
+    first_time: float | None = None  # redplan: first plan of a freshly built problem (builds its functions)
 
     @property
     def time(self) -> float:
@@ -178,6 +180,9 @@ def run_redplan(problem: Problem, repeats: int, search: str = "local") -> Method
         task = problem.task.model_copy(update={"redundancy": problem.task.redundancy.model_copy(
             update={"search": "global"})})
         problem = build_problem(task, problem.text, problem.base_dir)
+    t0 = time.perf_counter()
+    plan(problem)  # first plan: builds (or loads the compiled) CasADi functions, NLPs and solvers
+    first = time.perf_counter() - t0
     times, stages, res = [], [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -187,7 +192,7 @@ def run_redplan(problem: Problem, repeats: int, search: str = "local") -> Method
     med = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
     L, err, rel, step = _score(problem, res.Q)
     return MethodResult("redplan" if search == "local" else "redplan-global", times, med, L, err, rel, step,
-                        res.iterations, res.status)
+                        res.iterations, res.status, first)
 
 
 def gradient_projection(problem: Problem, gain: float) -> np.ndarray:
@@ -380,6 +385,7 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
     out: dict[str, Any] = {
         "quick": quick, "repeats": repeats, "wall_time_s": wall, "machine": platform.platform(),
         "python": platform.python_version(), "cases": [], "ratios": [], "scaling": None,
+        "compiled": compiler() is not None,
     }
     for c in cases:
         out["cases"].append({"name": c.name, "N": c.N, "n": c.n, "m": c.m, "results": [
@@ -391,6 +397,7 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
             if red and b:
                 out["ratios"].append({"case": c.name, "N": c.N, "baseline": base,
                                       "speedup": _ratio(b.time, red.time),
+                                      "speedup_first_plan": _ratio(b.time, red.first_time or float("nan")),
                                       "objective_ratio": _ratio(red.integrated, b.integrated)})
         glob, dp = c.get("redplan-global"), c.get("dp-reference")
         if glob and dp:
@@ -411,6 +418,11 @@ def markdown(rep: dict[str, Any]) -> str:
              f"(min-max); {rep['machine']}, Python {rep['python']}; total {rep['wall_time_s']:.0f} s. "
              "Produced by `redplan bench"
              + (" --quick" if rep["quick"] else "") + " --json ... --markdown ...`.", "",
+             "redplan times are plans of a problem planned before (its CasADi functions, NLPs and solvers "
+             "built); the first plan of a freshly built problem, which builds them, is listed as `first plan`. "
+             + ("Per-sample functions compiled to C (`REDPLAN_COMPILE`, cached on disk)."
+                if rep.get("compiled") else "Per-sample functions in CasADi's virtual machine (no C compiler)."),
+             "",
              "Integrated criterion: sum_k L(q_k) of the gravity criterion; residual: worst relative "
              "stationarity residual (samples held by joint limits excluded); step: largest joint step "
              "between neighbouring samples.", ""]
@@ -427,12 +439,17 @@ def markdown(rep: dict[str, Any]) -> str:
         if red and red["stages"]:
             st = ", ".join(f"{k} {v:.3g} s" for k, v in red["stages"].items() if k != "total")
             lines += ["", f"redplan stages (median): {st}."]
+        firsts = [f"{r['method']} {r['first_time']:.3g} s" for r in c["results"] if r.get("first_time") is not None]
+        if firsts:
+            lines += ["", f"First plan (building the problem's functions): {', '.join(firsts)}."]
         lines.append("")
     lines += ["## Ratios (redplan vs baseline, same process, same problem)", "",
-              "| case | N | baseline | speed-up (baseline / redplan time) | objective ratio (redplan / baseline) |",
-              "|---|---|---|---|---|"]
+              "| case | N | baseline | speed-up (baseline / redplan time) | speed-up, redplan's first plan | "
+              "objective ratio (redplan / baseline) |",
+              "|---|---|---|---|---|---|"]
     for r in rep["ratios"]:
-        lines.append(f"| {r['case']} | {r['N']} | {r['baseline']} | {r['speedup']:.3g} | {r['objective_ratio']:.6f} |")
+        lines.append(f"| {r['case']} | {r['N']} | {r['baseline']} | {r['speedup']:.3g} | "
+                     f"{r.get('speedup_first_plan', float('nan')):.3g} | {r['objective_ratio']:.6f} |")
     if rep["scaling"]:
         s = rep["scaling"]
         lines += ["", f"## Scaling ({s['case']})", "",

@@ -23,7 +23,7 @@ import numpy as np
 
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
-from planner.kinematic_functions import null_basis
+from planner.kinematic_functions import null_bases, null_basis
 
 log = logging.getLogger(__name__)
 
@@ -131,8 +131,7 @@ class SampleSolver:
             rows = C.shape[1]
             if rows >= n:
                 return np.ones(N, dtype=bool)
-        _, _, Vt = np.linalg.svd(C)
-        Zb = Vt[:, rows:, :].transpose(0, 2, 1)  # N x n x r, orthonormal null bases
+        Zb = null_bases(C)  # N x n x r
         ev = np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Zb, H, Zb))
         return ev.min(axis=1) >= -1e-7 * np.maximum(np.abs(ev).max(axis=1), 1e-12)
 

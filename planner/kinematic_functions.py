@@ -79,6 +79,15 @@ def null_basis(A: np.ndarray, r: int) -> np.ndarray:
     return Vt[A.shape[0] :].T if r == A.shape[1] - A.shape[0] else Vt[-r:].T
 
 
+def null_bases(A: np.ndarray) -> np.ndarray:
+    """Orthonormal null-space bases (N x n x (n - k)) of a stack of full-row-rank k x n
+    matrices (N x k x n), from complete QR factorisations of their transposes (three
+    times cheaper than batched SVD)."""
+    k = A.shape[1]
+    Qf, _ = np.linalg.qr(A.transpose(0, 2, 1), mode="complete")
+    return Qf[:, :, k:]
+
+
 @dataclass
 class StationarityModel:
     """Symbolic and numeric optimality conditions for one priority level.
@@ -176,8 +185,7 @@ class StationarityModel:
         A, g, cof, L = self._mapped(self._report_fn, Q)
         rows = self.m + self.k
         A = A.reshape(N, self.n, rows).transpose(0, 2, 1)  # ca.vec is column-major
-        _, _, Vt = np.linalg.svd(A)
-        Z = Vt[:, rows:, :].transpose(0, 2, 1)  # N x n x r
+        Z = null_bases(A)  # N x n x r
         if r == 1:
             flip = np.einsum("ki,ki->k", Z[:, :, 0], cof) < 0
             Z[flip] *= -1
@@ -198,10 +206,10 @@ class StationarityModel:
         # least-squares multipliers of dL/dq = C^T lam, batched through the normal equations
         lam = np.linalg.solve(C @ C.transpose(0, 2, 1), np.einsum("kij,kj->ki", C, g)[..., None])[..., 0]
         H = self._mapped(self._lagrangian_fn, Q, P, lam)[0].reshape(N, self.n, self.n)
-        _, _, Vt = np.linalg.svd(C)
-        Z = Vt[:, rows:, :].transpose(0, 2, 1)
+        Z = null_bases(C)
         ev = np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Z, H, Z))
-        tol = rtol * np.maximum(np.linalg.norm(H, 2, axis=(1, 2)), 1e-12)[:, None]
+        # |H|_2 of the symmetric Hessians from their eigenvalues
+        tol = rtol * np.maximum(np.abs(np.linalg.eigvalsh(H)).max(axis=1), 1e-12)[:, None]
         out: list[SampleClass] = []
         for e, t in zip(ev, tol, strict=True):
             if np.all(e > t):
