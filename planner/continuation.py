@@ -183,7 +183,8 @@ class SampleSolver:
         (nearly) equal objectives the one nearest the previous sample (no branch jumps)."""
         cands = []
         f = self.form.level_functions[0]
-        for x0 in starts:
+        unique = [x for i, x in enumerate(starts) if not any(np.array_equal(x, y) for y in starts[:i])]
+        for x0 in unique:  # the same start twice would give the same optimum twice
             q, ok = self.optimise(x0, p, q_prev, wreg)
             if ok:
                 L, h = f(q)
