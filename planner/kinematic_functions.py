@@ -204,7 +204,8 @@ class StationarityModel:
         C, g = self._mapped(self._constraint_fn, Q, P)
         C = C.reshape(N, self.n, rows).transpose(0, 2, 1)  # N x rows x n
         # least-squares multipliers of dL/dq = C^T lam, batched through the normal equations
-        lam = np.linalg.solve(C @ C.transpose(0, 2, 1), np.einsum("kij,kj->ki", C, g)[..., None])[..., 0]
+        # (pseudo-inverse: a task row can be degenerate, e.g. z of a planar arm)
+        lam = np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
         H = self._mapped(self._lagrangian_fn, Q, P, lam)[0].reshape(N, self.n, self.n)
         Z = null_bases(C)
         ev = np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Z, H, Z))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import yaml
 from click.testing import CliRunner
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from cli.main import cli
@@ -57,6 +57,14 @@ def task_dicts(draw):
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(task_dicts())
+# found by this test: a task row with a zero Jacobian (z of a planar arm); an entry that is not a pair
+@example({"robot": {"model": "planar3r", "joint_coordinates": "relative"},
+          "path": {"coordinates": ["x", "z"], "time": [0, 1], "samples": 1, "point": [0.0, 0.0]},
+          "initial": "optimal", "redundancy": {"tasks": [{"criterion": "compliance"}]}, "timing": {"method": "none"}})
+@example({"robot": {"model": "planar3r", "joint_coordinates": "relative"},
+          "path": {"coordinates": ["x"], "time": [0, 1], "samples": 1, "expression": {"x": "1.5"}},
+          "initial": "optimal", "redundancy": {"tasks": [{"criterion": "compliance", "entry": 0.0}]},
+          "timing": {"method": "none"}})
 def test_random_tasks_never_crash(tmp_path_factory, d):
     folder = tmp_path_factory.mktemp("h")
     task = folder / "t.yaml"
