@@ -33,6 +33,9 @@ import casadi as ca
 log = logging.getLogger(__name__)
 
 FLAGS = ("-O1", "-shared", "-fPIC")
+# generated sources above this size (heavy criteria on 7-joint arms reach megabytes) take
+# the compiler minutes; they stay in the virtual machine
+MAX_SOURCE_BYTES = 1_200_000
 
 
 def compiler() -> str | None:
@@ -56,26 +59,35 @@ def cache_dir() -> Path:
 
 def compiled(f: ca.Function) -> ca.Function:
     """`f` evaluated by compiled C code (same inputs, outputs and results), or `f` itself
-    when compilation is off, no compiler exists or compiling fails (logged)."""
+    when compilation is off, no compiler exists, the code is too large or compiling fails."""
+    return try_compiled(f) or f
+
+
+def try_compiled(f: ca.Function) -> ca.Function | None:
+    """`f` as compiled C code, or None (the reason logged) when it is not compiled."""
     cc = compiler()
     if cc is None:
-        return f
+        return None
     try:
         return _load_or_build(f, cc)
     except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
         if os.environ.get("REDPLAN_COMPILE", "auto").strip().lower() in ("1", "on", "yes", "true"):
             raise
-        log.warning("compiling %s failed (%s); using CasADi's virtual machine", f.name(), exc)
-        return f
+        log.warning("compiling %s failed (%s); using CasADi's virtual machine", f.name(),
+                    getattr(exc, "stderr", None) or exc)
+        return None
 
 
-def _load_or_build(f: ca.Function, cc: str) -> ca.Function:
+def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
     name = f.name()
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         cg.add(f)
         cg.generate(tmp + os.sep)
         src = Path(tmp, f"{name}.c").read_text()
+    if len(src) > MAX_SOURCE_BYTES:
+        log.debug("%s: %d bytes of C, above %d; kept in the virtual machine", name, len(src), MAX_SOURCE_BYTES)
+        return None
     digest = hashlib.sha256("\n".join([src, cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
     out_dir = cache_dir() / "codegen"
     lib = out_dir / f"{name}_{digest}.so"

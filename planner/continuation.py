@@ -331,7 +331,7 @@ class NewtonSweep:
     """
 
     def __init__(self, form: Formulation) -> None:
-        from planner.codegen import compiled, compiler
+        from planner.codegen import compiler, try_compiled
 
         self.form = form
         n, nz = form.n, form.z_size
@@ -348,18 +348,22 @@ class NewtonSweep:
         q1, q2 = X[:n], X[nz + n :]
         pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
         wk = ca.vertcat(2 * q1 - q2, X[n : nz + n])
-        self.compiled = compiler() is not None
-        if self.compiled:
+        step = None
+        if compiler() is not None:
             FJ = ca.Function("FJ", [w, par], [F, ca.jacobian(F, w)])
+            wi = wk
             for _ in range(SWEEP_NEWTON_IT):
-                Fi, Ji = FJ(wk, pk)
-                wk = wk - ca.solve(Ji, Fi, "qr")
-        else:
+                Fi, Ji = FJ(wi, pk)
+                wi = wi - ca.solve(Ji, Fi, "qr")
+            step = try_compiled(ca.Function("sweep_step", [X, U], [ca.vertcat(wi, q1),
+                                                                  ca.mmax(ca.fabs(residual(wi, pk)))]))
+        self.compiled = step is not None
+        if step is None:
             rf = ca.rootfinder("newton_kkt", "newton", residual, {
                 "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
-            wk = rf(wk, pk)
-        step = ca.Function("sweep_step", [X, U], [ca.vertcat(wk, q1), ca.mmax(ca.fabs(residual(wk, pk)))])
-        self.step = compiled(step) if self.compiled else step
+            wi = rf(wk, pk)
+            step = ca.Function("sweep_step", [X, U], [ca.vertcat(wi, q1), ca.mmax(ca.fabs(residual(wi, pk)))])
+        self.step = step
         self._sweeps: dict[int, ca.Function] = {}
 
     def sweep(self, size: int) -> ca.Function:

@@ -1,0 +1,58 @@
+"""Compiled per-sample functions give the virtual machine's results, and are cached."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from planner import codegen
+
+pytestmark = pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
+
+
+def _fn(name: str = "probe") -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p", 2)
+    y = ca.vertcat(ca.sin(x[0]) * p[0] + x[1] ** 3, ca.exp(-x[2] * p[1]) / (1 + x[0] ** 2))
+    return ca.Function(name, [x, p], [y, ca.jacobian(y, x)])
+
+
+def test_compiled_equals_virtual_machine_and_is_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    f = _fn()
+    g = codegen.compiled(f)
+    assert g is not f and g.class_name() != f.class_name()
+    rng = np.random.default_rng(0)
+    X, P = rng.normal(size=(3, 50)), rng.normal(size=(2, 50))
+    for a, b in zip(f.map(50)(X, P), g.map(50)(X, P), strict=True):
+        np.testing.assert_array_equal(np.array(a), np.array(b))  # the same IEEE operations
+    libs = list((tmp_path / "codegen").glob("probe_*.so"))
+    assert len(libs) == 1
+    mtime = libs[0].stat().st_mtime_ns
+    codegen.compiled(_fn())  # same source: loaded, not rebuilt
+    assert libs[0].stat().st_mtime_ns == mtime
+
+
+def test_compilation_off_and_too_large_stay_in_the_virtual_machine(tmp_path, monkeypatch):
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    f = _fn("probe_off")
+    monkeypatch.setenv("REDPLAN_COMPILE", "0")
+    assert codegen.compiled(f) is f
+    monkeypatch.setenv("REDPLAN_COMPILE", "auto")
+    monkeypatch.setattr(codegen, "MAX_SOURCE_BYTES", 10)
+    assert codegen.try_compiled(f) is None and codegen.compiled(f) is f
+
+
+def test_plans_do_not_depend_on_compilation(monkeypatch):
+    from planner.bench import PANDA_POSE
+    from planner.planning import plan
+    from tests.helpers import problem_from
+
+    task = {k: v for k, v in PANDA_POSE.items() if k != "name"}
+    task = {**task, "path": {**task["path"], "samples": 40}}
+    fast = plan(problem_from(task))
+    monkeypatch.setenv("REDPLAN_COMPILE", "0")
+    vm = plan(problem_from(task))
+    np.testing.assert_allclose(fast.Q, vm.Q, rtol=0, atol=1e-11)
+    assert fast.sample_class == vm.sample_class and fast.status == vm.status
