@@ -162,8 +162,7 @@ class SampleSolver:
         J += wreg * ca.sumsqr(q - qprev)
         nlp = {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
         opts = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
-                "ipopt.tol": 1e-12,
-                "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
+                "calc_lam_p": False, "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
         return ca.nlpsol("sample", "ipopt", nlp, opts)
 
     def optimise(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, wreg: float) -> tuple[np.ndarray, bool]:

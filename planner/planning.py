@@ -183,7 +183,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         sol = _continuation_solution(form, cont)
         integrals = sol.integrals
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
-    elif method == "stationarity" and len(problem.levels) == 1:
+    elif method == "stationarity" and len(problem.levels) == 1 and len(free) and _meets_task(problem, cont):
         # the free samples alone: every other one is an isolated solution of its hard rows
         t0 = time.perf_counter()
         M = len(free)
@@ -248,6 +248,10 @@ def _top_level_solved(form: Formulation, problem: Problem, cont: ContinuationRes
         return False
     if form.m + form.n_hard_rows != form.n + form.n_lam:
         return False
+    return _meets_task(problem, cont)
+
+
+def _meets_task(problem: Problem, cont: ContinuationResult) -> bool:
     return bool(_task_error(problem, cont.Q).max() <= TASK_TOL)
 
 

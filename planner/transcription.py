@@ -181,7 +181,7 @@ def _ipopt_options(verbose: bool) -> dict:
         "ipopt.print_level": 5 if verbose else 0,
         "print_time": False,
         "show_eval_warnings": verbose,
-        "ipopt.sb": "yes",
+        "ipopt.sb": "yes", "calc_lam_p": False,
         "ipopt.tol": 1e-10,
         "ipopt.constr_viol_tol": 1e-11,
         "ipopt.max_iter": 500,
