@@ -107,3 +107,12 @@ def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
                     os.unlink(p)
         log.debug("compiled %s in %.2f s -> %s", name, time.perf_counter() - t0, lib)
     return ca.external(name, str(lib))
+
+
+def mapped(cache: dict, f: ca.Function, N: int) -> ca.Function:
+    """`f.map(N)`, kept in `cache` (the owner's dict): building a map costs 0.1-0.3 ms,
+    more than evaluating a compiled function over a few hundred samples."""
+    key = (f.name(), id(f), N)
+    if key not in cache:
+        cache[key] = f.map(N)
+    return cache[key]

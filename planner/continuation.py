@@ -21,6 +21,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from planner.codegen import mapped
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
 from planner.kinematic_functions import null_bases, null_basis
@@ -120,7 +121,7 @@ class SampleSolver:
             return np.ones(N, dtype=bool)
         fH = self.form.numeric("lagrangian_hessian")
         n, nz = self.n, self.form.z_size
-        H, C = fH.map(N)(Z[:, :n].T, Z[:, n:nz].T, P.T, np.tile(self.hd, (N, 1)).T)
+        H, C = mapped(self.form._memo, fH, N)(Z[:, :n].T, Z[:, n:nz].T, P.T, np.tile(self.hd, (N, 1)).T)
         rows = C.shape[0]
         # mapped outputs are horizontal concatenations of the per-sample matrices
         H = np.array(H).reshape(n, N, n).transpose(1, 0, 2)

@@ -20,14 +20,14 @@ basis of the null space of the active constraint Jacobian.
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
 
 import casadi as ca
 import numpy as np
 
-from planner.codegen import compiled
+from planner.codegen import compiled, mapped
 
 Form = Literal["cofactor", "multiplier"]
 SampleClass = Literal["min", "max", "saddle", "degenerate", "none"]
@@ -104,6 +104,7 @@ class StationarityModel:
     e: ca.SX
     J: ca.SX
     h: ca.SX  # k x 1 (possibly 0 x 1)
+    _maps: dict = field(default_factory=dict, init=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -168,7 +169,7 @@ class StationarityModel:
     def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         """f over the rows of every argument; outputs as N x (output size) arrays."""
         N = len(args[0])
-        outs = f.map(N)(*[np.asarray(a, dtype=float).T for a in args])
+        outs = mapped(self._maps, f, N)(*[np.asarray(a, dtype=float).T for a in args])
         outs = outs if isinstance(outs, (list, tuple)) else [outs]
         return [np.array(o).T for o in outs]
 

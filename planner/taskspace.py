@@ -23,6 +23,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
+from planner.codegen import mapped
 from planner.errors import InputError
 from planner.symbolic import SymbolicModel
 
@@ -86,6 +87,7 @@ class TaskSpace:
         self.sym = sym
         self.spec = spec
         self.frame = frame or sym.robot.frame
+        self._maps: dict = {}  # mapped numeric functions by sample count
         if spec.m == 0:
             raise InputError("the path prescribes no task coordinates", field="path.coordinates")
         unknown = [c for c in spec.coordinates if c not in (*_POS, "phi")]
@@ -174,7 +176,9 @@ class TaskSpace:
     def values(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Task-coordinate values per sample: positions, phi (unwrapped), rotations."""
         N = len(Q)
-        R, p = self._pose_fn.map(N)(np.asarray(Q, dtype=float).T) if N else (np.zeros((3, 0)), np.zeros((3, 0)))
+        if not N:
+            return np.zeros((0, len(self.spec.positions))), np.zeros(0), np.zeros((0, 3, 3))
+        R, p = mapped(self._maps, self._pose_fn, N)(np.asarray(Q, dtype=float).T)
         Rs_a = np.array(R).reshape(3, N, 3).transpose(1, 0, 2)  # mapped: horizontal concatenation of the R_k
         ps_a = np.array(p).T
         pos = ps_a[:, [_POS[c] for c in self.spec.positions]] if self.spec.positions else np.zeros((len(Q), 0))

@@ -17,6 +17,7 @@ from typing import Any, ClassVar, Literal
 import casadi as ca
 import numpy as np
 
+from planner.codegen import mapped
 from planner.errors import CriterionParameterError
 from planner.robots import Robot
 from planner.symbolic import SymbolicModel, UserQuantities
@@ -195,6 +196,7 @@ class BoundCriterion:
     expr: ca.SX
     ctx: Context
     _fn: ca.Function | None = field(default=None, repr=False)
+    _maps: dict = field(default_factory=dict, repr=False, compare=False)  # mapped value functions by N
 
     @property
     def name(self) -> str:
@@ -216,9 +218,13 @@ class BoundCriterion:
     def value(self, q: np.ndarray) -> float:
         return float(self.function(q)[0])
 
+    @cached_property
+    def _value_fn(self) -> ca.Function:
+        return ca.Function("v", [self.ctx.sym.q], [self.expr])
+
     def values(self, Q: np.ndarray) -> np.ndarray:
         """Value at every row of Q (N x n), vectorised with map."""
-        f = ca.Function("v", [self.ctx.sym.q], [self.expr]).map(len(Q))
+        f = mapped(self._maps, self._value_fn, len(Q))
         return np.array(f(np.asarray(Q).T)).ravel()
 
     def gradient(self, q: np.ndarray) -> np.ndarray:
