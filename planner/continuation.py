@@ -463,6 +463,8 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
     n = form.n
     size = CHUNKS[-1]
     while k < N:
+        # the largest chunk that fits what is left (padding a chunk wastes its evaluations)
+        size = min(size, max([c for c in CHUNKS if c <= N - k], default=CHUNKS[0]))
         stop = min(N, k + size)
         # the run keeps the previous sample's active bounds (none, mostly)
         side = res.sides.get(k - 1, np.zeros(n, dtype=int))
