@@ -1,4 +1,8 @@
-"""Plan a problem: initial configuration, continuation, whole-path NLP, diagnostics.
+"""Plan a problem: initial configuration, continuation, NLP, diagnostics.
+
+The NLP is skipped when the continuation found a KKT point at every sample and
+the system is square; with one level only the free samples are re-solved
+(`WindowNLP`); otherwise the whole path is solved, level by level.
 
 `plan(problem)` returns a `PlanResult`; it raises a `PlanningError` subclass
 when no plan exists (unreachable path, solver failure) and never returns a plan

@@ -20,6 +20,12 @@ formulation), which is what copes with folds and square-root singularities.
 The per-sample functions are SX, mapped over samples as MX: building does not
 grow with N, and the path data (p_k, targets, weights, bounds) are parameters,
 so one build serves every solve of the same structure.
+
+`WindowNLP` is the same problem restricted to the free samples (fallback and
+limit-held ones) when there is one level and the stationarity method: every
+other sample is then an isolated solution of its square hard rows, already met
+by the continuation, so it enters only as a fixed neighbour (parameters of the
+step bounds and of the smoothness term).
 """
 
 from __future__ import annotations
