@@ -24,7 +24,7 @@ import numpy as np
 from planner.codegen import mapped
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
-from planner.kinematic_functions import null_bases, null_basis
+from planner.kinematic_functions import classes_from, null_basis, reduced_eigenvalues
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +51,7 @@ class ContinuationResult:
     fallback: list[int] = field(default_factory=list)  # hard rows not met
     limited: list[int] = field(default_factory=list)  # a joint limit holds the optimum
     sides: dict[int, np.ndarray] = field(default_factory=dict)  # active bounds of limited samples
+    classes: dict[int, str] = field(default_factory=dict)  # reduced-Hessian classes found on the way
 
 
 class SampleSolver:
@@ -113,12 +114,14 @@ class SampleSolver:
         ev = np.linalg.eigvalsh(Z.T @ H @ Z)
         return bool(ev.min() >= -1e-7 * max(np.abs(ev).max(), 1e-12))
 
-    def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray) -> np.ndarray:
+    def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, list[str] | None]:
         """`is_minimum` at many samples at once (rows of Z = [q; mu], of P = p), with the
-        joints where side != 0 held at a bound at every sample."""
+        joints where side != 0 held at a bound at every sample; and, with no joint held,
+        the samples' classes as `StationarityModel.classify` reports them (same reduced
+        Hessian), so the report need not evaluate them again."""
         N = len(Z)
         if self.form.lagrangian_hessian is None or N == 0:
-            return np.ones(N, dtype=bool)
+            return np.ones(N, dtype=bool), None
         fH = self.form.numeric("lagrangian_hessian")
         n, nz = self.n, self.form.z_size
         H, C = mapped(self.form._memo, fH, N)(Z[:, :n].T, Z[:, n:nz].T, P.T, np.tile(self.hd, (N, 1)).T)
@@ -129,12 +132,11 @@ class SampleSolver:
         if side.any():
             E = np.eye(n)[np.flatnonzero(side)]
             C = np.concatenate([C, np.broadcast_to(E, (N, *E.shape))], axis=1)
-            rows = C.shape[1]
-            if rows >= n:
-                return np.ones(N, dtype=bool)
-        Zb = null_bases(C)  # N x n x r
-        ev = np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Zb, H, Zb))
-        return ev.min(axis=1) >= -1e-7 * np.maximum(np.abs(ev).max(axis=1), 1e-12)
+            if C.shape[1] >= n:
+                return np.ones(N, dtype=bool), None
+        ev = reduced_eigenvalues(H, C)
+        ok = ev.min(axis=1) >= -1e-7 * np.maximum(np.abs(ev).max(axis=1), 1e-12)
+        return ok, (None if side.any() else classes_from(ev, H))
 
     def initial_multipliers(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Least-squares KKT multipliers at q (mu with dL/dq = C^T mu)."""
@@ -385,11 +387,11 @@ class NewtonSweep:
 
 
 def _accepted_prefix(solver: SampleSolver, W: np.ndarray, R: np.ndarray, q_before: np.ndarray,
-                     P: np.ndarray, side: np.ndarray) -> int:
+                     P: np.ndarray, side: np.ndarray) -> tuple[int, list[str] | None]:
     """How many leading samples of a sweep meet every test `SampleSolver` applies to a Newton
     or active-set Newton sample: converged, within the joint limits, step below max_step,
     bound multipliers of the right sign and (for minimised criteria) a minimum of the
-    reduced Hessian. Vectorised over the sweep."""
+    reduced Hessian. Vectorised over the sweep. Also the accepted samples' classes (or None)."""
     n, nz = solver.n, solver.form.z_size
     Q = W[:, :n]
     ok = np.isfinite(R) & (R <= 10 * NEWTON_TOL) & np.isfinite(W).all(axis=1)
@@ -401,11 +403,12 @@ def _accepted_prefix(solver: SampleSolver, W: np.ndarray, R: np.ndarray, q_befor
         ok &= (W[:, nz + A] * -side[A] >= -1e-10).all(axis=1)
     bad = np.flatnonzero(~ok)
     count = int(bad[0]) if bad.size else len(W)
+    classes = None
     if solver.sense_min and count:
-        mins = solver.are_minima(W[:count, :nz], P[:count], side)
+        mins, classes = solver.are_minima(W[:count, :nz], P[:count], side)
         bad = np.flatnonzero(~mins)
         count = int(bad[0]) if bad.size else count
-    return count
+    return count, (classes[:count] if classes is not None else None)
 
 
 def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[int], None] | None = None,
@@ -473,7 +476,9 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
         U = np.hstack([P[k:stop], HD[k:stop], np.tile(np.concatenate([held, b]), (stop - k, 1))])
         w_prev = np.concatenate([Z[k - 1], np.zeros(n)])
         W, R = sweep.run(w_prev, Q[k - 2] if k >= 2 else Q[0], U)
-        good = _accepted_prefix(solver, W, R, Q[k - 1], P[k:stop], side)
+        good, classes = _accepted_prefix(solver, W, R, Q[k - 1], P[k:stop], side)
+        if classes is not None:
+            res.classes.update(zip(range(k, k + good), classes, strict=True))
         Z[k : k + good] = W[:good, : form.z_size]
         Q[k : k + good] = W[:good, :n]
         res.newton_samples += good

@@ -88,6 +88,30 @@ def null_bases(A: np.ndarray) -> np.ndarray:
     return Qf[:, :, k:]
 
 
+def reduced_eigenvalues(H: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Eigenvalues (N x r) of the reduced Hessians Z^T H Z, Z orthonormal null bases of C
+    (H: N x n x n, C: N x rows x n)."""
+    Z = null_bases(C)
+    return np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Z, H, Z))
+
+
+def classes_from(ev: np.ndarray, H: np.ndarray, rtol: float = 1e-7) -> list[SampleClass]:
+    """Sample classes from reduced-Hessian eigenvalues, zero within rtol |H|_2."""
+    # |H|_2 of the symmetric Hessians from their eigenvalues
+    tol = rtol * np.maximum(np.abs(np.linalg.eigvalsh(H)).max(axis=1), 1e-12)[:, None]
+    out: list[SampleClass] = []
+    for e, t in zip(ev, tol, strict=True):
+        if np.all(e > t):
+            out.append("min")
+        elif np.all(e < -t):
+            out.append("max")
+        elif np.any(np.abs(e) <= t):
+            out.append("degenerate")
+        else:
+            out.append("saddle")
+    return out
+
+
 @dataclass
 class StationarityModel:
     """Symbolic and numeric optimality conditions for one priority level.
@@ -208,18 +232,4 @@ class StationarityModel:
         # (pseudo-inverse: a task row can be degenerate, e.g. z of a planar arm)
         lam = np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
         H = self._mapped(self._lagrangian_fn, Q, P, lam)[0].reshape(N, self.n, self.n)
-        Z = null_bases(C)
-        ev = np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Z, H, Z))
-        # |H|_2 of the symmetric Hessians from their eigenvalues
-        tol = rtol * np.maximum(np.abs(np.linalg.eigvalsh(H)).max(axis=1), 1e-12)[:, None]
-        out: list[SampleClass] = []
-        for e, t in zip(ev, tol, strict=True):
-            if np.all(e > t):
-                out.append("min")
-            elif np.all(e < -t):
-                out.append("max")
-            elif np.any(np.abs(e) <= t):
-                out.append("degenerate")
-            else:
-                out.append("saddle")
-        return out
+        return classes_from(reduced_eigenvalues(H, C), H, rtol)

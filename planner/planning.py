@@ -326,6 +326,18 @@ def _solve_levels(nlp, x0, fallback, problem: Problem, method: str, sides: dict[
     return sol, sol.integrals
 
 
+def _classes(sm, Q: np.ndarray, P: np.ndarray, cont: ContinuationResult) -> list[str]:
+    """Sample classes: those the continuation's sweeps found at samples the NLP left
+    unchanged, the others classified here."""
+    same = np.all(Q == cont.Q, axis=1)
+    classes = [cont.classes.get(k) if same[k] else None for k in range(len(Q))]
+    todo = [k for k, c in enumerate(classes) if c is None]
+    if todo:
+        for k, c in zip(todo, sm.classify(Q[todo], P[todo]), strict=True):
+            classes[k] = c
+    return classes
+
+
 def _level_bound(best: float, slack: float) -> float:
     """How far a lower level may push an optimised level's integral up (relative slack)."""
     return best + slack * max(abs(best), 1e-12)
@@ -336,7 +348,7 @@ def _diagnose(problem, form, Q, task_error, sol, integrals, cont, times, message
     P = problem.params
     if form.has_L:
         residual, rel = sm.residuals(Q)
-        classes = sm.classify(Q, P)
+        classes = _classes(sm, Q, P, cont)
     else:
         residual, rel = np.zeros((len(Q), 0)), np.zeros(len(Q))
         classes = ["none"] * len(Q)

@@ -235,3 +235,18 @@ def test_newton_sweeps_match_the_per_sample_continuation(which):
     assert fast.newton_samples == slow.newton_samples
     if which == "panda_limits":
         assert len(fast.limited) > 10  # the case exercises sweeps with held joints
+
+
+@pytest.mark.parametrize("which", ["3_1", "3_2", "panda_pose"])
+def test_classes_found_by_the_sweeps_are_the_reported_classification(plans, which):
+    """The report reuses the sweeps' reduced-Hessian classes: they must be what
+    `StationarityModel.classify` says at the final plan."""
+    if which == "panda_pose":
+        from planner.bench import PANDA_POSE
+
+        task = {k: v for k, v in PANDA_POSE.items() if k != "name"}
+        r = plan(problem_from({**task, "path": {**task["path"], "samples": 60}}))
+    else:
+        r = plans[which]
+    sm = r.problem.formulation.stationarity
+    assert r.sample_class == sm.classify(r.Q, r.problem.params)
