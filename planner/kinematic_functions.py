@@ -99,17 +99,11 @@ def classes_from(ev: np.ndarray, H: np.ndarray, rtol: float = 1e-7) -> list[Samp
     """Sample classes from reduced-Hessian eigenvalues, zero within rtol |H|_2."""
     # |H|_2 of the symmetric Hessians from their eigenvalues
     tol = rtol * np.maximum(np.abs(np.linalg.eigvalsh(H)).max(axis=1), 1e-12)[:, None]
-    out: list[SampleClass] = []
-    for e, t in zip(ev, tol, strict=True):
-        if np.all(e > t):
-            out.append("min")
-        elif np.all(e < -t):
-            out.append("max")
-        elif np.any(np.abs(e) <= t):
-            out.append("degenerate")
-        else:
-            out.append("saddle")
-    return out
+    # first match wins: min, max, degenerate, saddle (vectorised; a per-sample loop cost ms)
+    cls = np.where((ev > tol).all(axis=1), "min",
+                   np.where((ev < -tol).all(axis=1), "max",
+                            np.where((np.abs(ev) <= tol).any(axis=1), "degenerate", "saddle")))
+    return cls.tolist()
 
 
 @dataclass

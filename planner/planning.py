@@ -104,8 +104,9 @@ class PlanResult:
 
 
 def _stationary_ok(result: PlanResult) -> None:
-    bad = [k for k in range(len(result.Q)) if k not in result.fallback and result.residual_rel[k] > RESIDUAL_TOL
-           and not result.active_limits[k].any()]
+    miss = (result.residual_rel > RESIDUAL_TOL) & ~result.active_limits.any(axis=1)
+    miss[result.fallback] = False
+    bad = np.flatnonzero(miss).tolist()
     if bad:
         result.fallback = sorted(set(result.fallback) | set(bad))
         result.messages.append(f"{len(bad)} sample(s) missed the optimality condition; listed as fallback")
