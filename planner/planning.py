@@ -183,13 +183,15 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
     if cont.limited:
         messages.append(f"joint limits hold the optimum at samples {_ranges(cont.limited)}")
-    top_solved = _top_level_solved(form, problem, cont, method)
+    e_cont = _task_error(problem, cont.Q)
+    cont_meets_task = bool(e_cont.max() <= TASK_TOL)
+    top_solved = cont_meets_task and _top_level_solved(form, cont, method)
     if top_solved and len(problem.levels) == 1:
         # zero degrees of freedom and every constraint met: the NLP's solution is this point
         sol = _continuation_solution(form, cont)
         integrals = sol.integrals
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
-    elif method == "stationarity" and len(problem.levels) == 1 and len(free) and _meets_task(problem, cont):
+    elif method == "stationarity" and len(problem.levels) == 1 and len(free) and cont_meets_task:
         # the free samples alone: every other one is an isolated solution of its hard rows
         t0 = time.perf_counter()
         M = len(free)
@@ -214,10 +216,9 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         times.solve = time.perf_counter() - t0
 
     Q = sol.Q
-    e_nlp = _task_error(problem, Q)
+    e_nlp = e_cont if Q is cont.Q else _task_error(problem, Q)
     if not sol.success or e_nlp.max() > TASK_TOL:
-        e_cont = _task_error(problem, cont.Q)
-        if e_cont.max() <= TASK_TOL and method == "stationarity":
+        if cont_meets_task and method == "stationarity":
             messages.append(f"whole-path NLP ended with {sol.status}; kept the continuation solution")
             Q, e_nlp = cont.Q, e_cont
         elif e_nlp.max() > 1e-6:
@@ -245,20 +246,15 @@ def _ranges(idx: list[int]) -> str:
     return ", ".join(out)
 
 
-def _top_level_solved(form: Formulation, problem: Problem, cont: ContinuationResult, method: str) -> bool:
+def _top_level_solved(form: Formulation, cont: ContinuationResult, method: str) -> bool:
     """True when the top level has no freedom left in the whole-path NLP and the continuation
-    already solved it: the system is square and the continuation found a KKT point at every
-    sample (by Newton, by active-set Newton where a joint limit holds the optimum, or by the
-    per-sample optimiser at a limit), with no fallback sample and no joint step above max_step."""
+    already solved it (its task rows met, checked by the caller): the system is square and
+    the continuation found a KKT point at every sample (by Newton, by active-set Newton where
+    a joint limit holds the optimum, or by the per-sample optimiser at a limit), with no
+    fallback sample and no joint step above max_step."""
     if method != "stationarity" or cont.fallback:
         return False
-    if form.m + form.n_hard_rows != form.n + form.n_lam:
-        return False
-    return _meets_task(problem, cont)
-
-
-def _meets_task(problem: Problem, cont: ContinuationResult) -> bool:
-    return bool(_task_error(problem, cont.Q).max() <= TASK_TOL)
+    return form.m + form.n_hard_rows == form.n + form.n_lam
 
 
 def _continuation_solution(form: Formulation, cont: ContinuationResult) -> NLPSolution:
