@@ -92,7 +92,7 @@ def reduced_eigenvalues(H: np.ndarray, C: np.ndarray) -> np.ndarray:
     """Eigenvalues (N x r) of the reduced Hessians Z^T H Z, Z orthonormal null bases of C
     (H: N x n x n, C: N x rows x n)."""
     Z = null_bases(C)
-    return np.linalg.eigvalsh(np.einsum("kir,kij,kjs->krs", Z, H, Z))
+    return np.linalg.eigvalsh(Z.transpose(0, 2, 1) @ H @ Z)
 
 
 def classes_from(ev: np.ndarray, H: np.ndarray, rtol: float = 1e-7) -> list[SampleClass]:
