@@ -21,10 +21,9 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from planner.codegen import mapped
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
-from planner.kinematic_functions import classes_from, null_basis, reduced_eigenvalues
+from planner.kinematic_functions import classes_from, reduced_eigenvalues
 
 log = logging.getLogger(__name__)
 
@@ -101,18 +100,8 @@ class SampleSolver:
     def is_minimum(self, z: np.ndarray, p: np.ndarray, side: np.ndarray | None = None) -> bool:
         """Reduced Hessian of the Lagrangian is not negative in any direction (min or degenerate);
         joints held at a bound (side != 0) are constraints too."""
-        if self.form.lagrangian_hessian is None:
-            return True
-        fH = self.form.numeric("lagrangian_hessian")
-        q, mu = z[: self.n], z[self.n : self.form.z_size]
-        H, C = (np.array(x) for x in fH(q, mu, p, self.hd))
-        if side is not None and side.any():
-            C = np.vstack([C, np.eye(self.n)[np.flatnonzero(side)]])
-            if C.shape[0] >= self.n:
-                return True
-        Z = null_basis(C, self.n - C.shape[0])
-        ev = np.linalg.eigvalsh(Z.T @ H @ Z)
-        return bool(ev.min() >= -1e-7 * max(np.abs(ev).max(), 1e-12))
+        side = np.zeros(self.n, dtype=int) if side is None else side
+        return bool(self.are_minima(z[None], p[None], side)[0][0])
 
     def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, list[str] | None]:
         """`is_minimum` at many samples at once (rows of Z = [q; mu], of P = p), with the
@@ -120,15 +109,10 @@ class SampleSolver:
         the samples' classes as `StationarityModel.classify` reports them (same reduced
         Hessian), so the report need not evaluate them again."""
         N = len(Z)
-        if self.form.lagrangian_hessian is None or N == 0:
+        if not self.form.has_L or N == 0:
             return np.ones(N, dtype=bool), None
-        fH = self.form.numeric("lagrangian_hessian")
         n, nz = self.n, self.form.z_size
-        H, C = mapped(self.form._memo, fH, N)(Z[:, :n].T, Z[:, n:nz].T, P.T, np.tile(self.hd, (N, 1)).T)
-        rows = C.shape[0]
-        # mapped outputs are horizontal concatenations of the per-sample matrices
-        H = np.array(H).reshape(n, N, n).transpose(1, 0, 2)
-        C = np.array(C).reshape(rows, N, n).transpose(1, 0, 2)
+        H, C = self.form.stationarity.hessians(Z[:, :n], P, Z[:, n:nz])
         if side.any():
             E = np.eye(n)[np.flatnonzero(side)]
             C = np.concatenate([C, np.broadcast_to(E, (N, *E.shape))], axis=1)

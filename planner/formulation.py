@@ -161,15 +161,6 @@ class Formulation:
     def z_size(self) -> int:
         return self.kkt.size1_in(0)
 
-    @cached_property
-    def lagrangian_hessian(self) -> ca.Function | None:
-        """Reduced-Hessian ingredients at (q, mu): H of L - mu^T c, and C."""
-        if not self.has_L:
-            return None
-        mu = ca.SX.sym("mu", self.m + self.k)
-        H = ca.hessian(self.top.L - ca.dot(mu, self.constraints), self.q)[0]
-        return ca.Function("H", [self.q, mu, self.p, self.hd], [H, self.constraint_jacobian])
-
     # ---- level objectives ------------------------------------------------------------
     @cached_property
     def level_functions(self) -> list[ca.Function]:

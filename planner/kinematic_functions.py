@@ -73,12 +73,6 @@ def _det(A: ca.SX) -> ca.SX:
     return minors[tuple(range(k))]
 
 
-def null_basis(A: np.ndarray, r: int) -> np.ndarray:
-    """Orthonormal basis (n x r) of the null space of A (k x n, full row rank)."""
-    _, _, Vt = np.linalg.svd(A)
-    return Vt[A.shape[0] :].T if r == A.shape[1] - A.shape[0] else Vt[-r:].T
-
-
 def null_bases(A: np.ndarray) -> np.ndarray:
     """Orthonormal null-space bases (N x n x (n - k)) of a stack of full-row-rank k x n
     matrices (N x k x n), from complete QR factorisations of their transposes (three
@@ -182,7 +176,8 @@ class StationarityModel:
         lam = ca.SX.sym("lam", self.m + self.k)
         c = ca.vertcat(self.e, self.h) if self.k else self.e
         H = ca.hessian(self.L - ca.dot(lam, c), self.q)[0]
-        return compiled(ca.Function("lagrangian_hessian", [self.q, self.p, lam], [ca.vec(H)]))
+        return compiled(ca.Function("lagrangian_hessian", [self.q, self.p, lam],
+                                    [ca.vec(H), ca.vec(ca.jacobian(c, self.q))]))
 
     def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         """f over the rows of every argument; outputs as N x (output size) arrays."""
@@ -190,6 +185,13 @@ class StationarityModel:
         outs = mapped(self._maps, f, N)(*[np.asarray(a, dtype=float).T for a in args])
         outs = outs if isinstance(outs, (list, tuple)) else [outs]
         return [np.array(o).T for o in outs]
+
+    def hessians(self, Q: np.ndarray, P: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hessians of the Lagrangian L - lam^T [e; h] (N x n x n) and constraint Jacobians
+        (N x (m + k) x n) at the rows of Q, P and lam (the multipliers)."""
+        N, rows = len(Q), self.m + self.k
+        H, C = self._mapped(self._lagrangian_fn, Q, P, lam)
+        return H.reshape(N, self.n, self.n), C.reshape(N, self.n, rows).transpose(0, 2, 1)  # ca.vec: column-major
 
     def residuals(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Reporting residual per sample: (N x r_left) values of Z^T dL/dtheta, and the
@@ -225,5 +227,5 @@ class StationarityModel:
         # least-squares multipliers of dL/dq = C^T lam, batched through the normal equations
         # (pseudo-inverse: a task row can be degenerate, e.g. z of a planar arm)
         lam = np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
-        H = self._mapped(self._lagrangian_fn, Q, P, lam)[0].reshape(N, self.n, self.n)
+        H, _ = self.hessians(Q, P, lam)
         return classes_from(reduced_eigenvalues(H, C), H, rtol)
