@@ -334,6 +334,9 @@ class NewtonSweep:
         q1, q2 = X[:n], X[nz + n :]
         pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
         wk = ca.vertcat(2 * q1 - q2, X[n : nz + n])
+        def step_to(wi: ca.MX) -> ca.Function:  # the next state and the KKT residual there
+            return ca.Function("sweep_step", [X, U], [ca.vertcat(wi, q1), ca.mmax(ca.fabs(residual(wi, pk)))])
+
         step = None
         if compiler() is not None:
             FJ = ca.Function("FJ", [w, par], [F, ca.jacobian(F, w)])
@@ -341,14 +344,12 @@ class NewtonSweep:
             for _ in range(SWEEP_NEWTON_IT):
                 Fi, Ji = FJ(wi, pk)
                 wi = wi - ca.solve(Ji, Fi, "qr")
-            step = try_compiled(ca.Function("sweep_step", [X, U], [ca.vertcat(wi, q1),
-                                                                  ca.mmax(ca.fabs(residual(wi, pk)))]))
+            step = try_compiled(step_to(wi))
         self.compiled = step is not None
         if step is None:
             rf = ca.rootfinder("newton_kkt", "newton", residual, {
                 "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
-            wi = rf(wk, pk)
-            step = ca.Function("sweep_step", [X, U], [ca.vertcat(wi, q1), ca.mmax(ca.fabs(residual(wi, pk)))])
+            step = step_to(rf(wk, pk))
         self.step = step
         self._sweeps: dict[int, ca.Function] = {}
 
@@ -441,12 +442,19 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
             progress(k)
         return sol.newton
 
+    def careful(k: int, until: int) -> int:
+        """The per-sample path from sample k on, at least to `until`, then to the first sample
+        Newton solves (to the end without sweeps); the sample after the last one done."""
+        while k < N:
+            regular = one_sample(k)
+            k += 1
+            if regular and k >= until and sweeps:
+                break
+        return k
+
     # the start need not be stationary (nor regular), and sample 1's predictor is the start
     # itself: both go the careful way, as does every sample after one Newton could not solve
-    k, regular = 0, False
-    while k < N and (k < 2 or not regular or not sweeps):
-        regular = one_sample(k)
-        k += 1
+    k = careful(0, 2)
     n = form.n
     size = CHUNKS[-1]
     while k < N:
@@ -474,9 +482,7 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
                 progress(j)
         k += good
         if k < stop:  # a rejected sample: the careful path until Newton succeeds, then short sweeps
-            while k < N and not one_sample(k):
-                k += 1
-            k += 1
+            k = careful(k, k + 1)
             size = CHUNKS[0]
         else:
             size = min(2 * size, CHUNKS[-1])

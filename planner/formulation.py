@@ -40,6 +40,12 @@ class Formulation:
             self._memo[key] = build()
         return self._memo[key]
 
+    def mapped(self, f: ca.Function, N: int) -> ca.Function:
+        """`f.map(N)`, built once (`planner.codegen.mapped`)."""
+        from planner.codegen import mapped
+
+        return mapped(self._memo, f, N)
+
     def numeric(self, name: str) -> ca.Function:
         """The function `name` (a property of this class) for numerical evaluation: compiled
         C when a compiler is available (`planner.codegen`); the property itself stays
