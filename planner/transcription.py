@@ -105,13 +105,7 @@ class WholePathNLP:
     def bounds(self, fallback: np.ndarray, sides: dict[int, np.ndarray] | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
         """Variable bounds; joints held at a limit on sample k (sides[k] = -1 / +1) are fixed there."""
-        r = self.form.problem.robot
-        lo = np.where(np.isfinite(r.lower), r.lower, -np.inf)
-        hi = np.where(np.isfinite(r.upper), r.upper, np.inf)
-        LO, HI = np.tile(lo, (self.N, 1)), np.tile(hi, (self.N, 1))
-        for k, side in (sides or {}).items():
-            LO[k, side > 0] = hi[side > 0]
-            HI[k, side < 0] = lo[side < 0]
+        LO, HI = _joint_bounds(self.form, np.arange(self.N), sides)
         free = np.zeros((self.N, self.n_rows), dtype=bool)
         free[np.asarray(fallback, dtype=int)] = True
         lbx = self.pack(LO, np.full((self.N, self.n_lam), -np.inf), np.where(free, -np.inf, 0.0))
@@ -180,6 +174,22 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
                        time.perf_counter() - t0, stage, _ipopt_options(verbose))
     log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
     return out
+
+
+def _joint_bounds(form: Formulation, samples: np.ndarray, sides: dict[int, np.ndarray] | None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Joint bounds of the given (sorted) samples, len(samples) x n; joints held at a limit on
+    sample k (sides[k] = -1 / +1) are fixed there."""
+    r = form.problem.robot
+    lo = np.where(np.isfinite(r.lower), r.lower, -np.inf)
+    hi = np.where(np.isfinite(r.upper), r.upper, np.inf)
+    LO, HI = np.tile(lo, (len(samples), 1)), np.tile(hi, (len(samples), 1))
+    for k, side in (sides or {}).items():
+        i = int(np.searchsorted(samples, k))
+        if i < len(samples) and samples[i] == k:
+            LO[i, side > 0] = hi[side > 0]
+            HI[i, side < 0] = lo[side < 0]
+    return LO, HI
 
 
 def _ipopt_options(verbose: bool) -> dict:
@@ -270,15 +280,7 @@ class WindowNLP:
         next_fixed = (free < N - 1) & ~is_free[np.minimum(free + 1, N - 1)]
         adjacent = np.diff(free) == 1
         step = pr.options.max_step
-        r = pr.robot
-        lo = np.where(np.isfinite(r.lower), r.lower, -np.inf)
-        hi = np.where(np.isfinite(r.upper), r.upper, np.inf)
-        LO, HI = np.tile(lo, (M, 1)), np.tile(hi, (M, 1))
-        for i, k in enumerate(free):
-            side = (sides or {}).get(int(k))
-            if side is not None:
-                LO[i, side > 0] = hi[side > 0]
-                HI[i, side < 0] = lo[side < 0]
+        LO, HI = _joint_bounds(form, free, sides)
         inf_l, inf_s = np.full((M, self.n_lam), np.inf), np.full((M, self.n_rows), np.inf)
         lbx = np.concatenate([LO.ravel(), -inf_l.ravel(), -inf_s.ravel()])
         ubx = np.concatenate([HI.ravel(), inf_l.ravel(), inf_s.ravel()])
