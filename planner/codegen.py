@@ -38,13 +38,18 @@ FLAGS = ("-O1", "-shared", "-fPIC")
 MAX_SOURCE_BYTES = 1_200_000
 
 
+def _mode() -> str:
+    """REDPLAN_COMPILE as "off", "on" or "auto"."""
+    mode = os.environ.get("REDPLAN_COMPILE", "auto").strip().lower()
+    return "off" if mode in ("0", "off", "no", "false") else "on" if mode in ("1", "on", "yes", "true") else "auto"
+
+
 def compiler() -> str | None:
     """The C compiler to use, or None when compilation is off or no compiler exists."""
-    mode = os.environ.get("REDPLAN_COMPILE", "auto").strip().lower()
-    if mode in ("0", "off", "no", "false"):
+    if _mode() == "off":
         return None
     cc = shutil.which(os.environ.get("CC", "cc"))
-    if cc is None and mode in ("1", "on", "yes", "true"):
+    if cc is None and _mode() == "on":
         raise RuntimeError("REDPLAN_COMPILE=1 but no C compiler was found (set CC)")
     return cc
 
@@ -71,7 +76,7 @@ def try_compiled(f: ca.Function) -> ca.Function | None:
     try:
         return _load_or_build(f, cc)
     except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
-        if os.environ.get("REDPLAN_COMPILE", "auto").strip().lower() in ("1", "on", "yes", "true"):
+        if _mode() == "on":
             raise
         log.warning("compiling %s failed (%s); using CasADi's virtual machine", f.name(),
                     getattr(exc, "stderr", None) or exc)
