@@ -263,14 +263,28 @@ def run_slsqp(problem: Problem, repeats: int) -> MethodResult:
     return MethodResult("per-sample-slsqp", times, {}, L, err, rel, step)
 
 
-def planar_dp_reference(problem: Problem, grid: int = 3600, return_path: bool = False):
+def planar_dp_reference(problem: Problem, grid: int = 3600) -> MethodResult:
+    """The optimality yardstick for r = 1 on the planar 3R: the DP path (`planar_dp_path`), then
+    the continuous optimum next to it (`refine_planar`). The DP picks the branch; the refinement
+    removes the grid's bias. On case 3.2 a grid of 1800 or less misses the better branch.
+    """
+    t0 = time.perf_counter()
+    Q_dp = planar_dp_path(problem, grid)
+    L_dp = float(problem.levels[0].objectives[0].bound.values(Q_dp).sum())
+    Q = refine_planar(problem, Q_dp)
+    dt = time.perf_counter() - t0
+    L, err, rel, stp = _score(problem, Q)
+    return MethodResult("dp-reference", [dt], {}, L, err, rel, stp,
+                        note=f"{grid} x 2 nodes per sample; DP path {L_dp:.8g} before refinement")
+
+
+def planar_dp_path(problem: Problem, grid: int = 3600) -> np.ndarray:
     """Planar 3R with unit links, r = 1: the self-motion manifold in closed form on a th1 grid
-    (two elbows per value), then the cheapest path whose joint steps stay below max_step.
+    (two elbows per value), then the cheapest path whose joint steps stay below max_step (N x n).
 
     The DP is banded: from grid index i only indices within max_step in th1 can follow, so each
     sample costs (2 w + 1) x 4 vectorised comparisons instead of a dense node-to-node matrix.
     """
-    t0 = time.perf_counter()
     rob = problem.robot
     b = problem.levels[0].objectives[0].bound
     th1 = np.linspace(-np.pi, np.pi, grid, endpoint=False)
@@ -319,11 +333,45 @@ def planar_dp_reference(problem: Problem, grid: int = 3600, return_path: bool = 
         e, i = arg[e, i]
         path.append((e, i))
     path.reverse()
-    Q = np.unwrap(np.array([Qs[k][e, i] for k, (e, i) in enumerate(path)]), axis=0)
-    dt = time.perf_counter() - t0
-    L, err, rel, stp = _score(problem, Q)
-    res = MethodResult("dp-reference", [dt], {}, L, err, rel, stp, note=f"{grid} x 2 nodes per sample")
-    return (res, Q) if return_path else res
+    return np.unwrap(np.array([Qs[k][e, i] for k, (e, i) in enumerate(path)]), axis=0)
+
+
+def refine_planar(problem: Problem, Q0: np.ndarray) -> np.ndarray:
+    """The continuous optimum next to a DP path: min sum_k L(q_k) s.t. f(q_k) = Y_d(s_k) and
+    |q_{k+1} - q_k| <= max_step, from Q0, on the closed-form model of design.md §11 (unit links,
+    absolute angles th, gravity G_th = dV/dth = g [25 cos th1, 15 cos th2, 5 cos th3], whose partial
+    sums from the tip are the joint torques listed there) and Ipopt.
+
+    The DP's nodes lie on a th1 grid, so where the step bound is active they cannot follow the
+    bound exactly (the other joints move up to several grid cells per th1 cell) and the raw DP
+    value depends on the grid; the refinement removes that bias and keeps the DP's branch choice.
+    This is the bench's own model, independent of redplan's symbolic model and transcription.
+    """
+    import casadi as ca
+
+    N, n = Q0.shape
+    w = problem.levels[0].objectives[0].bound.criterion.values["weights"]
+    W = np.ones(n) if w is None else np.asarray(w, float)
+    X = ca.SX.sym("X", n, N)  # model joints q; the closed forms are in absolute angles th = S^-1 q
+    TH = ca.DM(np.linalg.inv(problem.robot.S)) @ X
+    c = ca.cos(TH)
+    g = 9.81
+    G = ca.vertcat(25 * c[0, :], 15 * c[1, :], 5 * c[2, :]) * g  # G_th = dV/dth
+    f = ca.sum1(ca.sum2(ca.diag(W) @ G**2))
+    Y = problem.samples.positions.T
+    task = ca.vertcat(ca.sum1(c) - Y[0:1, :], ca.sum1(ca.sin(TH)) - Y[1:2, :])
+    steps = X[:, 1:] - X[:, :-1]
+    gcon = ca.vertcat(ca.vec(task), ca.vec(steps))
+    s = problem.options.max_step
+    nlp = ca.nlpsol("refine", "ipopt", {"x": ca.vec(X), "f": f, "g": gcon},
+                    {"print_time": False, "ipopt": {"print_level": 0, "tol": 1e-10, "max_iter": 500,
+                                                    "sb": "yes"}})
+    nt, ns = 2 * N, n * (N - 1)
+    sol = nlp(x0=ca.vec(ca.DM(Q0.T)),
+              lbg=np.r_[np.zeros(nt), -s * np.ones(ns)], ubg=np.r_[np.zeros(nt), s * np.ones(ns)])
+    if not nlp.stats()["success"]:
+        raise RuntimeError(f"dp-reference: refinement ended {nlp.stats()['return_status']}")
+    return np.array(sol["x"]).reshape(N, n)
 
 
 # ---------------------------------------------------------------------------

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
+from planner.problem import build_problem
 from planner.results import regenerate, table_rows
+from planner.taskfile import parse_task
 from tests.helpers import ROOT
 
 SUBSET = ["case_3_3_inertia", "case_3_4_compliance", "case_3_6_impact"]
@@ -52,3 +55,23 @@ def test_bench_quick_report_structure(tmp_path, monkeypatch):
     assert {"gradient-projection", "per-sample-slsqp", "dp-reference (global search)"} <= baselines
     md = (tmp_path / "b.md").read_text()
     assert "## Ratios" in md and "speed-up" in md
+
+
+def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value():
+    from planner import bench
+
+    task = bench._with_samples(bench.PLANAR_BRANCH, 30)
+    task.pop("name")
+    pr = build_problem(parse_task(task))
+    Q_dp = bench.planar_dp_path(pr, grid=720)
+    Q = bench.refine_planar(pr, Q_dp)
+    L = pr.levels[0].objectives[0].bound.values  # redplan's criterion; the refinement uses the closed form
+    assert L(Q).sum() <= L(Q_dp).sum()
+    e_pos, _ = pr.task_errors(Q)
+    assert e_pos.max() < 1e-9
+    assert np.abs(np.diff(Q, axis=0)).max() <= pr.options.max_step + 1e-7
+    # interior samples away from the step bound are stationary points of the criterion
+    _, rel = pr.formulation.stationarity.residuals(Q)
+    free = np.abs(np.diff(Q, axis=0)).max(axis=1) < pr.options.max_step - 1e-4
+    inner = free[:-1] & free[1:]
+    assert rel[1:-1][inner].max() < 1e-6
