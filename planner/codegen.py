@@ -85,11 +85,42 @@ def try_compiled(f: ca.Function) -> ca.Function | None:
 
 def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
     name = f.name()
+    lib = _library(name, _source(name, [f]), cc)
+    return None if lib is None else ca.external(name, str(lib))
+
+
+def _source(name: str, functions: list[ca.Function]) -> str:
+    """The C code of `functions` in one source."""
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        cg.add(f)
+        for f in functions:
+            cg.add(f)
         cg.generate(tmp + os.sep)
-        src = Path(tmp, f"{name}.c").read_text()
+        return Path(tmp, f"{name}.c").read_text()
+
+
+def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict) -> ca.Function:
+    """`casadi.nlpsol(name, plugin, nlp, opts)` whose NLP functions (objective, constraints and
+    their derivatives, the Lagrangian Hessian) are compiled C, cached like `compiled`; the
+    solver itself is unchanged. Falls back to the virtual machine as `compiled` does."""
+    solver = ca.nlpsol(name, plugin, nlp, opts)
+    cc = compiler()
+    if cc is None:
+        return solver
+    try:
+        src = _source(name, [solver.oracle(), *(solver.get_function(f) for f in solver.get_function())])
+        lib = _library(f"nlp_{name}", src, cc)
+    except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
+        if _mode() == "on":
+            raise
+        log.warning("compiling the NLP %s failed (%s); using CasADi's virtual machine", name,
+                    getattr(exc, "stderr", None) or exc)
+        return solver
+    return solver if lib is None else ca.nlpsol(name, plugin, str(lib), opts)
+
+
+def _library(name: str, src: str, cc: str) -> Path | None:
+    """The shared library of the C source `src`, compiled once per machine (None: too large)."""
     if len(src) > MAX_SOURCE_BYTES:
         log.debug("%s: %d bytes of C, above %d; kept in the virtual machine", name, len(src), MAX_SOURCE_BYTES)
         return None
@@ -111,7 +142,7 @@ def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
                 if os.path.exists(p):
                     os.unlink(p)
         log.debug("compiled %s in %.2f s -> %s", name, time.perf_counter() - t0, lib)
-    return ca.external(name, str(lib))
+    return lib
 
 
 def mapped(cache: dict, f: ca.Function, N: int) -> ca.Function:

@@ -21,6 +21,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from planner.codegen import compiled_nlpsol
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
 from planner.kinematic_functions import classes_from, reduced_eigenvalues
@@ -133,35 +134,50 @@ class SampleSolver:
         return np.concatenate([q, np.linalg.lstsq(CT, g, rcond=None)[0]])
 
     # ---- per-sample optimiser ---------------------------------------------------------
-    @cached_property
-    def _ipopt(self) -> Callable[..., dict]:
+    def _sample_nlp(self) -> dict:
+        """min L(q) (+ 1e3 |h - h_d|_w^2 for tracked rows) + wreg |q - q_prev|^2 s.t. e(q; p) = 0."""
         form = self.form
-        pr = form.problem
         q = form.q
         qprev = ca.SX.sym("qprev", self.n)
         wreg = ca.SX.sym("wreg")
-        top = pr.levels[0]
+        top = form.problem.levels[0]
         J = ca.SX(0)
         if form.has_L:
             J += top.L
         if top.directs:
             J += 1e3 * ca.sumsqr((top.h - form.hd) * ca.DM(top.h_weight))
         J += wreg * ca.sumsqr(q - qprev)
-        nlp = {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
+        return {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
+
+    @cached_property
+    def _ipopt(self) -> Callable[..., dict]:
         opts = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
                 "calc_lam_p": False, "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
-        return ca.nlpsol("sample", "ipopt", nlp, opts)
+        return compiled_nlpsol("sample", "ipopt", self._sample_nlp(), opts)
+
+    @cached_property
+    def _sqp(self) -> Callable[..., dict]:
+        """CasADi's SQP with the exact Hessian, its negative eigenvalues reflected (the start may
+        be a saddle), and the qrqp QP solver: on these 3-7 variable problems it reaches Ipopt's
+        optimum with a fraction of Ipopt's fixed cost per iteration (about 0.15 ms)."""
+        quiet = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
+        opts = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
+                "qpsol": "qrqp", "qpsol_options": quiet, "convexify_strategy": "eigen-reflect",
+                "max_iter": 100, "tol_pr": 1e-10, "tol_du": 1e-10, "error_on_fail": False}
+        return compiled_nlpsol("sample_sqp", "sqpmethod", self._sample_nlp(), opts)
 
     def optimise(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, wreg: float) -> tuple[np.ndarray, bool]:
+        """Local optimum of the per-sample problem from q0: SQP first, Ipopt where SQP fails."""
         lb = np.where(np.isfinite(self.lower), self.lower, -1e20)
         ub = np.where(np.isfinite(self.upper), self.upper, 1e20)
         x0 = np.clip(q0, lb, ub)
-        sol = self._ipopt(x0=x0, p=np.concatenate([p, self.hd, q_prev, [wreg]]), lbx=lb, ubx=ub,
-                          lbg=0, ubg=0)
-        stats = self._ipopt.stats()
-        q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
-        feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
-        return q, bool(stats["success"] or feasible)
+        par = np.concatenate([p, self.hd, q_prev, [wreg]])
+        for solver in (self._sqp, self._ipopt):
+            sol = solver(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
+            feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
+            if solver.stats()["success"] or (solver is self._ipopt and feasible):
+                return self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev), True
+        return self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev), feasible
 
     def best_of(self, starts: list[np.ndarray], p: np.ndarray, q_prev: np.ndarray,
                 wreg: float) -> tuple[np.ndarray, bool]:

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from planner.codegen import compiled_nlpsol
 from planner.formulation import Formulation
 
 log = logging.getLogger(__name__)
@@ -169,7 +170,7 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
     g = ca.vertcat(ca.vec(g_stage), steps, integrals)
     pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
     nlp = {"x": x, "f": cost, "g": g, "p": pvec}
-    solver = ca.nlpsol("whole_path", "ipopt", nlp, _ipopt_options(verbose))
+    solver = compiled_nlpsol("whole_path", "ipopt", nlp, _ipopt_options(verbose))
     out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
                        time.perf_counter() - t0, stage, _ipopt_options(verbose))
     log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
@@ -331,7 +332,7 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
     g = ca.vertcat(ca.vec(g_stage), ca.vec(d_adj), ca.vec(d_prev), ca.vec(d_next))
     p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
-    solver = ca.nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p}, _ipopt_options(verbose))
+    solver = compiled_nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p}, _ipopt_options(verbose))
     out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0)
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

@@ -44,6 +44,27 @@ def test_compilation_off_and_too_large_stay_in_the_virtual_machine(tmp_path, mon
     assert codegen.try_compiled(f) is None and codegen.compiled(f) is f
 
 
+def test_compiled_nlp_solver_equals_the_virtual_machine(tmp_path, monkeypatch):
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    nlp = {"x": x, "p": p, "f": ca.sumsqr(x - p[0]) + ca.sin(x[0] * x[1]),
+           "g": ca.vertcat(x[0] ** 2 + x[1] ** 2 + x[2] - p[1], x[0] - x[2])}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12}
+    vm = ca.nlpsol("probe_nlp", "ipopt", nlp, opts)
+    cc = codegen.compiled_nlpsol("probe_nlp", "ipopt", nlp, opts)
+    assert cc.get_function("nlp_hess_l").class_name() == "External"
+    assert vm.get_function("nlp_hess_l").class_name() != "External"
+    args = {"x0": [0.3, -0.2, 0.1], "p": [0.5, 2.0], "lbg": [0, 0], "ubg": [0, 0]}
+    a, b = vm(**args), cc(**args)
+    for k in ("x", "f", "g", "lam_g"):
+        np.testing.assert_allclose(np.array(a[k]), np.array(b[k]), rtol=0, atol=1e-13)
+    assert vm.stats()["iter_count"] == cc.stats()["iter_count"]
+    assert len(list((tmp_path / "codegen").glob("nlp_probe_nlp_*.so"))) == 1
+    monkeypatch.setenv("REDPLAN_COMPILE", "0")
+    off = codegen.compiled_nlpsol("probe_nlp", "ipopt", nlp, opts)
+    assert off.get_function("nlp_hess_l").class_name() != "External"
+
+
 def test_plans_do_not_depend_on_compilation(monkeypatch):
     from planner.bench import PANDA_POSE
     from planner.planning import plan

@@ -237,6 +237,45 @@ def test_newton_sweeps_match_the_per_sample_continuation(which):
         assert len(fast.limited) > 10  # the case exercises sweeps with held joints
 
 
+class _FailingSolver:
+    """Stands in for the per-sample SQP: never succeeds, so Ipopt solves every sample."""
+
+    def __call__(self, *, x0, lbg, **_):
+        return {"x": x0, "g": np.full(np.size(lbg), 1.0)}
+
+    def stats(self) -> dict:
+        return {"success": False}
+
+
+@pytest.mark.parametrize("which", ["3_2", "panda_r4"])
+def test_per_sample_sqp_reaches_the_optima_ipopt_reaches(which, monkeypatch):
+    """The per-sample optimiser tries CasADi's SQP before Ipopt (a fraction of Ipopt's fixed
+    cost). Case 3.2 has folds and square-root singularities, the Panda r = 4 start is a
+    saddle: with Ipopt alone the continuation is the same."""
+    from planner.continuation import SampleSolver
+
+    def problem():
+        if which == "3_2":
+            return patent("3_2")
+        task = {k: v for k, v in PANDA_POS.items() if k != "name"}
+        return problem_from({**task, "path": {**task["path"], "samples": 40}})
+
+    pr = problem()
+    fast = continuation(pr.formulation, pr.q_start)
+    used_sqp = pr.formulation.sample_solver._sqp.stats().get("iter_count", 0) > 0
+    monkeypatch.setattr(SampleSolver, "_sqp", _FailingSolver())
+    pr2 = problem()
+    ref = continuation(pr2.formulation, pr2.q_start)
+    assert used_sqp and pr2.formulation.sample_solver._ipopt.stats()["iter_count"] > 0
+    assert (fast.fallback, fast.optimiser_samples) == (ref.fallback, ref.optimiser_samples)
+    regular = np.setdiff1d(np.arange(len(fast.Q)), fast.fallback)
+    np.testing.assert_allclose(fast.Q[regular], ref.Q[regular], rtol=0, atol=1e-9)
+    # a fallback sample is only the window NLP's start; at the fold of 3.2 the optimum lies where
+    # links 1 and 2 align (q2 = 0, design.md §12), ill-conditioned: there the two stop 1e-7 apart
+    # (SQP at q2 = -2e-10, Ipopt at -1.1e-7)
+    np.testing.assert_allclose(fast.Q[fast.fallback], ref.Q[fast.fallback], rtol=0, atol=1e-6)
+
+
 @pytest.mark.parametrize("which", ["3_1", "3_2", "panda_pose"])
 def test_classes_found_by_the_sweeps_are_the_reported_classification(plans, which):
     """The report reuses the sweeps' reduced-Hessian classes: they must be what
