@@ -416,11 +416,14 @@ def _heatmap(rows: list[dict[str, Any]], scored: Sequence[str], out: Path) -> bo
         N = np.full_like(M, np.nan)
         for j, c in enumerate(scored):
             col = M[:, j]
-            if np.all(np.isnan(col)):
+            fin = np.isfinite(col)
+            if not fin.any():
                 continue
-            lo, hi = np.nanmin(col), np.nanmax(col)
+            lo, hi = col[fin].min(), col[fin].max()
             span = hi - lo if hi > lo else 1.0
-            N[:, j] = (col - lo) / span if _sense(c) != "max" else (hi - col) / span
+            N[fin, j] = (col[fin] - lo) / span if _sense(c) != "max" else (hi - col[fin]) / span
+            # an infinite score (a criterion singular on the plan) is the worst or best end of the scale
+            N[np.isinf(col), j] = (np.sign(col[np.isinf(col)]) > 0) == (_sense(c) != "max")
         ax.imshow(N, cmap="RdYlGn_r", vmin=0, vmax=1, aspect="auto")
         ax.set_xticks(range(len(scored)), scored, rotation=45, ha="right", fontsize=7)
         ax.set_yticks(range(len(group)), [r["criterion"] for r in group], fontsize=7)

@@ -158,36 +158,49 @@ class SampleSolver:
     @cached_property
     def _sqp(self) -> Callable[..., dict]:
         """CasADi's SQP with the exact Hessian, its negative eigenvalues reflected (the start may
-        be a saddle), and the qrqp QP solver: on these 3-7 variable problems it reaches Ipopt's
-        optimum with a fraction of Ipopt's fixed cost per iteration (about 0.15 ms)."""
+        be a saddle), and the qrqp QP solver: about 0.2 ms per solve on these 3-7 variable
+        problems, where Ipopt's fixed cost is about 1 ms (`optimise` says when it is used)."""
         quiet = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
         opts = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
                 "qpsol": "qrqp", "qpsol_options": quiet, "convexify_strategy": "eigen-reflect",
-                "max_iter": 100, "tol_pr": 1e-10, "tol_du": 1e-10, "error_on_fail": False}
+                "max_iter": 100, "tol_pr": 1e-12, "tol_du": 1e-12, "error_on_fail": False}
         return compiled_nlpsol("sample_sqp", "sqpmethod", self._sample_nlp(), opts)
 
-    def optimise(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, wreg: float) -> tuple[np.ndarray, bool]:
-        """Local optimum of the per-sample problem from q0: SQP first, Ipopt where SQP fails."""
+    def optimise(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, wreg: float, *,
+                 expect: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+        """Local optimum of the per-sample problem from q0, by Ipopt.
+
+        `expect` is a KKT point Newton found at this sample (rejected for its step or its
+        Hessian). CasADi's SQP tries first then, and its result is taken when it is that point:
+        confirming a nearby optimum costs the SQP a fraction of Ipopt's fixed cost. Anything
+        else (another optimum, a failure) goes to Ipopt, whose optimum from a start is what
+        the plans are built on: from the same starts the SQP reached other, mostly worse,
+        optima on some batch plans (case 3.4 under impact: 13 % worse)."""
         lb = np.where(np.isfinite(self.lower), self.lower, -1e20)
         ub = np.where(np.isfinite(self.upper), self.upper, 1e20)
         x0 = np.clip(q0, lb, ub)
         par = np.concatenate([p, self.hd, q_prev, [wreg]])
-        for solver in (self._sqp, self._ipopt):
-            sol = solver(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
-            feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
-            if solver.stats()["success"] or (solver is self._ipopt and feasible):
-                return self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev), True
-        return self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev), feasible
+        if expect is not None:
+            sol = self._sqp(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
+            q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
+            # converged or stalled at it (its own tolerance test is stricter than Newton's)
+            if np.abs(q - expect).max() < 1e-7:
+                return expect.copy(), True
+        sol = self._ipopt(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
+        stats = self._ipopt.stats()
+        q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
+        feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
+        return q, bool(stats["success"] or feasible)
 
     def best_of(self, starts: list[np.ndarray], p: np.ndarray, q_prev: np.ndarray,
-                wreg: float) -> tuple[np.ndarray, bool]:
+                wreg: float, expect: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
         """Per-sample optimum from several starts: the lowest objective, and among
         (nearly) equal objectives the one nearest the previous sample (no branch jumps)."""
         cands = []
         f = self.form.level_functions[0]
         unique = [x for i, x in enumerate(starts) if not any(np.array_equal(x, y) for y in starts[:i])]
         for x0 in unique:  # the same start twice would give the same optimum twice
-            q, ok = self.optimise(x0, p, q_prev, wreg)
+            q, ok = self.optimise(x0, p, q_prev, wreg, expect=expect)
             if ok:
                 L, h = f(q)
                 cands.append((float(L) + float(np.sum(np.array(h) ** 2)), float(np.abs(q - q_prev).max()), q))
@@ -224,7 +237,7 @@ class SampleSolver:
                 return got
         # constrained optimum near the previous sample; then polish its stationarity by Newton
         wreg = 1e-8 if self.form.has_L else 1e-6
-        q_opt, feasible = self.best_of([guess, q_prev], p, q_prev, wreg)
+        q_opt, feasible = self.best_of([guess, q_prev], p, q_prev, wreg, expect=q if ok else None)
         if not feasible:
             return SampleSolution(q_opt, np.concatenate([q_opt, z0[self.n :]]), False, False)
         z1, ok1 = self.newton(self.initial_multipliers(q_opt, p), p, q_prev)

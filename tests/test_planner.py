@@ -238,20 +238,20 @@ def test_newton_sweeps_match_the_per_sample_continuation(which):
 
 
 class _FailingSolver:
-    """Stands in for the per-sample SQP: never succeeds, so Ipopt solves every sample."""
+    """Stands in for the per-sample SQP: never reaches anything, so Ipopt solves every sample."""
 
     def __call__(self, *, x0, lbg, **_):
-        return {"x": x0, "g": np.full(np.size(lbg), 1.0)}
+        return {"x": np.full(np.size(x0), np.nan), "g": np.full(np.size(lbg), 1.0)}
 
     def stats(self) -> dict:
         return {"success": False}
 
 
 @pytest.mark.parametrize("which", ["3_2", "panda_r4"])
-def test_per_sample_sqp_reaches_the_optima_ipopt_reaches(which, monkeypatch):
-    """The per-sample optimiser tries CasADi's SQP before Ipopt (a fraction of Ipopt's fixed
-    cost). Case 3.2 has folds and square-root singularities, the Panda r = 4 start is a
-    saddle: with Ipopt alone the continuation is the same."""
+def test_sqp_confirmation_leaves_the_continuation_unchanged(which, monkeypatch):
+    """Where Newton found a KKT point it could not accept (step too large on 3.2, a saddle at
+    the Panda r = 4 start) the per-sample optimiser tries CasADi's SQP first and takes its
+    result only when it is that point. With Ipopt alone the continuation is the same."""
     from planner.continuation import SampleSolver
 
     def problem():
@@ -262,17 +262,17 @@ def test_per_sample_sqp_reaches_the_optima_ipopt_reaches(which, monkeypatch):
 
     pr = problem()
     fast = continuation(pr.formulation, pr.q_start)
-    used_sqp = pr.formulation.sample_solver._sqp.stats().get("iter_count", 0) > 0
+    assert pr.formulation.sample_solver._sqp.stats().get("iter_count", 0) > 0  # it was tried
     monkeypatch.setattr(SampleSolver, "_sqp", _FailingSolver())
     pr2 = problem()
     ref = continuation(pr2.formulation, pr2.q_start)
-    assert used_sqp and pr2.formulation.sample_solver._ipopt.stats()["iter_count"] > 0
     assert (fast.fallback, fast.optimiser_samples) == (ref.fallback, ref.optimiser_samples)
     regular = np.setdiff1d(np.arange(len(fast.Q)), fast.fallback)
     np.testing.assert_allclose(fast.Q[regular], ref.Q[regular], rtol=0, atol=1e-9)
-    # a fallback sample is only the window NLP's start; at the fold of 3.2 the optimum lies where
-    # links 1 and 2 align (q2 = 0, design.md §12), ill-conditioned: there the two stop 1e-7 apart
-    # (SQP at q2 = -2e-10, Ipopt at -1.1e-7)
+    # a fallback sample keeps the optimiser's point (only the window NLP's start): Newton's KKT
+    # point with the SQP, Ipopt's without. At the fold of 3.2 the optimum lies where links 1
+    # and 2 align (q2 = 0, design.md §12), ill-conditioned: Newton stops at q2 = -2e-10,
+    # Ipopt at -1.1e-7
     np.testing.assert_allclose(fast.Q[fast.fallback], ref.Q[fast.fallback], rtol=0, atol=1e-6)
 
 
