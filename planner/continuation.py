@@ -170,8 +170,8 @@ class SampleSolver:
                  expect: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
         """Local optimum of the per-sample problem from q0, by Ipopt.
 
-        `expect` is a KKT point Newton found at this sample (rejected for its step or its
-        Hessian). CasADi's SQP tries first then, and its result is taken when it is that point:
+        `expect` is a minimum Newton found at this sample, rejected for its joint step. CasADi's
+        SQP tries first then, and its result is taken when it is that point:
         confirming a nearby optimum costs the SQP a fraction of Ipopt's fixed cost. Anything
         else (another optimum, a failure) goes to Ipopt, whose optimum from a start is what
         the plans are built on: from the same starts the SQP reached other, mostly worse,
@@ -237,7 +237,9 @@ class SampleSolver:
                 return got
         # constrained optimum near the previous sample; then polish its stationarity by Newton
         wreg = 1e-8 if self.form.has_L else 1e-6
-        q_opt, feasible = self.best_of([guess, q_prev], p, q_prev, wreg, expect=q if ok else None)
+        # a minimum within the limits, rejected for its step only: the optimum the SQP may confirm
+        expect = q if ok and check_step and self._acceptable(q, z, p, q_prev, check_step=False) else None
+        q_opt, feasible = self.best_of([guess, q_prev], p, q_prev, wreg, expect=expect)
         if not feasible:
             return SampleSolution(q_opt, np.concatenate([q_opt, z0[self.n :]]), False, False)
         z1, ok1 = self.newton(self.initial_multipliers(q_opt, p), p, q_prev)

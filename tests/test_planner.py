@@ -247,18 +247,14 @@ class _FailingSolver:
         return {"success": False}
 
 
-@pytest.mark.parametrize("which", ["3_2", "panda_r4"])
-def test_sqp_confirmation_leaves_the_continuation_unchanged(which, monkeypatch):
-    """Where Newton found a KKT point it could not accept (step too large on 3.2, a saddle at
-    the Panda r = 4 start) the per-sample optimiser tries CasADi's SQP first and takes its
-    result only when it is that point. With Ipopt alone the continuation is the same."""
+def test_sqp_confirmation_leaves_the_continuation_unchanged(monkeypatch):
+    """Where Newton found a minimum it could not accept for its joint step (case 3.2 near its
+    square-root singularities) the per-sample optimiser tries CasADi's SQP first and takes its
+    result only when it is that minimum. With Ipopt alone the continuation is the same."""
     from planner.continuation import SampleSolver
 
     def problem():
-        if which == "3_2":
-            return patent("3_2")
-        task = {k: v for k, v in PANDA_POS.items() if k != "name"}
-        return problem_from({**task, "path": {**task["path"], "samples": 40}})
+        return patent("3_2")
 
     pr = problem()
     fast = continuation(pr.formulation, pr.q_start)
