@@ -237,14 +237,19 @@ def run_gradient_projection(problem: Problem, repeats: int, gains=(0.1, 0.3, 1.0
     return MethodResult("gradient-projection", times, {}, L, err, rel, step, note=f"gain {gain:g}")
 
 
-def per_sample_slsqp(problem: Problem) -> np.ndarray:
+def per_sample_slsqp(problem: Problem, step_bounded: bool = False) -> np.ndarray:
+    """Per-sample SLSQP along the path. `step_bounded`: every joint also stays within
+    max_step of the previous sample (the continuous path a user who needs one would ask for;
+    greedy, sample by sample)."""
     pt = PinTask(problem)
     q = problem.q_start.copy()
-    lo = np.where(np.isfinite(problem.robot.lower), problem.robot.lower, None)
-    hi = np.where(np.isfinite(problem.robot.upper), problem.robot.upper, None)
-    bounds = list(zip(lo, hi, strict=True))
+    lo = np.where(np.isfinite(problem.robot.lower), problem.robot.lower, -np.inf)
+    hi = np.where(np.isfinite(problem.robot.upper), problem.robot.upper, np.inf)
+    s = problem.options.max_step
     Q = []
     for k in range(problem.samples.N):
+        l, h = (np.maximum(lo, q - s), np.minimum(hi, q + s)) if step_bounded and k else (lo, hi)
+        bounds = [(a if np.isfinite(a) else None, b if np.isfinite(b) else None) for a, b in zip(l, h, strict=True)]
         cons = {"type": "eq", "fun": lambda x, k=k: pt.task(x, k)[0], "jac": lambda x, k=k: -pt.task(x, k)[1]}
         res = minimize(lambda x: pt.criterion(x), q, jac=True, constraints=[cons], bounds=bounds, method="SLSQP",
                        options={"ftol": 1e-12, "maxiter": 200})
@@ -253,14 +258,15 @@ def per_sample_slsqp(problem: Problem) -> np.ndarray:
     return np.array(Q)
 
 
-def run_slsqp(problem: Problem, repeats: int) -> MethodResult:
+def run_slsqp(problem: Problem, repeats: int, step_bounded: bool = False) -> MethodResult:
     times, Q = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        Q = per_sample_slsqp(problem)
+        Q = per_sample_slsqp(problem, step_bounded)
         times.append(time.perf_counter() - t0)
     L, err, rel, step = _score(problem, Q)
-    return MethodResult("per-sample-slsqp", times, {}, L, err, rel, step)
+    return MethodResult("per-sample-slsqp-step-bounded" if step_bounded else "per-sample-slsqp", times, {}, L, err,
+                        rel, step)
 
 
 def planar_dp_reference(problem: Problem, grid: int = 3600) -> MethodResult:
@@ -388,7 +394,8 @@ def suite(quick: bool) -> list[tuple[dict, int, list[str]]]:
                                   "dp-reference"]),
         ]
     return [
-        (PLANAR_32, 200, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp", "dp-reference"]),
+        (PLANAR_32, 200, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp",
+                          "per-sample-slsqp-step-bounded", "dp-reference"]),
         (PLANAR_32, 1000, ["redplan", "gradient-projection", "per-sample-slsqp"]),
         (PLANAR_32, 5000, ["redplan", "gradient-projection", "per-sample-slsqp"]),
         (PANDA_POSE, 100, ["redplan", "gradient-projection", "per-sample-slsqp"]),
@@ -418,6 +425,8 @@ def run_bench(*, quick: bool = False, repeats: int | None = None, dp_grid: int =
                 r = run_gradient_projection(problem, repeats)
             elif m == "per-sample-slsqp":
                 r = run_slsqp(problem, repeats)
+            elif m == "per-sample-slsqp-step-bounded":
+                r = run_slsqp(problem, repeats, step_bounded=True)
             else:
                 r = planar_dp_reference(problem, grid=dp_grid)
             case.results.append(r)
@@ -440,7 +449,7 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
             {**asdict(r), "time_median": r.time, "time_min": r.spread[0], "time_max": r.spread[1]}
             for r in c.results]})
         red = c.get("redplan")
-        for base in ("gradient-projection", "per-sample-slsqp", "dp-reference"):
+        for base in ("gradient-projection", "per-sample-slsqp", "per-sample-slsqp-step-bounded", "dp-reference"):
             b = c.get(base)
             if red and b:
                 out["ratios"].append({"case": c.name, "N": c.N, "baseline": base,
