@@ -14,7 +14,7 @@ be met, their weighted least-squares compromise (the fallback of §5).
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -167,27 +167,25 @@ class SampleSolver:
         return compiled_nlpsol("sample_sqp", "sqpmethod", self._sample_nlp(), opts)
 
     def optimise(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, wreg: float, *,
-                 known: Sequence[np.ndarray] = ()) -> tuple[np.ndarray, bool]:
+                 expect: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
         """Local optimum of the per-sample problem from q0, by Ipopt.
 
-        `known` are optima of this sample found already: a minimum Newton found but rejected
-        for its joint step, or Ipopt's optimum from another start. CasADi's SQP tries first
-        then, and its result is taken when it is one of them: confirming an optimum costs the
-        SQP a fraction of Ipopt's fixed cost. Anything else (another optimum, a failure) goes
-        to Ipopt, whose optimum from a start is what the plans are built on: from the same
-        starts the SQP reached other, mostly worse, optima on some batch plans (case 3.4
-        under impact: 13 % worse)."""
+        `expect` is a minimum Newton found at this sample, rejected for its joint step. CasADi's
+        SQP tries first then, and its result is taken when it is that point:
+        confirming a nearby optimum costs the SQP a fraction of Ipopt's fixed cost. Anything
+        else (another optimum, a failure) goes to Ipopt, whose optimum from a start is what
+        the plans are built on: from the same starts the SQP reached other, mostly worse,
+        optima on some batch plans (case 3.4 under impact: 13 % worse)."""
         lb = np.where(np.isfinite(self.lower), self.lower, -1e20)
         ub = np.where(np.isfinite(self.upper), self.upper, 1e20)
         x0 = np.clip(q0, lb, ub)
         par = np.concatenate([p, self.hd, q_prev, [wreg]])
-        if len(known):
+        if expect is not None:
             sol = self._sqp(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
             q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
-            # converged or stalled at one (its own tolerance test is stricter than Newton's)
-            for k in known:
-                if np.abs(q - k).max() < 1e-7:
-                    return k.copy(), True
+            # converged or stalled at it (its own tolerance test is stricter than Newton's)
+            if np.abs(q - expect).max() < 1e-7:
+                return expect.copy(), True
         sol = self._ipopt(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
         stats = self._ipopt.stats()
         q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
@@ -197,18 +195,15 @@ class SampleSolver:
     def best_of(self, starts: list[np.ndarray], p: np.ndarray, q_prev: np.ndarray,
                 wreg: float, expect: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
         """Per-sample optimum from several starts: the lowest objective, and among
-        (nearly) equal objectives the one nearest the previous sample (no branch jumps).
-        `expect`: a minimum Newton found here, rejected for its joint step."""
+        (nearly) equal objectives the one nearest the previous sample (no branch jumps)."""
         cands = []
-        known = [] if expect is None else [expect]
         f = self.form.level_functions[0]
         unique = [x for i, x in enumerate(starts) if not any(np.array_equal(x, y) for y in starts[:i])]
         for x0 in unique:  # the same start twice would give the same optimum twice
-            q, ok = self.optimise(x0, p, q_prev, wreg, known=known)
+            q, ok = self.optimise(x0, p, q_prev, wreg, expect=expect)
             if ok:
                 L, h = f(q)
                 cands.append((float(L) + float(np.sum(np.array(h) ** 2)), float(np.abs(q - q_prev).max()), q))
-                known.append(q)
         if not cands:
             return self.optimise(q_prev, p, q_prev, wreg)[0], False
         best = min(c[0] for c in cands)
