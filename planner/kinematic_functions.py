@@ -51,6 +51,14 @@ def cofactor_vector(A: ca.SX) -> ca.SX:
     return ca.vertcat(*cols)
 
 
+def cofactor_signs(A: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """sign(z . N(A)) for a batch (A: K x k x n with k = n - 1, z: K x n), numerically:
+    expanding det([A; z^T]) along its last row gives (-1)^k z . N, so no symbolic cofactor
+    vector (7 determinants of 6 x 6 minors for a 6-D task on 7 joints) is needed."""
+    k = A.shape[1]
+    return (-1) ** k * np.sign(np.linalg.det(np.concatenate([A, z[:, None, :]], axis=1)))
+
+
 def _det(A: ca.SX) -> ca.SX:
     """Determinant by Laplace expansion with shared minors (k <= 7 is cheap)."""
     k = A.shape[0]
@@ -162,8 +170,7 @@ class StationarityModel:
     # ---- numerics over many samples (mapped CasADi functions, batched numpy) ---------------
     @cached_property
     def _report_fn(self) -> ca.Function:
-        cof = cofactor_vector(self.A_user) if self.r_left == 1 else ca.SX.zeros(self.n)
-        return compiled(ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, cof, self.L]))
+        return compiled(ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, self.L]))
 
     @cached_property
     def _constraint_fn(self) -> ca.Function:
@@ -203,13 +210,12 @@ class StationarityModel:
         r = max(self.r_left, 0)
         if self.L is None or r == 0:
             return np.zeros((N, r)), np.zeros(N)
-        A, g, cof, L = self._mapped(self._report_fn, Q)
+        A, g, L = self._mapped(self._report_fn, Q)
         rows = self.m + self.k
         A = A.reshape(N, self.n, rows).transpose(0, 2, 1)  # ca.vec is column-major
         Z = null_bases(A)  # N x n x r
         if r == 1:
-            flip = np.einsum("ki,ki->k", Z[:, :, 0], cof) < 0
-            Z[flip] *= -1
+            Z[cofactor_signs(A, Z[:, :, 0]) < 0] *= -1
         out = np.einsum("kir,ki->kr", Z, g)
         # floor: where the criterion sits at an unconstrained optimum everywhere, its gradient
         # is zero and so is any meaningful residual

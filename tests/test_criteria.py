@@ -10,7 +10,7 @@ import pytest
 from planner.criteria import CATALOGUE, make_criterion
 from planner.criteria.base import make_context
 from planner.errors import CriterionParameterError
-from planner.kinematic_functions import StationarityModel, cofactor_vector
+from planner.kinematic_functions import StationarityModel, cofactor_signs, cofactor_vector
 from planner.taskspace import TaskSpaceSpec
 from tests.conftest import random_q
 
@@ -36,6 +36,19 @@ def test_cofactor_planar_absolute(planar3r_abs):
         N = np.array(f(planar3r_abs.q_from_theta(th))).ravel()
         t1, t2, t3 = th
         np.testing.assert_allclose(N, [np.sin(t3 - t2), np.sin(t1 - t3), np.sin(t2 - t1)], atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 7])
+def test_numeric_cofactor_signs_match_the_symbolic_cofactor_vector(n):
+    """The report orients the null direction by sign(z . N) from det([A; z^T]) in numpy."""
+    A_sym = ca.SX.sym("A", n - 1, n)
+    f = ca.Function("N", [A_sym], [cofactor_vector(A_sym)])
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(50, n - 1, n))
+    z = rng.normal(size=(50, n))
+    ref = np.sign([float(np.dot(z[i], np.array(f(A[i])).ravel())) for i in range(50)])
+    np.testing.assert_array_equal(cofactor_signs(A, z), ref)
+    assert (ref > 0).any() and (ref < 0).any()
 
 
 def test_planar_closed_forms(planar3r_abs):
