@@ -1,12 +1,14 @@
-"""Per-sample CasADi functions as compiled C, cached on disk.
+"""Per-sample CasADi functions and NLP functions as compiled C, cached on disk.
 
 CasADi evaluates SX functions in a virtual machine; the generated C code of the same
 function runs about ten times faster (design.md §12: the per-sample evaluations are
 the cost of a plan). `compiled(f)` generates the code, compiles it with the system's C
-compiler into a shared library named after the hash of the source and the flags, and
-loads it with `casadi.external`. The library is kept under the cache directory, so a
-problem structure (robot, criteria, task rows, form) is compiled once per machine; plans
-of other paths with the same structure load it in milliseconds.
+compiler into a shared library named after the hash of the serialised function, the
+compiler, the flags and the CasADi version, and loads it with `casadi.external`;
+`compiled_nlpsol` does the same for the functions an NLP solver calls. The library is
+kept under the cache directory, so a problem structure (robot, criteria, task rows,
+form) is compiled once per machine; plans of other paths with the same structure load
+it in milliseconds, without generating code again.
 
 Configuration (environment):
 - `REDPLAN_COMPILE`: `auto` (default: compile when a C compiler is found), `0` (never:
@@ -26,6 +28,7 @@ import shutil
 import subprocess
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -36,6 +39,8 @@ FLAGS = ("-O1", "-shared", "-fPIC")
 # generated sources above this size (heavy criteria on 7-joint arms reach megabytes) take
 # the compiler minutes; they stay in the virtual machine
 MAX_SOURCE_BYTES = 1_200_000
+# part of every cache key: bump when the way code is generated here changes
+CODE_VERSION = "2"
 
 
 def _mode() -> str:
@@ -85,7 +90,7 @@ def try_compiled(f: ca.Function) -> ca.Function | None:
 
 def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
     name = f.name()
-    lib = _library(name, _source(name, [f]), cc)
+    lib = _library(name, f.serialize(), lambda: _source(name, [f]), cc)
     return None if lib is None else ca.external(name, str(lib))
 
 
@@ -102,46 +107,67 @@ def _source(name: str, functions: list[ca.Function]) -> str:
 def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict) -> ca.Function:
     """`casadi.nlpsol(name, plugin, nlp, opts)` whose NLP functions (objective, constraints and
     their derivatives, the Lagrangian Hessian) are compiled C, cached like `compiled`; the
-    solver itself is unchanged. Falls back to the virtual machine as `compiled` does."""
-    solver = ca.nlpsol(name, plugin, nlp, opts)
+    solver itself is unchanged. Falls back to the virtual machine as `compiled` does. Once
+    compiled, the solver is made from the library alone: CasADi's symbolic derivatives of
+    the NLP, which generating the code needs, are not built again."""
     cc = compiler()
     if cc is None:
-        return solver
+        return ca.nlpsol(name, plugin, nlp, opts)
+    empty = ca.SX if isinstance(nlp["x"], ca.SX) else ca.MX
+    oracle = ca.Function("nlp", [nlp["x"], nlp.get("p", empty(0, 1))], [nlp["f"], nlp.get("g", empty(0, 1))],
+                         ["x", "p"], ["f", "g"])
+    solver = None
+
+    def source() -> str:
+        nonlocal solver
+        solver = ca.nlpsol(name, plugin, nlp, opts)
+        return _source(name, [solver.oracle(), *(solver.get_function(f) for f in solver.get_function())])
+
     try:
-        src = _source(name, [solver.oracle(), *(solver.get_function(f) for f in solver.get_function())])
-        lib = _library(f"nlp_{name}", src, cc)
+        lib = _library(f"nlp_{name}", "\n".join([oracle.serialize(), plugin, repr(sorted(opts.items()))]),
+                       source, cc)
     except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
         if _mode() == "on":
             raise
         log.warning("compiling the NLP %s failed (%s); using CasADi's virtual machine", name,
                     getattr(exc, "stderr", None) or exc)
-        return solver
-    return solver if lib is None else ca.nlpsol(name, plugin, str(lib), opts)
+        lib = None
+    if lib is not None:
+        return ca.nlpsol(name, plugin, str(lib), opts)
+    return solver if solver is not None else ca.nlpsol(name, plugin, nlp, opts)
 
 
-def _library(name: str, src: str, cc: str) -> Path | None:
-    """The shared library of the C source `src`, compiled once per machine (None: too large)."""
-    if len(src) > MAX_SOURCE_BYTES:
-        log.debug("%s: %d bytes of C, above %d; kept in the virtual machine", name, len(src), MAX_SOURCE_BYTES)
-        return None
-    digest = hashlib.sha256("\n".join([src, cc, *FLAGS, ca.__version__]).encode()).hexdigest()[:20]
+def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | None:
+    """The shared library compiled from `source()`, once per machine: it is cached under the hash
+    of `key` (the serialised CasADi function, which determines the generated code), so a cache
+    hit neither generates nor compiles code. None: the source is too large (remembered)."""
+    digest = hashlib.sha256("\n".join([key, cc, *FLAGS, ca.__version__, CODE_VERSION]).encode()).hexdigest()[:20]
     out_dir = cache_dir() / "codegen"
     lib = out_dir / f"{name}_{digest}.so"
-    if not lib.exists():
-        out_dir.mkdir(parents=True, exist_ok=True)
-        t0 = time.perf_counter()
-        fd, tmp_src = tempfile.mkstemp(suffix=".c", dir=out_dir)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(src)
-        tmp_lib = tmp_src[:-2] + ".so"
-        try:
-            subprocess.run([cc, *FLAGS, tmp_src, "-o", tmp_lib, "-lm"], check=True, capture_output=True, text=True)
-            os.replace(tmp_lib, lib)  # atomic: parallel plans may compile the same function
-        finally:
-            for p in (tmp_src, tmp_lib):
-                if os.path.exists(p):
-                    os.unlink(p)
-        log.debug("compiled %s in %.2f s -> %s", name, time.perf_counter() - t0, lib)
+    skip = lib.with_suffix(f".over{MAX_SOURCE_BYTES}")  # known too large for this limit
+    if lib.exists():
+        return lib
+    if skip.exists():
+        return None
+    src = source()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if len(src) > MAX_SOURCE_BYTES:
+        log.debug("%s: %d bytes of C, above %d; kept in the virtual machine", name, len(src), MAX_SOURCE_BYTES)
+        skip.touch()
+        return None
+    t0 = time.perf_counter()
+    fd, tmp_src = tempfile.mkstemp(suffix=".c", dir=out_dir)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(src)
+    tmp_lib = tmp_src[:-2] + ".so"
+    try:
+        subprocess.run([cc, *FLAGS, tmp_src, "-o", tmp_lib, "-lm"], check=True, capture_output=True, text=True)
+        os.replace(tmp_lib, lib)  # atomic: parallel plans may compile the same function
+    finally:
+        for p in (tmp_src, tmp_lib):
+            if os.path.exists(p):
+                os.unlink(p)
+    log.debug("compiled %s in %.2f s -> %s", name, time.perf_counter() - t0, lib)
     return lib
 
 

@@ -30,7 +30,12 @@ def test_compiled_equals_virtual_machine_and_is_cached(tmp_path, monkeypatch):
     libs = list((tmp_path / "codegen").glob("probe_*.so"))
     assert len(libs) == 1
     mtime = libs[0].stat().st_mtime_ns
-    codegen.compiled(_fn())  # same source: loaded, not rebuilt
+
+    def no_codegen(*_):
+        raise AssertionError("a cache hit generated code")
+
+    monkeypatch.setattr(codegen, "_source", no_codegen)
+    codegen.compiled(_fn())  # same function: loaded, neither generated nor rebuilt
     assert libs[0].stat().st_mtime_ns == mtime
 
 
@@ -60,6 +65,10 @@ def test_compiled_nlp_solver_equals_the_virtual_machine(tmp_path, monkeypatch):
         np.testing.assert_allclose(np.array(a[k]), np.array(b[k]), rtol=0, atol=1e-13)
     assert vm.stats()["iter_count"] == cc.stats()["iter_count"]
     assert len(list((tmp_path / "codegen").glob("nlp_probe_nlp_*.so"))) == 1
+    with monkeypatch.context() as m:  # a cache hit builds the solver from the library alone
+        m.setattr(codegen, "_source", lambda *_: (_ for _ in ()).throw(AssertionError("generated code")))
+        again = codegen.compiled_nlpsol("probe_nlp", "ipopt", nlp, opts)
+        np.testing.assert_allclose(np.array(again(**args)["x"]), np.array(b["x"]), rtol=0, atol=0)
     monkeypatch.setenv("REDPLAN_COMPILE", "0")
     off = codegen.compiled_nlpsol("probe_nlp", "ipopt", nlp, opts)
     assert off.get_function("nlp_hess_l").class_name() != "External"
