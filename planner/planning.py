@@ -185,12 +185,13 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     e_cont = _task_error(problem, cont.Q)
     cont_meets_task = bool(e_cont.max() <= TASK_TOL)
     top_solved = cont_meets_task and _top_level_solved(form, cont, method)
+    windowed = bool(method == "stationarity" and len(problem.levels) == 1 and len(free) and cont_meets_task)
     if top_solved and len(problem.levels) == 1:
         # zero degrees of freedom and every constraint met: the NLP's solution is this point
         sol = _continuation_solution(form, cont)
         integrals = sol.integrals
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
-    elif method == "stationarity" and len(problem.levels) == 1 and len(free) and cont_meets_task:
+    elif windowed:
         # the free samples alone: every other one is an isolated solution of its hard rows
         t0 = time.perf_counter()
         M = len(free)
@@ -218,8 +219,15 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     e_nlp = e_cont if Q is cont.Q else _task_error(problem, Q)
     if not sol.success or e_nlp.max() > TASK_TOL:
         if cont_meets_task and method == "stationarity":
-            messages.append(f"whole-path NLP ended with {sol.status}; kept the continuation solution")
+            which = "window" if windowed else "whole-path"
+            messages.append(f"{which} NLP ended with {sol.status}; kept the continuation solution")
             Q, e_nlp = cont.Q, e_cont
+            steps = np.abs(np.diff(Q, axis=0)).max(axis=1) if len(Q) > 1 else np.zeros(0)
+            over = np.flatnonzero(steps > problem.options.max_step * (1 + 1e-9))
+            if over.size:
+                messages.append(f"the plan keeps joint steps up to {np.degrees(steps.max()):.3g} deg, above "
+                                f"max_step ({np.degrees(problem.options.max_step):.3g} deg), after samples "
+                                f"{_ranges(list(over))}")
         elif e_nlp.max() > 1e-6:
             k = int(np.argmax(e_nlp))
             raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e_nlp[k]:.3g} (m or rad)",

@@ -285,3 +285,23 @@ def test_classes_found_by_the_sweeps_are_the_reported_classification(plans, whic
         r = plans[which]
     sm = r.problem.formulation.stationarity
     assert r.sample_class == sm.classify(r.Q, r.problem.params)
+
+
+def test_a_failed_window_nlp_reports_the_steps_it_leaves_above_max_step():
+    """xarm7 circle scored under gravity: the branch ends in folds whose jumps the window NLP
+    cannot spread within its window (Ipopt: infeasible). The continuation is kept, and the
+    plan says which joint steps stay above max_step instead of implying they were fixed."""
+    from planner.api import load_problem
+    from tests.helpers import ROOT
+
+    def gravity(task):
+        entry = task.redundancy.tasks[0].model_copy(update={"criterion": "gravity", "weights": None})
+        return task.model_copy(update={"redundancy": task.redundancy.model_copy(update={"tasks": [entry]})})
+
+    r = plan(load_problem(ROOT / "problems" / "robots" / "xarm7_circle_coupling.yaml", overrides=gravity))
+    steps = np.abs(np.diff(r.Q, axis=0)).max(axis=1)
+    over = steps > r.problem.options.max_step * (1 + 1e-9)
+    assert over.any() and r.status == "fallback"
+    assert any(m.startswith("window NLP ended with") for m in r.messages)
+    (msg,) = [m for m in r.messages if m.startswith("the plan keeps joint steps")]
+    assert f"{np.degrees(steps.max()):.3g} deg" in msg
