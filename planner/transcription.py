@@ -210,11 +210,17 @@ def _ipopt_options(verbose: bool) -> dict:
     }
 
 
-def _stage_function(form: Formulation, method: str) -> tuple[ca.Function, int, int, int, int]:
+def _stage_function(form: Formulation, method: str, *, optimality_rows: bool = True
+                    ) -> tuple[ca.Function, int, int, int, int]:
     """Per-sample pieces of the NLP: stage(q, lam, s, p, hd) -> (equalities [e; rows - s],
-    level values, slack penalty, top criterion), with the sizes (rows, lam, p, hd)."""
+    level values, slack penalty, top criterion), with the sizes (rows, lam, p, hd).
+    `optimality_rows=False` leaves out the stationarity rows (and their multipliers): on a
+    sample whose slacks are free they constrain nothing (the window NLP)."""
     q, p, hd = form.q, form.p, form.hd
-    if method == "stationarity":
+    if method == "stationarity" and not optimality_rows:
+        rows = form.top.h - hd if form.k else ca.SX(0, 1)
+        lam = ca.SX(0, 1)
+    elif method == "stationarity":
         rows = form.hard_rows
         lam = form.lam
     else:  # minimize: only tracked functions are hard; objectives go into the cost
@@ -227,13 +233,13 @@ def _stage_function(form: Formulation, method: str) -> tuple[ca.Function, int, i
         L, h = f(q)
         # the top level's tracked functions are hard rows; lower levels' enter the cost
         lev.append(L + (ca.sumsqr(h) if j > 0 else 0))
-    scale = ca.DM(form.hard_row_scale if method == "stationarity" else
+    scale = ca.DM(form.hard_row_scale if method == "stationarity" and optimality_rows else
                   np.array([t.scale for t in form.top.directs]))
     # slack penalty: tracked rows are met in the least-squares sense on fallback samples; the
     # optimality rows are free there (the top criterion itself enters the cost), so the plan
     # does not depend on the form; a tiny penalty on multipliers keeps them determined
     w_rows = np.ones(n_rows)
-    if method == "stationarity":
+    if method == "stationarity" and optimality_rows:
         w_rows[form.k :] = 0.0
     top_L = form.top.L if (form.has_L and method == "stationarity") else ca.SX(0)
     stage = ca.Function(
@@ -263,10 +269,7 @@ class WindowNLP:
     n_g: int
     n_rows: int
     build_time: float
-
-    @property
-    def n_lam(self) -> int:
-        return self.form.n_lam
+    n_lam: int = 0
 
     def solve(self, Q: np.ndarray, Lam: np.ndarray, free: np.ndarray,
               sides: dict[int, np.ndarray] | None = None) -> NLPSolution:
@@ -318,7 +321,10 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     """Build the NLP over M free samples of a one-level stationarity plan (no solve)."""
     t0 = time.perf_counter()
     n = form.n
-    stage, n_rows, n_lam, n_p, n_h = _stage_function(form, "stationarity")
+    # every sample of a window is free: its stationarity rows would be met by free slacks, so
+    # they are left out (with them Ipopt's filter tracked their nonlinear violation and took
+    # 27 iterations on case 3.2, without them 20)
+    stage, n_rows, n_lam, n_p, n_h = _stage_function(form, "stationarity", optimality_rows=False)
     sym = ca.MX.sym
     Qm, Lm, Sm = sym("Q", n, M), sym("L", n_lam, M), sym("S", n_rows, M)
     Pm, Hm, Qprev, Qnext = sym("P", n_p, M), sym("H", n_h, M), sym("Qprev", n, M), sym("Qnext", n, M)
@@ -332,7 +338,11 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
     g = ca.vertcat(ca.vec(g_stage), ca.vec(d_adj), ca.vec(d_prev), ca.vec(d_next))
     p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
-    solver = compiled_nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p}, _ipopt_options(verbose))
-    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0)
+    # the start holds the continuation's jumps, far from the window's optimum: a larger initial
+    # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
+    # (case 3.2: 14 Ipopt iterations instead of 20 at N = 200, 6 instead of 5 at N = 1000)
+    solver = compiled_nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p},
+                             {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4})
+    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_lam)
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

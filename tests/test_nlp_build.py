@@ -52,7 +52,8 @@ def test_window_nlp_solves_what_the_whole_path_nlp_solves():
     free = np.array(sorted(set(cont.fallback) | set(_step_windows(cont.Q, pr.options.max_step))))
     assert 0 < len(free) < N // 4
     win = build_window_nlp(form, len(free))
-    assert win.n_x == len(free) * (3 + 1)  # sized by the windows, not the path
+    # sized by the windows, not the path; q only (the stationarity rows, free there, are left out)
+    assert win.n_x == len(free) * 3 and win.n_rows == 0
     w = win.solve(cont.Q, np.zeros((N, 0)), free)
     whole = build_nlp(form, N)
     c = np.zeros(1)
