@@ -175,6 +175,16 @@ def _score(problem: Problem, Q: np.ndarray) -> tuple[float, float, float, float]
 # methods
 # ---------------------------------------------------------------------------
 
+# fast methods are repeated beyond `repeats` until they have run this long (at most MAX_RUNS
+# times): with three runs one slow outlier of this noisy machine moved a median by 70 %
+MIN_TOTAL_S = 1.0
+MAX_RUNS = 25
+
+
+def _more(times: list[float], repeats: int) -> bool:
+    return len(times) < repeats or (sum(times) < MIN_TOTAL_S and len(times) < MAX_RUNS)
+
+
 def run_redplan(problem: Problem, repeats: int, search: str = "local") -> MethodResult:
     if search == "global":
         task = problem.task.model_copy(update={"redundancy": problem.task.redundancy.model_copy(
@@ -184,7 +194,7 @@ def run_redplan(problem: Problem, repeats: int, search: str = "local") -> Method
     plan(problem)  # first plan: builds (or loads the compiled) CasADi functions, NLPs and solvers
     first = time.perf_counter() - t0
     times, stages, res = [], [], None
-    for _ in range(repeats):
+    while _more(times, repeats):
         t0 = time.perf_counter()
         res = plan(problem)
         times.append(time.perf_counter() - t0)
@@ -229,7 +239,7 @@ def run_gradient_projection(problem: Problem, repeats: int, gains=(0.1, 0.3, 1.0
                             float("nan"), note="no gain tracked the path")
     gain = best[0]
     times = []
-    for _ in range(repeats):
+    while _more(times, repeats):
         t0 = time.perf_counter()
         Q = gradient_projection(problem, gain)
         times.append(time.perf_counter() - t0)
@@ -260,7 +270,7 @@ def per_sample_slsqp(problem: Problem, step_bounded: bool = False) -> np.ndarray
 
 def run_slsqp(problem: Problem, repeats: int, step_bounded: bool = False) -> MethodResult:
     times, Q = [], None
-    for _ in range(repeats):
+    while _more(times, repeats):
         t0 = time.perf_counter()
         Q = per_sample_slsqp(problem, step_bounded)
         times.append(time.perf_counter() - t0)
@@ -471,7 +481,8 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
 
 def markdown(rep: dict[str, Any]) -> str:
     lines = ["# redplan bench", "",
-             f"{'Quick' if rep['quick'] else 'Full'} run, {rep['repeats']} repeat(s), median wall time "
+             f"{'Quick' if rep['quick'] else 'Full'} run, at least {rep['repeats']} repeat(s) (fast methods until "
+             f"{MIN_TOTAL_S:g} s of runs, at most {MAX_RUNS}; the count is in the JSON), median wall time "
              f"(min-max); {rep['machine']}, Python {rep['python']}; total {rep['wall_time_s']:.0f} s. "
              "Produced by `redplan bench"
              + (" --quick" if rep["quick"] else "") + " --json ... --markdown ...`.", "",
