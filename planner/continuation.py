@@ -225,7 +225,10 @@ class SampleSolver:
         z0[: self.n] = guess
         z, ok = self.newton(z0, p, q_prev)
         q = z[: self.n]
-        if ok and self._acceptable(q, z, p, q_prev, check_step):
+        # Newton's point, tested once: within the limits, a minimum (where L is minimised), step
+        regular = ok and self._within_limits(q) and not (self.sense_min and not self.is_minimum(z, p))
+        step_ok = not check_step or np.abs(q - q_prev).max() <= self.max_step
+        if regular and step_ok:
             return SampleSolution(q, z, True, True)
         if self.form.has_L:
             # a joint limit may hold the optimum: Newton with the active bounds as equalities
@@ -238,15 +241,18 @@ class SampleSolver:
         # constrained optimum near the previous sample; then polish its stationarity by Newton
         wreg = 1e-8 if self.form.has_L else 1e-6
         # a minimum within the limits, rejected for its step only: the optimum the SQP may confirm
-        expect = q if ok and check_step and self._acceptable(q, z, p, q_prev, check_step=False) else None
+        expect = q if regular else None
         q_opt, feasible = self.best_of([guess, q_prev], p, q_prev, wreg, expect=expect)
         if not feasible:
             return SampleSolution(q_opt, np.concatenate([q_opt, z0[self.n :]]), False, False)
-        z1, ok1 = self.newton(self.initial_multipliers(q_opt, p), p, q_prev)
-        if ok1 and np.abs(z1[: self.n] - q_opt).max() < 1e-4 and self._acceptable(
-                z1[: self.n], z1, p, q_prev, check_step):
-            return SampleSolution(z1[: self.n], z1, True, False)
-        z_opt = self.initial_multipliers(q_opt, p)
+        if expect is not None and np.array_equal(q_opt, expect):
+            z_opt = z  # Newton's KKT point itself, polished already; its step stays too large
+        else:
+            z1, ok1 = self.newton(self.initial_multipliers(q_opt, p), p, q_prev)
+            if ok1 and np.abs(z1[: self.n] - q_opt).max() < 1e-4 and self._acceptable(
+                    z1[: self.n], z1, p, q_prev, check_step):
+                return SampleSolution(z1[: self.n], z1, True, False)
+            z_opt = self.initial_multipliers(q_opt, p)
         # with L, a constrained optimum that Newton cannot polish is fine only where a joint
         # limit holds it (the stationarity is then with respect to the bound)
         at_limit = bool(np.any(np.abs(q_opt - self.lower) < 1e-7) or np.any(np.abs(q_opt - self.upper) < 1e-7))
@@ -286,8 +292,11 @@ class SampleSolver:
             return SampleSolution(q, w[:nz], True, True, True, side)
         return None
 
+    def _within_limits(self, q: np.ndarray) -> bool:
+        return not (np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9))
+
     def _acceptable(self, q, z, p, q_prev, check_step: bool) -> bool:
-        if np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9):
+        if not self._within_limits(q):
             return False
         if check_step and np.abs(q - q_prev).max() > self.max_step:
             return False
