@@ -464,6 +464,9 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
             if red and b:
                 out["ratios"].append({"case": c.name, "N": c.N, "baseline": base,
                                       "speedup": _ratio(b.time, red.time),
+                                      # fastest runs: this machine switches between speed modes
+                                      # (the same plan at 42 and at 64 ms within one run)
+                                      "speedup_best": _ratio(b.spread[0], red.spread[0]),
                                       "speedup_first_plan": _ratio(b.time, red.first_time or float("nan")),
                                       "objective_ratio": _ratio(red.integrated, b.integrated)})
         glob, dp = c.get("redplan-global"), c.get("dp-reference")
@@ -512,11 +515,12 @@ def markdown(rep: dict[str, Any]) -> str:
             lines += ["", f"First plan (building the problem's functions): {', '.join(firsts)}."]
         lines.append("")
     lines += ["## Ratios (redplan vs baseline, same process, same problem)", "",
-              "| case | N | baseline | speed-up (baseline / redplan time) | speed-up, redplan's first plan | "
-              "objective ratio (redplan / baseline) |",
-              "|---|---|---|---|---|---|"]
+              "| case | N | baseline | speed-up (baseline / redplan median time) | speed-up, fastest runs | "
+              "speed-up, redplan's first plan | objective ratio (redplan / baseline) |",
+              "|---|---|---|---|---|---|---|"]
     for r in rep["ratios"]:
         lines.append(f"| {r['case']} | {r['N']} | {r['baseline']} | {r['speedup']:.3g} | "
+                     f"{r.get('speedup_best', float('nan')):.3g} | "
                      f"{r.get('speedup_first_plan', float('nan')):.3g} | {r['objective_ratio']:.6f} |")
     if rep["scaling"]:
         s = rep["scaling"]
