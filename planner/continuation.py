@@ -69,12 +69,21 @@ class SampleSolver:
         self.robot = pr.robot
 
     # ---- Newton --------------------------------------------------------------------
-    def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
-        def fun(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            F, Jz = self.form.numeric("kkt")(z, p, self.hd, q_prev)
-            return np.array(F).ravel(), np.array(Jz)
+    def _kkt(self, p: np.ndarray, q_prev: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """z -> (F, dF/dz) of the KKT system at one sample, as numpy. The sample's data are
+        converted to DM once: a numpy argument costs CasADi about 15 us to convert, more than
+        the compiled evaluation itself (about 10 us on the planar arm)."""
+        f = self.form.numeric("kkt")
+        args = (ca.DM(p), ca.DM(self.hd), ca.DM(q_prev))
 
-        return damped_newton(fun, z0)
+        def fun(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            F, Jz = f(z, *args)
+            return F.full().ravel(), Jz.full()
+
+        return fun
+
+    def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
+        return damped_newton(self._kkt(p, q_prev), z0)
 
     def newton_active(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray,
                       side: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -85,11 +94,11 @@ class SampleSolver:
         E = np.zeros((n, len(A)))
         E[A, np.arange(len(A))] = 1.0
         b = np.where(side[A] < 0, self.lower[A], self.upper[A])
+        kkt = self._kkt(p, q_prev)
 
         def fun(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             z, nu = w[:nz], w[nz:]
-            F, Jz = self.form.numeric("kkt")(z, p, self.hd, q_prev)
-            F, Jz = np.array(F).ravel(), np.array(Jz)
+            F, Jz = kkt(z)
             F[:n] -= E @ nu
             top = np.hstack([Jz, np.zeros((nz, len(A)))])
             top[:n, nz:] = -E
@@ -102,9 +111,10 @@ class SampleSolver:
         """Reduced Hessian of the Lagrangian is not negative in any direction (min or degenerate);
         joints held at a bound (side != 0) are constraints too."""
         side = np.zeros(self.n, dtype=int) if side is None else side
-        return bool(self.are_minima(z[None], p[None], side)[0][0])
+        return bool(self.are_minima(z[None], p[None], side, classes=False)[0][0])
 
-    def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray) -> tuple[np.ndarray, list[str] | None]:
+    def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray, *,
+                   classes: bool = True) -> tuple[np.ndarray, list[str] | None]:
         """`is_minimum` at many samples at once (rows of Z = [q; mu], of P = p), with the
         joints where side != 0 held at a bound at every sample; and, with no joint held,
         the samples' classes as `StationarityModel.classify` reports them (same reduced
@@ -121,7 +131,7 @@ class SampleSolver:
                 return np.ones(N, dtype=bool), None
         ev = reduced_eigenvalues(H, C)
         ok = ev.min(axis=1) >= -1e-7 * np.maximum(np.abs(ev).max(axis=1), 1e-12)
-        return ok, (None if side.any() else classes_from(ev, H))
+        return ok, (None if side.any() or not classes else classes_from(ev, H))
 
     def initial_multipliers(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """Least-squares KKT multipliers at q (mu with dL/dq = C^T mu)."""
@@ -156,6 +166,16 @@ class SampleSolver:
         return compiled_nlpsol("sample", "ipopt", self._sample_nlp(), opts)
 
     @cached_property
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint bounds as the per-sample NLPs take them (+-1e20 where unbounded)."""
+        return (np.where(np.isfinite(self.lower), self.lower, -1e20),
+                np.where(np.isfinite(self.upper), self.upper, 1e20))
+
+    @cached_property
+    def _box_dm(self) -> tuple[ca.DM, ca.DM]:
+        return ca.DM(self._box[0]), ca.DM(self._box[1])  # converted once (about 15 us each)
+
+    @cached_property
     def _sqp(self) -> Callable[..., dict]:
         """CasADi's SQP with the exact Hessian, its negative eigenvalues reflected (the start may
         be a saddle), and the qrqp QP solver: about 0.2 ms per solve on these 3-7 variable
@@ -176,10 +196,10 @@ class SampleSolver:
         else (another optimum, a failure) goes to Ipopt, whose optimum from a start is what
         the plans are built on: from the same starts the SQP reached other, mostly worse,
         optima on some batch plans (case 3.4 under impact: 13 % worse)."""
-        lb = np.where(np.isfinite(self.lower), self.lower, -1e20)
-        ub = np.where(np.isfinite(self.upper), self.upper, 1e20)
+        lb, ub = self._box
         x0 = np.clip(q0, lb, ub)
         par = np.concatenate([p, self.hd, q_prev, [wreg]])
+        lb, ub = self._box_dm
         if expect is not None:
             sol = self._sqp(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
             q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
