@@ -220,7 +220,7 @@ class SampleSolver:
         f = self.form.level_functions[0]
         unique = [x for i, x in enumerate(starts) if not any(np.array_equal(x, y) for y in starts[:i])]
         for x0 in unique:  # the same start twice would give the same optimum twice
-            q, ok = self.optimise(x0, p, q_prev, wreg, expect=expect)
+            q, ok = self.optimise(self.onto_path(x0, p, q_prev), p, q_prev, wreg, expect=expect)
             if ok:
                 L, h = f(q)
                 cands.append((float(L) + float(np.sum(np.array(h) ** 2)), float(np.abs(q - q_prev).max()), q))
@@ -229,6 +229,23 @@ class SampleSolver:
         best = min(c[0] for c in cands)
         tol = 1e-6 * max(1.0, abs(best))
         return min((c for c in cands if c[0] <= best + tol), key=lambda c: c[1])[2], True
+
+    def onto_path(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
+        """q0 moved onto this sample's task constraints by Gauss-Newton (minimum-norm steps
+        q <- q - C^+ c(q)); q0 itself where that does not converge in a few steps. Started on
+        the constraints, Ipopt descends along them: from the previous sample's point at the fold
+        of case 3.2 it took 35 iterations, most of them trading feasibility against the
+        criterion in its filter and a restoration phase."""
+        kkt = self._kkt(p, q_prev)
+        n = self.n
+        z = np.concatenate([q0, np.zeros(self.form.z_size - n)])
+        for _ in range(8):
+            F, Jz = kkt(z)
+            c, C = F[n:], Jz[n:, :n]
+            if np.abs(c).max(initial=0.0) < 1e-12:
+                return z[:n]
+            z[:n] -= np.linalg.lstsq(C, c, rcond=None)[0]
+        return z[:n] if np.abs(kkt(z)[0][n:]).max(initial=0.0) < 1e-12 else q0
 
     def hard_rows_ok(self, q: np.ndarray, p: np.ndarray) -> bool:
         """Top-level direct functions met (stationarity is checked by Newton/KKT)."""
