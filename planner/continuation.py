@@ -232,7 +232,8 @@ class SampleSolver:
 
     def onto_path(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
         """q0 moved onto this sample's task constraints by Gauss-Newton (minimum-norm steps
-        q <- q - C^+ c(q)); q0 itself where that does not converge in a few steps. Started on
+        q <- q - C^+ c(q)); q0 itself where that does not converge in a few steps or leaves the
+        joint limits (Ipopt's start would be clipped back off the constraints). Started on
         the constraints, Ipopt descends along them: from the previous sample's point at the fold
         of case 3.2 it took 35 iterations, most of them trading feasibility against the
         criterion in its filter and a restoration phase."""
@@ -243,9 +244,12 @@ class SampleSolver:
             F, Jz = kkt(z)
             c, C = F[n:], Jz[n:, :n]
             if np.abs(c).max(initial=0.0) < 1e-12:
-                return z[:n]
+                break
             z[:n] -= np.linalg.lstsq(C, c, rcond=None)[0]
-        return z[:n] if np.abs(kkt(z)[0][n:]).max(initial=0.0) < 1e-12 else q0
+        else:
+            if np.abs(kkt(z)[0][n:]).max(initial=0.0) >= 1e-12:
+                return q0
+        return z[:n] if self._within_limits(z[:n]) else q0
 
     def hard_rows_ok(self, q: np.ndarray, p: np.ndarray) -> bool:
         """Top-level direct functions met (stationarity is checked by Newton/KKT)."""
