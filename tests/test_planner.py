@@ -305,3 +305,26 @@ def test_a_failed_window_nlp_reports_the_steps_it_leaves_above_max_step():
     assert any(m.startswith("window NLP ended with") for m in r.messages)
     (msg,) = [m for m in r.messages if m.startswith("the plan keeps joint steps")]
     assert f"{np.degrees(steps.max()):.3g} deg" in msg
+
+
+def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits():
+    task = {k: v for k, v in PANDA_POS.items() if k != "name"}
+    pr = problem_from({**task, "path": {**task["path"], "samples": 10}})
+    sv = pr.formulation.sample_solver
+    rng = np.random.default_rng(3)
+    moved = 0
+    for _ in range(20):
+        q0 = pr.q_start + rng.normal(scale=0.05, size=pr.n)
+        q = sv.onto_path(q0, pr.params[5], pr.q_start)
+        if q is q0:  # not converged, or it would leave the joint limits
+            continue
+        moved += 1
+        e_pos, _ = pr.task_errors(q[None], slice(5, 6))
+        assert e_pos[0] < 1e-11
+        assert np.all(q >= pr.robot.lower - 1e-9) and np.all(q <= pr.robot.upper + 1e-9)
+    assert moved >= 10
+    # a start whose projection would leave the limits comes back unchanged
+    q0 = pr.q_start + rng.normal(scale=0.05, size=pr.n)
+    assert sv.onto_path(q0, pr.params[5], pr.q_start) is not q0
+    sv._within_limits = lambda q: False
+    assert sv.onto_path(q0, pr.params[5], pr.q_start) is q0
