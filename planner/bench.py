@@ -93,6 +93,8 @@ class MethodResult:
     iterations: int | None = None
     note: str = ""
     first_time: float | None = None  # redplan: first plan of a freshly built problem (builds its functions)
+    # baselines: time of each run / time of the redplan plan run right after it (side by side)
+    paired: list[float] = field(default_factory=list)
 
     @property
     def time(self) -> float:
@@ -185,6 +187,19 @@ def _more(times: list[float], repeats: int) -> bool:
     return len(times) < repeats or (sum(times) < MIN_TOTAL_S and len(times) < MAX_RUNS)
 
 
+def _timed(run: Callable[[], Any], times: list[float], paired: list[float],
+           partner: Callable[[], float] | None) -> Any:
+    """One timed run of a baseline, appended to `times`; with a `partner` (one timed redplan
+    plan of the same problem) also the ratio of the two, run back to back, to `paired`: the
+    machine changes speed over seconds, so only neighbouring runs compare like with like."""
+    t0 = time.perf_counter()
+    out = run()
+    times.append(time.perf_counter() - t0)
+    if partner is not None:
+        paired.append(times[-1] / partner())
+    return out
+
+
 def run_redplan(problem: Problem, repeats: int, search: str = "local") -> MethodResult:
     if search == "global":
         task = problem.task.model_copy(update={"redundancy": problem.task.redundancy.model_copy(
@@ -225,7 +240,8 @@ def gradient_projection(problem: Problem, gain: float) -> np.ndarray:
     return np.array(Q)
 
 
-def run_gradient_projection(problem: Problem, repeats: int, gains=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0)) -> MethodResult:
+def run_gradient_projection(problem: Problem, repeats: int, gains=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0),
+                            partner: Callable[[], float] | None = None) -> MethodResult:
     best = None
     for gain in gains:
         t0 = time.perf_counter()
@@ -238,13 +254,12 @@ def run_gradient_projection(problem: Problem, repeats: int, gains=(0.1, 0.3, 1.0
         return MethodResult("gradient-projection", [float("nan")], {}, float("nan"), float("nan"), float("nan"),
                             float("nan"), note="no gain tracked the path")
     gain = best[0]
-    times = []
+    times: list[float] = []
+    paired: list[float] = []
     while _more(times, repeats):
-        t0 = time.perf_counter()
-        Q = gradient_projection(problem, gain)
-        times.append(time.perf_counter() - t0)
+        Q = _timed(lambda: gradient_projection(problem, gain), times, paired, partner)
     L, err, rel, step = _score(problem, Q)
-    return MethodResult("gradient-projection", times, {}, L, err, rel, step, note=f"gain {gain:g}")
+    return MethodResult("gradient-projection", times, {}, L, err, rel, step, note=f"gain {gain:g}", paired=paired)
 
 
 def per_sample_slsqp(problem: Problem, step_bounded: bool = False) -> np.ndarray:
@@ -268,15 +283,16 @@ def per_sample_slsqp(problem: Problem, step_bounded: bool = False) -> np.ndarray
     return np.array(Q)
 
 
-def run_slsqp(problem: Problem, repeats: int, step_bounded: bool = False) -> MethodResult:
-    times, Q = [], None
+def run_slsqp(problem: Problem, repeats: int, step_bounded: bool = False,
+              partner: Callable[[], float] | None = None) -> MethodResult:
+    times: list[float] = []
+    paired: list[float] = []
+    Q = None
     while _more(times, repeats):
-        t0 = time.perf_counter()
-        Q = per_sample_slsqp(problem, step_bounded)
-        times.append(time.perf_counter() - t0)
+        Q = _timed(lambda: per_sample_slsqp(problem, step_bounded), times, paired, partner)
     L, err, rel, step = _score(problem, Q)
     return MethodResult("per-sample-slsqp-step-bounded" if step_bounded else "per-sample-slsqp", times, {}, L, err,
-                        rel, step)
+                        rel, step, paired=paired)
 
 
 def planar_dp_reference(problem: Problem, grid: int = 3600) -> MethodResult:
@@ -416,27 +432,49 @@ def suite(quick: bool) -> list[tuple[dict, int, list[str]]]:
     ]
 
 
+WARM_UP_S = 2.0
+
+
+def _warm_up(first: tuple[dict, int, list[str]]) -> None:
+    """Plan the first case, untimed, for WARM_UP_S: on this machine the first second or so of
+    a process runs slower (the first case's timed plans went from 58 to 36 ms over 19 runs,
+    while the next case's were flat)."""
+    task, N, _ = first
+    problem = build_problem(parse_task({k: v for k, v in _with_samples(task, N).items() if k != "name"}))
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < WARM_UP_S:
+        plan(problem)
+
+
 def run_bench(*, quick: bool = False, repeats: int | None = None, dp_grid: int = 3600,
               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     repeats = repeats or (1 if quick else 3)
     cases: list[Case] = []
     t_start = time.perf_counter()
+    _warm_up(suite(quick)[0])
     for task, N, methods in suite(quick):
         problem = build_problem(parse_task({k: v for k, v in _with_samples(task, N).items() if k != "name"}))
         case = Case(task["name"], N, problem.n, problem.m)
+
+        def partner(problem: Problem = problem) -> float:
+            t0 = time.perf_counter()
+            plan(problem)
+            return time.perf_counter() - t0
+
         for m in methods:
             if progress:
                 progress(f"{case.name} N={N}: {m}")
+            side = partner if case.get("redplan") else None  # redplan is planned (built) already
             if m == "redplan":
                 r = run_redplan(problem, repeats)
             elif m == "redplan-global":
                 r = run_redplan(problem, repeats, "global")
             elif m == "gradient-projection":
-                r = run_gradient_projection(problem, repeats)
+                r = run_gradient_projection(problem, repeats, partner=side)
             elif m == "per-sample-slsqp":
-                r = run_slsqp(problem, repeats)
+                r = run_slsqp(problem, repeats, partner=side)
             elif m == "per-sample-slsqp-step-bounded":
-                r = run_slsqp(problem, repeats, step_bounded=True)
+                r = run_slsqp(problem, repeats, step_bounded=True, partner=side)
             else:
                 r = planar_dp_reference(problem, grid=dp_grid)
             case.results.append(r)
@@ -467,6 +505,7 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
                                       # fastest runs: this machine switches between speed modes
                                       # (the same plan at 42 and at 64 ms within one run)
                                       "speedup_best": _ratio(b.spread[0], red.spread[0]),
+                                      "speedup_paired": statistics.median(b.paired) if b.paired else float("nan"),
                                       "speedup_first_plan": _ratio(b.time, red.first_time or float("nan")),
                                       "objective_ratio": _ratio(red.integrated, b.integrated)})
         glob, dp = c.get("redplan-global"), c.get("dp-reference")
@@ -515,12 +554,15 @@ def markdown(rep: dict[str, Any]) -> str:
             lines += ["", f"First plan (building the problem's functions): {', '.join(firsts)}."]
         lines.append("")
     lines += ["## Ratios (redplan vs baseline, same process, same problem)", "",
-              "| case | N | baseline | speed-up (baseline / redplan median time) | speed-up, fastest runs | "
+              "Side by side: the median, over the baseline's runs, of its run time over that of the redplan "
+              "plan run right after it (the figure to quote: the machine changes speed over seconds). "
+              "Medians: the ratio of the two methods' median times, measured one after the other.", "",
+              "| case | N | baseline | speed-up, side by side | speed-up (medians) | speed-up, fastest runs | "
               "speed-up, redplan's first plan | objective ratio (redplan / baseline) |",
-              "|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|"]
     for r in rep["ratios"]:
-        lines.append(f"| {r['case']} | {r['N']} | {r['baseline']} | {r['speedup']:.3g} | "
-                     f"{r.get('speedup_best', float('nan')):.3g} | "
+        lines.append(f"| {r['case']} | {r['N']} | {r['baseline']} | {r.get('speedup_paired', float('nan')):.3g} | "
+                     f"{r['speedup']:.3g} | {r.get('speedup_best', float('nan')):.3g} | "
                      f"{r.get('speedup_first_plan', float('nan')):.3g} | {r['objective_ratio']:.6f} |")
     if rep["scaling"]:
         s = rep["scaling"]

@@ -53,6 +53,8 @@ def test_bench_quick_report_structure(tmp_path, monkeypatch):
             assert k in r
     baselines = {r["baseline"] for r in rep["ratios"]}
     assert {"gradient-projection", "per-sample-slsqp", "dp-reference (global search)"} <= baselines
+    (slsqp,) = [r for r in rep["ratios"] if r["baseline"] == "per-sample-slsqp"]
+    assert slsqp["speedup_paired"] > 0  # runs of SLSQP and redplan side by side
     md = (tmp_path / "b.md").read_text()
     assert "## Ratios" in md and "speed-up" in md
 
