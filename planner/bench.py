@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize
@@ -379,8 +380,6 @@ def refine_planar(problem: Problem, Q0: np.ndarray) -> np.ndarray:
     value depends on the grid; the refinement removes that bias and keeps the DP's branch choice.
     This is the bench's own model, independent of redplan's symbolic model and transcription.
     """
-    import casadi as ca
-
     N, n = Q0.shape
     w = problem.levels[0].objectives[0].bound.criterion.values["weights"]
     W = np.ones(n) if w is None else np.asarray(w, float)
