@@ -30,10 +30,13 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import casadi as ca
 
 log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 FLAGS = ("-O1", "-shared", "-fPIC")
 # generated sources above this size (heavy criteria on 7-joint arms reach megabytes) take
@@ -78,12 +81,17 @@ def try_compiled(f: ca.Function) -> ca.Function | None:
     cc = compiler()
     if cc is None:
         return None
+    return _or_none(f.name(), lambda: _load_or_build(f, cc))
+
+
+def _or_none(what: str, build: Callable[[], T]) -> T | None:
+    """build(), or None when compiling fails (logged; an error with REDPLAN_COMPILE=1)."""
     try:
-        return _load_or_build(f, cc)
+        return build()
     except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
         if _mode() == "on":
             raise
-        log.warning("compiling %s failed (%s); using CasADi's virtual machine", f.name(),
+        log.warning("compiling %s failed (%s); using CasADi's virtual machine", what,
                     getattr(exc, "stderr", None) or exc)
         return None
 
@@ -123,15 +131,8 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict) -> ca.Functio
         solver = ca.nlpsol(name, plugin, nlp, opts)
         return _source(name, [solver.oracle(), *(solver.get_function(f) for f in solver.get_function())])
 
-    try:
-        lib = _library(f"nlp_{name}", "\n".join([oracle.serialize(), plugin, repr(sorted(opts.items()))]),
-                       source, cc)
-    except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
-        if _mode() == "on":
-            raise
-        log.warning("compiling the NLP %s failed (%s); using CasADi's virtual machine", name,
-                    getattr(exc, "stderr", None) or exc)
-        lib = None
+    key = "\n".join([oracle.serialize(), plugin, repr(sorted(opts.items()))])
+    lib = _or_none(f"the NLP {name}", lambda: _library(f"nlp_{name}", key, source, cc))
     if lib is not None:
         return ca.nlpsol(name, plugin, str(lib), opts)
     return solver if solver is not None else ca.nlpsol(name, plugin, nlp, opts)

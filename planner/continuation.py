@@ -21,7 +21,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from planner.codegen import compiled_nlpsol
+from planner.codegen import compiled_nlpsol, compiler, try_compiled
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
 from planner.kinematic_functions import classes_from, reduced_eigenvalues
@@ -138,9 +138,9 @@ class SampleSolver:
         extra = self.form.z_size - self.n
         if extra == 0:
             return q.copy()
-        F, Jz = self.form.numeric("kkt")(np.concatenate([q, np.zeros(extra)]), p, self.hd, q)
-        g = np.array(F).ravel()[: self.n]
-        CT = -np.array(Jz)[: self.n, self.n :]  # top block of dF/dmu is -C^T
+        F, Jz = self._kkt(p, q)(np.concatenate([q, np.zeros(extra)]))
+        g = F[: self.n]
+        CT = -Jz[: self.n, self.n :]  # top block of dF/dmu is -C^T
         return np.concatenate([q, np.linalg.lstsq(CT, g, rcond=None)[0]])
 
     # ---- per-sample optimiser ---------------------------------------------------------
@@ -196,17 +196,16 @@ class SampleSolver:
         else (another optimum, a failure) goes to Ipopt, whose optimum from a start is what
         the plans are built on: from the same starts the SQP reached other, mostly worse,
         optima on some batch plans (case 3.4 under impact: 13 % worse)."""
-        lb, ub = self._box
-        x0 = np.clip(q0, lb, ub)
+        x0 = np.clip(q0, *self._box)
         par = np.concatenate([p, self.hd, q_prev, [wreg]])
-        lb, ub = self._box_dm
+        lbx, ubx = self._box_dm
         if expect is not None:
-            sol = self._sqp(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
+            sol = self._sqp(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
             q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
             # converged or stalled at it (its own tolerance test is stricter than Newton's)
             if np.abs(q - expect).max() < 1e-7:
                 return expect.copy(), True
-        sol = self._ipopt(x0=x0, p=par, lbx=lb, ubx=ub, lbg=0, ubg=0)
+        sol = self._ipopt(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
         stats = self._ipopt.stats()
         q = self.robot.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
         feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < 1e-9
@@ -240,16 +239,13 @@ class SampleSolver:
         kkt = self._kkt(p, q_prev)
         n = self.n
         z = np.concatenate([q0, np.zeros(self.form.z_size - n)])
-        for _ in range(8):
+        for _ in range(9):  # up to 8 steps, each checked
             F, Jz = kkt(z)
-            c, C = F[n:], Jz[n:, :n]
+            c = F[n:]
             if np.abs(c).max(initial=0.0) < 1e-12:
-                break
-            z[:n] -= np.linalg.lstsq(C, c, rcond=None)[0]
-        else:
-            if np.abs(kkt(z)[0][n:]).max(initial=0.0) >= 1e-12:
-                return q0
-        return z[:n] if self._within_limits(z[:n]) else q0
+                return z[:n] if self._within_limits(z[:n]) else q0
+            z[:n] -= np.linalg.lstsq(Jz[n:, :n], c, rcond=None)[0]
+        return q0
 
     def hard_rows_ok(self, q: np.ndarray, p: np.ndarray) -> bool:
         """Top-level direct functions met (stationarity is checked by Newton/KKT)."""
@@ -266,8 +262,9 @@ class SampleSolver:
         z0[: self.n] = guess
         z, ok = self.newton(z0, p, q_prev)
         q = z[: self.n]
-        # Newton's point, tested once: within the limits, a minimum (where L is minimised), step
-        regular = ok and self._within_limits(q) and not (self.sense_min and not self.is_minimum(z, p))
+        # Newton's point, tested once: within the limits and a minimum (where L is minimised),
+        # then its step
+        regular = ok and self._acceptable(q, z, p, q_prev, check_step=False)
         step_ok = not check_step or np.abs(q - q_prev).max() <= self.max_step
         if regular and step_ok:
             return SampleSolution(q, z, True, True)
@@ -296,9 +293,10 @@ class SampleSolver:
             z_opt = self.initial_multipliers(q_opt, p)
         # with L, a constrained optimum that Newton cannot polish is fine only where a joint
         # limit holds it (the stationarity is then with respect to the bound)
-        at_limit = bool(np.any(np.abs(q_opt - self.lower) < 1e-7) or np.any(np.abs(q_opt - self.upper) < 1e-7))
+        side = self.bound_side(q_opt)
+        at_limit = bool(side.any())
         ok = self.hard_rows_ok(q_opt, p) and (not self.form.has_L or at_limit)
-        return SampleSolution(q_opt, z_opt, ok, False, at_limit, self.bound_side(q_opt) if at_limit else None)
+        return SampleSolution(q_opt, z_opt, ok, False, at_limit, side if at_limit else None)
 
     def bound_side(self, q: np.ndarray, tol: float = 1e-7) -> np.ndarray:
         """-1 / +1 where q sits at its lower / upper limit, else 0."""
@@ -398,8 +396,6 @@ class NewtonSweep:
     """
 
     def __init__(self, form: Formulation) -> None:
-        from planner.codegen import compiler, try_compiled
-
         self.form = form
         n, nz = form.n, form.z_size
         n_p, n_h = form.p.shape[0], form.hd.shape[0]

@@ -59,6 +59,11 @@ def cofactor_signs(A: np.ndarray, z: np.ndarray) -> np.ndarray:
     return (-1) ** k * np.sign(np.linalg.det(np.concatenate([A, z[:, None, :]], axis=1)))
 
 
+def _unvec(flat: np.ndarray, rows: int, cols: int) -> np.ndarray:
+    """N x rows x cols matrices from the rows of `flat`, each a `ca.vec` (column-major)."""
+    return flat.reshape(len(flat), cols, rows).transpose(0, 2, 1)
+
+
 def _det(A: ca.SX) -> ca.SX:
     """Determinant by Laplace expansion with shared minors (k <= 7 is cheap)."""
     k = A.shape[0]
@@ -173,15 +178,19 @@ class StationarityModel:
         return compiled(ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, self.L]))
 
     @cached_property
+    def _constraints(self) -> ca.SX:
+        """c = [e; h] (m + k rows), the equalities the multipliers belong to."""
+        return ca.vertcat(self.e, self.h) if self.k else self.e
+
+    @cached_property
     def _constraint_fn(self) -> ca.Function:
-        c = ca.vertcat(self.e, self.h) if self.k else self.e
         return compiled(ca.Function("constraint_jac", [self.q, self.p],
-                                    [ca.vec(ca.jacobian(c, self.q)), ca.gradient(self.L, self.q)]))
+                                    [ca.vec(ca.jacobian(self._constraints, self.q)), ca.gradient(self.L, self.q)]))
 
     @cached_property
     def _lagrangian_fn(self) -> ca.Function:
         lam = ca.SX.sym("lam", self.m + self.k)
-        c = ca.vertcat(self.e, self.h) if self.k else self.e
+        c = self._constraints
         H = ca.hessian(self.L - ca.dot(lam, c), self.q)[0]
         return compiled(ca.Function("lagrangian_hessian", [self.q, self.p, lam],
                                     [ca.vec(H), ca.vec(ca.jacobian(c, self.q))]))
@@ -196,9 +205,8 @@ class StationarityModel:
     def hessians(self, Q: np.ndarray, P: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hessians of the Lagrangian L - lam^T [e; h] (N x n x n) and constraint Jacobians
         (N x (m + k) x n) at the rows of Q, P and lam (the multipliers)."""
-        N, rows = len(Q), self.m + self.k
         H, C = self._mapped(self._lagrangian_fn, Q, P, lam)
-        return H.reshape(N, self.n, self.n), C.reshape(N, self.n, rows).transpose(0, 2, 1)  # ca.vec: column-major
+        return H.reshape(len(Q), self.n, self.n), _unvec(C, self.m + self.k, self.n)  # H is symmetric
 
     def residuals(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Reporting residual per sample: (N x r_left) values of Z^T dL/dtheta, and the
@@ -211,8 +219,7 @@ class StationarityModel:
         if self.L is None or r == 0:
             return np.zeros((N, r)), np.zeros(N)
         A, g, L = self._mapped(self._report_fn, Q)
-        rows = self.m + self.k
-        A = A.reshape(N, self.n, rows).transpose(0, 2, 1)  # ca.vec is column-major
+        A = _unvec(A, self.m + self.k, self.n)
         Z = null_bases(A)  # N x n x r
         if r == 1:
             Z[cofactor_signs(A, Z[:, :, 0]) < 0] *= -1
@@ -227,11 +234,10 @@ class StationarityModel:
         N = len(Q)
         if self.L is None or self.r_left <= 0:
             return ["none"] * N
-        rows = self.m + self.k
         C, g = self._mapped(self._constraint_fn, Q, P)
-        C = C.reshape(N, self.n, rows).transpose(0, 2, 1)  # N x rows x n
-        # least-squares multipliers of dL/dq = C^T lam, batched through the normal equations
-        # (pseudo-inverse: a task row can be degenerate, e.g. z of a planar arm)
+        C = _unvec(C, self.m + self.k, self.n)
+        # least-squares multipliers of dL/dq = C^T lam, by batched pseudo-inverses (a task row
+        # can be degenerate, e.g. z of a planar arm)
         lam = np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
         H, _ = self.hessians(Q, P, lam)
         return classes_from(reduced_eigenvalues(H, C), H, rtol)

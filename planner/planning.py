@@ -198,7 +198,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         wnlp = form.memo(("window_nlp", M, verbose), lambda: build_window_nlp(form, M, verbose=verbose))
         times.build = time.perf_counter() - t0
         t0 = time.perf_counter()
-        sol = wnlp.solve(cont.Q, _lam_from(cont, form), free, cont.sides)
+        sol = wnlp.solve(cont.Q, free, cont.sides)
         sol = dataclasses.replace(sol, integrals=_integrals(form, sol.Q))
         integrals = sol.integrals
         if not sol.success:
@@ -222,7 +222,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
             which = "window" if windowed else "whole-path"
             messages.append(f"{which} NLP ended with {sol.status}; kept the continuation solution")
             Q, e_nlp = cont.Q, e_cont
-            steps = np.abs(np.diff(Q, axis=0)).max(axis=1) if len(Q) > 1 else np.zeros(0)
+            steps = _joint_steps(Q)
             over = np.flatnonzero(steps > problem.options.max_step * (1 + 1e-9))
             if over.size:
                 messages.append(f"the plan keeps joint steps up to {np.degrees(steps.max()):.3g} deg, above "
@@ -280,11 +280,14 @@ def _integrals(form: Formulation, Q: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+def _joint_steps(Q: np.ndarray) -> np.ndarray:
+    """Largest joint step between each pair of neighbouring samples (N - 1)."""
+    return np.abs(np.diff(Q, axis=0)).max(axis=1, initial=0.0)
+
+
 def _step_windows(Q: np.ndarray, max_step: float) -> list[int]:
     """Samples around every joint step above max_step, wide enough to spread the jump."""
-    if len(Q) < 2:
-        return []
-    steps = np.abs(np.diff(Q, axis=0)).max(axis=1)
+    steps = _joint_steps(Q)
     out: set[int] = set()
     for k in np.flatnonzero(steps > max_step):
         w = int(np.ceil(steps[k] / max_step)) + 2

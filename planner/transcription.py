@@ -217,13 +217,11 @@ def _stage_function(form: Formulation, method: str, *, optimality_rows: bool = T
     `optimality_rows=False` leaves out the stationarity rows (and their multipliers): on a
     sample whose slacks are free they constrain nothing (the window NLP)."""
     q, p, hd = form.q, form.p, form.hd
-    if method == "stationarity" and not optimality_rows:
-        rows = form.top.h - hd if form.k else ca.SX(0, 1)
-        lam = ca.SX(0, 1)
-    elif method == "stationarity":
+    stationary = method == "stationarity" and optimality_rows
+    if stationary:
         rows = form.hard_rows
         lam = form.lam
-    else:  # minimize: only tracked functions are hard; objectives go into the cost
+    else:  # minimize, or a window: only tracked functions are hard; objectives go into the cost
         rows = form.top.h - hd if form.k else ca.SX(0, 1)
         lam = ca.SX(0, 1)
     n_rows = rows.shape[0]
@@ -233,13 +231,12 @@ def _stage_function(form: Formulation, method: str, *, optimality_rows: bool = T
         L, h = f(q)
         # the top level's tracked functions are hard rows; lower levels' enter the cost
         lev.append(L + (ca.sumsqr(h) if j > 0 else 0))
-    scale = ca.DM(form.hard_row_scale if method == "stationarity" and optimality_rows else
-                  np.array([t.scale for t in form.top.directs]))
+    scale = ca.DM(form.hard_row_scale if stationary else np.array([t.scale for t in form.top.directs]))
     # slack penalty: tracked rows are met in the least-squares sense on fallback samples; the
     # optimality rows are free there (the top criterion itself enters the cost), so the plan
     # does not depend on the form; a tiny penalty on multipliers keeps them determined
     w_rows = np.ones(n_rows)
-    if method == "stationarity" and optimality_rows:
+    if stationary:
         w_rows[form.k :] = 0.0
     top_L = form.top.L if (form.has_L and method == "stationarity") else ca.SX(0)
     stage = ca.Function(
@@ -259,7 +256,9 @@ class WindowNLP:
     hard rows, which the continuation already met: it is an isolated solution and the
     whole-path NLP leaves it where it is. Only the free samples are variables then; their
     fixed neighbours enter as parameters of the step bounds and the smoothness term, so
-    the NLP is as large as the windows, not the path. Same cost and constraints otherwise.
+    the NLP is as large as the windows, not the path. Same cost and constraints otherwise,
+    but without the stationarity rows and their multipliers: free slacks would meet them on
+    every window sample. Variables per sample: q and the slacks of the tracked rows.
     """
 
     form: Formulation
@@ -269,10 +268,8 @@ class WindowNLP:
     n_g: int
     n_rows: int
     build_time: float
-    n_lam: int = 0
 
-    def solve(self, Q: np.ndarray, Lam: np.ndarray, free: np.ndarray,
-              sides: dict[int, np.ndarray] | None = None) -> NLPSolution:
+    def solve(self, Q: np.ndarray, free: np.ndarray, sides: dict[int, np.ndarray] | None = None) -> NLPSolution:
         """Re-solve the samples `free` (M of them) of the plan Q (N x n), the rest held."""
         form, M, n = self.form, self.M, self.form.n
         pr = form.problem
@@ -285,11 +282,10 @@ class WindowNLP:
         adjacent = np.diff(free) == 1
         step = pr.options.max_step
         LO, HI = _joint_bounds(form, free, sides)
-        inf_l, inf_s = np.full((M, self.n_lam), np.inf), np.full((M, self.n_rows), np.inf)
-        lbx = np.concatenate([LO.ravel(), -inf_l.ravel(), -inf_s.ravel()])
-        ubx = np.concatenate([HI.ravel(), inf_l.ravel(), inf_s.ravel()])
-        x0 = np.concatenate([Q[free].ravel(), Lam[free].ravel() if self.n_lam else [], np.zeros(M * self.n_rows)])
-        x0 = np.clip(x0, lbx, ubx)
+        inf_s = np.full(M * self.n_rows, np.inf)
+        lbx = np.concatenate([LO.ravel(), -inf_s])
+        ubx = np.concatenate([HI.ravel(), inf_s])
+        x0 = np.clip(np.concatenate([Q[free].ravel(), np.zeros(M * self.n_rows)]), lbx, ubx)
 
         def band(mask: np.ndarray) -> np.ndarray:
             return np.repeat(np.where(mask, step, np.inf), n)
@@ -307,14 +303,13 @@ class WindowNLP:
         dt = time.perf_counter() - t0
         st = self.solver.stats()
         x = np.array(sol["x"]).ravel()
-        Q_out, Lam_out = Q.copy(), Lam.copy()
+        Q_out = Q.copy()
         Q_out[free] = x[: M * n].reshape(M, n)
-        if self.n_lam:
-            Lam_out[free] = x[M * n : M * (n + self.n_lam)].reshape(M, self.n_lam)
         Slack = np.zeros((N, self.n_rows))
-        Slack[free] = x[M * (n + self.n_lam) :].reshape(M, self.n_rows)
-        return NLPSolution(Q_out, Lam_out, Slack, st.get("return_status", "unknown"), bool(st.get("success", False)),
-                           int(st.get("iter_count", 0)), dt, float(sol["f"]), np.full(1, np.nan))
+        Slack[free] = x[M * n :].reshape(M, self.n_rows)
+        return NLPSolution(Q_out, np.zeros((N, 0)), Slack, st.get("return_status", "unknown"),
+                           bool(st.get("success", False)), int(st.get("iter_count", 0)), dt, float(sol["f"]),
+                           np.full(1, np.nan))
 
 
 def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> WindowNLP:
@@ -324,9 +319,9 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     # every sample of a window is free: its stationarity rows would be met by free slacks, so
     # they are left out (with them Ipopt's filter tracked their nonlinear violation and took
     # 27 iterations on case 3.2, without them 20)
-    stage, n_rows, n_lam, n_p, n_h = _stage_function(form, "stationarity", optimality_rows=False)
+    stage, n_rows, _, n_p, n_h = _stage_function(form, "stationarity", optimality_rows=False)
     sym = ca.MX.sym
-    Qm, Lm, Sm = sym("Q", n, M), sym("L", n_lam, M), sym("S", n_rows, M)
+    Qm, Lm, Sm = sym("Q", n, M), sym("L", 0, M), sym("S", n_rows, M)
     Pm, Hm, Qprev, Qnext = sym("P", n_p, M), sym("H", n_h, M), sym("Qprev", n, M), sym("Qnext", n, M)
     w_adj, w_prev, w_next, ds = sym("adj", 1, M - 1), sym("wprev", 1, M), sym("wnext", 1, M), sym("ds")
     g_stage, _, fb, Ltop = stage.map(M)(Qm, Lm, Sm, Pm, Hm)
@@ -335,7 +330,7 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
               + ca.sum2(w_next * ca.sum1(d_next**2))) / ds
     cost = form.problem.options.smoothness * smooth + (FALLBACK_WEIGHT * ca.sum2(fb) + ca.sum2(Ltop)) * ds
     # per-sample variables contiguous (row-major N x n, like WholePathNLP)
-    x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
+    x = ca.vertcat(ca.vec(Qm), ca.vec(Sm))
     g = ca.vertcat(ca.vec(g_stage), ca.vec(d_adj), ca.vec(d_prev), ca.vec(d_next))
     p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
@@ -343,6 +338,6 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     # (case 3.2: 14 Ipopt iterations instead of 20 at N = 200, 6 instead of 5 at N = 1000)
     solver = compiled_nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p},
                              {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4})
-    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_lam)
+    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0)
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

@@ -54,7 +54,7 @@ def test_window_nlp_solves_what_the_whole_path_nlp_solves():
     win = build_window_nlp(form, len(free))
     # sized by the windows, not the path; q only (the stationarity rows, free there, are left out)
     assert win.n_x == len(free) * 3 and win.n_rows == 0
-    w = win.solve(cont.Q, np.zeros((N, 0)), free)
+    w = win.solve(cont.Q, free)
     whole = build_nlp(form, N)
     c = np.zeros(1)
     full = whole.solve(whole.pack(cont.Q), free, c, np.full(1, np.inf))
