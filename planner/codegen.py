@@ -21,18 +21,21 @@ Compilation never changes a result: the generated code performs the same IEEE op
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import logging
 import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
 import casadi as ca
+import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -97,9 +100,88 @@ def _or_none(what: str, build: Callable[[], T]) -> T | None:
 
 
 def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
+    lib = _function_library(f, cc)
+    return None if lib is None else ca.external(f.name(), str(lib))
+
+
+def _function_library(f: ca.Function, cc: str) -> Path | None:
     name = f.name()
-    lib = _library(name, f.serialize(), lambda: _source(name, [f]), cc)
-    return None if lib is None else ca.external(name, str(lib))
+    return _library(name, f.serialize(), lambda: _source(name, [f]), cc)
+
+
+class NumpyFunction:
+    """A compiled SX function called from numpy through ctypes: `F(*arrays)` returns the
+    outputs as dense numpy arrays (a new array each call).
+
+    Calling a CasADi function from Python costs about 25-30 us (SWIG, DM conversions of the
+    arguments and results), where a compiled KKT system of a 3- or 7-joint arm evaluates in
+    about 1 us; the careful path of the continuation calls such functions hundreds of times
+    per plan. Here the call goes straight to the generated C entry point
+    `int f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem)`
+    with preallocated buffers (per thread), about 5 us. Arguments are dense (an SX
+    function's inputs are symbols): vectors, or matrices given column by column."""
+
+    def __init__(self, f: ca.Function, lib: Path) -> None:
+        self.name = f.name()
+        self._dll = ctypes.CDLL(str(lib))  # kept: the entry point lives as long as the library
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        getattr(self._dll, f"{self.name}_work")(*[ctypes.byref(x) for x in sizes])
+        self._sizes = [max(int(x.value), 1) for x in sizes]  # sz_arg, sz_res, sz_iw, sz_w
+        entry = getattr(self._dll, self.name)
+        entry.restype = ctypes.c_int
+        entry.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        self._entry = entry
+        self._nnz_in = [f.nnz_in(i) for i in range(f.n_in())]
+        self._out = []  # (shape, flat C-order indices of the nonzeros or None when dense)
+        for i in range(f.n_out()):
+            sp = f.sparsity_out(i)
+            rows, cols = sp.get_triplet()
+            self._out.append((sp.shape, None if sp.is_dense() else np.ravel_multi_index((rows, cols), sp.shape)))
+        self._tls = threading.local()
+
+    def _buffers(self) -> tuple:
+        b = getattr(self._tls, "b", None)
+        if b is None:
+            sz_arg, sz_res, sz_iw, sz_w = self._sizes
+            ins = [np.zeros(k) for k in self._nnz_in]
+            outs = [np.zeros(max(len(ix) if ix is not None else int(np.prod(sh)), 1)) for sh, ix in self._out]
+            arg = (ctypes.c_void_p * sz_arg)(*[a.ctypes.data for a in ins])
+            res = (ctypes.c_void_p * sz_res)(*[o.ctypes.data for o in outs])
+            iw, w = (ctypes.c_longlong * sz_iw)(), (ctypes.c_double * sz_w)()
+            b = self._tls.b = (ins, outs, arg, res, iw, w)
+        return b
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        ins, outs, arg, res, iw, w = self._buffers()
+        for buf, x in zip(ins, args, strict=True):
+            buf[:] = np.ravel(x, order="F")
+        if self._entry(arg, res, iw, w, 0):
+            raise RuntimeError(f"{self.name}: evaluation failed")
+        out = []
+        for (shape, ix), o in zip(self._out, outs, strict=True):
+            if ix is None:
+                out.append(o[: int(np.prod(shape))].reshape(shape, order="F").copy())
+            else:
+                d = np.zeros(shape)
+                d.flat[ix] = o[: len(ix)]
+                out.append(d)
+        return out
+
+
+def numpy_function(f: ca.Function) -> Callable[..., list[np.ndarray]]:
+    """`f` for numpy arguments, its outputs as dense numpy arrays: a `NumpyFunction` on the
+    compiled code of `f` (an SX function), else `f` itself in the virtual machine behind
+    the same interface (compilation off or failed, the code too large)."""
+    cc = compiler()
+    if cc is not None and f.is_a("SXFunction"):
+        lib = _or_none(f.name(), lambda: _function_library(f, cc))
+        if lib is not None:
+            return NumpyFunction(f, lib)
+
+    def vm(*args) -> list[np.ndarray]:
+        return [o.full() for o in f.call(list(args))]
+
+    return vm
 
 
 def _source(name: str, functions: list[ca.Function]) -> str:

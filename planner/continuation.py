@@ -17,11 +17,12 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
-from planner.codegen import compiled_nlpsol, compiler, try_compiled
+from planner.codegen import compiled_nlpsol, compiler, numpy_function, try_compiled
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
 from planner.kinematic_functions import classes_from, reduced_eigenvalues
@@ -70,15 +71,15 @@ class SampleSolver:
 
     # ---- Newton --------------------------------------------------------------------
     def _kkt(self, p: np.ndarray, q_prev: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
-        """z -> (F, dF/dz) of the KKT system at one sample, as numpy. The sample's data are
-        converted to DM once: a numpy argument costs CasADi about 15 us to convert, more than
-        the compiled evaluation itself (about 10 us on the planar arm)."""
-        f = self.form.numeric("kkt")
-        args = (ca.DM(p), ca.DM(self.hd), ca.DM(q_prev))
+        """z -> (F, dF/dz) of the KKT system at one sample, as numpy. The careful path calls it
+        hundreds of times per plan, so it goes to the compiled code directly
+        (`codegen.numpy_function`: about 5 us a call against about 30 us through CasADi)."""
+        f = self.form.direct("kkt")
+        hd = self.hd
 
         def fun(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            F, Jz = f(z, *args)
-            return F.full().ravel(), Jz.full()
+            F, Jz = f(z, p, hd, q_prev)
+            return F.ravel(), Jz
 
         return fun
 
@@ -111,19 +112,23 @@ class SampleSolver:
         """Reduced Hessian of the Lagrangian is not negative in any direction (min or degenerate);
         joints held at a bound (side != 0) are constraints too."""
         side = np.zeros(self.n, dtype=int) if side is None else side
-        return bool(self.are_minima(z[None], p[None], side, classes=False)[0][0])
+        if not self.form.has_L:
+            return True
+        n = self.n
+        K = self._kkt(p, z[:n])(z[: self.form.z_size])[1]  # [[H, -C^T], [C, 0]]
+        return bool(self.are_minima(K[None, :n, :n], K[None, n:, :n], side, classes=False)[0][0])
 
-    def are_minima(self, Z: np.ndarray, P: np.ndarray, side: np.ndarray, *,
+    def are_minima(self, H: np.ndarray, C: np.ndarray, side: np.ndarray, *,
                    classes: bool = True) -> tuple[np.ndarray, list[str] | None]:
-        """`is_minimum` at many samples at once (rows of Z = [q; mu], of P = p), with the
-        joints where side != 0 held at a bound at every sample; and, with no joint held,
-        the samples' classes as `StationarityModel.classify` reports them (same reduced
-        Hessian), so the report need not evaluate them again."""
-        N = len(Z)
+        """`is_minimum` at many samples at once from their Lagrangian Hessians H (N x n x n)
+        and constraint Jacobians C (N x (m + k) x n), with the joints where side != 0 held
+        at a bound at every sample; and, with no joint held, the samples' classes as
+        `StationarityModel.classify` reports them (same reduced Hessian), so the report
+        need not evaluate them again."""
+        N = len(H)
         if not self.form.has_L or N == 0:
             return np.ones(N, dtype=bool), None
-        n, nz = self.n, self.form.z_size
-        H, C = self.form.stationarity.hessians(Z[:, :n], P, Z[:, n:nz])
+        n = self.n
         if side.any():
             E = np.eye(n)[np.flatnonzero(side)]
             C = np.concatenate([C, np.broadcast_to(E, (N, *E.shape))], axis=1)
@@ -219,7 +224,7 @@ class SampleSolver:
         f = self.form.level_functions[0]
         unique = [x for i, x in enumerate(starts) if not any(np.array_equal(x, y) for y in starts[:i])]
         for x0 in unique:  # the same start twice would give the same optimum twice
-            q, ok = self.optimise(self.onto_path(x0, p, q_prev), p, q_prev, wreg, expect=expect)
+            q, ok = self.optimise(self.onto_path(x0, p), p, q_prev, wreg, expect=expect)
             if ok:
                 L, h = f(q)
                 cands.append((float(L) + float(np.sum(np.array(h) ** 2)), float(np.abs(q - q_prev).max()), q))
@@ -229,23 +234,34 @@ class SampleSolver:
         tol = 1e-6 * max(1.0, abs(best))
         return min((c for c in cands if c[0] <= best + tol), key=lambda c: c[1])[2], True
 
-    def onto_path(self, q0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> np.ndarray:
-        """q0 moved onto this sample's task constraints by Gauss-Newton (minimum-norm steps
-        q <- q - C^+ c(q)); q0 itself where that does not converge in a few steps or leaves the
-        joint limits (Ipopt's start would be clipped back off the constraints). Started on
-        the constraints, Ipopt descends along them: from the previous sample's point at the fold
-        of case 3.2 it took 35 iterations, most of them trading feasibility against the
-        criterion in its filter and a restoration phase."""
-        kkt = self._kkt(p, q_prev)
-        n = self.n
-        z = np.concatenate([q0, np.zeros(self.form.z_size - n)])
-        for _ in range(9):  # up to 8 steps, each checked
-            F, Jz = kkt(z)
-            c = F[n:]
-            if np.abs(c).max(initial=0.0) < 1e-12:
-                return z[:n] if self._within_limits(z[:n]) else q0
-            z[:n] -= np.linalg.lstsq(Jz[n:, :n], c, rcond=None)[0]
-        return q0
+    PROJECTION_STEPS = 8
+
+    @cached_property
+    def _projector(self) -> Callable[..., list[np.ndarray]]:
+        """(q0, p, hd) -> (q, max |c(q)|): `PROJECTION_STEPS` minimum-norm Gauss-Newton steps
+        q <- q - C^T (C C^T + 1e-12 I)^-1 c(q) onto the task constraints c = [e; h - hd],
+        unrolled into one compiled function (one call instead of a Python loop; the tiny
+        damping keeps a constant zero row, e.g. z of a planar arm, from making it singular)."""
+        form = self.form
+        rows = form.constraints.shape[0]
+        fc = ca.Function("c", [form.q, form.p, form.hd], [form.constraints, form.constraint_jacobian])
+        q0 = ca.SX.sym("q0", self.n)
+        q = q0
+        for _ in range(self.PROJECTION_STEPS):
+            c, C = fc(q, form.p, form.hd)
+            q = q - C.T @ ca.solve(C @ C.T + 1e-12 * ca.DM.eye(rows), c)
+        return numpy_function(ca.Function("onto_path", [q0, form.p, form.hd],
+                                          [q, ca.mmax(ca.fabs(fc(q, form.p, form.hd)[0]))]))
+
+    def onto_path(self, q0: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """q0 moved onto this sample's task constraints by Gauss-Newton (`_projector`); q0 itself
+        where that does not converge or leaves the joint limits (Ipopt's start would be clipped
+        back off the constraints). Started on the constraints, Ipopt descends along them: from
+        the previous sample's point at the fold of case 3.2 it took 35 iterations, most of
+        them trading feasibility against the criterion in its filter and a restoration phase."""
+        q, res = self._projector(q0, p, self.hd)
+        q = q.ravel()
+        return q if float(res[0, 0]) < 1e-12 and self._within_limits(q) else q0
 
     def hard_rows_ok(self, q: np.ndarray, p: np.ndarray) -> bool:
         """Top-level direct functions met (stationarity is checked by Newton/KKT)."""
@@ -374,7 +390,17 @@ def damped_newton(fun: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
 CHUNKS = (4, 8, 16, 32, 64)  # samples per compiled Newton sweep; the size adapts to failures
 
 
-SWEEP_NEWTON_IT = 5  # Newton iterations of a compiled sweep step (a good predictor needs 2-3)
+SWEEP_NEWTON_IT = 4  # Newton iterations of a compiled sweep step (a good predictor needs 2-3)
+
+
+class SweepRun(NamedTuple):
+    """One sweep's samples: W = [q; mu; nu] (rows), KKT residual max-norms (inf where the
+    sweep failed), Lagrangian Hessians H (N x n x n) and constraint Jacobians C (N x (m + k) x n)."""
+
+    W: np.ndarray
+    R: np.ndarray
+    H: np.ndarray
+    C: np.ndarray
 
 
 class NewtonSweep:
@@ -383,50 +409,60 @@ class NewtonSweep:
     One step of the sweep is the continuation at one sample: the secant predictor
     q = 2 q_{k-1} - q_{k-2} with the previous multipliers, then undamped Newton on the
     KKT system with a given set of joints held at a bound,
-        [dL/dq - C^T mu - nu; c; a_i (q_i - b_i) + (1 - a_i) nu_i] = 0,
-    a_i = 1 for a held joint (b_i its bound, nu_i its multiplier), else nu_i = 0. `mapaccum`
-    chains the steps, so a run of samples costs one call instead of a Python loop with
-    several calls per Newton iteration. With a C compiler the step is compiled
-    (`planner.codegen`) and runs `SWEEP_NEWTON_IT` iterations (CasADi's rootfinder cannot
-    be code-generated); in the virtual machine it is CasADi's Newton rootfinder, which
-    stops at convergence. The caller validates the run afterwards (residual, limits, step,
-    multiplier signs, second-order condition) and hands the first rejected sample to
-    `SampleSolver`, whose damped Newton, active-set Newton and per-sample optimiser handle
-    folds and changes of the active set.
+        [(1 - a) o (dL/dq - C^T mu) + a o (q - b); c] = 0,
+    a_i = 1 for a held joint (b_i its bound), else 0. The bound multipliers follow after
+    the solve, nu = a o (dL/dq - C^T mu): they enter the full system [dL/dq - C^T mu - nu;
+    c; a o (q - b) + (1 - a) o nu] linearly, so Newton's iterates in (q, mu) are the same
+    and the linear solves are n unknowns smaller. `mapaccum` chains the steps, so a run of
+    samples costs one call instead of a Python loop with several calls per Newton
+    iteration. Each step also returns the KKT matrix at its solution, whose blocks are the
+    Lagrangian Hessian and the constraint Jacobian the second-order test needs.
+
+    With a C compiler the step is compiled (`planner.codegen`) and runs `SWEEP_NEWTON_IT`
+    iterations (CasADi's rootfinder cannot be code-generated); in the virtual machine it
+    is CasADi's Newton rootfinder, which stops at convergence. The caller validates the
+    run afterwards (residual, limits, step, multiplier signs, second-order condition) and
+    hands the first rejected sample to `SampleSolver`, whose damped Newton, active-set
+    Newton and per-sample optimiser handle folds and changes of the active set.
     """
 
     def __init__(self, form: Formulation) -> None:
         self.form = form
         n, nz = form.n, form.z_size
         n_p, n_h = form.p.shape[0], form.hd.shape[0]
-        w = ca.SX.sym("w", nz + n)  # [q; mu; nu]
+        z = ca.SX.sym("z", nz)  # [q; mu]
         par = ca.SX.sym("par", n_p + n_h + 3 * n)  # [p; hd; q_prev; a; b]
-        z, nu = w[:nz], w[nz:]
         a, bnd = par[n_p + n_h + n : n_p + n_h + 2 * n], par[n_p + n_h + 2 * n :]
-        F = form.kkt(z, par[:n_p], par[n_p : n_p + n_h], par[n_p + n_h : n_p + n_h + n])[0]
-        F = ca.vertcat(F[:n] - nu, F[n:], a * (w[:n] - bnd) + (1 - a) * nu)
-        residual = ca.Function("F", [w, par], [F])
-        X = ca.MX.sym("X", nz + 2 * n)  # [w_{k-1}; q_{k-2}]
+        F, Jz = form.kkt(z, par[:n_p], par[n_p : n_p + n_h], par[n_p + n_h : n_p + n_h + n])
+        Fr = ca.vertcat((1 - a) * F[:n] + a * (z[:n] - bnd), F[n:])
+        held = ca.diag(1 - a) @ Jz[:n, :] + ca.horzcat(ca.diag(a), ca.SX(n, nz - n))
+        kkt = ca.Function("kkt_held", [z, par], [Fr, ca.vertcat(held, Jz[n:, :]), F, Jz])
+        X = ca.MX.sym("X", nz + 2 * n)  # [z_{k-1}; nu_{k-1}; q_{k-2}]
         U = ca.MX.sym("U", n_p + n_h + 2 * n)  # [p_k; hd; a; b]
         q1, q2 = X[:n], X[nz + n :]
         pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
-        wk = ca.vertcat(2 * q1 - q2, X[n : nz + n])
-        def step_to(wi: ca.MX) -> ca.Function:  # the next state and the KKT residual there
-            return ca.Function("sweep_step", [X, U], [ca.vertcat(wi, q1), ca.mmax(ca.fabs(residual(wi, pk)))])
+        zk = ca.vertcat(2 * q1 - q2, X[n:nz])
+
+        def step_to(zi: ca.MX) -> ca.Function:
+            """The next state [z; nu; q_{k-1}], the residual max-norm and vec(KKT matrix) at zi."""
+            Fr_i, _, F_i, Jz_i = kkt(zi, pk)
+            nu = pk[n_p + n_h + n : n_p + n_h + 2 * n] * F_i[:n]
+            return ca.Function("sweep_step", [X, U],
+                               [ca.vertcat(zi, nu, q1), ca.mmax(ca.fabs(Fr_i)), ca.vec(Jz_i)])
 
         step = None
         if compiler() is not None:
-            FJ = ca.Function("FJ", [w, par], [F, ca.jacobian(F, w)])
-            wi = wk
+            zi = zk
             for _ in range(SWEEP_NEWTON_IT):
-                Fi, Ji = FJ(wi, pk)
-                wi = wi - ca.solve(Ji, Fi, "qr")
-            step = try_compiled(step_to(wi))
+                Fr_i, Jr_i, _, _ = kkt(zi, pk)
+                zi = zi - ca.solve(Jr_i, Fr_i, "qr")
+            step = try_compiled(step_to(zi))
         self.compiled = step is not None
         if step is None:
+            residual = ca.Function("F_held", [z, par], [Fr])
             rf = ca.rootfinder("newton_kkt", "newton", residual, {
                 "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
-            step = step_to(rf(wk, pk))
+            step = step_to(rf(zk, pk))
         self.step = step
         self._sweeps: dict[int, ca.Function] = {}
 
@@ -435,26 +471,30 @@ class NewtonSweep:
             self._sweeps[size] = self.step.mapaccum(f"sweep{size}", size)
         return self._sweeps[size]
 
-    def run(self, w_prev: np.ndarray, q_prev2: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """W = [q; mu; nu] (len(U) x (nz + n)) and KKT residual max-norms of the samples
-        whose [p; hd; a; b] are the rows of U (residual inf where the sweep failed)."""
+    def run(self, w_prev: np.ndarray, q_prev2: np.ndarray, U: np.ndarray) -> SweepRun:
+        """The samples whose [p; hd; a; b] are the rows of U, from the previous sample's
+        w = [q; mu; nu] and the one before's q."""
         size = next((c for c in CHUNKS if c >= len(U)), CHUNKS[-1])
         pad = np.vstack([U, np.repeat(U[-1:], size - len(U), axis=0)])  # repeated last sample: converges at once
-        nw = self.form.z_size + self.form.n
+        n, nz = self.form.n, self.form.z_size
         try:
-            X, R = self.sweep(size)(np.concatenate([w_prev, q_prev2]), pad.T)
+            X, R, K = self.sweep(size)(np.concatenate([w_prev, q_prev2]), pad.T)
         except RuntimeError:  # a singular Newton matrix stops the compiled sweep: the careful path decides
-            return np.full((len(U), nw), np.nan), np.full(len(U), np.inf)
-        return np.array(X)[:nw, : len(U)].T, np.array(R).ravel()[: len(U)]
+            nan = np.full((len(U), nz, nz), np.nan)
+            return SweepRun(np.full((len(U), nz + n), np.nan), np.full(len(U), np.inf), nan[:, :n, :n], nan[:, n:, :n])
+        K = np.array(K)[:, : len(U)].T.reshape(len(U), nz, nz).transpose(0, 2, 1)  # columns were stacked
+        return SweepRun(np.array(X)[: nz + n, : len(U)].T, np.array(R).ravel()[: len(U)],
+                        K[:, :n, :n], K[:, n:, :n])
 
 
-def _accepted_prefix(solver: SampleSolver, W: np.ndarray, R: np.ndarray, q_before: np.ndarray,
-                     P: np.ndarray, side: np.ndarray) -> tuple[int, list[str] | None]:
+def _accepted_prefix(solver: SampleSolver, run: SweepRun, q_before: np.ndarray,
+                     side: np.ndarray) -> tuple[int, list[str] | None]:
     """How many leading samples of a sweep meet every test `SampleSolver` applies to a Newton
     or active-set Newton sample: converged, within the joint limits, step below max_step,
     bound multipliers of the right sign and (for minimised criteria) a minimum of the
     reduced Hessian. Vectorised over the sweep. Also the accepted samples' classes (or None)."""
     n, nz = solver.n, solver.form.z_size
+    W, R = run.W, run.R
     Q = W[:, :n]
     ok = np.isfinite(R) & (R <= 10 * NEWTON_TOL) & np.isfinite(W).all(axis=1)
     ok &= ((Q - solver.lower >= -1e-9) & (solver.upper - Q >= -1e-9)).all(axis=1)
@@ -467,7 +507,7 @@ def _accepted_prefix(solver: SampleSolver, W: np.ndarray, R: np.ndarray, q_befor
     count = int(bad[0]) if bad.size else len(W)
     classes = None
     if solver.sense_min and count:
-        mins, classes = solver.are_minima(W[:count, :nz], P[:count], side)
+        mins, classes = solver.are_minima(run.H[:count], run.C[:count], side)
         bad = np.flatnonzero(~mins)
         count = int(bad[0]) if bad.size else count
     return count, (classes[:count] if classes is not None else None)
@@ -544,8 +584,9 @@ def continuation(form: Formulation, q_first: np.ndarray, *, progress: Callable[[
         b = np.where(side < 0, bound[-1], np.where(side > 0, bound[1], 0.0))
         U = np.hstack([P[k:stop], HD[k:stop], np.tile(np.concatenate([held, b]), (stop - k, 1))])
         w_prev = np.concatenate([Z[k - 1], np.zeros(n)])
-        W, R = sweep.run(w_prev, Q[k - 2] if k >= 2 else Q[0], U)
-        good, classes = _accepted_prefix(solver, W, R, Q[k - 1], P[k:stop], side)
+        run = sweep.run(w_prev, Q[k - 2] if k >= 2 else Q[0], U)
+        good, classes = _accepted_prefix(solver, run, Q[k - 1], side)
+        W = run.W
         if classes is not None:
             res.classes.update(zip(range(k, k + good), classes, strict=True))
         Z[k : k + good] = W[:good, : form.z_size]

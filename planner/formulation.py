@@ -54,6 +54,13 @@ class Formulation:
 
         return self.memo(("numeric", name), lambda: compiled(getattr(self, name)))
 
+    def direct(self, name: str) -> Callable[..., list[np.ndarray]]:
+        """The function `name` called from numpy, its outputs dense numpy arrays: the compiled
+        code through ctypes (`planner.codegen.numpy_function`), for the per-sample loops."""
+        from planner.codegen import numpy_function
+
+        return self.memo(("direct", name), lambda: numpy_function(getattr(self, name)))
+
     def __post_init__(self) -> None:
         pr = self.problem
         self.q = pr.sym.q

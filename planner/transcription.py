@@ -282,6 +282,12 @@ class WindowNLP:
         adjacent = np.diff(free) == 1
         step = pr.options.max_step
         LO, HI = _joint_bounds(form, free, sides)
+        Qprev = Q[np.maximum(free - 1, 0)]
+        Qnext = Q[np.minimum(free + 1, N - 1)]
+        # the step bound to a held neighbour is a bound on the sample itself
+        for fixed, Qf in ((prev_fixed, Qprev), (next_fixed, Qnext)):
+            LO[fixed] = np.maximum(LO[fixed], Qf[fixed] - step)
+            HI[fixed] = np.minimum(HI[fixed], Qf[fixed] + step)
         inf_s = np.full(M * self.n_rows, np.inf)
         lbx = np.concatenate([LO.ravel(), -inf_s])
         ubx = np.concatenate([HI.ravel(), inf_s])
@@ -290,10 +296,8 @@ class WindowNLP:
         def band(mask: np.ndarray) -> np.ndarray:
             return np.repeat(np.where(mask, step, np.inf), n)
 
-        n_eq = self.n_g - n * (3 * M - 1)
-        ub = np.concatenate([np.zeros(n_eq), band(adjacent), band(prev_fixed), band(next_fixed)])
-        Qprev = Q[np.maximum(free - 1, 0)]
-        Qnext = Q[np.minimum(free + 1, N - 1)]
+        n_eq = self.n_g - n * (M - 1)
+        ub = np.concatenate([np.zeros(n_eq), band(adjacent)])
         HD = np.tile(pr.levels[0].h_target, (M, 1))
         par = np.concatenate([pr.params[free].ravel(), HD.ravel(), Qprev.ravel(), Qnext.ravel(),
                               adjacent.astype(float), prev_fixed.astype(float), next_fixed.astype(float),
@@ -331,7 +335,8 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     cost = form.problem.options.smoothness * smooth + (FALLBACK_WEIGHT * ca.sum2(fb) + ca.sum2(Ltop)) * ds
     # per-sample variables contiguous (row-major N x n, like WholePathNLP)
     x = ca.vertcat(ca.vec(Qm), ca.vec(Sm))
-    g = ca.vertcat(ca.vec(g_stage), ca.vec(d_adj), ca.vec(d_prev), ca.vec(d_next))
+    # step bounds between free samples; those to a held neighbour are bounds on x (`solve`)
+    g = ca.vertcat(ca.vec(g_stage), ca.vec(d_adj))
     p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it

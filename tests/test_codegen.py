@@ -86,3 +86,35 @@ def test_plans_do_not_depend_on_compilation(monkeypatch):
     vm = plan(problem_from(task))
     np.testing.assert_allclose(fast.Q, vm.Q, rtol=0, atol=1e-11)
     assert fast.sample_class == vm.sample_class and fast.status == vm.status
+
+
+def test_numpy_function_equals_casadi_dense_and_sparse_outputs_from_threads(tmp_path, monkeypatch):
+    from concurrent.futures import ThreadPoolExecutor
+
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    y = ca.vertcat(ca.sin(x[0]) * p[0] + x[1] ** 3, ca.exp(-x[2] * p[1]))
+    A = ca.horzcat(x, 2 * x)  # dense 3 x 2 matrix output: column-major in the buffer
+    f = ca.Function("probe_np", [x, p], [y, ca.jacobian(y, x), A, ca.SX(0, 1)])  # the Jacobian is sparse
+    assert not f.sparsity_out(1).is_dense()
+    g = codegen.numpy_function(f)
+    assert isinstance(g, codegen.NumpyFunction)
+    rng = np.random.default_rng(1)
+    args = [(rng.normal(size=3), rng.normal(size=2)) for _ in range(40)]
+
+    def both(a):
+        return g(*a), [np.array(o) for o in f(*a)]
+
+    with ThreadPoolExecutor(4) as pool:
+        for got, want in pool.map(both, args):
+            for u, v in zip(got, want, strict=True):
+                assert u.shape == v.shape
+                np.testing.assert_array_equal(u, v)
+    out = g(*args[0])
+    again = g(*args[1])
+    assert not np.shares_memory(out[0], again[0])  # each call returns new arrays
+    monkeypatch.setenv("REDPLAN_COMPILE", "0")
+    vm = codegen.numpy_function(f)
+    assert not isinstance(vm, codegen.NumpyFunction)
+    for u, v in zip(vm(*args[0]), g(*args[0]), strict=True):
+        np.testing.assert_array_equal(u, v)

@@ -315,7 +315,7 @@ def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits(
     moved = 0
     for _ in range(20):
         q0 = pr.q_start + rng.normal(scale=0.05, size=pr.n)
-        q = sv.onto_path(q0, pr.params[5], pr.q_start)
+        q = sv.onto_path(q0, pr.params[5])
         if q is q0:  # not converged, or it would leave the joint limits
             continue
         moved += 1
@@ -325,6 +325,6 @@ def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits(
     assert moved >= 10
     # a start whose projection would leave the limits comes back unchanged
     q0 = pr.q_start + rng.normal(scale=0.05, size=pr.n)
-    assert sv.onto_path(q0, pr.params[5], pr.q_start) is not q0
+    assert sv.onto_path(q0, pr.params[5]) is not q0
     sv._within_limits = lambda q: False
-    assert sv.onto_path(q0, pr.params[5], pr.q_start) is q0
+    assert sv.onto_path(q0, pr.params[5]) is q0
