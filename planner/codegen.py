@@ -21,7 +21,6 @@ Compilation never changes a result: the generated code performs the same IEEE op
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import logging
 import os
@@ -100,39 +99,27 @@ def _or_none(what: str, build: Callable[[], T]) -> T | None:
 
 
 def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
-    lib = _function_library(f, cc)
-    return None if lib is None else ca.external(f.name(), str(lib))
-
-
-def _function_library(f: ca.Function, cc: str) -> Path | None:
     name = f.name()
-    return _library(name, f.serialize(), lambda: _source(name, [f]), cc)
+    lib = _library(name, f.serialize(), lambda: _source(name, [f]), cc)
+    return None if lib is None else ca.external(name, str(lib))
 
 
 class NumpyFunction:
-    """A compiled SX function called from numpy through ctypes: `F(*arrays)` returns the
-    outputs as dense numpy arrays (a new array each call).
+    """`f` called on numpy arrays: `F(*arrays)` returns its outputs as dense numpy arrays
+    (new arrays each call).
 
-    Calling a CasADi function from Python costs about 25-30 us (SWIG, DM conversions of the
-    arguments and results), where a compiled KKT system of a 3- or 7-joint arm evaluates in
-    about 1 us; the careful path of the continuation calls such functions hundreds of times
-    per plan. Here the call goes straight to the generated C entry point
-    `int f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem)`
-    with preallocated buffers (per thread), about 5 us. Arguments are dense (an SX
-    function's inputs are symbols): vectors, or matrices given column by column."""
+    A CasADi call from Python costs about 20-30 us for SWIG and the DM conversions of
+    arguments and results (a 100 x 64 result alone takes about 0.25 ms to convert), where a
+    compiled KKT system of a 3- or 7-joint arm evaluates in about 1 us, and the careful path
+    of the continuation evaluates such functions hundreds of times per plan. CasADi's
+    `Function.buffer()` evaluates into preallocated memory instead (about 0.2 us a call);
+    the buffers here are per thread. Arguments are dense: vectors, or matrices given
+    column by column."""
 
-    def __init__(self, f: ca.Function, lib: Path) -> None:
-        self.name = f.name()
-        self._dll = ctypes.CDLL(str(lib))  # kept: the entry point lives as long as the library
-        sizes = [ctypes.c_longlong() for _ in range(4)]
-        getattr(self._dll, f"{self.name}_work")(*[ctypes.byref(x) for x in sizes])
-        self._sizes = [max(int(x.value), 1) for x in sizes]  # sz_arg, sz_res, sz_iw, sz_w
-        entry = getattr(self._dll, self.name)
-        entry.restype = ctypes.c_int
-        entry.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
-        self._entry = entry
+    def __init__(self, f: ca.Function) -> None:
+        self.f = f
         self._nnz_in = [f.nnz_in(i) for i in range(f.n_in())]
-        self._out = []  # (shape, flat C-order indices of the nonzeros or None when dense)
+        self._out = []  # (shape, flat C-order indices of the nonzeros, or None when dense)
         for i in range(f.n_out()):
             sp = f.sparsity_out(i)
             rows, cols = sp.get_triplet()
@@ -142,46 +129,37 @@ class NumpyFunction:
     def _buffers(self) -> tuple:
         b = getattr(self._tls, "b", None)
         if b is None:
-            sz_arg, sz_res, sz_iw, sz_w = self._sizes
+            buf, trigger = self.f.buffer()
             ins = [np.zeros(k) for k in self._nnz_in]
-            outs = [np.zeros(max(len(ix) if ix is not None else int(np.prod(sh)), 1)) for sh, ix in self._out]
-            arg = (ctypes.c_void_p * sz_arg)(*[a.ctypes.data for a in ins])
-            res = (ctypes.c_void_p * sz_res)(*[o.ctypes.data for o in outs])
-            iw, w = (ctypes.c_longlong * sz_iw)(), (ctypes.c_double * sz_w)()
-            b = self._tls.b = (ins, outs, arg, res, iw, w)
+            outs = [np.zeros(self.f.nnz_out(i)) for i in range(self.f.n_out())]
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a))
+            for i, o in enumerate(outs):
+                buf.set_res(i, memoryview(o))
+            b = self._tls.b = (buf, trigger, ins, outs)  # the buffer does not own the arrays
         return b
 
     def __call__(self, *args) -> list[np.ndarray]:
-        ins, outs, arg, res, iw, w = self._buffers()
-        for buf, x in zip(ins, args, strict=True):
-            buf[:] = np.ravel(x, order="F")
-        if self._entry(arg, res, iw, w, 0):
-            raise RuntimeError(f"{self.name}: evaluation failed")
+        buf, trigger, ins, outs = self._buffers()
+        for a, x in zip(ins, args, strict=True):
+            a[:] = np.ravel(x, order="F")
+        trigger()
+        if buf.ret():
+            raise RuntimeError(f"{self.f.name()}: evaluation failed")
         out = []
         for (shape, ix), o in zip(self._out, outs, strict=True):
             if ix is None:
-                out.append(o[: int(np.prod(shape))].reshape(shape, order="F").copy())
+                out.append(o.reshape(shape, order="F").copy())
             else:
                 d = np.zeros(shape)
-                d.flat[ix] = o[: len(ix)]
+                d.flat[ix] = o
                 out.append(d)
         return out
 
 
-def numpy_function(f: ca.Function) -> Callable[..., list[np.ndarray]]:
-    """`f` for numpy arguments, its outputs as dense numpy arrays: a `NumpyFunction` on the
-    compiled code of `f` (an SX function), else `f` itself in the virtual machine behind
-    the same interface (compilation off or failed, the code too large)."""
-    cc = compiler()
-    if cc is not None and f.is_a("SXFunction"):
-        lib = _or_none(f.name(), lambda: _function_library(f, cc))
-        if lib is not None:
-            return NumpyFunction(f, lib)
-
-    def vm(*args) -> list[np.ndarray]:
-        return [o.full() for o in f.call(list(args))]
-
-    return vm
+def numpy_function(f: ca.Function) -> NumpyFunction:
+    """`compiled(f)` as a `NumpyFunction`."""
+    return NumpyFunction(compiled(f))
 
 
 def _source(name: str, functions: list[ca.Function]) -> str:

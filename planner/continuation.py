@@ -22,7 +22,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from planner.codegen import compiled_nlpsol, compiler, numpy_function, try_compiled
+from planner.codegen import NumpyFunction, compiled_nlpsol, compiler, numpy_function, try_compiled
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
 from planner.kinematic_functions import classes_from, reduced_eigenvalues
@@ -464,11 +464,12 @@ class NewtonSweep:
                 "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
             step = step_to(rf(zk, pk))
         self.step = step
-        self._sweeps: dict[int, ca.Function] = {}
+        self._sweeps: dict[int, NumpyFunction] = {}
 
-    def sweep(self, size: int) -> ca.Function:
+    def sweep(self, size: int) -> NumpyFunction:
+        """`size` steps chained, called on numpy arrays (no DM conversion of the results)."""
         if size not in self._sweeps:
-            self._sweeps[size] = self.step.mapaccum(f"sweep{size}", size)
+            self._sweeps[size] = NumpyFunction(self.step.mapaccum(f"sweep{size}", size))
         return self._sweeps[size]
 
     def run(self, w_prev: np.ndarray, q_prev2: np.ndarray, U: np.ndarray) -> SweepRun:
@@ -482,9 +483,8 @@ class NewtonSweep:
         except RuntimeError:  # a singular Newton matrix stops the compiled sweep: the careful path decides
             nan = np.full((len(U), nz, nz), np.nan)
             return SweepRun(np.full((len(U), nz + n), np.nan), np.full(len(U), np.inf), nan[:, :n, :n], nan[:, n:, :n])
-        K = np.array(K)[:, : len(U)].T.reshape(len(U), nz, nz).transpose(0, 2, 1)  # columns were stacked
-        return SweepRun(np.array(X)[: nz + n, : len(U)].T, np.array(R).ravel()[: len(U)],
-                        K[:, :n, :n], K[:, n:, :n])
+        K = K[:, : len(U)].T.reshape(len(U), nz, nz).transpose(0, 2, 1)  # columns were stacked
+        return SweepRun(X[: nz + n, : len(U)].T, R.ravel()[: len(U)], K[:, :n, :n], K[:, n:, :n])
 
 
 def _accepted_prefix(solver: SampleSolver, run: SweepRun, q_before: np.ndarray,

@@ -98,14 +98,14 @@ def test_numpy_function_equals_casadi_dense_and_sparse_outputs_from_threads(tmp_
     f = ca.Function("probe_np", [x, p], [y, ca.jacobian(y, x), A, ca.SX(0, 1)])  # the Jacobian is sparse
     assert not f.sparsity_out(1).is_dense()
     g = codegen.numpy_function(f)
-    assert isinstance(g, codegen.NumpyFunction)
+    assert g.f.class_name() == "External"
     rng = np.random.default_rng(1)
     args = [(rng.normal(size=3), rng.normal(size=2)) for _ in range(40)]
 
     def both(a):
         return g(*a), [np.array(o) for o in f(*a)]
 
-    with ThreadPoolExecutor(4) as pool:
+    with ThreadPoolExecutor(4) as pool:  # buffers per thread
         for got, want in pool.map(both, args):
             for u, v in zip(got, want, strict=True):
                 assert u.shape == v.shape
@@ -113,8 +113,13 @@ def test_numpy_function_equals_casadi_dense_and_sparse_outputs_from_threads(tmp_
     out = g(*args[0])
     again = g(*args[1])
     assert not np.shares_memory(out[0], again[0])  # each call returns new arrays
+    # an MX function (a mapaccum, as the Newton sweep) in the virtual machine, matrix arguments
     monkeypatch.setenv("REDPLAN_COMPILE", "0")
-    vm = codegen.numpy_function(f)
-    assert not isinstance(vm, codegen.NumpyFunction)
-    for u, v in zip(vm(*args[0]), g(*args[0]), strict=True):
-        np.testing.assert_array_equal(u, v)
+    s = ca.MX.sym("s", 2)
+    u = ca.MX.sym("u", 1)
+    acc = ca.Function("acc", [s, u], [s * 0.5 + u, ca.sum1(s)]).mapaccum("acc4", 4)
+    h = codegen.numpy_function(acc)
+    assert h.f is acc
+    U = rng.normal(size=(1, 4))
+    for a, b in zip(h(np.ones(2), U), acc(np.ones(2), U), strict=True):
+        np.testing.assert_array_equal(a, np.array(b))
