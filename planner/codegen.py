@@ -232,10 +232,11 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
     return lib
 
 
-def mapped(cache: dict, f: ca.Function, N: int) -> ca.Function:
-    """`f.map(N)`, kept in `cache` (the owner's dict): building a map costs 0.1-0.3 ms,
-    more than evaluating a compiled function over a few hundred samples."""
+def mapped(cache: dict, f: ca.Function, N: int) -> NumpyFunction:
+    """`f.map(N)` on numpy arrays (a `NumpyFunction`), kept in `cache` (the owner's dict):
+    building a map costs 0.1-0.3 ms, more than evaluating a compiled function over a few
+    hundred samples, and converting its results from DM as much again."""
     key = (f.name(), id(f), N)
     if key not in cache:
-        cache[key] = f.map(N)
+        cache[key] = NumpyFunction(f.map(N))
     return cache[key]

@@ -221,18 +221,23 @@ class SampleSolver:
         """Per-sample optimum from several starts: the lowest objective, and among
         (nearly) equal objectives the one nearest the previous sample (no branch jumps)."""
         cands = []
-        f = self.form.level_functions[0]
+        f = self._top_level
         unique = [x for i, x in enumerate(starts) if not any(np.array_equal(x, y) for y in starts[:i])]
         for x0 in unique:  # the same start twice would give the same optimum twice
             q, ok = self.optimise(self.onto_path(x0, p), p, q_prev, wreg, expect=expect)
             if ok:
                 L, h = f(q)
-                cands.append((float(L) + float(np.sum(np.array(h) ** 2)), float(np.abs(q - q_prev).max()), q))
+                cands.append((float(L[0, 0]) + float(np.sum(h**2)), float(np.abs(q - q_prev).max()), q))
         if not cands:
             return self.optimise(q_prev, p, q_prev, wreg)[0], False
         best = min(c[0] for c in cands)
         tol = 1e-6 * max(1.0, abs(best))
         return min((c for c in cands if c[0] <= best + tol), key=lambda c: c[1])[2], True
+
+    @cached_property
+    def _top_level(self) -> NumpyFunction:
+        """q -> (top level objective, weighted tracking residuals), compiled, on numpy."""
+        return numpy_function(self.form.level_functions[0])
 
     PROJECTION_STEPS = 8
 
@@ -268,7 +273,7 @@ class SampleSolver:
         if not self.k:
             return True
         top = self.form.top
-        h = np.array(self.form.level_functions[0](q)[1]).ravel()
+        h = self._top_level(q)[1].ravel()
         return bool(np.abs(h).max() <= 1e-8 * max(1.0, float(np.abs(top.h_weight * top.h_target).max())))
 
     # ---- one sample ---------------------------------------------------------------------

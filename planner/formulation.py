@@ -22,6 +22,7 @@ from planner.kinematic_functions import StationarityModel
 from planner.problem import Level, Problem
 
 if TYPE_CHECKING:
+    from planner.codegen import NumpyFunction
     from planner.continuation import SampleSolver
 
 
@@ -40,8 +41,8 @@ class Formulation:
             self._memo[key] = build()
         return self._memo[key]
 
-    def mapped(self, f: ca.Function, N: int) -> ca.Function:
-        """`f.map(N)`, built once (`planner.codegen.mapped`)."""
+    def mapped(self, f: ca.Function, N: int) -> NumpyFunction:
+        """`f.map(N)` on numpy arrays, built once (`planner.codegen.mapped`)."""
         from planner.codegen import mapped
 
         return mapped(self._memo, f, N)

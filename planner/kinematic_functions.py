@@ -198,9 +198,7 @@ class StationarityModel:
     def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         """f over the rows of every argument; outputs as N x (output size) arrays."""
         N = len(args[0])
-        outs = mapped(self._maps, f, N)(*[np.asarray(a, dtype=float).T for a in args])
-        outs = outs if isinstance(outs, (list, tuple)) else [outs]
-        return [np.array(o).T for o in outs]
+        return [o.T for o in mapped(self._maps, f, N)(*[np.asarray(a, dtype=float).T for a in args])]
 
     def hessians(self, Q: np.ndarray, P: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hessians of the Lagrangian L - lam^T [e; h] (N x n x n) and constraint Jacobians

@@ -275,7 +275,7 @@ def _integrals(form: Formulation, Q: np.ndarray) -> np.ndarray:
     ds = 1.0 / max(len(Q) - 1, 1)
     out = []
     for j, f in enumerate(form.level_functions):
-        L, h = (np.array(x) for x in form.mapped(f, len(Q))(Q.T))
+        L, h = form.mapped(f, len(Q))(Q.T)
         out.append((L.sum() + (np.sum(h**2) if j else 0.0)) * ds)
     return np.array(out)
 

@@ -23,7 +23,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from planner.codegen import mapped
+from planner.codegen import compiled, mapped
 from planner.errors import InputError
 from planner.symbolic import SymbolicModel
 
@@ -171,7 +171,7 @@ class TaskSpace:
 
     @cached_property
     def _pose_fn(self) -> ca.Function:
-        return ca.Function("pose", [self.q], [self.pose.R, self.pose.p])
+        return compiled(ca.Function("pose", [self.q], [self.pose.R, self.pose.p]))
 
     def values(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Task-coordinate values per sample: positions, phi (unwrapped), rotations."""
@@ -179,8 +179,8 @@ class TaskSpace:
         if not N:
             return np.zeros((0, len(self.spec.positions))), np.zeros(0), np.zeros((0, 3, 3))
         R, p = mapped(self._maps, self._pose_fn, N)(np.asarray(Q, dtype=float).T)
-        Rs_a = np.array(R).reshape(3, N, 3).transpose(1, 0, 2)  # mapped: horizontal concatenation of the R_k
-        ps_a = np.array(p).T
+        Rs_a = R.reshape(3, N, 3).transpose(1, 0, 2)  # mapped: horizontal concatenation of the R_k
+        ps_a = p.T
         pos = ps_a[:, [_POS[c] for c in self.spec.positions]] if self.spec.positions else np.zeros((len(Q), 0))
         phi = np.unwrap(np.arctan2(Rs_a[:, 1, 0], Rs_a[:, 0, 0]))
         return pos, phi, Rs_a

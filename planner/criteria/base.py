@@ -225,7 +225,7 @@ class BoundCriterion:
     def values(self, Q: np.ndarray) -> np.ndarray:
         """Value at every row of Q (N x n), vectorised with map."""
         f = mapped(self._maps, self._value_fn, len(Q))
-        return np.array(f(np.asarray(Q).T)).ravel()
+        return f(np.asarray(Q).T)[0].ravel()
 
     def gradient(self, q: np.ndarray) -> np.ndarray:
         """dL/dq in model coordinates."""
