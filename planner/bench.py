@@ -1,7 +1,8 @@
 """`redplan bench`: redplan against the methods a user would otherwise use.
 
 Every problem is solved in one process by
-- redplan (default; and `search: global` where r = 1),
+- redplan (default; `search: global` where r = 1; and, where SLSQP jumps further than the default
+  max_step, with max_step = SLSQP's largest step: the same problem SLSQP solves),
 - gradient projection (Liegeois): q_{k+1} = q_k + J^+ (Y_d(s_{k+1}) - f(q_k)) - k dt (I - J^+ J) dL/dq,
   numpy + Pinocchio, gain from a small sweep, best integrated criterion reported,
 - per-sample optimisation: scipy SLSQP at every sample, min L(q) s.t. f(q) = Y_d, Pinocchio numerics
@@ -201,10 +202,19 @@ def _timed(run: Callable[[], Any], times: list[float], paired: list[float],
     return out
 
 
-def run_redplan(problem: Problem, repeats: int, search: str = "local") -> MethodResult:
+def run_redplan(problem: Problem, repeats: int, search: str = "local",
+                max_step_deg: float | None = None) -> MethodResult:
+    """redplan's plans of `problem`; with `search` "global", or with `max_step_deg` as the
+    task's max_step (method "redplan-slsqp-step": the joint step SLSQP takes)."""
+    method = "redplan" if search == "local" else "redplan-global"
+    update: dict[str, Any] = {}
     if search == "global":
-        task = problem.task.model_copy(update={"redundancy": problem.task.redundancy.model_copy(
-            update={"search": "global"})})
+        update["search"] = "global"
+    if max_step_deg is not None:
+        update["max_step"] = float(np.radians(max_step_deg) / problem.angle_scale)  # the file's angle unit
+        method = "redplan-slsqp-step"
+    if update:
+        task = problem.task.model_copy(update={"redundancy": problem.task.redundancy.model_copy(update=update)})
         problem = build_problem(task, problem.text, problem.base_dir)
     t0 = time.perf_counter()
     plan(problem)  # first plan: builds (or loads the compiled) CasADi functions, NLPs and solvers
@@ -217,8 +227,8 @@ def run_redplan(problem: Problem, repeats: int, search: str = "local") -> Method
         stages.append(res.times.as_dict())
     med = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
     L, err, rel, step = _score(problem, res.Q)
-    return MethodResult("redplan" if search == "local" else "redplan-global", times, med, L, err, rel, step,
-                        res.iterations, res.status, first)
+    note = res.status if max_step_deg is None else f"{res.status}; max_step {max_step_deg:g} deg"
+    return MethodResult(method, times, med, L, err, rel, step, res.iterations, note, first)
 
 
 def gradient_projection(problem: Problem, gain: float) -> np.ndarray:
@@ -420,8 +430,8 @@ def suite(quick: bool) -> list[tuple[dict, int, list[str]]]:
         ]
     return [
         (PLANAR_32, 200, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp",
-                          "per-sample-slsqp-step-bounded", "dp-reference"]),
-        (PLANAR_32, 1000, ["redplan", "gradient-projection", "per-sample-slsqp"]),
+                          "redplan-slsqp-step", "per-sample-slsqp-step-bounded", "dp-reference"]),
+        (PLANAR_32, 1000, ["redplan", "gradient-projection", "per-sample-slsqp", "redplan-slsqp-step"]),
         (PLANAR_32, 5000, ["redplan", "gradient-projection", "per-sample-slsqp"]),
         (PANDA_POSE, 100, ["redplan", "gradient-projection", "per-sample-slsqp"]),
         (PANDA_POSE, 500, ["redplan", "gradient-projection", "per-sample-slsqp"]),
@@ -468,6 +478,9 @@ def run_bench(*, quick: bool = False, repeats: int | None = None, dp_grid: int =
                 r = run_redplan(problem, repeats)
             elif m == "redplan-global":
                 r = run_redplan(problem, repeats, "global")
+            elif m == "redplan-slsqp-step":  # after per-sample-slsqp: its largest step, rounded up
+                jump = float(np.ceil(case.get("per-sample-slsqp").max_step_deg))
+                r = run_redplan(problem, repeats, max_step_deg=jump)
             elif m == "gradient-projection":
                 r = run_gradient_projection(problem, repeats, partner=side)
             elif m == "per-sample-slsqp":
@@ -507,6 +520,12 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
                                       "speedup_paired": statistics.median(b.paired) if b.paired else float("nan"),
                                       "speedup_first_plan": _ratio(b.time, red.first_time or float("nan")),
                                       "objective_ratio": _ratio(red.integrated, b.integrated)})
+        wide, slsqp = c.get("redplan-slsqp-step"), c.get("per-sample-slsqp")
+        if wide and slsqp:  # the same problem as SLSQP's: redplan allowed SLSQP's largest step
+            out["ratios"].append({"case": c.name, "N": c.N, "baseline": "per-sample-slsqp (redplan at its step)",
+                                  "speedup": _ratio(slsqp.time, wide.time),
+                                  "speedup_best": _ratio(slsqp.spread[0], wide.spread[0]),
+                                  "objective_ratio": _ratio(wide.integrated, slsqp.integrated)})
         glob, dp = c.get("redplan-global"), c.get("dp-reference")
         if glob and dp:
             out["ratios"].append({"case": c.name, "N": c.N, "baseline": "dp-reference (global search)",

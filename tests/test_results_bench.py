@@ -39,7 +39,7 @@ def test_bench_quick_report_structure(tmp_path, monkeypatch):
 
     # the structure, not the timings: shrink the quick suite so the test stays fast
     small = [(bench.PLANAR_BRANCH, 20, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp",
-                                        "dp-reference"])]
+                                        "redplan-slsqp-step", "dp-reference"])]
     monkeypatch.setattr(bench, "suite", lambda quick: small)
     res = CliRunner().invoke(cli, ["bench", "--quick", "--dp-grid", "360", "--json", str(tmp_path / "b.json"),
                                    "--markdown", str(tmp_path / "b.md")])
@@ -47,12 +47,17 @@ def test_bench_quick_report_structure(tmp_path, monkeypatch):
     rep = json.loads((tmp_path / "b.json").read_text())
     assert rep["quick"] is True and len(rep["cases"]) == 1
     methods = {r["method"] for r in rep["cases"][0]["results"]}
-    assert methods == {"redplan", "redplan-global", "gradient-projection", "per-sample-slsqp", "dp-reference"}
+    assert methods == {"redplan", "redplan-global", "gradient-projection", "per-sample-slsqp", "redplan-slsqp-step",
+                       "dp-reference"}
     for r in rep["cases"][0]["results"]:
         for k in ("time_median", "time_min", "time_max", "integrated", "task_error", "residual", "max_step_deg"):
             assert k in r
     baselines = {r["baseline"] for r in rep["ratios"]}
-    assert {"gradient-projection", "per-sample-slsqp", "dp-reference (global search)"} <= baselines
+    assert {"gradient-projection", "per-sample-slsqp", "dp-reference (global search)",
+            "per-sample-slsqp (redplan at its step)"} <= baselines
+    (wide,) = [r for r in rep["cases"][0]["results"] if r["method"] == "redplan-slsqp-step"]
+    (slsqp_run,) = [r for r in rep["cases"][0]["results"] if r["method"] == "per-sample-slsqp"]
+    assert f"max_step {np.ceil(slsqp_run['max_step_deg']):g} deg" in wide["note"]
     (slsqp,) = [r for r in rep["ratios"] if r["baseline"] == "per-sample-slsqp"]
     assert slsqp["speedup_paired"] > 0  # runs of SLSQP and redplan side by side
     md = (tmp_path / "b.md").read_text()
