@@ -22,7 +22,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from planner.codegen import NumpyFunction, compiled_nlpsol, compiler, numpy_function, try_compiled
+from planner.codegen import NumpyFunction, compiled_nlpsol, numpy_function, try_compiled
 from planner.errors import UnreachablePathError
 from planner.formulation import Formulation
 from planner.kinematic_functions import classes_from, reduced_eigenvalues
@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 
 NEWTON_TOL = 1e-11
 NEWTON_MAX_IT = 25
+PROJECTION_STEPS = 8  # Gauss-Newton steps of an optimiser start onto the task constraints
 
 
 @dataclass
@@ -72,8 +73,8 @@ class SampleSolver:
     # ---- Newton --------------------------------------------------------------------
     def _kkt(self, p: np.ndarray, q_prev: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """z -> (F, dF/dz) of the KKT system at one sample, as numpy. The careful path calls it
-        hundreds of times per plan, so it goes to the compiled code directly
-        (`codegen.numpy_function`: about 5 us a call against about 30 us through CasADi)."""
+        hundreds of times per plan, so it goes to the compiled code through a buffer
+        (`codegen.NumpyFunction`: a few us a call against about 30 us through CasADi)."""
         f = self.form.direct("kkt")
         hd = self.hd
 
@@ -115,7 +116,8 @@ class SampleSolver:
         if not self.form.has_L:
             return True
         n = self.n
-        K = self._kkt(p, z[:n])(z[: self.form.z_size])[1]  # [[H, -C^T], [C, 0]]
+        # the KKT matrix [[H, -C^T], [C, 0]]; q_prev enters it only when there is no L
+        K = self._kkt(p, z[:n])(z[: self.form.z_size])[1]
         return bool(self.are_minima(K[None, :n, :n], K[None, n:, :n], side, classes=False)[0][0])
 
     def are_minima(self, H: np.ndarray, C: np.ndarray, side: np.ndarray, *,
@@ -239,10 +241,8 @@ class SampleSolver:
         """q -> (top level objective, weighted tracking residuals), compiled, on numpy."""
         return numpy_function(self.form.level_functions[0])
 
-    PROJECTION_STEPS = 8
-
     @cached_property
-    def _projector(self) -> Callable[..., list[np.ndarray]]:
+    def _projector(self) -> NumpyFunction:
         """(q0, p, hd) -> (q, max |c(q)|): `PROJECTION_STEPS` minimum-norm Gauss-Newton steps
         q <- q - C^T (C C^T + 1e-12 I)^-1 c(q) onto the task constraints c = [e; h - hd],
         unrolled into one compiled function (one call instead of a Python loop; the tiny
@@ -252,7 +252,7 @@ class SampleSolver:
         fc = ca.Function("c", [form.q, form.p, form.hd], [form.constraints, form.constraint_jacobian])
         q0 = ca.SX.sym("q0", self.n)
         q = q0
-        for _ in range(self.PROJECTION_STEPS):
+        for _ in range(PROJECTION_STEPS):
             c, C = fc(q, form.p, form.hd)
             q = q - C.T @ ca.solve(C @ C.T + 1e-12 * ca.DM.eye(rows), c)
         return numpy_function(ca.Function("onto_path", [q0, form.p, form.hd],
@@ -423,10 +423,10 @@ class NewtonSweep:
     iteration. Each step also returns the KKT matrix at its solution, whose blocks are the
     Lagrangian Hessian and the constraint Jacobian the second-order test needs.
 
-    With a C compiler the step is compiled (`planner.codegen`) and runs `SWEEP_NEWTON_IT`
-    iterations (CasADi's rootfinder cannot be code-generated); in the virtual machine it
-    is CasADi's Newton rootfinder, which stops at convergence. The caller validates the
-    run afterwards (residual, limits, step, multiplier signs, second-order condition) and
+    A step runs `SWEEP_NEWTON_IT` iterations, compiled when a C compiler is available
+    (`planner.codegen`; CasADi's rootfinder cannot be code-generated, and its structural
+    rank check rejects a task row with a zero Jacobian, e.g. z of a planar arm). The
+    caller validates the run afterwards (residual, limits, step, multiplier signs, second-order condition) and
     hands the first rejected sample to `SampleSolver`, whose damped Newton, active-set
     Newton and per-sample optimiser handle folds and changes of the active set.
     """
@@ -455,20 +455,14 @@ class NewtonSweep:
             return ca.Function("sweep_step", [X, U],
                                [ca.vertcat(zi, nu, q1), ca.mmax(ca.fabs(Fr_i)), ca.vec(Jz_i)])
 
-        step = None
-        if compiler() is not None:
-            zi = zk
-            for _ in range(SWEEP_NEWTON_IT):
-                Fr_i, Jr_i, _, _ = kkt(zi, pk)
-                zi = zi - ca.solve(Jr_i, Fr_i, "qr")
-            step = try_compiled(step_to(zi))
-        self.compiled = step is not None
-        if step is None:
-            residual = ca.Function("F_held", [z, par], [Fr])
-            rf = ca.rootfinder("newton_kkt", "newton", residual, {
-                "error_on_fail": False, "abstol": NEWTON_TOL, "abstolStep": 1e-14, "max_iter": NEWTON_MAX_IT})
-            step = step_to(rf(zk, pk))
-        self.step = step
+        zi = zk
+        for _ in range(SWEEP_NEWTON_IT):
+            Fr_i, Jr_i, _, _ = kkt(zi, pk)
+            zi = zi - ca.solve(Jr_i, Fr_i, "qr")
+        step = step_to(zi)
+        compiled = try_compiled(step)
+        self.compiled = compiled is not None
+        self.step = compiled or step
         self._sweeps: dict[int, NumpyFunction] = {}
 
     def sweep(self, size: int) -> NumpyFunction:

@@ -47,17 +47,10 @@ class Formulation:
 
         return mapped(self._memo, f, N)
 
-    def numeric(self, name: str) -> ca.Function:
-        """The function `name` (a property of this class) for numerical evaluation: compiled
-        C when a compiler is available (`planner.codegen`); the property itself stays
-        symbolic, for building larger expressions."""
-        from planner.codegen import compiled
-
-        return self.memo(("numeric", name), lambda: compiled(getattr(self, name)))
-
-    def direct(self, name: str) -> Callable[..., list[np.ndarray]]:
-        """The function `name` called from numpy, its outputs dense numpy arrays: the compiled
-        code through ctypes (`planner.codegen.numpy_function`), for the per-sample loops."""
+    def direct(self, name: str) -> NumpyFunction:
+        """The function `name` (a property of this class) for numerical evaluation on numpy
+        arrays: compiled C when a compiler is available (`planner.codegen.numpy_function`);
+        the property itself stays symbolic, for building larger expressions."""
         from planner.codegen import numpy_function
 
         return self.memo(("direct", name), lambda: numpy_function(getattr(self, name)))

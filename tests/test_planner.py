@@ -328,3 +328,16 @@ def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits(
     assert sv.onto_path(q0, pr.params[5]) is not q0
     sv._within_limits = lambda q: False
     assert sv.onto_path(q0, pr.params[5]) is q0
+
+
+def test_virtual_machine_sweep_plans_a_task_row_with_a_zero_jacobian(monkeypatch):
+    # z of a planar arm: CasADi's rootfinder rejected the structurally singular KKT matrix
+    # when nothing was compiled; the sweep's own Newton steps leave it to the careful path
+    monkeypatch.setenv("REDPLAN_COMPILE", "0")
+    pr = problem_from({"robot": {"model": "planar3r", "joint_coordinates": "relative"},
+                       "path": {"coordinates": ["x", "z"], "time": [0, 1], "samples": 6,
+                                "line": {"start": [1.2, 0.0], "end": [1.5, 0.0]}},
+                       "initial": "optimal", "redundancy": {"tasks": [{"criterion": "compliance"}]},
+                       "timing": {"method": "none"}})
+    r = plan(pr)
+    assert r.worst_task_error < 1e-9
