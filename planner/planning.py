@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 
 TASK_TOL = 1e-9  # m / rad, what a plan must meet at every sample
 RESIDUAL_TOL = 1e-8  # relative stationarity residual on non-fallback samples
+MAX_WINDOW_WIDENING = 4  # a failed window NLP is solved again over windows 2 and 4 times as wide
 
 
 @dataclass
@@ -172,11 +173,12 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
                         f"were solved by per-sample optimisation: {_ranges(cont.optimiser_samples)}")
 
     method = problem.options.method
+    own_fallback = set(cont.fallback)
     windows = _step_windows(cont.Q, problem.options.max_step)
+    window_note = len(messages)
     if windows:
-        messages.append(f"joint steps above max_step at samples {_ranges(windows)} (square-root singularity or "
-                        "fold): the criterion is minimised there under the step bound")
-    cont.fallback = sorted(set(cont.fallback) | set(windows))
+        messages.append(_window_message(windows))
+    cont.fallback = sorted(own_fallback | set(windows))
     # where a joint limit holds the optimum, stationarity holds with respect to the bound:
     # those samples minimise the criterion directly too, but are not fallback samples
     free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
@@ -193,17 +195,34 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
     elif windowed:
         # the free samples alone: every other one is an isolated solution of its hard rows
+        widen = 1
+        while True:
+            t0 = time.perf_counter()
+            M = len(free)
+            wnlp = form.memo(("window_nlp", M, verbose), lambda M=M: build_window_nlp(form, M, verbose=verbose))
+            times.build += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            sol = wnlp.solve(cont.Q, free, cont.sides)
+            times.solve += time.perf_counter() - t0
+            if sol.success or not windows or widen >= MAX_WINDOW_WIDENING:
+                break
+            # a jump the window cannot spread (Ipopt: infeasible) may fit a wider one
+            widen *= 2
+            wider = _step_windows(cont.Q, problem.options.max_step, widen)
+            if len(wider) == len(windows):  # the windows reach the ends of the path already
+                break
+            messages.append(f"window NLP ended with {sol.status} over samples {_ranges(windows)}; solved again "
+                            f"over windows {widen} times as wide")
+            windows = wider
+            messages[window_note] = _window_message(windows)
+            cont.fallback = sorted(own_fallback | set(windows))
+            free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
         t0 = time.perf_counter()
-        M = len(free)
-        wnlp = form.memo(("window_nlp", M, verbose), lambda: build_window_nlp(form, M, verbose=verbose))
-        times.build = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        sol = wnlp.solve(cont.Q, free, cont.sides)
         sol = dataclasses.replace(sol, integrals=_integrals(form, sol.Q))
         integrals = sol.integrals
         if not sol.success:
             log.warning("window NLP: %s", sol.status)
-        times.solve = time.perf_counter() - t0
+        times.solve += time.perf_counter() - t0
     else:
         t0 = time.perf_counter()
         nlp = form.memo(("nlp", N, method, verbose), lambda: build_nlp(form, N, method=method, verbose=verbose))
@@ -285,14 +304,20 @@ def _joint_steps(Q: np.ndarray) -> np.ndarray:
     return np.abs(np.diff(Q, axis=0)).max(axis=1, initial=0.0)
 
 
-def _step_windows(Q: np.ndarray, max_step: float) -> list[int]:
-    """Samples around every joint step above max_step, wide enough to spread the jump."""
+def _step_windows(Q: np.ndarray, max_step: float, widen: int = 1) -> list[int]:
+    """Samples around every joint step above max_step, wide enough to spread the jump
+    (`widen` times as many steps as the jump needs at max_step, and two more)."""
     steps = _joint_steps(Q)
     out: set[int] = set()
     for k in np.flatnonzero(steps > max_step):
-        w = int(np.ceil(steps[k] / max_step)) + 2
+        w = int(np.ceil(widen * steps[k] / max_step)) + 2
         out.update(range(max(0, k - w), min(len(Q), k + w + 2)))
     return sorted(out)
+
+
+def _window_message(windows: list[int]) -> str:
+    return (f"joint steps above max_step at samples {_ranges(windows)} (square-root singularity or fold): the "
+            "criterion is minimised there under the step bound")
 
 
 def _lam_from(cont: ContinuationResult, form: Formulation) -> np.ndarray:

@@ -287,10 +287,7 @@ def test_classes_found_by_the_sweeps_are_the_reported_classification(plans, whic
     assert r.sample_class == sm.classify(r.Q, r.problem.params)
 
 
-def test_a_failed_window_nlp_reports_the_steps_it_leaves_above_max_step():
-    """xarm7 circle scored under gravity: the branch ends in folds whose jumps the window NLP
-    cannot spread within its window (Ipopt: infeasible). The continuation is kept, and the
-    plan says which joint steps stay above max_step instead of implying they were fixed."""
+def _xarm7_circle_under_gravity():
     from planner.api import load_problem
     from tests.helpers import ROOT
 
@@ -298,7 +295,41 @@ def test_a_failed_window_nlp_reports_the_steps_it_leaves_above_max_step():
         entry = task.redundancy.tasks[0].model_copy(update={"criterion": "gravity", "weights": None})
         return task.model_copy(update={"redundancy": task.redundancy.model_copy(update={"tasks": [entry]})})
 
-    r = plan(load_problem(ROOT / "problems" / "robots" / "xarm7_circle_coupling.yaml", overrides=gravity))
+    return load_problem(ROOT / "problems" / "robots" / "xarm7_circle_coupling.yaml", overrides=gravity)
+
+
+def test_a_jump_the_window_cannot_spread_is_spread_over_a_wider_window():
+    """xarm7 circle scored under gravity: the branch ends in folds with jumps of up to 46 deg,
+    which the window NLP cannot spread within its first windows (Ipopt: infeasible); over
+    windows twice as wide it can, and every joint step of the plan is within max_step."""
+    pr = _xarm7_circle_under_gravity()
+    r = plan(pr)
+    assert any(m.startswith("window NLP ended with Infeasible") and "2 times as wide" in m for m in r.messages)
+    assert r.solver_status == "Solve_Succeeded" and r.status == "fallback"
+    assert r.max_joint_step <= pr.options.max_step * (1 + 1e-9)
+    assert r.worst_task_error < 1e-9
+    # the samples reported as minimised under the step bound are the wider windows
+    (note,) = [m for m in r.messages if m.startswith("joint steps above max_step")]
+    assert set(r.fallback) <= set(_samples_in(note))
+
+
+def _samples_in(note: str) -> list[int]:
+    """Sample numbers of a message's ranges 'a-b, c, d-e'."""
+    text = note.split("samples ")[1].split(" (")[0]
+    out = []
+    for part in text.split(", "):
+        a, _, b = part.partition("-")
+        out.extend(range(int(a), int(b or a) + 1))
+    return out
+
+
+def test_a_failed_window_nlp_reports_the_steps_it_leaves_above_max_step(monkeypatch):
+    """The same plan without wider windows: the window NLP fails, the continuation is kept,
+    and the plan says which joint steps stay above max_step instead of implying they were fixed."""
+    import planner.planning as planning
+
+    monkeypatch.setattr(planning, "MAX_WINDOW_WIDENING", 1)
+    r = plan(_xarm7_circle_under_gravity())
     steps = np.abs(np.diff(r.Q, axis=0)).max(axis=1)
     over = steps > r.problem.options.max_step * (1 + 1e-9)
     assert over.any() and r.status == "fallback"
