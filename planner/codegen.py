@@ -8,7 +8,9 @@ compiler, the flags and the CasADi version, and loads it with `casadi.external`;
 `compiled_nlpsol` does the same for the functions an NLP solver calls. The library is
 kept under the cache directory, so a problem structure (robot, criteria, task rows,
 form) is compiled once per machine; plans of other paths with the same structure load
-it in milliseconds, without generating code again.
+it in milliseconds, without generating code again. `NumpyFunction` (and `mapped`, which
+returns one) calls a function on numpy arrays through CasADi's `Function.buffer()`, so the
+per-sample loops pay neither SWIG's nor the DM conversions' overhead.
 
 Configuration (environment):
 - `REDPLAN_COMPILE`: `auto` (default: compile when a C compiler is found), `0` (never:
