@@ -352,8 +352,12 @@ class SampleSolver:
             return SampleSolution(q, w[:nz], True, True, True, side)
         return None
 
+    def in_limits(self, q: np.ndarray) -> np.ndarray:
+        """Per row of q (N x n, or one configuration): within the joint limits (1e-9 tolerance)."""
+        return ((q >= self.lower - 1e-9) & (q <= self.upper + 1e-9)).all(axis=-1)
+
     def _within_limits(self, q: np.ndarray) -> bool:
-        return not (np.any(q < self.lower - 1e-9) or np.any(q > self.upper + 1e-9))
+        return bool(self.in_limits(q))
 
     def _acceptable(self, q, z, p, q_prev, check_step: bool) -> bool:
         if not self._within_limits(q):
@@ -426,9 +430,10 @@ class NewtonSweep:
     A step runs `SWEEP_NEWTON_IT` iterations, compiled when a C compiler is available
     (`planner.codegen`; CasADi's rootfinder cannot be code-generated, and its structural
     rank check rejects a task row with a zero Jacobian, e.g. z of a planar arm). The
-    caller validates the run afterwards (residual, limits, step, multiplier signs, second-order condition) and
-    hands the first rejected sample to `SampleSolver`, whose damped Newton, active-set
-    Newton and per-sample optimiser handle folds and changes of the active set.
+    caller validates the run afterwards (residual, limits, step, multiplier signs,
+    second-order condition) and hands the first rejected sample to `SampleSolver`, whose
+    damped Newton, active-set Newton and per-sample optimiser handle folds and changes of
+    the active set.
     """
 
     def __init__(self, form: Formulation) -> None:
@@ -496,7 +501,7 @@ def _accepted_prefix(solver: SampleSolver, run: SweepRun, q_before: np.ndarray,
     W, R = run.W, run.R
     Q = W[:, :n]
     ok = np.isfinite(R) & (R <= 10 * NEWTON_TOL) & np.isfinite(W).all(axis=1)
-    ok &= ((Q - solver.lower >= -1e-9) & (solver.upper - Q >= -1e-9)).all(axis=1)
+    ok &= solver.in_limits(Q)
     steps = np.abs(np.diff(np.vstack([q_before, Q]), axis=0)).max(axis=1)
     ok &= steps <= solver.max_step
     A = np.flatnonzero(side)

@@ -179,9 +179,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
     if windows:
         messages.append(_window_message(windows))
     cont.fallback = sorted(own_fallback | set(windows))
-    # where a joint limit holds the optimum, stationarity holds with respect to the bound:
-    # those samples minimise the criterion directly too, but are not fallback samples
-    free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
+    free = _free_samples(cont)
     if cont.limited:
         messages.append(f"joint limits hold the optimum at samples {_ranges(cont.limited)}")
     e_cont = _task_error(problem, cont.Q)
@@ -195,7 +193,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
     elif windowed:
         # the free samples alone: every other one is an isolated solution of its hard rows
-        widen = 1
+        widen, first_windows = 1, windows
         while True:
             t0 = time.perf_counter()
             M = len(free)
@@ -216,7 +214,11 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
             windows = wider
             messages[window_note] = _window_message(windows)
             cont.fallback = sorted(own_fallback | set(windows))
-            free = np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
+            free = _free_samples(cont)
+        if not sol.success and windows is not first_windows:
+            # the continuation is kept: its fallback samples are the first windows, as without widening
+            messages[window_note] = _window_message(first_windows)
+            cont.fallback = sorted(own_fallback | set(first_windows))
         t0 = time.perf_counter()
         sol = dataclasses.replace(sol, integrals=_integrals(form, sol.Q))
         integrals = sol.integrals
@@ -313,6 +315,13 @@ def _step_windows(Q: np.ndarray, max_step: float, widen: int = 1) -> list[int]:
         w = int(np.ceil(widen * steps[k] / max_step)) + 2
         out.update(range(max(0, k - w), min(len(Q), k + w + 2)))
     return sorted(out)
+
+
+def _free_samples(cont: ContinuationResult) -> np.ndarray:
+    """The samples a window NLP re-solves: fallback ones and, where a joint limit holds the
+    optimum (stationarity holds with respect to the bound), limit-held ones, which minimise
+    the criterion directly too but are not fallback samples."""
+    return np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
 
 
 def _window_message(windows: list[int]) -> str:

@@ -338,6 +338,33 @@ def test_a_failed_window_nlp_reports_the_steps_it_leaves_above_max_step(monkeypa
     assert f"{np.degrees(steps.max()):.3g} deg" in msg
 
 
+def test_when_every_window_fails_the_plan_reports_the_first_windows(monkeypatch):
+    """The continuation is kept, so its fallback samples are the first windows, as without
+    widening; the retries are reported."""
+    import dataclasses
+
+    import planner.planning as planning
+
+    monkeypatch.setattr(planning, "MAX_WINDOW_WIDENING", 1)
+    unwidened = plan(_xarm7_circle_under_gravity())
+    monkeypatch.setattr(planning, "MAX_WINDOW_WIDENING", 4)
+    build = planning.build_window_nlp
+
+    def failing(form, M, **kw):
+        w = build(form, M, **kw)
+        solve = w.solve
+        w.solve = lambda *a, **k: dataclasses.replace(solve(*a, **k), success=False, status="Forced_Failure")
+        return w
+
+    monkeypatch.setattr(planning, "build_window_nlp", failing)
+    r = plan(_xarm7_circle_under_gravity())
+    assert sum("solved again over windows" in m for m in r.messages) == 2
+    assert r.fallback == unwidened.fallback
+    np.testing.assert_array_equal(r.Q, unwidened.Q)
+    note = [m for m in r.messages if m.startswith("joint steps above max_step")]
+    assert note == [m for m in unwidened.messages if m.startswith("joint steps above max_step")]
+
+
 def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits():
     task = {k: v for k, v in PANDA_POS.items() if k != "name"}
     pr = problem_from({**task, "path": {**task["path"], "samples": 10}})
