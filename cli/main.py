@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import signal
 import sys
 from collections.abc import Callable, Iterator
 from functools import wraps
@@ -18,7 +19,7 @@ from typing import Any
 import click
 import numpy as np
 
-from planner.errors import InputError, PlannerError
+from planner.errors import MESSAGE_CHARS, InputError, InterruptedRun, PlannerError, escape_controls
 
 log = logging.getLogger("redplan")
 
@@ -47,9 +48,19 @@ def _configure_logging(verbose: bool, quiet: bool) -> None:
         logging.getLogger(noisy).setLevel(max(level, logging.WARNING))
 
 
+def _safe(text: str) -> str:
+    """Text from task files and plan files, fit for a terminal: escaped controls, bounded length."""
+    text = escape_controls(text)
+    return text if len(text) <= MESSAGE_CHARS else f"{text[:MESSAGE_CHARS]}... ({len(text)} characters)"
+
+
 def _fail(code: int, message: str) -> None:
-    click.echo(f"error: {message}", err=True)
+    click.echo(f"error: {_safe(message)}", err=True)
     sys.exit(code)
+
+
+def _terminate(signum: int, _frame: Any) -> None:
+    raise InterruptedRun(f"stopped by signal {signal.Signals(signum).name}")
 
 
 def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -65,12 +76,14 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
             if State.debug:
                 raise
             _fail(2, str(exc))
+        except (KeyboardInterrupt, InterruptedRun):
+            _fail(130, "interrupted; no file was written or replaced")
         except PlannerError as exc:
             if State.debug:
                 raise
             _fail(1, f"planning failed: {exc}")
-        except KeyboardInterrupt:
-            _fail(130, "interrupted; nothing was written")
+        except RecursionError:
+            _fail(2, "the input is nested too deeply")
         except Exception as exc:  # a bug, not a user mistake
             if State.debug:
                 raise
@@ -113,11 +126,13 @@ def cli(verbose: bool, quiet: bool, debug: bool) -> None:
     """
     State.verbose, State.quiet, State.debug = verbose, quiet, debug
     _configure_logging(verbose, quiet)
+    with contextlib.suppress(ValueError):  # not the main thread (tests): keep the default
+        signal.signal(signal.SIGTERM, _terminate)
 
 
 def _echo(text: str) -> None:
     if not State.quiet:
-        click.echo(text)
+        click.echo(_safe(text))
 
 
 @cli.command()
@@ -125,16 +140,21 @@ def _echo(text: str) -> None:
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Plan file (.h5); default: the task's output.")
 @click.option("--plot", type=click.Path(path_type=Path), help="Also write the standard figure (PNG).")
 @click.option("--samples", type=int, help="Override path.samples.")
+@click.option("--force", is_flag=True, help="Replace an existing output file that is not a redplan plan.")
 @handle_errors
-def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None) -> None:
+def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None, force: bool) -> None:
     """Plan one task file and write the plan to HDF5.
+
+    An existing output file is replaced only when it is a redplan plan (or with
+    --force); the task file, folders, devices, pipes and sockets never are.
 
     Example: redplan plan problems/patent/case_3_2_gravity.yaml -o out.h5 --plot out.png
     """
     from planner.api import run
 
     with progress_bar(not State.quiet) as prog:
-        out = run(task, output=output, samples=samples, plot=plot, progress=prog, verbose=State.verbose)
+        out = run(task, output=output, samples=samples, plot=plot, progress=prog, verbose=State.verbose,
+                  force=force)
     r, tm = out.result, out.timed
     lines = [
         f"plan {r.problem.name}: {r.status} (solver {r.solver_status}, {r.iterations} iterations, "
@@ -177,7 +197,7 @@ def inspect(plan_file: Path) -> None:
 
     Example: redplan inspect results/patent/case_3_2_gravity.h5
     """
-    from planner.export import read_plan
+    from planner.planfile import read_plan
 
     p = read_plan(plan_file)
     a, s, tr = p.attrs, p.group_attrs.get("solver", {}), p.group_attrs.get("trajectory", {})
@@ -214,11 +234,12 @@ def plot(plan_file: Path, output: Path) -> None:
 
     Example: redplan plot results/patent/case_3_2_gravity.h5 -o fig.png
     """
-    from planner.export import check_writable, read_plan
+    from planner.destination import check_destination
     from planner.figures import plot_plan
+    from planner.planfile import read_plan
 
     p = read_plan(plan_file)
-    check_writable(output)
+    check_destination(output, kind="figure")
     _echo(f"figure {plot_plan(p, output)}")
 
 

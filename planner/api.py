@@ -11,10 +11,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from planner.export import check_writable, read_plan, write_plan
+from planner.destination import check_destination
+from planner.errors import InputError, shown
+from planner.export import write_plan
+from planner.planfile import read_plan
 from planner.planning import PlanResult, plan
 from planner.problem import Problem, build_problem
-from planner.taskfile import TaskFile, load_task
+from planner.taskfile import MAX_SAMPLES, TaskFile, load_task
 from planner.timing import TimedTrajectory, time_plan
 
 log = logging.getLogger(__name__)
@@ -34,10 +37,8 @@ def load_problem(task_path: str | Path, *, samples: int | None = None,
     task_path = Path(task_path)
     task, text = load_task(task_path)
     if samples is not None:
-        from planner.errors import InputError
-
-        if samples < 1:
-            raise InputError("must be at least 1", field="--samples")
+        if not 1 <= samples <= MAX_SAMPLES:
+            raise InputError(f"must be between 1 and {MAX_SAMPLES}, got {shown(samples, 40)}", field="--samples")
         task = task.model_copy(update={"path": task.path.model_copy(update={"samples": samples})})
     if overrides is not None:
         task = overrides(task)
@@ -50,17 +51,21 @@ def default_output(problem: Problem, task_path: Path) -> Path:
 
 def run(task_path: str | Path, *, output: str | Path | None = None, samples: int | None = None,
         plot: str | Path | None = None, progress: Callable[[str, int, int], None] | None = None,
-        verbose: bool = False, problem: Problem | None = None) -> Outcome:
-    """Plan one task file and write its plan (and figure). Raises PlannerError subclasses."""
+        verbose: bool = False, problem: Problem | None = None, force: bool = False) -> Outcome:
+    """Plan one task file and write its plan (and figure). Raises PlannerError subclasses.
+
+    Every destination is checked before any planning (`planner.destination`): the task
+    file itself is never replaced, nor a file that is not a plan unless `force`."""
     task_path = Path(task_path)
     problem = problem or load_problem(task_path, samples=samples)
     out = Path(output) if output is not None else default_output(problem, task_path)
-    check_writable(out)  # before any planning: never plan for nothing
+    check_destination(out, kind="plan", protect=[task_path], force=force,
+                      field="--output" if output is not None else "output")
     if plot is not None:
-        check_writable(Path(plot))
+        check_destination(plot, kind="figure", protect=[task_path, out], field="--plot")
     result = plan(problem, progress=progress, verbose=verbose)
     timed = time_plan(result)
-    write_plan(out, result, timed)
+    write_plan(out, result, timed, force=force)
     fig = None
     if plot is not None:
         from planner.figures import plot_plan

@@ -25,8 +25,9 @@ import hashlib
 import json
 import logging
 import os
+import re
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
@@ -35,11 +36,13 @@ from typing import Any
 
 import h5py
 import numpy as np
-import yaml
 from scipy.integrate import trapezoid
 
 from planner.criteria import CATALOGUE
-from planner.errors import InputError, NotApplicableError, PlannerError
+from planner.destination import check_destination
+from planner.errors import InputError, NotApplicableError, PlannerError, shown
+from planner.taskfile import read_task_text
+from planner.yamlsafe import load_yaml
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +61,7 @@ class Job:
     scored: tuple[str, ...]
     score_params: dict[str, dict[str, Any]]
     key: str  # content hash
+    label: str = ""  # the task's distinct name in this batch (default: the file's stem)
 
     @property
     def name(self) -> str:
@@ -90,7 +94,7 @@ def expand_tasks(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _version() -> str:
-    from planner.export import redplan_version
+    from planner.planfile import redplan_version
 
     return redplan_version()
 
@@ -107,16 +111,31 @@ def make_jobs(tasks: Sequence[Path], criteria: Sequence[str], out_dir: Path,
     scored = tuple(criteria) if criteria else tuple(CATALOGUE)
     score_params = {c: dict(criteria_params.get(c, {})) for c in scored}
     jobs = []
-    for t in tasks:
-        text = Path(t).read_text()
+    for t, label in zip(tasks, task_labels(tasks), strict=True):
+        try:
+            text = read_task_text(Path(t))
+        except InputError:
+            text = ""  # the job itself reports the unreadable file; the others go on
         for crit in [None, *criteria]:
             params = dict(criteria_params.get(crit, {})) if crit else {}
             blob = json.dumps({"task": text, "criterion": crit, "params": params, "scored": scored,
                                "score_params": score_params, "version": _version()}, sort_keys=True, default=str)
             key = hashlib.sha256(blob.encode()).hexdigest()
-            name = f"{Path(t).stem}__{crit or AS_WRITTEN}"
-            jobs.append(Job(str(t), crit, params, str(out_dir / f"{name}.h5"), scored, score_params, key))
+            name = f"{label}__{crit or AS_WRITTEN}"
+            jobs.append(Job(str(t), crit, params, str(out_dir / f"{name}.h5"), scored, score_params, key, label))
     return jobs
+
+
+def task_labels(tasks: Sequence[Path]) -> list[str]:
+    """A distinct name per task file: its stem, prefixed by its folders where stems repeat."""
+    paths = [Path(t).resolve() for t in tasks]
+    depth = 0
+    while True:
+        labels = ["-".join([*p.parent.parts[len(p.parent.parts) - depth:], p.stem]) if depth else p.stem
+                  for p in paths]
+        if len(set(labels)) == len(set(paths)) or depth > max(len(p.parts) for p in paths):
+            return labels
+        depth += 1
 
 
 def _override(job: Job):
@@ -167,7 +186,7 @@ def run_job(job: Job) -> dict[str, Any]:
     import logging as _logging
 
     _logging.getLogger("toppra").setLevel(_logging.WARNING)
-    base = {"job": job.name, "task": Path(job.task).stem, "criterion": job.criterion or AS_WRITTEN}
+    base = {"job": job.name, "task": job.label or Path(job.task).stem, "criterion": job.criterion or AS_WRITTEN}
     t0 = time.perf_counter()
     try:
         from planner.api import load_problem
@@ -212,6 +231,16 @@ def finished_row(job: Job) -> dict[str, Any] | None:
         return None
 
 
+_SCHEDULER = re.compile(r"^((tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
+
+
+def check_scheduler(address: str) -> None:
+    """A Dask scheduler address: [protocol://]host:port."""
+    if not _SCHEDULER.match(address):
+        raise InputError(f"expected a Dask scheduler address such as tcp://host:8786, got {shown(address)}",
+                         field="--scheduler")
+
+
 def _execute(jobs: list[Job], workers: int, scheduler: str | None,
              progress: Callable[[int, int, int], None] | None) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
@@ -227,6 +256,7 @@ def _execute(jobs: list[Job], workers: int, scheduler: str | None,
     if not jobs:
         return rows
     if scheduler:
+        check_scheduler(scheduler)
         try:
             from distributed import Client
             from distributed import as_completed as dask_completed
@@ -250,30 +280,68 @@ def _execute(jobs: list[Job], workers: int, scheduler: str | None,
         for job in jobs:
             done(run_job(job))
         return rows
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_exit_with_parent, initargs=(os.getpid(),)) as pool:
         futs = {pool.submit(run_job, j): j for j in jobs}
         for fut in as_completed(futs):
             job = futs[fut]
             try:
                 done(fut.result())
             except BrokenProcessPool as exc:
-                done({"job": job.name, "task": Path(job.task).stem, "criterion": job.criterion or AS_WRITTEN,
+                done({"job": job.name, "task": job.label, "criterion": job.criterion or AS_WRITTEN,
                       "status": "error", "error": f"worker process died: {exc}"})
     return rows
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool worker initializer: end this worker when the batch process is gone (even SIGKILLed)."""
+    import threading
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+@contextlib.contextmanager
+def folder_lock(out_dir: Path) -> Iterator[None]:
+    """One batch at a time writes into `out_dir` (an advisory lock on DIR/.redplan-batch.lock)."""
+    import fcntl
+
+    with (out_dir / ".redplan-batch.lock").open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InputError(f"another redplan batch is writing into {shown(str(out_dir))}; wait for it or "
+                             "choose another folder", field="--output") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: str | Path, *, workers: int = 0,
               scheduler: str | None = None, criteria_file: str | Path | None = None,
               progress: Callable[[int, int, int], None] | None = None) -> BatchReport:
     out_dir = Path(out_dir)
-    from planner.export import check_writable
+    if scheduler:
+        check_scheduler(scheduler)
+    check_destination(out_dir / "summary.csv", kind="file", field="--output")
+    with folder_lock(out_dir):
+        return _run_batch(tasks, criteria, out_dir, workers=workers, scheduler=scheduler,
+                          criteria_file=criteria_file, progress=progress)
 
-    check_writable(out_dir / "summary.csv")
+
+def _run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: Path, *, workers: int,
+               scheduler: str | None, criteria_file: str | Path | None,
+               progress: Callable[[int, int, int], None] | None) -> BatchReport:
     params: dict[str, dict[str, Any]] = {}
     if criteria_file:
         try:
-            params = yaml.safe_load(Path(criteria_file).read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
+            params = load_yaml(read_task_text(Path(criteria_file)), source="--criteria-file") or {}
+        except OSError as exc:
             raise InputError(f"cannot read criteria file: {exc}", field="--criteria-file") from None
         if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
             raise InputError("expected a mapping criterion -> {parameter: value}", field="--criteria-file")

@@ -8,7 +8,29 @@ valid alternatives, the sample where planning failed). The command line maps
 from __future__ import annotations
 
 import difflib
+import re
 from collections.abc import Iterable, Sequence
+from typing import Any
+
+SHOWN_CHARS = 200  # longest echo of a user's value in a message
+MESSAGE_CHARS = 4000  # longest message the command line prints
+
+# C0/C1 controls (except newline and tab) and the bidirectional-text marks a terminal would obey
+_UNSAFE = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u061c\u200e\u200f\u202a-\u202e\u2066-\u2069]")
+
+
+def escape_controls(text: str) -> str:
+    """`text` with control characters and bidi marks written as escapes (safe on a terminal)."""
+    return _UNSAFE.sub(lambda m: repr(m.group())[1:-1] if ord(m.group()) < 0x100 else f"\\u{ord(m.group()):04x}",
+                       text)
+
+
+def shown(value: Any, limit: int = SHOWN_CHARS) -> str:
+    """repr(value) for a message: control characters escaped, at most `limit` characters."""
+    text = escape_controls(repr(value))
+    if len(text) > limit:
+        return f"{text[: limit - 20]}... ({len(text)} characters)"
+    return text
 
 
 def close_matches(word: str, choices: Iterable[str], n: int = 3) -> list[str]:
@@ -40,10 +62,10 @@ class UnknownNameError(InputError):
         self.kind = kind
         self.name = name
         self.valid = list(valid)
-        close = close_matches(name, self.valid)
+        close = close_matches(str(name)[:SHOWN_CHARS], self.valid)
         hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-        shown = ", ".join(self.valid[:40]) + (" ..." if len(self.valid) > 40 else "")
-        super().__init__(f"unknown {kind} {name!r}.{hint} Valid: {shown}", field=field)
+        valid_list = ", ".join(self.valid[:40]) + (" ..." if len(self.valid) > 40 else "")
+        super().__init__(f"unknown {kind} {shown(name)}.{hint} Valid: {valid_list}", field=field)
 
 
 class MissingExtraError(InputError):
@@ -87,6 +109,18 @@ class UnreachablePathError(PlanningError):
     """The end-effector path leaves the workspace; names the first bad sample."""
 
 
+class StepBoundError(PlanningError):
+    """The joint path would jump by more than `max_step` [rad] between samples (`samples`:
+    the samples after which it does; `largest`: the largest step, rad)."""
+
+    def __init__(self, message: str, *, samples: Sequence[int], max_step: float, largest: float,
+                 **kwargs: Any) -> None:
+        self.samples = list(samples)
+        self.max_step = max_step
+        self.largest = largest
+        super().__init__(message, **kwargs)
+
+
 class SolverError(PlanningError):
     """The NLP solver did not converge to a usable solution."""
 
@@ -105,3 +139,11 @@ class TimingError(PlanningError):
 
 class OutputError(InputError):
     """The output destination cannot be written (a bad argument). CLI exit code 2."""
+
+
+class PlanFileError(InputError):
+    """A file given as a plan is not a complete, readable redplan plan. CLI exit code 2."""
+
+
+class InterruptedRun(PlannerError):
+    """The run was interrupted (SIGINT/SIGTERM); nothing was written. CLI exit code 130."""

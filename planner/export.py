@@ -1,51 +1,27 @@
-"""The HDF5 plan file (design.md §8, a contract) and its reader.
+"""Writing the HDF5 plan file (design.md §8, a contract; read back by `planner.planfile`).
 
 Writing goes to a temporary file in the destination folder, renamed over the
-destination only when complete: a failed or interrupted run never leaves a
-half-written plan and never destroys the previous one.
+destination only when complete (`planner.destination`): a failed or
+interrupted run never leaves a half-written plan and never destroys the
+previous one.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
-import os
-import tempfile
-from dataclasses import dataclass, field
-from importlib import metadata
+import io
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
-from planner.errors import OutputError
+from planner.destination import check_destination, commit, temporary_for
+from planner.errors import OutputError, shown
+from planner.planfile import FORMAT, FORMAT_VERSION, redplan_version
 from planner.planning import PlanResult
 from planner.report import evaluate_catalogue, link_points, task_values
 from planner.timing import TimedTrajectory
-
-FORMAT = "redplan-plan"
-FORMAT_VERSION = 1
-
-
-def redplan_version() -> str:
-    try:
-        return metadata.version("redplan")
-    except metadata.PackageNotFoundError:
-        return "0+unknown"
-
-
-def check_writable(path: Path) -> None:
-    """Fail before planning when `path` cannot be written (creating missing folders)."""
-    path = Path(path)
-    if path.exists() and path.is_dir():
-        raise OutputError(f"output {str(path)!r} is a folder; give a file name such as plan.h5", field="output")
-    folder = path.parent
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"cannot create output folder {str(folder)!r}: {exc.strerror}", field="output") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"output folder {str(folder)!r} is not writable", field="output")
 
 
 def _ds(group: h5py.Group, name: str, data: Any, unit: str, **attrs: Any) -> None:
@@ -56,152 +32,103 @@ def _ds(group: h5py.Group, name: str, data: Any, unit: str, **attrs: Any) -> Non
 
 
 def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | None,
-               extra_attrs: dict[str, Any] | None = None) -> Path:
-    """Write the plan atomically; returns the final path. `extra_attrs` go on the root."""
-    path = Path(path)
-    check_writable(path)
+               extra_attrs: dict[str, Any] | None = None, *, force: bool = False) -> Path:
+    """Write the plan atomically; returns the final path. `extra_attrs` go on the root.
+    An existing file at `path` must be a plan unless `force` (`planner.destination`)."""
+    path = check_destination(path, kind="plan", force=force)
     pr = result.problem
     robot = pr.robot
     Q = result.Q
     y, y_d = task_values(pr, Q)
     crit = evaluate_catalogue(pr, Q)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    # built in memory, then written in one go: a full disk or a file size limit is one clean
+    # OSError on a plain write, never a half-written HDF5 file
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w") as f:
+        a = f.attrs
+        a["format"] = FORMAT
+        a["format_version"] = FORMAT_VERSION
+        a["redplan_version"] = redplan_version()
+        a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        a["name"] = pr.name
+        a["robot"] = robot.name
+        a["frame"] = robot.frame
+        a["joint_names"] = np.array(robot.joint_names, dtype=object)
+        a["joint_coordinates"] = robot.coordinates
+        a["task"] = pr.text
+        a["robot_sha256"] = robot.sha256 or ""
+        a["status"] = result.status
+        a["messages"] = np.array(result.messages or [""], dtype=object)
+        for k, v in (extra_attrs or {}).items():
+            a[k] = v
+        units = ["m" if j.kind == "prismatic" else "rad" for j in robot.joints]
+        g = f.create_group("path")
+        _ds(g, "s", pr.samples.s, "-")
+        _ds(g, "t", pr.samples.t, "s")
+        _ds(g, "q", Q, "rad", joint_units=units)
+        _ds(g, "theta", result.theta, "rad", joint_units=units)
+        rows = "orientation rows: log3(R_d(s_0)^T R) for full, perpendicular axis components for axis"
+        _ds(g, "y_desired", y_d, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units,
+            description=rows)
+        _ds(g, "y", y, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units, description=rows)
+        _ds(g, "task_error", result.task_error, "m|rad")
+        top = pr.levels[0]
+        phi = np.hstack([result.tracking_error, result.residual])
+        labels = [f"{t.bound.name}-target" for t in top.directs] + [
+            f"stationarity{i + 1}" for i in range(result.residual.shape[1])]
+        _ds(g, "phi", phi.reshape(len(Q), -1), "criterion units", labels=labels,
+            description="top level: tracked h - h_d, then Z^T dL/dtheta (Z orthonormal null-space basis)")
+        _ds(g, "phi_relative", result.residual_rel, "-")
+        _ds(g, "sample_class", np.array(result.sample_class, dtype=h5py.string_dtype()), "-")
+        _ds(g, "active_limits", result.active_limits.astype(np.int8), "-")
+        _ds(g, "link_points", link_points(pr, Q), "m", description="joint origins and task frame, world")
+        cg = g.create_group("criteria")
+        for name, series in crit.items():
+            _ds(cg, name, series.values, series.unit, sense=series.sense)
+        tg = f.create_group("trajectory")
+        n = robot.n
+        empty = np.zeros((0, n))
+        tr = timed
+        _ds(tg, "t", tr.t if tr else np.zeros(0), "s")
+        _ds(tg, "q", tr.q if tr else empty, "rad", joint_units=units)
+        _ds(tg, "qd", tr.qd if tr else empty, "rad/s")
+        _ds(tg, "qdd", tr.qdd if tr else empty, "rad/s^2")
+        _ds(tg, "tau", tr.tau if tr else empty, "N m")
+        tg.attrs["method"] = tr.method if tr else "none"
+        tg.attrs["duration"] = tr.duration if tr else 0.0
+        if tr:
+            for k, v in tr.usage.items():
+                tg.attrs[f"usage_{k}"] = v
+            _ds(tg, "velocity_limit", tr.limits.velocity, "rad/s")
+            _ds(tg, "acceleration_limit", tr.limits.acceleration, "rad/s^2")
+            _ds(tg, "torque_limit", tr.limits.torque, "N m")
+            _ds(tg, "grid_s", tr.grid_s, "-")
+            _ds(tg, "grid_sd", tr.grid_sd, "1/s")
+            tg.attrs["messages"] = np.array(tr.messages or [""], dtype=object)
+        sg = f.create_group("solver")
+        sg.attrs["status"] = result.solver_status
+        sg.attrs["plan_status"] = result.status
+        sg.attrs["iterations"] = result.iterations
+        sg.attrs["form"] = result.form
+        sg.attrs["method"] = result.method
+        for k, v in result.times.as_dict().items():
+            sg.attrs[f"time_{k}"] = v
+        sg.attrs["worst_task_error"] = result.worst_task_error
+        sg.attrs["worst_residual"] = result.worst_residual
+        _ds(sg, "fallback_samples", np.array(result.fallback, dtype=np.int64), "-")
+        _ds(sg, "switched_samples", np.array(result.switched, dtype=np.int64), "-")
+        _ds(sg, "level_integrals", np.asarray(result.level_integrals, dtype=float), "-")
+    tmp = temporary_for(path)
     try:
-        with h5py.File(tmp, "w") as f:
-            a = f.attrs
-            a["format"] = FORMAT
-            a["format_version"] = FORMAT_VERSION
-            a["redplan_version"] = redplan_version()
-            a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            a["name"] = pr.name
-            a["robot"] = robot.name
-            a["frame"] = robot.frame
-            a["joint_names"] = np.array(robot.joint_names, dtype=object)
-            a["joint_coordinates"] = robot.coordinates
-            a["task"] = pr.text
-            a["robot_sha256"] = robot.sha256 or ""
-            a["status"] = result.status
-            a["messages"] = np.array(result.messages or [""], dtype=object)
-            for k, v in (extra_attrs or {}).items():
-                a[k] = v
-            units = ["m" if j.kind == "prismatic" else "rad" for j in robot.joints]
-            g = f.create_group("path")
-            _ds(g, "s", pr.samples.s, "-")
-            _ds(g, "t", pr.samples.t, "s")
-            _ds(g, "q", Q, "rad", joint_units=units)
-            _ds(g, "theta", result.theta, "rad", joint_units=units)
-            rows = "orientation rows: log3(R_d(s_0)^T R) for full, perpendicular axis components for axis"
-            _ds(g, "y_desired", y_d, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units,
-                description=rows)
-            _ds(g, "y", y, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units, description=rows)
-            _ds(g, "task_error", result.task_error, "m|rad")
-            top = pr.levels[0]
-            phi = np.hstack([result.tracking_error, result.residual])
-            labels = [f"{t.bound.name}-target" for t in top.directs] + [
-                f"stationarity{i + 1}" for i in range(result.residual.shape[1])]
-            _ds(g, "phi", phi.reshape(len(Q), -1), "criterion units", labels=labels,
-                description="top level: tracked h - h_d, then Z^T dL/dtheta (Z orthonormal null-space basis)")
-            _ds(g, "phi_relative", result.residual_rel, "-")
-            _ds(g, "sample_class", np.array(result.sample_class, dtype=h5py.string_dtype()), "-")
-            _ds(g, "active_limits", result.active_limits.astype(np.int8), "-")
-            _ds(g, "link_points", link_points(pr, Q), "m", description="joint origins and task frame, world")
-            cg = g.create_group("criteria")
-            for name, series in crit.items():
-                _ds(cg, name, series.values, series.unit, sense=series.sense)
-            tg = f.create_group("trajectory")
-            n = robot.n
-            empty = np.zeros((0, n))
-            tr = timed
-            _ds(tg, "t", tr.t if tr else np.zeros(0), "s")
-            _ds(tg, "q", tr.q if tr else empty, "rad", joint_units=units)
-            _ds(tg, "qd", tr.qd if tr else empty, "rad/s")
-            _ds(tg, "qdd", tr.qdd if tr else empty, "rad/s^2")
-            _ds(tg, "tau", tr.tau if tr else empty, "N m")
-            tg.attrs["method"] = tr.method if tr else "none"
-            tg.attrs["duration"] = tr.duration if tr else 0.0
-            if tr:
-                for k, v in tr.usage.items():
-                    tg.attrs[f"usage_{k}"] = v
-                _ds(tg, "velocity_limit", tr.limits.velocity, "rad/s")
-                _ds(tg, "acceleration_limit", tr.limits.acceleration, "rad/s^2")
-                _ds(tg, "torque_limit", tr.limits.torque, "N m")
-                _ds(tg, "grid_s", tr.grid_s, "-")
-                _ds(tg, "grid_sd", tr.grid_sd, "1/s")
-                tg.attrs["messages"] = np.array(tr.messages or [""], dtype=object)
-            sg = f.create_group("solver")
-            sg.attrs["status"] = result.solver_status
-            sg.attrs["plan_status"] = result.status
-            sg.attrs["iterations"] = result.iterations
-            sg.attrs["form"] = result.form
-            sg.attrs["method"] = result.method
-            for k, v in result.times.as_dict().items():
-                sg.attrs[f"time_{k}"] = v
-            sg.attrs["worst_task_error"] = result.worst_task_error
-            sg.attrs["worst_residual"] = result.worst_residual
-            _ds(sg, "fallback_samples", np.array(result.fallback, dtype=np.int64), "-")
-            _ds(sg, "switched_samples", np.array(result.switched, dtype=np.int64), "-")
-            _ds(sg, "level_integrals", np.asarray(result.level_integrals, dtype=float), "-")
-        os.replace(tmp, path)
+        with tmp.open("wb") as out:
+            out.write(buffer.getbuffer())
+        commit(tmp, path)
+    except OSError as exc:  # a full disk, a file size limit, a vanished folder
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {shown(str(path))}: {exc.strerror or exc}", field="output") from None
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
     return path
 
 
-@dataclass
-class PlanFile:
-    """A plan read back from HDF5: root attributes and every dataset as arrays."""
-
-    path: Path
-    attrs: dict[str, Any]
-    data: dict[str, np.ndarray] = field(default_factory=dict)
-    units: dict[str, str] = field(default_factory=dict)
-    dataset_attrs: dict[str, dict[str, Any]] = field(default_factory=dict)
-    group_attrs: dict[str, dict[str, Any]] = field(default_factory=dict)
-
-    def __getitem__(self, key: str) -> np.ndarray:
-        return self.data[key.strip("/")]
-
-    @property
-    def criteria(self) -> dict[str, np.ndarray]:
-        return {k.split("/")[-1]: v for k, v in self.data.items() if k.startswith("path/criteria/")}
-
-
-def _plain(v: Any) -> Any:
-    if isinstance(v, bytes):
-        return v.decode()
-    if isinstance(v, np.ndarray) and v.dtype == object:
-        return [x.decode() if isinstance(x, bytes) else x for x in v.tolist()]
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def read_plan(path: str | Path) -> PlanFile:
-    path = Path(path)
-    if not path.is_file():
-        raise OutputError(f"plan file {str(path)!r} does not exist", field="PLAN")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise OutputError(f"{str(path)!r} is not an HDF5 file ({exc})", field="PLAN") from None
-    with f:
-        attrs = {k: _plain(v) for k, v in f.attrs.items()}
-        if attrs.get("format") != FORMAT:
-            raise OutputError(f"{str(path)!r} is not a redplan plan (format {attrs.get('format')!r})", field="PLAN")
-        out = PlanFile(path, attrs)
-
-        def visit(name: str, obj: Any) -> None:
-            if isinstance(obj, h5py.Dataset):
-                arr = obj[()]
-                if obj.dtype.kind in ("O", "S"):
-                    arr = np.array([x.decode() if isinstance(x, bytes) else x for x in np.atleast_1d(arr)])
-                out.data[name] = arr
-                out.units[name] = _plain(obj.attrs.get("unit", ""))
-                out.dataset_attrs[name] = {k: _plain(v) for k, v in obj.attrs.items()}
-            elif isinstance(obj, h5py.Group):
-                out.group_attrs[name] = {k: _plain(v) for k, v in obj.attrs.items()}
-
-        f.visititems(visit)
-    return out

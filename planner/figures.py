@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.export import PlanFile
+from planner.planfile import PlanFile
 
 
 def _mpl():

@@ -15,13 +15,13 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from planner.continuation import ContinuationResult, continuation
-from planner.errors import PlanningError, SolverError
+from planner.errors import PlanningError, SolverError, StepBoundError
 from planner.formulation import Formulation
 from planner.problem import Problem
 from planner.transcription import NLPSolution, build_nlp, build_window_nlp
@@ -143,8 +143,10 @@ def initial_optimal(problem: Problem, *, starts: int | None = None, seed: int = 
 
 
 def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None = None,
-         verbose: bool = False) -> PlanResult:
-    """Plan `problem`. `progress(stage, done, total)` is called as work proceeds."""
+         verbose: bool = False, widen_windows: bool = True) -> PlanResult:
+    """Plan `problem`. `progress(stage, done, total)` is called as work proceeds. A window NLP
+    that cannot spread a jump is solved again over wider windows unless `widen_windows` is off.
+    Raises `StepBoundError` when the plan would keep a joint step above max_step."""
     times = StageTimes()
     messages: list[str] = []
     t0 = time.perf_counter()
@@ -193,7 +195,8 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
         messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
     elif windowed:
         # the free samples alone: every other one is an isolated solution of its hard rows
-        widen, first_windows = 1, windows
+        first_windows = windows
+        wider_windows = _wider_windows(cont.Q, problem.options.max_step, windows) if widen_windows else iter(())
         while True:
             t0 = time.perf_counter()
             M = len(free)
@@ -202,15 +205,12 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
             t0 = time.perf_counter()
             sol = wnlp.solve(cont.Q, free, cont.sides)
             times.solve += time.perf_counter() - t0
-            if sol.success or not windows or widen >= MAX_WINDOW_WIDENING:
-                break
             # a jump the window cannot spread (Ipopt: infeasible) may fit a wider one
-            widen *= 2
-            wider = _step_windows(cont.Q, problem.options.max_step, widen)
-            if len(wider) == len(windows):  # the windows reach the ends of the path already
+            wider, how = next(wider_windows, (None, ""))
+            if sol.success or not windows or wider is None:
                 break
             messages.append(f"window NLP ended with {sol.status} over samples {_ranges(windows)}; solved again "
-                            f"over windows {widen} times as wide")
+                            f"over {how}")
             windows = wider
             messages[window_note] = _window_message(windows)
             cont.fallback = sorted(own_fallback | set(windows))
@@ -246,9 +246,13 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
             steps = _joint_steps(Q)
             over = np.flatnonzero(steps > problem.options.max_step * (1 + 1e-9))
             if over.size:
-                messages.append(f"the plan keeps joint steps up to {np.degrees(steps.max()):.3g} deg, above "
-                                f"max_step ({np.degrees(problem.options.max_step):.3g} deg), after samples "
-                                f"{_ranges(list(over))}")
+                raise StepBoundError(
+                    f"the joint path jumps by up to {np.degrees(steps.max()):.3g} deg between samples, above "
+                    f"redundancy.max_step ({np.degrees(problem.options.max_step):.3g} deg), after samples "
+                    f"{_ranges(list(over))}, and the {which} NLP could not spread the jump ({sol.status}); "
+                    "raise redundancy.max_step or change the path",
+                    samples=over.tolist(), max_step=problem.options.max_step, largest=float(steps.max()),
+                    sample=int(over[0]), time=float(problem.samples.t[over[0]]))
         elif e_nlp.max() > 1e-6:
             k = int(np.argmax(e_nlp))
             raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e_nlp[k]:.3g} (m or rad)",
@@ -314,6 +318,34 @@ def _step_windows(Q: np.ndarray, max_step: float, widen: int = 1) -> list[int]:
     for k in np.flatnonzero(steps > max_step):
         w = int(np.ceil(widen * steps[k] / max_step)) + 2
         out.update(range(max(0, k - w), min(len(Q), k + w + 2)))
+    return sorted(out)
+
+
+def _wider_windows(Q: np.ndarray, max_step: float, windows: list[int]) -> Iterator[tuple[list[int], str]]:
+    """Ever wider windows for a window NLP that cannot spread its jumps: room for 2 and 4
+    times the steps each jump needs (`_step_windows`), then every window itself grown to 2
+    and 4 times its length (a fold approached along a square-root singularity needs room
+    on both sides of the whole fast stretch, not only of its largest steps)."""
+    last = windows
+    for widen in (2, MAX_WINDOW_WIDENING):
+        wider = _step_windows(Q, max_step, widen)
+        if len(wider) > len(last):
+            yield wider, f"windows {widen} times as wide"
+            last = wider
+    for grow in (2, 4):
+        wider = _grown(windows, grow, len(Q))
+        if len(wider) > len(last):
+            yield wider, f"windows grown to {grow} times their length"
+            last = wider
+
+
+def _grown(windows: list[int], factor: int, N: int) -> list[int]:
+    """Every contiguous run of `windows` extended on both sides to `factor` times its length."""
+    out: set[int] = set()
+    runs = np.split(np.asarray(windows), np.flatnonzero(np.diff(windows) > 1) + 1) if windows else []
+    for run in runs:
+        pad = (factor - 1) * len(run) // 2 + 1
+        out.update(range(max(0, int(run[0]) - pad), min(N, int(run[-1]) + pad + 1)))
     return sorted(out)
 
 

@@ -278,8 +278,10 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
 
 
 def auto_max_step(N: int) -> float:
-    """Default joint step bound: 5 deg per sample at N >= 200, i.e. 995 deg over the path below."""
-    return float(np.radians(5.0) * max(1.0, 199.0 / max(N - 1, 1)))
+    """Default joint step bound: 995 deg over the whole path, spread evenly over its N - 1 steps
+    (5 deg per sample at N = 200). A bound on |dq/ds| rather than per sample, so that sampling
+    the path more finely narrows what counts as continuous instead of admitting the same jump."""
+    return float(np.radians(5.0) * 199.0 / max(N - 1, 1))
 
 
 def _mid_configuration(robot: Robot) -> np.ndarray:

@@ -339,6 +339,9 @@ def robot_from_model(
     return robot
 
 
+MAX_PLANAR_LINKS = 64  # the symbolic model grows as n^3
+
+
 def planar_arm(
     n: int = 3,
     lengths: Sequence[float] | None = None,
@@ -353,8 +356,8 @@ def planar_arm(
     -y, viscous friction `friction` [N m s/rad] at every joint, joints q1..qN,
     frames link1..linkN (at each link's end) and `tip` (end of the last link).
     """
-    if n < 1:
-        raise InputError("a planar arm needs at least one link", field="robot.model")
+    if not 1 <= n <= MAX_PLANAR_LINKS:
+        raise InputError(f"a planar arm has 1 to {MAX_PLANAR_LINKS} links, got {n}", field="robot.model")
     lengths = [PLANAR_LINK_LENGTH] * n if lengths is None else [float(v) for v in lengths]
     masses = [PLANAR_LINK_MASS] * n if masses is None else [float(v) for v in masses]
     if len(lengths) != n or len(masses) != n:
@@ -424,8 +427,12 @@ def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str, angle_scale
         jm = model.joints[jid]
         if jm.nq != 1:
             raise InputError(f"only single-DOF joints can be locked, not {jname!r}", field="robot.lock")
-        if jname in scaled and _joint_kind(jm)[0] != "prismatic":
-            value = float(value) * angle_scale
+        unit = angle_scale if jname in scaled and _joint_kind(jm)[0] != "prismatic" else 1.0
+        value = float(value) * unit
+        lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
+        if lo < hi and not lo - 1e-9 <= value <= hi + 1e-9:  # a URDF without limits has lo >= hi
+            raise InputError(f"{jname} locked at {value / unit:.6g} lies outside its limits "
+                             f"[{lo / unit:.6g}, {hi / unit:.6g}]", field=f"robot.lock.{jname}")
         ref[jm.idx_q] = float(value)
         locked[jname] = float(value)
         ids.append(jid)

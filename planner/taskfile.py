@@ -10,68 +10,96 @@ converts them to SI.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
-from planner.errors import InputError, close_matches
+from planner.errors import InputError, close_matches, shown
+from planner.yamlsafe import MAX_BYTES, check_values, load_yaml
 
 PATH_KINDS = ("expression", "line", "circle", "waypoints", "point")
+MAX_SAMPLES = 100_000  # path samples; the NLP and the report hold a few N x n arrays each
+MAX_GRIDPOINTS = 100_000
+MAX_STARTS = 10_000
+PLAN_SUFFIXES = (".h5", ".hdf5")
+
+
+def _not_bool(v: Any) -> Any:
+    if isinstance(v, bool):
+        raise ValueError(f"expected a number, got {v}")
+    return v
+
+
+def _expression_text(v: Any) -> Any:
+    # a constant coordinate may be written as a number
+    return repr(float(v)) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+
+Num = Annotated[float, BeforeValidator(_not_bool)]
+Int = Annotated[int, BeforeValidator(_not_bool)]
+ExpressionText = Annotated[str, BeforeValidator(_expression_text)]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Links(Strict):
-    lengths: list[float] | None = None
-    masses: list[float] | None = None
+    lengths: list[Annotated[Num, Field(gt=0)]] | None = None
+    masses: list[Annotated[Num, Field(gt=0)]] | None = None
 
 
 class RobotSpec(Strict):
     model: str
     frame: str | None = None
     joint_coordinates: Literal["relative", "absolute"] = "relative"
-    lock: dict[str, float] = Field(default_factory=dict)
-    joint_limits: dict[str, tuple[float, float]] = Field(default_factory=dict)
+    lock: dict[str, Num] = Field(default_factory=dict)
+    joint_limits: dict[str, tuple[Num, Num]] = Field(default_factory=dict)
     links: Links | None = None
 
 
 class Line(Strict):
-    start: list[float]
-    end: list[float]
+    start: list[Num]
+    end: list[Num]
 
 
 class Circle(Strict):
-    center: list[float]
-    radius: float
-    normal: list[float] = Field(default_factory=lambda: [0.0, 0.0, 1.0])
-    start_angle: float = 0.0
-    turns: float = 1.0
+    center: list[Num]
+    radius: Num
+    normal: list[Num] = Field(default_factory=lambda: [0.0, 0.0, 1.0])
+    start_angle: Num = 0.0
+    turns: Num = 1.0
 
 
 class Waypoint(Strict):
-    t: float
-    position: list[float]
-    quaternion: list[float] | None = None
+    t: Num
+    position: list[Num]
+    quaternion: list[Num] | None = None
 
 
 class PathSpec(Strict):
     coordinates: list[Literal["x", "y", "z", "phi"]]
     orientation: Literal["none", "full", "axis"] = "none"
     axis: Literal["x", "y", "z"] = "z"
-    time: tuple[float, float] = (0.0, 1.0)
-    samples: int = Field(100, ge=1)
-    expression: dict[str, str] | None = None
+    time: tuple[Num, Num] = (0.0, 1.0)
+    samples: Int = Field(100, ge=1, le=MAX_SAMPLES)
+    expression: dict[str, ExpressionText] | None = None
     line: Line | None = None
     circle: Circle | None = None
     waypoints: list[Waypoint] | None = None
-    point: list[float] | None = None
+    point: list[Num] | None = None
     interpolation: Literal["linear", "cubic"] = "linear"
-    rotation: list[float] | None = None
-    rpy: list[float] | None = None
-    direction: list[float] | None = None
+    rotation: list[Num] | None = None
+    rpy: list[Num] | None = None
+    direction: list[Num] | None = None
 
     @field_validator("coordinates")
     @classmethod
@@ -97,10 +125,10 @@ class PathSpec(Strict):
 
 
 class Initial(Strict):
-    angles: list[float] | None = None
+    angles: list[Num] | None = None
     optimal: bool = False
-    tolerance: float = Field(1e-6, gt=0)
-    starts: int = Field(48, ge=1)
+    tolerance: Num = Field(1e-6, gt=0)
+    starts: Int = Field(48, ge=1, le=MAX_STARTS)
 
     @model_validator(mode="after")
     def _one(self) -> Initial:
@@ -112,11 +140,11 @@ class Initial(Strict):
 class TaskEntry(BaseModel):
     """One additional task; keys other than the listed ones are criterion parameters."""
 
-    model_config = ConfigDict(extra="allow", frozen=True)
+    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
     criterion: str
-    priority: int = Field(1, ge=1)
-    weight: float = Field(1.0, gt=0)
-    scale: float | None = Field(None, gt=0)
+    priority: Int = Field(1, ge=1)
+    weight: Num = Field(1.0, gt=0)
+    scale: Num | None = Field(None, gt=0)
     sense: Literal["min", "max", "track"] | None = None
 
     @property
@@ -128,20 +156,20 @@ class Redundancy(Strict):
     method: Literal["stationarity", "minimize"] = "stationarity"
     form: Literal["auto", "cofactor", "multiplier"] = "auto"
     search: Literal["local", "global"] = "local"
-    slack: float = Field(1e-6, ge=0)
-    smoothness: float = Field(1e-3, ge=0)
-    max_step: float | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto
+    slack: Num = Field(1e-6, ge=0)
+    smoothness: Num = Field(1e-3, ge=0)
+    max_step: Num | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto
     tasks: list[TaskEntry] = Field(min_length=1)
 
 
 class Timing(Strict):
     method: Literal["toppra", "path", "none"] = "toppra"
-    velocity_limit: list[float] | None = None
-    acceleration_limit: list[float] | None = None
-    torque_limit: list[float] | None = None
-    dt: float = Field(0.01, gt=0)
-    payload: float | None = Field(None, ge=0)  # kg at the task frame origin
-    gridpoints: int | None = Field(None, ge=10)
+    velocity_limit: list[Num] | None = None
+    acceleration_limit: list[Num] | None = None
+    torque_limit: list[Num] | None = None
+    dt: Num = Field(0.01, gt=0)
+    payload: Num | None = Field(None, ge=0)  # kg at the task frame origin
+    gridpoints: Int | None = Field(None, ge=10, le=MAX_GRIDPOINTS)
 
 
 class TaskFile(Strict):
@@ -159,6 +187,14 @@ class TaskFile(Strict):
     @classmethod
     def _optimal_shorthand(cls, v: Any) -> Any:
         return {"optimal": True} if v == "optimal" else v
+
+    @field_validator("output")
+    @classmethod
+    def _plan_suffix(cls, v: str | None) -> str | None:
+        # a task file is often someone else's: its output can only name a plan file
+        if v is not None and not v.lower().endswith(PLAN_SUFFIXES):
+            raise ValueError(f"must name a plan file ending in {' or '.join(PLAN_SUFFIXES)}, got {shown(v)}")
+        return v
 
 
 # ---------------------------------------------------------------------------
@@ -197,13 +233,14 @@ def _message(err: dict[str, Any]) -> tuple[str, str]:
         return field, "this key is required"
     msg = err["msg"]
     if "input" in err and kind not in ("value_error",):
-        msg += f" (got {err['input']!r})"
+        msg += f" (got {shown(err['input'])})"
     return field, msg.removeprefix("Value error, ")
 
 
 def parse_task(data: Any, *, source: str = "task file") -> TaskFile:
     if not isinstance(data, dict):
         raise InputError(f"{source} must be a YAML mapping of keys (robot, path, ...)")
+    check_values(data)
     try:
         return TaskFile.model_validate(data)
     except ValidationError as exc:
@@ -214,23 +251,30 @@ def parse_task(data: Any, *, source: str = "task file") -> TaskFile:
 
 
 def read_task_text(path: Path) -> str:
+    """The text of a task file: a regular file of UTF-8 text, of reasonable size."""
+    name = shown(str(path))
     if not path.exists():
-        raise InputError(f"task file {str(path)!r} does not exist", field="TASK")
+        raise InputError(f"task file {name} does not exist", field="TASK")
     if path.is_dir():
-        raise InputError(f"{str(path)!r} is a folder, not a task file", field="TASK")
-    return path.read_text()
+        raise InputError(f"{name} is a folder, not a task file", field="TASK")
+    if not path.is_file():
+        raise InputError(f"{name} is not a regular file (a device, pipe or socket)", field="TASK")
+    size = path.stat().st_size
+    if size > MAX_BYTES:
+        raise InputError(f"{name} has {size} bytes; a task file has at most {MAX_BYTES}", field="TASK")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read {name}: {exc.strerror}", field="TASK") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{name} is not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r})",
+                         field="TASK") from None
 
 
 def load_task(path: str | Path) -> tuple[TaskFile, str]:
     """Read and validate a task file; returns the model and the file's text."""
     path = Path(path)
     text = read_task_text(path)
-    try:
-        data = yaml.safe_load(text)
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise InputError(f"invalid YAML{where}: {exc.problem}", field=str(path)) from None
-    except yaml.YAMLError as exc:
-        raise InputError(f"invalid YAML: {exc}", field=str(path)) from None
-    return parse_task(data, source=str(path)), text
+    return parse_task(load_yaml(text, source=str(path)), source=str(path)), text

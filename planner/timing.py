@@ -44,6 +44,7 @@ ta.setup_logging("WARNING")
 logging.getLogger("toppra").setLevel(logging.WARNING)
 
 VERIFY_RTOL = 1e-3
+MAX_TRAJECTORY_SAMPLES = 500_000  # K x n x 5 float arrays in memory and in the plan file
 
 
 @dataclass(frozen=True)
@@ -215,11 +216,11 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
             traj = inst.compute_trajectory(0, 0)
             data = inst.problem_data
             if traj is None or data.sd_vec is None:
-                raise TimingError(f"TOPP-RA found no feasible time law ({data.return_code.value}) under the "
-                                  "velocity, acceleration and torque limits")
+                raise _infeasible(data, c_all, path, grid, s, t_path, robot)
             sd_grid = np.asarray(data.sd_vec, dtype=float)
             sd_bound = sd_grid
         duration = float(traj.duration)
+        check_trajectory_size(duration, dt)
         t = np.arange(0.0, duration, dt)
         if duration - t[-1] > 1e-9:
             t = np.append(t, duration)
@@ -234,9 +235,40 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
     raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {over}")
 
 
+def check_trajectory_size(duration: float, dt: float) -> None:
+    """Refuse, before allocating, a trajectory of more than `MAX_TRAJECTORY_SAMPLES` samples."""
+    count = duration / dt
+    if count > MAX_TRAJECTORY_SAMPLES:
+        raise InputError(f"a {duration:.6g} s trajectory sampled every {dt:g} s has {count:.3g} samples; at most "
+                         f"{MAX_TRAJECTORY_SAMPLES} (raise timing.dt to at least "
+                         f"{duration / MAX_TRAJECTORY_SAMPLES:.3g} s)", field="timing.dt")
+
+
+def _infeasible(data, constraints: list, path, grid: np.ndarray, s: np.ndarray, t_path: np.ndarray,
+                robot: Robot) -> TimingError:
+    """Where TOPP-RA's controllable sets end and which limit ends them: the first constraint
+    subset (velocity; + acceleration; + torque) that has no time law, solved again."""
+    kinds = ["velocity", "acceleration", "torque"][: len(constraints)]
+    which = kinds[-1]
+    for i in range(1, len(constraints)):
+        trial = ta_algo.TOPPRA(constraints[:i], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        if trial.compute_trajectory(0, 0) is None:
+            which, data = kinds[i - 1], trial.problem_data
+            break
+    K = data.K if data.K is not None else np.full((len(grid), 2), np.nan)
+    bad = np.flatnonzero(~np.isfinite(K).all(axis=1) | (K[:, 0] > K[:, 1] + 1e-9))
+    i = int(bad[-1]) if bad.size else len(grid) - 1  # the backward pass fails from the end
+    k = int(np.argmin(np.abs(s - grid[min(i, len(grid) - 1)])))
+    return TimingError(f"TOPP-RA found no feasible time law ({data.return_code.value}): the {which} limits admit "
+                       f"no path speed near s = {grid[min(i, len(grid) - 1)]:.4g}; check timing.{which}_limit and "
+                       "the joint path there (a jump between samples needs unbounded acceleration)",
+                       sample=k, time=float(t_path[k]))
+
+
 def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingLimits, *, dt: float,
                 payload: float = 0.0) -> TimedTrajectory:
     dyn = Dynamics(robot, payload)
+    check_trajectory_size(float(t_path[-1] - t_path[0]), dt)
     spline = CubicSpline(t_path, Q, axis=0)
     t = np.arange(t_path[0], t_path[-1], dt)
     if t_path[-1] - t[-1] > 1e-9:

@@ -8,7 +8,7 @@ from scipy.optimize import minimize, minimize_scalar
 
 from planner.bench import PANDA_POS
 from planner.continuation import continuation
-from planner.errors import InputError, PlanningError, UnreachablePathError
+from planner.errors import InputError, PlanningError, StepBoundError, UnreachablePathError
 from planner.planning import plan
 from tests.helpers import patent, planar_task, planar_tip, problem_from
 
@@ -323,46 +323,62 @@ def _samples_in(note: str) -> list[int]:
     return out
 
 
-def test_a_failed_window_nlp_reports_the_steps_it_leaves_above_max_step(monkeypatch):
-    """The same plan without wider windows: the window NLP fails, the continuation is kept,
-    and the plan says which joint steps stay above max_step instead of implying they were fixed."""
-    import planner.planning as planning
-
-    monkeypatch.setattr(planning, "MAX_WINDOW_WIDENING", 1)
-    r = plan(_xarm7_circle_under_gravity())
-    steps = np.abs(np.diff(r.Q, axis=0)).max(axis=1)
-    over = steps > r.problem.options.max_step * (1 + 1e-9)
-    assert over.any() and r.status == "fallback"
-    assert any(m.startswith("window NLP ended with") for m in r.messages)
-    (msg,) = [m for m in r.messages if m.startswith("the plan keeps joint steps")]
-    assert f"{np.degrees(steps.max()):.3g} deg" in msg
+def test_a_jump_no_window_can_spread_ends_the_plan_naming_the_samples_and_the_bound():
+    """The same plan without wider windows: the window NLP fails, and a plan that would keep
+    joint steps above max_step is not returned: StepBoundError names where and by how much."""
+    pr = _xarm7_circle_under_gravity()
+    with pytest.raises(StepBoundError) as info:
+        plan(pr, widen_windows=False)
+    err = info.value
+    assert err.samples and err.sample == err.samples[0] and err.time == pytest.approx(pr.samples.t[err.sample])
+    assert err.largest > 5 * err.max_step and err.max_step == pr.options.max_step
+    assert "redundancy.max_step" in str(err) and f"{np.degrees(err.largest):.3g} deg" in str(err)
 
 
-def test_when_every_window_fails_the_plan_reports_the_first_windows(monkeypatch):
-    """The continuation is kept, so its fallback samples are the first windows, as without
-    widening; the retries are reported."""
+def test_when_every_window_fails_the_plan_ends_naming_the_first_windows_jumps(monkeypatch):
+    """Every widened window NLP failing is the same outcome as no widening: the continuation's
+    jumps, after the same samples, and the retries were made."""
     import dataclasses
 
     import planner.planning as planning
 
-    monkeypatch.setattr(planning, "MAX_WINDOW_WIDENING", 1)
-    unwidened = plan(_xarm7_circle_under_gravity())
-    monkeypatch.setattr(planning, "MAX_WINDOW_WIDENING", 4)
+    pr = _xarm7_circle_under_gravity()
+    with pytest.raises(StepBoundError) as unwidened:
+        plan(pr, widen_windows=False)
     build = planning.build_window_nlp
+    sizes = []
 
     def failing(form, M, **kw):
+        sizes.append(M)
         w = build(form, M, **kw)
         solve = w.solve
         w.solve = lambda *a, **k: dataclasses.replace(solve(*a, **k), success=False, status="Forced_Failure")
         return w
 
     monkeypatch.setattr(planning, "build_window_nlp", failing)
-    r = plan(_xarm7_circle_under_gravity())
-    assert sum("solved again over windows" in m for m in r.messages) == 2
-    assert r.fallback == unwidened.fallback
-    np.testing.assert_array_equal(r.Q, unwidened.Q)
-    note = [m for m in r.messages if m.startswith("joint steps above max_step")]
-    assert note == [m for m in unwidened.messages if m.startswith("joint steps above max_step")]
+    with pytest.raises(StepBoundError) as widened:
+        plan(_xarm7_circle_under_gravity())
+    assert len(sizes) >= 3 and sizes == sorted(sizes)  # ever wider windows were tried
+    assert widened.value.samples == unwidened.value.samples
+
+
+def test_an_impossible_max_step_is_exit_1_not_a_plan_with_large_steps():
+    task = {k: v for k, v in PANDA_POS.items() if k != "name"}
+    pr = problem_from({**task, "path": {**task["path"], "samples": 20},
+                       "redundancy": {**task["redundancy"], "max_step": 1e-9}})
+    with pytest.raises(StepBoundError):
+        plan(pr)
+
+
+def test_a_fine_sampling_of_case_3_2_spreads_its_fold_jumps():
+    """At N = 10000 the default step bound (995 deg over the path) is 0.1 deg per sample: the
+    folds' jumps, 2.2 deg there with a bound of 5 deg per sample, are spread by the window NLP
+    over windows grown to their fast stretches; no step exceeds the bound."""
+    pr = patent("3_2", samples=10000)
+    assert pr.options.max_step == pytest.approx(np.radians(5.0) * 199 / 9999)
+    r = plan(pr)
+    assert r.max_joint_step <= pr.options.max_step * (1 + 1e-9)
+    assert r.worst_task_error < 1e-9
 
 
 def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits():

@@ -9,7 +9,8 @@ import pytest
 
 from planner.api import run
 from planner.errors import TimingError
-from planner.export import read_plan, write_plan
+from planner.export import write_plan
+from planner.planfile import read_plan
 from planner.planning import plan
 from planner.robots import load_robot
 from planner.timing import time_plan

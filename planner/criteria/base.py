@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from planner.codegen import mapped
-from planner.errors import CriterionParameterError
+from planner.errors import CriterionParameterError, shown
 from planner.robots import Robot
 from planner.symbolic import SymbolicModel, UserQuantities
 from planner.taskspace import TaskSpace
@@ -131,13 +131,21 @@ class Criterion(ABC):
             if p.choices and v is not None and v not in p.choices:
                 raise CriterionParameterError(self.name, p.name, f"must be one of {list(p.choices)}, got {v!r}")
             return
-        arr = np.atleast_1d(np.asarray(v, dtype=float))
+        arr = self._floats(p.name, v)
         if not np.all(np.isfinite(arr)):
             raise CriterionParameterError(self.name, p.name, "values must be finite numbers")
         if p.positive and np.any(arr <= 0):
             raise CriterionParameterError(self.name, p.name, f"every value must be > 0, got {arr.tolist()}")
         if p.nonnegative and np.any(arr < 0):
             raise CriterionParameterError(self.name, p.name, f"every value must be >= 0, got {arr.tolist()}")
+
+    def _floats(self, name: str, v: Any) -> np.ndarray:
+        """A number or a flat list of numbers as a float array (booleans and text are mistakes)."""
+        items = list(np.ravel(v)) if isinstance(v, np.ndarray) else v if isinstance(v, (list, tuple)) else [v]
+        if not all(isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+                   for x in items):
+            raise CriterionParameterError(self.name, name, f"expected a number or a list of numbers, got {shown(v)}")
+        return np.atleast_1d(np.asarray(v, dtype=float))
 
     def vector(self, ctx: Context, name: str, fill: float | None = None) -> np.ndarray | None:
         """Parameter `name` as a float vector of its declared length, validated."""
@@ -146,7 +154,7 @@ class Criterion(ABC):
         size = {"n": ctx.n, "m": ctx.m, "scalar": 1}[p.length]
         if v is None:
             return None if fill is None else np.full(size, float(fill))
-        arr = np.atleast_1d(np.asarray(v, dtype=float))
+        arr = self._floats(name, v)
         if arr.shape != (size,):
             what = {
                 "n": f"one per joint ({', '.join(ctx.robot.joint_names)})",

@@ -1,0 +1,119 @@
+"""The HDF5 plan file's format (design.md §8, a contract) and its reader.
+
+`read_plan` reads only complete, current plans and fails with a `PlanFileError`
+(exit 2) on anything else: not HDF5, another format, a newer format version,
+missing contract datasets or attributes, unreadable (corrupted) data, or a
+dataset too large to be a plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from planner.errors import PlanFileError, shown
+
+FORMAT = "redplan-plan"
+FORMAT_VERSION = 1
+MAX_DATASET_BYTES = 512 * 2**20  # a 100,000-sample plan of a 64-joint arm is far below
+REQUIRED_ATTRS = ("format_version", "redplan_version", "created", "robot", "frame", "joint_names",
+                  "joint_coordinates", "status")
+REQUIRED_DATASETS = ("path/s", "path/t", "path/q", "path/theta", "path/y_desired", "path/y", "path/task_error",
+                     "path/phi", "path/sample_class", "trajectory/t", "trajectory/q", "trajectory/qd",
+                     "trajectory/qdd", "trajectory/tau", "solver/fallback_samples")
+
+
+def redplan_version() -> str:
+    try:
+        return metadata.version("redplan")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+@dataclass
+class PlanFile:
+    """A plan read back from HDF5: root attributes and every dataset as arrays."""
+
+    path: Path
+    attrs: dict[str, Any]
+    data: dict[str, np.ndarray] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+    dataset_attrs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    group_attrs: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.data[key.strip("/")]
+
+    @property
+    def criteria(self) -> dict[str, np.ndarray]:
+        return {k.split("/")[-1]: v for k, v in self.data.items() if k.startswith("path/criteria/")}
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.ndarray) and v.dtype == object:
+        return [x.decode() if isinstance(x, bytes) else x for x in v.tolist()]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def read_plan(path: str | Path) -> PlanFile:
+    """The plan at `path`, every dataset in memory; `PlanFileError` unless it is a complete plan."""
+    path = Path(path)
+    name = shown(str(path))
+    if not path.is_file():
+        raise PlanFileError(f"plan file {name} does not exist (or is not a regular file)", field="PLAN")
+    try:
+        with h5py.File(path, "r") as f:
+            out = _read(f, path, name)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        # h5py reports a corrupted chunk or a truncated file as one of these
+        raise PlanFileError(f"{name} cannot be read as a redplan plan: {shown(str(exc))}", field="PLAN") from None
+    missing = [d for d in REQUIRED_DATASETS if d not in out.data]
+    if missing:
+        raise PlanFileError(f"{name} is incomplete: datasets {', '.join(missing)} are missing", field="PLAN")
+    N, K = len(out.data["path/t"]), len(out.data["trajectory/t"])
+    n = len(out.attrs["joint_names"])
+    if out.data["path/q"].shape != (N, n) or out.data["trajectory/q"].shape not in ((K, n), (0, n)):
+        raise PlanFileError(f"{name} is inconsistent: path/q is {out.data['path/q'].shape}, expected ({N}, {n})",
+                            field="PLAN")
+    return out
+
+
+def _read(f: h5py.File, path: Path, name: str) -> PlanFile:
+    attrs = {k: _plain(v) for k, v in f.attrs.items()}
+    if attrs.get("format") != FORMAT:
+        raise PlanFileError(f"{name} is not a redplan plan (format {shown(attrs.get('format'))})", field="PLAN")
+    version = attrs.get("format_version")
+    if not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
+        raise PlanFileError(f"{name} has format_version {shown(version)}; this redplan reads version "
+                            f"{FORMAT_VERSION} (a newer redplan wrote it?)", field="PLAN")
+    missing = [a for a in REQUIRED_ATTRS if a not in attrs]
+    if missing:
+        raise PlanFileError(f"{name} is incomplete: root attributes {', '.join(missing)} are missing", field="PLAN")
+    out = PlanFile(path, attrs)
+
+    def visit(key: str, obj: Any) -> None:
+        if isinstance(obj, h5py.Dataset):
+            nbytes = int(np.prod(obj.shape, dtype=np.float64)) * max(obj.dtype.itemsize, 1)
+            if nbytes > MAX_DATASET_BYTES:
+                raise PlanFileError(f"{name}: dataset {key} would take {nbytes / 2**30:.3g} GiB; a plan's datasets "
+                                    f"are at most {MAX_DATASET_BYTES / 2**20:.0f} MiB", field="PLAN")
+            arr = obj[()]
+            if obj.dtype.kind in ("O", "S"):
+                arr = np.array([x.decode() if isinstance(x, bytes) else x for x in np.atleast_1d(arr)])
+            out.data[key] = arr
+            out.units[key] = _plain(obj.attrs.get("unit", ""))
+            out.dataset_attrs[key] = {k: _plain(v) for k, v in obj.attrs.items()}
+        elif isinstance(obj, h5py.Group):
+            out.group_attrs[key] = {k: _plain(v) for k, v in obj.attrs.items()}
+
+    f.visititems(visit)
+    return out
