@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from cli.main import cli
 from tests.helpers import PATENT
@@ -80,6 +82,13 @@ class Case:
     says: str  # the message names this (a field, mostly)
 
 
+def _panda(**robot) -> dict:
+    d = yaml.safe_load((PATENT.parent / "robots" / "panda_pose_line_gravity.yaml").read_text())
+    d.pop("output", None)
+    d["robot"].update(robot)
+    return d
+
+
 def _fifo(tmp: Path) -> Path:
     p = tmp / "keep_fifo.h5"
     os.mkfifo(p)
@@ -132,6 +141,9 @@ CASES = [
     Case("--samples 20 digits", lambda t: ["plan", write(t, task()), "--samples", "9" * 20], 2, "--samples"),
     Case("timing.dt 1e-7 (path)", lambda t: ["plan", write(t, task(timing={"method": "path", "dt": 1e-7})), "-o",
                                              t / "p.h5"], 2, "timing.dt"),
+    Case("timing.dt 1e-7 (toppra)", lambda t: ["plan", write(t, task(timing={
+        "method": "toppra", "dt": 1e-7, "velocity_limit": [2, 2, 2], "acceleration_limit": [10, 10, 10]})), "-o",
+        t / "p.h5"], 2, "timing.dt"),
     Case("timing.gridpoints 1e7", lambda t: ["check", write(t, task(timing={"gridpoints": 10_000_000}))], 2,
          "timing.gridpoints"),
     Case("planar5000r", lambda t: ["check", write(t, task(robot__model="planar5000r"))], 2, "robot.model"),
@@ -170,6 +182,10 @@ CASES = [
     Case("weights: heavy", lambda t: ["check", write(t, task(redundancy={"tasks": [{"criterion": "gravity",
                                                                                    "weights": "heavy"}]}))], 2,
          "redundancy.tasks[0].weights"),
+    Case("lock outside its limits", lambda t: ["check", write(t, _panda(lock={"panda_joint7": 400}))], 2,
+         "robot.lock.panda_joint7"),
+    Case("nan lock", lambda t: ["check", write(t, _panda(lock={"panda_joint7": "NAN"}))], 2,
+         "robot.lock.panda_joint7"),
     Case("negative link length", lambda t: ["check", write(t, task(robot__links={"lengths": [1, -1, 1]}))], 2,
          "robot.links.lengths"),
     Case("NUL in the name", lambda t: ["check", write(t, task(name="a\0b"))], 2, "name"),
@@ -333,3 +349,122 @@ def test_control_characters_are_escaped_when_echoed(tmp_path):
     assert code == 2 and "\x1b" not in text and "\\x1b" in text
     code, text = invoke("check", write(tmp_path, task(name="abc\u202edef")))
     assert code == 0 and "\u202e" not in text and "\\u202e" in text
+
+
+# ---- batches ------------------------------------------------------------------------
+
+def test_batch_tasks_with_the_same_file_name_get_distinct_jobs_and_a_rerun_skips_them(tmp_path):
+    from planner.batch import run_batch
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    write(a, task(), "x.yaml")
+    write(b, task(path__samples=12), "x.yaml")
+    out = tmp_path / "out"
+    rep = run_batch([a / "x.yaml", b / "x.yaml"], [], out, workers=1)
+    assert rep.planned == 2 and sorted(p.name for p in out.glob("*.h5")) == ["a-x__as_written.h5",
+                                                                             "b-x__as_written.h5"]
+    again = run_batch([a / "x.yaml", b / "x.yaml"], [], out, workers=1)
+    assert again.skipped == 2 and again.planned == 0
+
+
+def test_a_task_that_is_not_utf8_fails_its_job_not_the_batch(tmp_path):
+    folder = tmp_path / "tasks"
+    folder.mkdir()
+    write(folder, task(), "good.yaml")
+    write(folder, b"name: caf\xe9\n", "bad.yaml")
+    code, text = invoke("batch", folder, "-o", tmp_path / "out", "--workers", "1")
+    assert code == 1 and "UTF-8" in text
+    assert (tmp_path / "out" / "good__as_written.h5").is_file()
+
+
+def test_two_batches_cannot_write_into_one_folder_at_once(tmp_path):
+    from planner.batch import folder_lock, run_batch
+    from planner.errors import InputError
+
+    out = tmp_path / "out"
+    out.mkdir()
+    t = write(tmp_path, task())
+    with folder_lock(out), pytest.raises(InputError, match="another redplan batch"):
+        run_batch([t], [], out, workers=1)
+    assert not list(out.glob("*.h5"))
+
+
+def test_pool_workers_exit_when_the_batch_process_is_killed(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    folder = tmp_path / "tasks"
+    folder.mkdir()
+    for i in range(4):
+        write(folder, task(path__samples=200), f"t{i}.yaml")
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "batch", str(folder), "-o", str(tmp_path / "out"),
+                             "--workers", "2", "--criteria", "gravity,manipulability,joint_limits"],
+                            cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+    def children() -> list[int]:
+        out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout
+        return [int(x) for x in out.split()]
+
+    deadline = time.time() + 60
+    while len(children()) < 2 and time.time() < deadline:
+        time.sleep(0.2)
+    workers = children()
+    assert workers
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(Path(f"/proc/{w}").exists() for w in workers):
+        time.sleep(0.2)
+    alive = [w for w in workers if Path(f"/proc/{w}").exists()
+             and "Z" not in Path(f"/proc/{w}/stat").read_text().split()[2]]
+    assert not alive
+
+
+# ---- generated hostile YAML -----------------------------------------------------------
+
+NUMERIC_FIELDS = [("path", "samples"), ("path", "time"), ("initial", "angles"), ("redundancy", "smoothness"),
+                  ("redundancy", "max_step"), ("timing", "dt"), ("timing", "gridpoints"), ("initial", "starts")]
+
+
+@st.composite
+def hostile_yaml(draw) -> str:
+    d = task()
+    kind = draw(st.sampled_from(["alias", "duplicate", "deep", "number", "nonfinite", "text", "mixed"]))
+    text = ""
+    if kind in ("number", "nonfinite", "mixed"):
+        section, key = draw(st.sampled_from(NUMERIC_FIELDS))
+        value = draw(st.one_of(
+            st.integers(min_value=-(10**40), max_value=10**40), st.floats(allow_nan=True, allow_infinity=True),
+            st.booleans(), st.just("NAN"), st.just("INF"), st.lists(st.floats(), max_size=5),
+            st.text(max_size=20)))
+        d.setdefault(section, {})[key] = value
+    if kind in ("text", "mixed"):
+        d["name"] = draw(st.text(alphabet=st.characters(max_codepoint=0x2070), max_size=30))
+        d["path"]["expression"] = {"x": draw(st.text(alphabet="t0123456789+-*/().e ", max_size=60)), "y": "0"}
+    text = _text(d)
+    if kind == "alias":
+        fan, depth = draw(st.integers(2, 12)), draw(st.integers(1, 12))
+        text += "description:\n  a0: &a0 [x]\n" + "".join(
+            f"  a{i}: &a{i} [" + ",".join([f"*a{i - 1}"] * fan) + "]\n" for i in range(1, depth + 1))
+    elif kind == "duplicate":
+        line = draw(st.sampled_from([ln for ln in text.splitlines() if ":" in ln]))
+        text = text.replace(line, line + "\n" + line, 1)
+    elif kind == "deep":
+        k = draw(st.integers(1, 1200))
+        text += "description: " + draw(st.sampled_from(["[", "{a: "])) * k + "1" + draw(st.sampled_from(["]", "}"])) * k
+    return text
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                   HealthCheck.too_slow])
+@given(text=hostile_yaml())
+def test_generated_hostile_yaml_never_ends_in_an_internal_error(text, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("h")
+    code, out = invoke("check", write(folder, text))
+    assert code in (0, 2), out
+    assert len(out) < 5000
