@@ -197,7 +197,7 @@ def inspect(plan_file: Path) -> None:
 
     Example: redplan inspect results/patent/case_3_2_gravity.h5
     """
-    from planner.planfile import read_plan
+    from planner.io.planfile import read_plan
 
     p = read_plan(plan_file)
     a, s, tr = p.attrs, p.group_attrs.get("solver", {}), p.group_attrs.get("trajectory", {})
@@ -234,9 +234,9 @@ def plot(plan_file: Path, output: Path) -> None:
 
     Example: redplan plot results/patent/case_3_2_gravity.h5 -o fig.png
     """
-    from planner.destination import check_destination
-    from planner.figures import plot_plan
-    from planner.planfile import read_plan
+    from planner.io.destination import check_destination
+    from planner.io.figures import plot_plan
+    from planner.io.planfile import read_plan
 
     p = read_plan(plan_file)
     check_destination(output, kind="figure")
@@ -273,7 +273,7 @@ def robots() -> None:
     Example: redplan robots
     """
     from planner.errors import MissingExtraError
-    from planner.robots import ERD_ROBOTS, load_robot
+    from planner.model.robots import ERD_ROBOTS, load_robot
 
     r = load_robot("planar3r")
     lines = [f"planar3r        n = {r.n}  frame {r.frame}  (built in; planarNr for N links)"]
@@ -306,7 +306,7 @@ def batch(tasks: tuple[Path, ...], criteria_list: str, criteria_file: Path | Non
 
     Example: redplan batch problems/patent --criteria gravity,compliance,impact -o out/batch
     """
-    from planner.batch import run_batch
+    from planner.batch.run import run_batch
 
     crits = [c.strip() for c in criteria_list.split(",") if c.strip()]
     bar = None
@@ -340,7 +340,7 @@ def results(problems: Path, output: Path, only: tuple[str, ...], no_batch: bool,
 
     Example: redplan results
     """
-    from planner.results import regenerate
+    from planner.studies.results import regenerate
 
     path = regenerate(problems, output, only=list(only) or None, batch=not no_batch, workers=workers,
                       progress=(lambda s: log.info("results: %s", s)))
@@ -361,7 +361,7 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
 
     Example: redplan bench --quick --markdown out/bench.md
     """
-    from planner.bench import markdown, run_bench, write_outputs
+    from planner.studies.bench import markdown, run_bench, write_outputs
 
     rep = run_bench(quick=quick, repeats=repeats, dp_grid=dp_grid, progress=lambda s: log.info("bench: %s", s))
     files = write_outputs(rep, json_path, md_path)

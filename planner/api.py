@@ -11,13 +11,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from planner.destination import check_destination
 from planner.errors import InputError, shown
-from planner.export import write_plan
-from planner.planfile import read_plan
+from planner.io.destination import check_destination
+from planner.io.hdf5 import write_plan
+from planner.io.planfile import read_plan
 from planner.planning import PlanResult, plan
-from planner.problem import Problem, build_problem
-from planner.taskfile import MAX_SAMPLES, TaskFile, load_task
+from planner.task.problem import Problem, build_problem
+from planner.task.schema import MAX_SAMPLES, TaskFile, load_task
 from planner.timing import TimedTrajectory, time_plan
 
 log = logging.getLogger(__name__)
@@ -54,7 +54,7 @@ def run(task_path: str | Path, *, output: str | Path | None = None, samples: int
         verbose: bool = False, problem: Problem | None = None, force: bool = False) -> Outcome:
     """Plan one task file and write its plan (and figure). Raises PlannerError subclasses.
 
-    Every destination is checked before any planning (`planner.destination`): the task
+    Every destination is checked before any planning (`planner.io.destination`): the task
     file itself is never replaced, nor a file that is not a plan unless `force`."""
     task_path = Path(task_path)
     problem = problem or load_problem(task_path, samples=samples)
@@ -68,7 +68,7 @@ def run(task_path: str | Path, *, output: str | Path | None = None, samples: int
     write_plan(out, result, timed, force=force)
     fig = None
     if plot is not None:
-        from planner.figures import plot_plan
+        from planner.io.figures import plot_plan
 
         fig = plot_plan(read_plan(out), plot)
     return Outcome(result, timed, out, fig)

@@ -20,11 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.continuation import ContinuationResult, continuation
 from planner.errors import PlanningError, SolverError, StepBoundError
-from planner.formulation import Formulation
-from planner.problem import Problem
-from planner.transcription import NLPSolution, build_nlp, build_window_nlp
+from planner.solve.continuation import ContinuationResult, continuation
+from planner.solve.formulation import Formulation
+from planner.solve.transcription import NLPSolution, build_nlp, build_window_nlp
+from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
 
@@ -162,7 +162,7 @@ def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None =
 
     t0 = time.perf_counter()
     if problem.options.search == "global":
-        from planner.globalsearch import global_continuation
+        from planner.solve.globalsearch import global_continuation
 
         cont = global_continuation(form, progress=progress)
         messages.append("global branch search by dynamic programming over the self-motion manifold")

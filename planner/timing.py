@@ -37,7 +37,7 @@ from scipy.interpolate import CubicSpline
 from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 
 from planner.errors import InputError, TimingError
-from planner.robots import Robot
+from planner.model.robots import Robot
 
 log = logging.getLogger(__name__)
 ta.setup_logging("WARNING")

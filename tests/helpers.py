@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.problem import build_problem
-from planner.taskfile import load_task, parse_task
+from planner.task.problem import build_problem
+from planner.task.schema import load_task, parse_task
 
 ROOT = Path(__file__).resolve().parents[1]
 PATENT = ROOT / "problems" / "patent"

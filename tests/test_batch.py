@@ -9,7 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
-from planner.batch import run_batch
+from planner.batch.run import run_batch
 from tests.helpers import PATENT
 
 CRITERIA = ["gravity", "compliance", "manipulability"]

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from planner import codegen
+from planner.numerics import codegen
 
 pytestmark = pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
 
@@ -75,8 +75,8 @@ def test_compiled_nlp_solver_equals_the_virtual_machine(tmp_path, monkeypatch):
 
 
 def test_plans_do_not_depend_on_compilation(monkeypatch):
-    from planner.bench import PANDA_POSE
     from planner.planning import plan
+    from planner.studies.bench import PANDA_POSE
     from tests.helpers import problem_from
 
     task = {k: v for k, v in PANDA_POSE.items() if k != "name"}

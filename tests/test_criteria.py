@@ -10,8 +10,8 @@ import pytest
 from planner.criteria import CATALOGUE, make_criterion
 from planner.criteria.base import make_context
 from planner.errors import CriterionParameterError
-from planner.kinematic_functions import StationarityModel, cofactor_signs, cofactor_vector
-from planner.taskspace import TaskSpaceSpec
+from planner.model.taskspace import TaskSpaceSpec
+from planner.solve.conditions import StationarityModel, cofactor_signs, cofactor_vector
 from tests.conftest import random_q
 
 XY = TaskSpaceSpec(("x", "y"))

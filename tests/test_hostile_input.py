@@ -211,7 +211,7 @@ CASES = [
 def _plan_like(tmp: Path, *, drop: str | None = None, version: int = 1, huge: bool = False,
                corrupt: bool = False) -> Path:
     """A file that claims to be a plan: the contract's attributes and datasets, with one defect."""
-    from planner.planfile import REQUIRED_ATTRS, REQUIRED_DATASETS
+    from planner.io.planfile import REQUIRED_ATTRS, REQUIRED_DATASETS
 
     p = tmp / "keep_plan.h5"
     with h5py.File(p, "w") as f:
@@ -267,7 +267,7 @@ def test_force_replaces_a_file_that_is_not_a_plan_but_never_the_task_file(tmp_pa
     notes = _not_a_plan(tmp_path)
     code, text = invoke("plan", t, "-o", notes, "--force")
     assert code == 0, text
-    from planner.planfile import read_plan
+    from planner.io.planfile import read_plan
 
     assert read_plan(notes).attrs["format"] == "redplan-plan"
     h5task = write(tmp_path, task(), "task.h5")
@@ -290,7 +290,7 @@ def test_a_plan_follows_the_umask_and_replaces_an_earlier_plan(tmp_path):
 def test_stale_temporaries_of_a_killed_writer_are_removed(tmp_path):
     """A SIGKILLed writer leaves `.p.h5.<pid>.<random>.tmp`; the next write of p.h5 removes it
     (and leaves a live process's temporary and other files alone)."""
-    from planner.destination import remove_stale_temporaries
+    from planner.io.destination import remove_stale_temporaries
 
     dead = 2**22 + 12345  # above the kernel's pid_max default
     stale = tmp_path / f".p.h5.{dead}.abc.tmp"
@@ -311,7 +311,7 @@ def test_an_interrupt_during_the_write_keeps_the_earlier_plan(tmp_path, monkeypa
     out = tmp_path / "p.h5"
     assert invoke("plan", t, "-o", out)[0] == 0
     before = out.read_bytes()
-    import planner.export as export
+    import planner.io.hdf5 as export
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
@@ -354,7 +354,7 @@ def test_control_characters_are_escaped_when_echoed(tmp_path):
 # ---- batches ------------------------------------------------------------------------
 
 def test_batch_tasks_with_the_same_file_name_get_distinct_jobs_and_a_rerun_skips_them(tmp_path):
-    from planner.batch import run_batch
+    from planner.batch.run import run_batch
 
     a, b = tmp_path / "a", tmp_path / "b"
     a.mkdir()
@@ -380,7 +380,7 @@ def test_a_task_that_is_not_utf8_fails_its_job_not_the_batch(tmp_path):
 
 
 def test_two_batches_cannot_write_into_one_folder_at_once(tmp_path):
-    from planner.batch import folder_lock, run_batch
+    from planner.batch.run import folder_lock, run_batch
     from planner.errors import InputError
 
     out = tmp_path / "out"

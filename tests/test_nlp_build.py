@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.formulation import Formulation
-from planner.transcription import build_nlp
+from planner.solve.formulation import Formulation
+from planner.solve.transcription import build_nlp
 from tests.helpers import patent
 
 
@@ -31,7 +31,7 @@ def test_nlp_structure_without_solving():
 def test_multiplier_form_sizes():
     pr = patent("3_2", samples=20)
     task = pr.task.model_copy(update={"redundancy": pr.task.redundancy.model_copy(update={"form": "multiplier"})})
-    from planner.problem import build_problem
+    from planner.task.problem import build_problem
 
     form = Formulation(build_problem(task, pr.text, pr.base_dir))
     nlp = build_nlp(form, 20)
@@ -41,9 +41,9 @@ def test_multiplier_form_sizes():
 def test_window_nlp_solves_what_the_whole_path_nlp_solves():
     """One level, stationarity: only the free samples of 3.2's fold windows are variables;
     the whole-path NLP over all 200 samples reaches the same plan."""
-    from planner.continuation import continuation
     from planner.planning import _step_windows
-    from planner.transcription import build_window_nlp
+    from planner.solve.continuation import continuation
+    from planner.solve.transcription import build_window_nlp
 
     pr = patent("3_2")
     form = pr.formulation

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize, minimize_scalar
 
-from planner.bench import PANDA_POS
-from planner.continuation import continuation
 from planner.errors import InputError, PlanningError, StepBoundError, UnreachablePathError
 from planner.planning import plan
+from planner.solve.continuation import continuation
+from planner.studies.bench import PANDA_POS
 from tests.helpers import patent, planar_task, planar_tip, problem_from
 
 G = 9.81
@@ -124,7 +124,7 @@ def test_cofactor_and_multiplier_forms_agree():
         pr = patent(case, samples=80)
         a = plan(pr)
         task = pr.task.model_copy(update={"redundancy": pr.task.redundancy.model_copy(update={"form": "multiplier"})})
-        from planner.problem import build_problem
+        from planner.task.problem import build_problem
 
         b = plan(build_problem(task, pr.text, pr.base_dir))
         assert a.form == "cofactor" and b.form == "multiplier"
@@ -251,7 +251,7 @@ def test_sqp_confirmation_leaves_the_continuation_unchanged(monkeypatch):
     """Where Newton found a minimum it could not accept for its joint step (case 3.2 near its
     square-root singularities) the per-sample optimiser tries CasADi's SQP first and takes its
     result only when it is that minimum. With Ipopt alone the continuation is the same."""
-    from planner.continuation import SampleSolver
+    from planner.solve.continuation import SampleSolver
 
     def problem():
         return patent("3_2")
@@ -277,7 +277,7 @@ def test_classes_found_by_the_sweeps_are_the_reported_classification(plans, whic
     """The report reuses the sweeps' reduced-Hessian classes: they must be what
     `StationarityModel.classify` says at the final plan."""
     if which == "panda_pose":
-        from planner.bench import PANDA_POSE
+        from planner.studies.bench import PANDA_POSE
 
         task = {k: v for k, v in PANDA_POSE.items() if k != "name"}
         r = plan(problem_from({**task, "path": {**task["path"], "samples": 60}}))

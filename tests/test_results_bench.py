@@ -9,9 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
-from planner.problem import build_problem
-from planner.results import regenerate, table_rows
-from planner.taskfile import parse_task
+from planner.studies.results import regenerate, table_rows
+from planner.task.problem import build_problem
+from planner.task.schema import parse_task
 from tests.helpers import ROOT
 
 SUBSET = ["case_3_3_inertia", "case_3_4_compliance", "case_3_6_impact"]
@@ -35,7 +35,7 @@ def test_every_problem_file_plans(tmp_path):
 
 
 def test_bench_quick_report_structure(tmp_path, monkeypatch):
-    from planner import bench
+    from planner.studies import bench
 
     # the structure, not the timings: shrink the quick suite so the test stays fast
     small = [(bench.PLANAR_BRANCH, 20, ["redplan", "redplan-global", "gradient-projection", "per-sample-slsqp",
@@ -65,7 +65,7 @@ def test_bench_quick_report_structure(tmp_path, monkeypatch):
 
 
 def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value():
-    from planner import bench
+    from planner.studies import bench
 
     task = bench._with_samples(bench.PLANAR_BRANCH, 30)
     task.pop("name")

@@ -7,9 +7,9 @@ from importlib import metadata
 import numpy as np
 import pytest
 
-from planner import robots
+from planner.model import robots
 from planner.errors import InputError, MissingExtraError, UnknownNameError
-from planner.robots import ERD_ROBOTS, erd_root, load_robot, planar_arm
+from planner.model.robots import ERD_ROBOTS, erd_root, load_robot, planar_arm
 
 
 def test_planar3r_matches_the_patent(planar3r):
@@ -93,8 +93,8 @@ def test_missing_extra_says_how_to_install(monkeypatch):
 
 
 def test_task_file_locks_use_its_angle_unit():
-    from planner.problem import build_problem
-    from planner.taskfile import parse_task
+    from planner.task.problem import build_problem
+    from planner.task.schema import parse_task
 
     d = {
         "robot": {"model": "panda", "lock": {"panda_joint7": 45.0, "panda_finger_joint1": 0.02}},

@@ -6,8 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from planner.robots import load_robot
-from planner.symbolic import SymbolicModel
+from planner.model.robots import load_robot
+from planner.model.symbolic import SymbolicModel
 from tests.conftest import random_q
 
 ROBOTS = ["planar3r", "panda", "ur5", "xarm7", "kinova"]

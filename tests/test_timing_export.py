@@ -9,10 +9,10 @@ import pytest
 
 from planner.api import run
 from planner.errors import TimingError
-from planner.export import write_plan
-from planner.planfile import read_plan
+from planner.io.hdf5 import write_plan
+from planner.io.planfile import read_plan
+from planner.model.robots import load_robot
 from planner.planning import plan
-from planner.robots import load_robot
 from planner.timing import time_plan
 from tests.helpers import PATENT, ROOT, planar_task, problem_from
 
@@ -112,7 +112,7 @@ def test_failed_run_leaves_earlier_file_untouched(tmp_path):
 
 
 def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
-    from planner import export
+    from planner.io import hdf5 as export
 
     out = run(PATENT / "case_3_3_inertia.yaml", output=tmp_path / "a.h5", samples=30)
 

@@ -17,11 +17,11 @@ from typing import Any, ClassVar, Literal
 import casadi as ca
 import numpy as np
 
-from planner.codegen import mapped
 from planner.errors import CriterionParameterError, shown
-from planner.robots import Robot
-from planner.symbolic import SymbolicModel, UserQuantities
-from planner.taskspace import TaskSpace
+from planner.model.robots import Robot
+from planner.model.symbolic import SymbolicModel, UserQuantities
+from planner.model.taskspace import TaskSpace
+from planner.numerics.codegen import mapped
 
 Sense = Literal["min", "max", "track"]
 Length = Literal["n", "m", "scalar", "entry", "joint", "choice"]

@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from planner.codegen import compiled_nlpsol
-from planner.formulation import Formulation
+from planner.numerics.codegen import compiled_nlpsol
+from planner.solve.formulation import Formulation
 
 log = logging.getLogger(__name__)
 

@@ -3,7 +3,7 @@
 `load_task(path)` returns a `TaskFile`; every mistake becomes an `InputError`
 whose field is the dotted path of the key (``redundancy.tasks[0].weights``) and
 whose message says what was expected. Unknown keys are errors with a
-did-you-mean suggestion. Values keep the file's units here; `planner.problem`
+did-you-mean suggestion. Values keep the file's units here; `planner.task.problem`
 converts them to SI.
 """
 
@@ -23,7 +23,7 @@ from pydantic import (
 )
 
 from planner.errors import InputError, close_matches, shown
-from planner.yamlsafe import MAX_BYTES, check_values, load_yaml
+from planner.task.yamlsafe import MAX_BYTES, check_values, load_yaml
 
 PATH_KINDS = ("expression", "line", "circle", "waypoints", "point")
 MAX_SAMPLES = 100_000  # path samples; the NLP and the report hold a few N x n arrays each

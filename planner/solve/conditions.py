@@ -27,7 +27,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from planner.codegen import compiled, mapped
+from planner.numerics.codegen import compiled, mapped
 
 Form = Literal["cofactor", "multiplier"]
 SampleClass = Literal["min", "max", "saddle", "degenerate", "none"]

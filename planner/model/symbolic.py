@@ -25,7 +25,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from planner.robots import Robot
+from planner.model.robots import Robot
 
 
 def _rot(axis: np.ndarray, angle: ca.SX) -> ca.SX:

@@ -32,10 +32,10 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize
 
-from planner.codegen import compiler
+from planner.numerics.codegen import compiler
 from planner.planning import plan
-from planner.problem import Problem, build_problem
-from planner.taskfile import parse_task
+from planner.task.problem import Problem, build_problem
+from planner.task.schema import parse_task
 
 log = logging.getLogger(__name__)
 

@@ -90,7 +90,7 @@ def is_plan_file(path: Path) -> bool:
     """A complete HDF5 file whose root says it is a redplan plan."""
     import h5py
 
-    from planner.planfile import FORMAT
+    from planner.io.planfile import FORMAT
 
     try:
         with h5py.File(path, "r") as f:

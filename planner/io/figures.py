@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.planfile import PlanFile
+from planner.io.planfile import PlanFile
 
 
 def _mpl():

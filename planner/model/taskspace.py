@@ -23,9 +23,9 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from planner.codegen import compiled, mapped
 from planner.errors import InputError
-from planner.symbolic import SymbolicModel
+from planner.model.symbolic import SymbolicModel
+from planner.numerics.codegen import compiled, mapped
 
 Orientation = Literal["none", "full", "axis"]
 _POS = {"x": 0, "y": 1, "z": 2}

@@ -166,7 +166,7 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path]) -> str:
 
 def regenerate(problems: Path = Path("problems"), out: Path = Path("results"), *, only: Sequence[str] | None = None,
                batch: bool = True, workers: int = 0, progress: Callable[[str], None] | None = None) -> Path:
-    from planner.batch import run_batch
+    from planner.batch.run import run_batch
 
     rows = problem_rows(problems, out, only, progress)
     batches: dict[str, Path] = {}

@@ -22,10 +22,10 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from planner.codegen import NumpyFunction, compiled_nlpsol, numpy_function, try_compiled
 from planner.errors import UnreachablePathError
-from planner.formulation import Formulation
-from planner.kinematic_functions import classes_from, reduced_eigenvalues
+from planner.numerics.codegen import NumpyFunction, compiled_nlpsol, numpy_function, try_compiled
+from planner.solve.conditions import classes_from, reduced_eigenvalues
+from planner.solve.formulation import Formulation
 
 log = logging.getLogger(__name__)
 
@@ -428,7 +428,7 @@ class NewtonSweep:
     Lagrangian Hessian and the constraint Jacobian the second-order test needs.
 
     A step runs `SWEEP_NEWTON_IT` iterations, compiled when a C compiler is available
-    (`planner.codegen`; CasADi's rootfinder cannot be code-generated, and its structural
+    (`planner.numerics.codegen`; CasADi's rootfinder cannot be code-generated, and its structural
     rank check rejects a task row with a zero Jacobian, e.g. z of a planar arm). The
     caller validates the run afterwards (residual, limits, step, multiplier signs,
     second-order condition) and hands the first rejected sample to `SampleSolver`, whose

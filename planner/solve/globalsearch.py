@@ -20,9 +20,9 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
-from planner.continuation import ContinuationResult
 from planner.errors import PlanningError
-from planner.formulation import Formulation
+from planner.solve.continuation import ContinuationResult
+from planner.solve.formulation import Formulation
 
 log = logging.getLogger(__name__)
 

@@ -19,14 +19,14 @@ import numpy as np
 from planner.criteria import BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
 from planner.errors import CriterionParameterError, InputError, NotApplicableError
-from planner.paths import PathSamples, sample_path
-from planner.robots import Robot, load_robot
-from planner.symbolic import SymbolicModel
-from planner.taskfile import TaskFile
-from planner.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
+from planner.model.robots import Robot, load_robot
+from planner.model.symbolic import SymbolicModel
+from planner.model.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
+from planner.task.paths import PathSamples, sample_path
+from planner.task.schema import TaskFile
 
 if TYPE_CHECKING:
-    from planner.formulation import Formulation
+    from planner.solve.formulation import Formulation
 
 log = logging.getLogger(__name__)
 
@@ -133,7 +133,7 @@ class Problem:
     @cached_property
     def formulation(self) -> Formulation:
         """The per-sample symbolic functions, built once per problem and reused by every plan."""
-        from planner.formulation import Formulation
+        from planner.solve.formulation import Formulation
 
         return Formulation(self)
 

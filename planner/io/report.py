@@ -10,7 +10,7 @@ import numpy as np
 
 from planner.criteria import CATALOGUE, make_criterion
 from planner.errors import PlannerError
-from planner.problem import Problem
+from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
 

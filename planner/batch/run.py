@@ -39,10 +39,10 @@ import numpy as np
 from scipy.integrate import trapezoid
 
 from planner.criteria import CATALOGUE
-from planner.destination import check_destination
 from planner.errors import InputError, NotApplicableError, PlannerError, shown
-from planner.taskfile import read_task_text
-from planner.yamlsafe import load_yaml
+from planner.io.destination import check_destination
+from planner.task.schema import read_task_text
+from planner.task.yamlsafe import load_yaml
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ def expand_tasks(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _version() -> str:
-    from planner.planfile import redplan_version
+    from planner.io.planfile import redplan_version
 
     return redplan_version()
 
@@ -140,7 +140,7 @@ def task_labels(tasks: Sequence[Path]) -> list[str]:
 
 def _override(job: Job):
     """Task-file transform: the job's criterion replaces the top-priority tasks."""
-    from planner.taskfile import TaskEntry
+    from planner.task.schema import TaskEntry
 
     def apply(task):
         if job.criterion is None:
@@ -190,7 +190,7 @@ def run_job(job: Job) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         from planner.api import load_problem
-        from planner.export import write_plan
+        from planner.io.hdf5 import write_plan
         from planner.planning import plan
         from planner.timing import time_plan
 

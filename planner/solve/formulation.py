@@ -18,12 +18,12 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from planner.kinematic_functions import StationarityModel
-from planner.problem import Level, Problem
+from planner.solve.conditions import StationarityModel
+from planner.task.problem import Level, Problem
 
 if TYPE_CHECKING:
-    from planner.codegen import NumpyFunction
-    from planner.continuation import SampleSolver
+    from planner.numerics.codegen import NumpyFunction
+    from planner.solve.continuation import SampleSolver
 
 
 @dataclass(eq=False)
@@ -42,16 +42,16 @@ class Formulation:
         return self._memo[key]
 
     def mapped(self, f: ca.Function, N: int) -> NumpyFunction:
-        """`f.map(N)` on numpy arrays, built once (`planner.codegen.mapped`)."""
-        from planner.codegen import mapped
+        """`f.map(N)` on numpy arrays, built once (`planner.numerics.codegen.mapped`)."""
+        from planner.numerics.codegen import mapped
 
         return mapped(self._memo, f, N)
 
     def direct(self, name: str) -> NumpyFunction:
         """The function `name` (a property of this class) for numerical evaluation on numpy
-        arrays: compiled C when a compiler is available (`planner.codegen.numpy_function`);
+        arrays: compiled C when a compiler is available (`planner.numerics.codegen.numpy_function`);
         the property itself stays symbolic, for building larger expressions."""
-        from planner.codegen import numpy_function
+        from planner.numerics.codegen import numpy_function
 
         return self.memo(("direct", name), lambda: numpy_function(getattr(self, name)))
 
@@ -67,7 +67,7 @@ class Formulation:
     @cached_property
     def sample_solver(self) -> SampleSolver:
         """Newton and per-sample optimisation at one sample (continuation, initial optimum)."""
-        from planner.continuation import SampleSolver
+        from planner.solve.continuation import SampleSolver
 
         return SampleSolver(self)
 

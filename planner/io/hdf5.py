@@ -1,7 +1,7 @@
-"""Writing the HDF5 plan file (design.md §8, a contract; read back by `planner.planfile`).
+"""Writing the HDF5 plan file (design.md §8, a contract; read back by `planner.io.planfile`).
 
 Writing goes to a temporary file in the destination folder, renamed over the
-destination only when complete (`planner.destination`): a failed or
+destination only when complete (`planner.io.destination`): a failed or
 interrupted run never leaves a half-written plan and never destroys the
 previous one.
 """
@@ -16,11 +16,11 @@ from typing import Any
 import h5py
 import numpy as np
 
-from planner.destination import check_destination, commit, temporary_for
 from planner.errors import OutputError, shown
-from planner.planfile import FORMAT, FORMAT_VERSION, redplan_version
+from planner.io.destination import check_destination, commit, temporary_for
+from planner.io.planfile import FORMAT, FORMAT_VERSION, redplan_version
+from planner.io.report import evaluate_catalogue, link_points, task_values
 from planner.planning import PlanResult
-from planner.report import evaluate_catalogue, link_points, task_values
 from planner.timing import TimedTrajectory
 
 
@@ -34,7 +34,7 @@ def _ds(group: h5py.Group, name: str, data: Any, unit: str, **attrs: Any) -> Non
 def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | None,
                extra_attrs: dict[str, Any] | None = None, *, force: bool = False) -> Path:
     """Write the plan atomically; returns the final path. `extra_attrs` go on the root.
-    An existing file at `path` must be a plan unless `force` (`planner.destination`)."""
+    An existing file at `path` must be a plan unless `force` (`planner.io.destination`)."""
     path = check_destination(path, kind="plan", force=force)
     pr = result.problem
     robot = pr.robot

@@ -1,0 +1,1 @@
+"""Input and output of plans: destinations, the HDF5 plan file, reports and figures."""

@@ -1,0 +1,1 @@
+"""The robot: kinematic and dynamic model, its symbolic CasADi form, the task space."""

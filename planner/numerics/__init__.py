@@ -1,0 +1,1 @@
+"""Numerical infrastructure: CasADi code generation and compiled calls on numpy arrays."""

@@ -1,0 +1,1 @@
+"""Solving: optimality conditions, Newton continuation, per-sample and whole-path NLPs."""

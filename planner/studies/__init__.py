@@ -1,0 +1,1 @@
+"""Benchmarks and results regeneration; only the command line and the tests import this."""

@@ -1,0 +1,1 @@
+"""The task: safe YAML, the task-file schema, paths, and the problem built from them."""
