@@ -1,13 +1,21 @@
-"""Plan a problem: initial configuration, continuation, NLP, diagnostics.
+"""Plan a problem: start, branch, NLP, diagnostics (design.md §6).
 
-The NLP is skipped when the continuation found a KKT point at every sample and
-the system is square; with one level only the free samples are re-solved
-(`WindowNLP`); otherwise the whole path is solved, level by level.
+A `Planner` owns everything built for one problem: its formulation (the
+per-sample symbolic functions and their numeric twins), the per-sample solver,
+the Newton sweep and the NLPs, so planning the same problem again costs only
+evaluations. `Planner.plan` chains the stages:
 
-`plan(problem)` returns a `PlanResult`; it raises a `PlanningError` subclass
-when no plan exists (unreachable path, solver failure) and never returns a plan
-that silently violates a constraint: samples where the top level's hard rows
-are not met are listed in `fallback`.
+1. start: the given initial configuration, or the top criterion's global
+   optimum at s_0 (`initial: optimal`; the problem's scales and targets are then
+   rebound to it, which is a planner of its own, kept for the next plan);
+2. branch: continuation along the path, or the global branch search;
+3. solve: nothing when the continuation solved a square system; with one level
+   only the windows around joint steps above max_step (`WindowNLP`, widened
+   where it cannot spread a jump); otherwise the whole path, level by level;
+4. diagnose (`planner.diagnostics`).
+
+It raises a `PlanningError` subclass when no plan exists and never returns a plan
+that silently violates a constraint.
 """
 
 from __future__ import annotations
@@ -15,400 +23,303 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
-from collections.abc import Callable, Iterator
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
-from planner.errors import PlanningError, SolverError, StepBoundError
+from planner import tolerances
+from planner.diagnostics import Note, NoteKind, PlanResult, Solved, StageTimes, diagnose, sample_ranges
+from planner.errors import SolverError, StepBoundError
+from planner.numerics.cache import FunctionCache
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
-from planner.solve.transcription import NLPSolution, build_nlp, build_window_nlp
+from planner.solve.initial import initial_optimum
+from planner.solve.newton import NewtonSweep
+from planner.solve.sample import SampleSolver
+from planner.solve.transcription import NLPSolution, WholePathNLP, WindowNLP, build_nlp, build_window_nlp
+from planner.solve.windows import joint_steps, step_windows, wider_windows
 from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
 
-TASK_TOL = 1e-9  # m / rad, what a plan must meet at every sample
-RESIDUAL_TOL = 1e-8  # relative stationarity residual on non-fallback samples
-MAX_WINDOW_WIDENING = 4  # a failed window NLP is solved again over windows 2 and 4 times as wide
+Progress = Callable[[str, int, int], None]
 
 
-@dataclass
-class StageTimes:
-    initial: float = 0.0
-    continuation: float = 0.0
-    build: float = 0.0
-    solve: float = 0.0
-    report: float = 0.0
-
-    @property
-    def total(self) -> float:
-        return self.initial + self.continuation + self.build + self.solve + self.report
-
-    def as_dict(self) -> dict[str, float]:
-        return {"initial": self.initial, "continuation": self.continuation, "build": self.build,
-                "solve": self.solve, "report": self.report, "total": self.total}
+class WindowKey(NamedTuple):
+    samples: int
+    verbose: bool
 
 
-@dataclass
-class PlanResult:
-    """A planned joint path with its diagnostics (design.md §6)."""
-
-    problem: Problem
-    Q: np.ndarray  # N x n model coordinates
-    status: str  # "optimal" | "fallback"
-    solver_status: str
-    iterations: int
-    times: StageTimes
-    task_error: np.ndarray  # N, max of position [m] and orientation [rad] error
-    residual: np.ndarray  # N x r_left reporting residual Z^T dL/dtheta (top level)
-    residual_rel: np.ndarray  # N, relative to |dL/dtheta|
-    tracking_error: np.ndarray  # N x k, top-level h - h_d
-    sample_class: list[str]
-    fallback: list[int]
-    switched: list[int]  # samples solved by the per-sample optimiser (branch switches)
-    active_limits: np.ndarray  # N x n bool
-    level_integrals: np.ndarray
-    form: str
+class WholePathKey(NamedTuple):
+    samples: int
     method: str
-    messages: list[str] = field(default_factory=list)
+    verbose: bool
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """How `Planner.plan` runs (not what it plans: that is the problem)."""
+
+    verbose: bool = False  # solver output
+    widen_windows: bool = True  # a window NLP that cannot spread a jump is solved again over wider windows
+
+
+@dataclass
+class _Branch:
+    """The continuation and what the solve stage adds to it."""
+
+    cont: ContinuationResult
+    windows: list[int]
+    notes: list[Note] = field(default_factory=list)
+    window_note_at: int = 0
 
     @property
-    def theta(self) -> np.ndarray:
-        return self.problem.robot.theta(self.Q)
+    def fallback(self) -> list[int]:
+        return sorted(set(self.cont.unmet) | set(self.windows))
 
     @property
-    def worst_task_error(self) -> float:
-        return float(self.task_error.max(initial=0.0))
-
-    @property
-    def worst_residual(self) -> float:
-        """Largest relative stationarity residual where it must vanish: not on fallback
-        samples, and not where a joint limit holds the optimum (stationarity is then with
-        respect to the bound)."""
-        ok = ~self.active_limits.any(axis=1)
-        ok[self.fallback] = False
-        return float(self.residual_rel[ok].max(initial=0.0))
-
-    @property
-    def max_joint_step(self) -> float:
-        return float(np.abs(np.diff(self.Q, axis=0)).max(initial=0.0))
-
-    def integrated(self, name: str | None = None) -> float:
-        """sum_k L(q_k) of the top level's first objective (or of criterion `name`)."""
-        term = next((t for lv in self.problem.levels for t in lv.objectives + lv.directs
-                     if name is None or t.bound.name == name), None)
-        if term is None:
-            raise KeyError(name)
-        return float(term.bound.values(self.Q).sum())
+    def free(self) -> np.ndarray:
+        """The samples a window NLP re-solves: fallback ones and, where a joint limit holds the
+        optimum (stationarity holds with respect to the bound), limit-held ones."""
+        return np.array(sorted(set(self.fallback) | set(self.cont.limited)), dtype=int)
 
 
-def _stationary_ok(result: PlanResult) -> None:
-    miss = (result.residual_rel > RESIDUAL_TOL) & ~result.active_limits.any(axis=1)
-    miss[result.fallback] = False
-    bad = np.flatnonzero(miss).tolist()
-    if bad:
-        result.fallback = sorted(set(result.fallback) | set(bad))
-        result.messages.append(f"{len(bad)} sample(s) missed the optimality condition; listed as fallback")
+class Planner:
+    """Plans one problem; owns every object built for it."""
 
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.formulation = Formulation(problem)
+        self._nlps = FunctionCache()
+        self._rebound: dict[bytes, Planner] = {}
 
-def initial_optimal(problem: Problem, *, starts: int | None = None, seed: int = 0) -> np.ndarray:
-    """Global optimum of the top level over the self-motion manifold at s_0 (multi-start)."""
-    form = problem.formulation
-    solver = form.sample_solver
-    robot = problem.robot
-    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
-    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
-    rng = np.random.default_rng(seed)
-    p0 = problem.params[0]
-    best, best_val = None, np.inf
-    n_starts = starts or problem.options.starts
-    f_top = form.level_functions[0]
-    for x0 in rng.uniform(lo, hi, size=(n_starts, robot.n)):
-        q, ok = solver.optimise(x0, p0, x0, 0.0)
-        if not ok:
-            continue
-        q = robot.wrap(q)  # the same configuration, a sane number
-        e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
-        if max(e_pos[0], e_rot[0]) > 1e-8:
-            continue
-        L, h = f_top(q)
-        val = float(L) + float(np.sum(np.array(h) ** 2))
-        if val < best_val - 1e-12:
-            best, best_val = q, val
-    if best is None:
-        raise PlanningError("no configuration reaches the path's first point within the joint limits",
-                            sample=0, time=float(problem.samples.t[0]))
-    return best
+    @cached_property
+    def solver(self) -> SampleSolver:
+        return SampleSolver(self.formulation)
 
+    @cached_property
+    def sweep(self) -> NewtonSweep:
+        return NewtonSweep(self.formulation)
 
-def plan(problem: Problem, *, progress: Callable[[str, int, int], None] | None = None,
-         verbose: bool = False, widen_windows: bool = True) -> PlanResult:
-    """Plan `problem`. `progress(stage, done, total)` is called as work proceeds. A window NLP
-    that cannot spread a jump is solved again over wider windows unless `widen_windows` is off.
-    Raises `StepBoundError` when the plan would keep a joint step above max_step."""
-    times = StageTimes()
-    messages: list[str] = []
-    t0 = time.perf_counter()
-    if problem.q_start is None:
-        q_first = initial_optimal(problem)
-        problem = problem.with_q0(q_first)  # scales and targets refer to the initial configuration
-        messages.append("initial configuration: global optimum at s_0 over the self-motion manifold")
-    else:
-        q_first = problem.q_start
-    times.initial = time.perf_counter() - t0
-    form = problem.formulation
-    N = problem.samples.N
+    def continuation(self, q_first: np.ndarray, *, progress: Callable[[int], None] | None = None,
+                     sweeps: bool = True) -> ContinuationResult:
+        return continuation(self.solver, self.sweep, q_first, progress=progress, sweeps=sweeps)
 
-    t0 = time.perf_counter()
-    if problem.options.search == "global":
-        from planner.solve.globalsearch import global_continuation
+    def initial_optimum(self, *, starts: int | None = None, seed: int = 0) -> np.ndarray:
+        return initial_optimum(self.solver, starts=starts or self.problem.options.starts, seed=seed)
 
-        cont = global_continuation(form, progress=progress)
-        messages.append("global branch search by dynamic programming over the self-motion manifold")
-    else:
-        cb = (lambda k: progress("continuation", k + 1, N)) if progress else None
-        cont = continuation(form, q_first, progress=cb)
-    times.continuation = time.perf_counter() - t0
-    if cont.optimiser_samples:
-        messages.append(f"{len(cont.optimiser_samples)} sample(s) left the Newton branch (fold or limit) and "
-                        f"were solved by per-sample optimisation: {_ranges(cont.optimiser_samples)}")
+    def rebound(self, q0: np.ndarray) -> Planner:
+        """The planner of this problem with scales and targets referred to q0 (kept)."""
+        key = np.asarray(q0, dtype=float).tobytes()
+        if key not in self._rebound:
+            self._rebound[key] = Planner(self.problem.with_q0(q0))
+        return self._rebound[key]
 
-    method = problem.options.method
-    own_fallback = set(cont.fallback)
-    windows = _step_windows(cont.Q, problem.options.max_step)
-    window_note = len(messages)
-    if windows:
-        messages.append(_window_message(windows))
-    cont.fallback = sorted(own_fallback | set(windows))
-    free = _free_samples(cont)
-    if cont.limited:
-        messages.append(f"joint limits hold the optimum at samples {_ranges(cont.limited)}")
-    e_cont = _task_error(problem, cont.Q)
-    cont_meets_task = bool(e_cont.max() <= TASK_TOL)
-    top_solved = cont_meets_task and _top_level_solved(form, cont, method)
-    windowed = bool(method == "stationarity" and len(problem.levels) == 1 and len(free) and cont_meets_task)
-    if top_solved and len(problem.levels) == 1:
-        # zero degrees of freedom and every constraint met: the NLP's solution is this point
-        sol = _continuation_solution(form, cont)
-        integrals = sol.integrals
-        messages.append("whole-path NLP not solved: it is square and the continuation meets every constraint")
-    elif windowed:
-        # the free samples alone: every other one is an isolated solution of its hard rows
-        first_windows = windows
-        wider_windows = _wider_windows(cont.Q, problem.options.max_step, windows) if widen_windows else iter(())
+    def plan(self, settings: PlanSettings = PlanSettings(), *, progress: Progress | None = None) -> PlanResult:
+        times = StageTimes()
+        t0 = time.perf_counter()
+        if self.problem.q_start is None:
+            q_first = self.initial_optimum()
+            planner = self.rebound(q_first)  # scales and targets refer to the initial configuration
+            notes = [Note(NoteKind.INITIAL_OPTIMAL,
+                          "initial configuration: global optimum at s_0 over the self-motion manifold")]
+        else:
+            q_first, planner, notes = self.problem.q_start, self, []
+        times.initial = time.perf_counter() - t0
+        return planner._plan_from(q_first, settings, times, notes, progress)
+
+    def _plan_from(self, q_first: np.ndarray, settings: PlanSettings, times: StageTimes, notes: list[Note],
+                   progress: Progress | None) -> PlanResult:
+        t0 = time.perf_counter()
+        branch = self._branch(q_first, notes, progress)
+        times.continuation = time.perf_counter() - t0
+        solved = self._solve(branch, settings, times)
+        t0 = time.perf_counter()
+        form = self.formulation
+        result = diagnose(self.problem, form.stationarity if form.has_L else None, form.form,
+                          self.problem.options.method, solved, times, branch.notes)
+        times.report = time.perf_counter() - t0
+        return result
+
+    # ---- stage 2: the branch --------------------------------------------------------------
+    def _branch(self, q_first: np.ndarray, notes: list[Note], progress: Progress | None) -> _Branch:
+        pr = self.problem
+        N = pr.samples.N
+        if pr.options.search == "global":
+            from planner.solve.globalsearch import global_continuation
+
+            cont = global_continuation(self.solver, progress=progress)
+            notes.append(Note(NoteKind.GLOBAL_SEARCH,
+                              "global branch search by dynamic programming over the self-motion manifold"))
+        else:
+            cb = (lambda k: progress("continuation", k + 1, N)) if progress else None
+            cont = self.continuation(q_first, progress=cb)
+        if cont.optimiser_samples:
+            notes.append(Note(NoteKind.BRANCH_SWITCH,
+                              f"{len(cont.optimiser_samples)} sample(s) left the Newton branch (fold or limit) and "
+                              f"were solved by per-sample optimisation: {sample_ranges(cont.optimiser_samples)}",
+                              tuple(cont.optimiser_samples)))
+        branch = _Branch(cont, step_windows(cont.Q, pr.options.max_step), notes, len(notes))
+        if cont.limited:
+            notes.append(Note(NoteKind.LIMIT_HELD,
+                              f"joint limits hold the optimum at samples {sample_ranges(cont.limited)}",
+                              tuple(cont.limited)))
+        return branch
+
+    # ---- stage 3: the NLP ---------------------------------------------------------------------
+    def _solve(self, branch: _Branch, settings: PlanSettings, times: StageTimes) -> Solved:
+        pr, form, cont = self.problem, self.formulation, branch.cont
+        method = pr.options.method
+        e_cont = self._task_error(cont.Q)
+        meets_task = bool(e_cont.max() <= tolerances.TASK)
+        top_solved = meets_task and method == "stationarity" and not branch.fallback and (
+            form.m + form.n_hard_rows == form.n + form.n_lam)  # square, every sample a KKT point
+        windowed = bool(method == "stationarity" and len(pr.levels) == 1 and len(branch.free) and meets_task)
+        if top_solved and len(pr.levels) == 1:
+            sol = self._continuation_solution(cont)
+            branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "
+                                     "continuation meets every constraint"))
+        elif windowed:
+            sol = self._solve_windows(branch, settings, times)
+        else:
+            sol = self._solve_whole_path(branch, settings, times, top_solved)
+        self._note_windows(branch)
+        Q, e = sol.Q, (e_cont if sol.Q is cont.Q else self._task_error(sol.Q))
+        if not sol.success or e.max() > tolerances.TASK:
+            if meets_task and method == "stationarity":
+                Q, e = self._keep_continuation(branch, sol, "window" if windowed else "whole-path"), e_cont
+            elif e.max() > tolerances.UNREACHABLE:
+                k = int(np.argmax(e))
+                raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e[k]:.3g} (m or rad)",
+                                  status=sol.status, sample=k, time=float(pr.samples.t[k]))
+        return Solved(Q, e, sol, sol.integrals, cont, branch.fallback)
+
+    def _solve_windows(self, branch: _Branch, settings: PlanSettings, times: StageTimes) -> NLPSolution:
+        """The free samples alone (every other one is an isolated solution of its hard rows),
+        over ever wider windows while a window cannot spread its jump (Ipopt: infeasible)."""
+        pr, cont = self.problem, branch.cont
+        first = branch.windows
+        wider = wider_windows(cont.Q, pr.options.max_step, first) if settings.widen_windows else iter(())
         while True:
             t0 = time.perf_counter()
-            M = len(free)
-            wnlp = form.memo(("window_nlp", M, verbose), lambda M=M: build_window_nlp(form, M, verbose=verbose))
+            wnlp = self.window_nlp(len(branch.free), settings.verbose)
             times.build += time.perf_counter() - t0
             t0 = time.perf_counter()
-            sol = wnlp.solve(cont.Q, free, cont.sides)
+            sol = wnlp.solve(cont.Q, branch.free, cont.sides)
             times.solve += time.perf_counter() - t0
-            # a jump the window cannot spread (Ipopt: infeasible) may fit a wider one
-            wider, how = next(wider_windows, (None, ""))
-            if sol.success or not windows or wider is None:
+            windows, how = next(wider, (None, ""))
+            if sol.success or not branch.windows or windows is None:
                 break
-            messages.append(f"window NLP ended with {sol.status} over samples {_ranges(windows)}; solved again "
-                            f"over {how}")
-            windows = wider
-            messages[window_note] = _window_message(windows)
-            cont.fallback = sorted(own_fallback | set(windows))
-            free = _free_samples(cont)
-        if not sol.success and windows is not first_windows:
-            # the continuation is kept: its fallback samples are the first windows, as without widening
-            messages[window_note] = _window_message(first_windows)
-            cont.fallback = sorted(own_fallback | set(first_windows))
-        t0 = time.perf_counter()
-        sol = dataclasses.replace(sol, integrals=_integrals(form, sol.Q))
-        integrals = sol.integrals
+            branch.notes.append(Note(NoteKind.WINDOW_RETRY, f"window NLP ended with {sol.status} over samples "
+                                     f"{sample_ranges(branch.windows)}; solved again over {how}",
+                                     tuple(branch.windows), {"status": sol.status}))
+            branch.windows = windows
         if not sol.success:
+            branch.windows = first  # the continuation is kept: its fallback samples are the first windows
             log.warning("window NLP: %s", sol.status)
-        times.solve += time.perf_counter() - t0
-    else:
         t0 = time.perf_counter()
-        nlp = form.memo(("nlp", N, method, verbose), lambda: build_nlp(form, N, method=method, verbose=verbose))
+        sol = dataclasses.replace(sol, integrals=self._integrals(sol.Q))
+        times.solve += time.perf_counter() - t0
+        return sol
+
+    def _solve_whole_path(self, branch: _Branch, settings: PlanSettings, times: StageTimes,
+                          top_solved: bool) -> NLPSolution:
+        form, cont, method = self.formulation, branch.cont, self.problem.options.method
+        t0 = time.perf_counter()
+        nlp = self.whole_path_nlp(len(cont.Q), method, settings.verbose)
         times.build = time.perf_counter() - t0
-        x0 = nlp.pack(cont.Q, _lam_from(cont, form) if nlp.n_lam else None)
+        x0 = nlp.pack(cont.Q, cont.Z[:, form.n : form.n + form.n_lam] if nlp.n_lam else None)
         t0 = time.perf_counter()
         # a solved top level is its own optimum: the lower levels start from it
-        first = _continuation_solution(form, cont) if top_solved else None
-        sol, integrals = _solve_levels(nlp, x0, free, problem, method, cont.sides, first)
+        first = self._continuation_solution(cont) if top_solved else None
+        sol = self._solve_levels(nlp, x0, branch, first)
         times.solve = time.perf_counter() - t0
+        return sol
 
-    Q = sol.Q
-    e_nlp = e_cont if Q is cont.Q else _task_error(problem, Q)
-    if not sol.success or e_nlp.max() > TASK_TOL:
-        if cont_meets_task and method == "stationarity":
-            which = "window" if windowed else "whole-path"
-            messages.append(f"{which} NLP ended with {sol.status}; kept the continuation solution")
-            Q, e_nlp = cont.Q, e_cont
-            steps = _joint_steps(Q)
-            over = np.flatnonzero(steps > problem.options.max_step * (1 + 1e-9))
-            if over.size:
-                raise StepBoundError(
-                    f"the joint path jumps by up to {np.degrees(steps.max()):.3g} deg between samples, above "
-                    f"redundancy.max_step ({np.degrees(problem.options.max_step):.3g} deg), after samples "
-                    f"{_ranges(list(over))}, and the {which} NLP could not spread the jump ({sol.status}); "
-                    "raise redundancy.max_step or change the path",
-                    samples=over.tolist(), max_step=problem.options.max_step, largest=float(steps.max()),
-                    sample=int(over[0]), time=float(problem.samples.t[over[0]]))
-        elif e_nlp.max() > 1e-6:
-            k = int(np.argmax(e_nlp))
-            raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e_nlp[k]:.3g} (m or rad)",
-                              status=sol.status, sample=k, time=float(problem.samples.t[k]))
-
-    t0 = time.perf_counter()
-    result = _diagnose(problem, form, Q, e_nlp, sol, integrals, cont, times, messages, method)
-    times.report = time.perf_counter() - t0
-    return result
-
-
-def _ranges(idx: list[int]) -> str:
-    if not idx:
-        return "none"
-    out, start, prev = [], idx[0], idx[0]
-    for i in [*idx[1:], None]:
-        if i is not None and i == prev + 1:
-            prev = i
-            continue
-        out.append(f"{start}-{prev}" if prev > start else f"{start}")
-        if i is not None:
-            start = prev = i
-    return ", ".join(out)
-
-
-def _top_level_solved(form: Formulation, cont: ContinuationResult, method: str) -> bool:
-    """True when the top level has no freedom left in the whole-path NLP and the continuation
-    already solved it (its task rows met, checked by the caller): the system is square and
-    the continuation found a KKT point at every sample (by Newton, by active-set Newton where
-    a joint limit holds the optimum, or by the per-sample optimiser at a limit), with no
-    fallback sample and no joint step above max_step."""
-    if method != "stationarity" or cont.fallback:
-        return False
-    return form.m + form.n_hard_rows == form.n + form.n_lam
-
-
-def _continuation_solution(form: Formulation, cont: ContinuationResult) -> NLPSolution:
-    N = len(cont.Q)
-    return NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
-                       "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"), _integrals(form, cont.Q))
-
-
-def _integrals(form: Formulation, Q: np.ndarray) -> np.ndarray:
-    """The NLP's level integrals I_j at Q (lower levels include their tracking residuals)."""
-    ds = 1.0 / max(len(Q) - 1, 1)
-    out = []
-    for j, f in enumerate(form.level_functions):
-        L, h = form.mapped(f, len(Q))(Q.T)
-        out.append((L.sum() + (np.sum(h**2) if j else 0.0)) * ds)
-    return np.array(out)
-
-
-def _joint_steps(Q: np.ndarray) -> np.ndarray:
-    """Largest joint step between each pair of neighbouring samples (N - 1)."""
-    return np.abs(np.diff(Q, axis=0)).max(axis=1, initial=0.0)
-
-
-def _step_windows(Q: np.ndarray, max_step: float, widen: int = 1) -> list[int]:
-    """Samples around every joint step above max_step, wide enough to spread the jump
-    (`widen` times as many steps as the jump needs at max_step, and two more)."""
-    steps = _joint_steps(Q)
-    out: set[int] = set()
-    for k in np.flatnonzero(steps > max_step):
-        w = int(np.ceil(widen * steps[k] / max_step)) + 2
-        out.update(range(max(0, k - w), min(len(Q), k + w + 2)))
-    return sorted(out)
-
-
-def _wider_windows(Q: np.ndarray, max_step: float, windows: list[int]) -> Iterator[tuple[list[int], str]]:
-    """Ever wider windows for a window NLP that cannot spread its jumps: room for 2 and 4
-    times the steps each jump needs (`_step_windows`), then every window itself grown to 2
-    and 4 times its length (a fold approached along a square-root singularity needs room
-    on both sides of the whole fast stretch, not only of its largest steps)."""
-    last = windows
-    for widen in (2, MAX_WINDOW_WIDENING):
-        wider = _step_windows(Q, max_step, widen)
-        if len(wider) > len(last):
-            yield wider, f"windows {widen} times as wide"
-            last = wider
-    for grow in (2, 4):
-        wider = _grown(windows, grow, len(Q))
-        if len(wider) > len(last):
-            yield wider, f"windows grown to {grow} times their length"
-            last = wider
-
-
-def _grown(windows: list[int], factor: int, N: int) -> list[int]:
-    """Every contiguous run of `windows` extended on both sides to `factor` times its length."""
-    out: set[int] = set()
-    runs = np.split(np.asarray(windows), np.flatnonzero(np.diff(windows) > 1) + 1) if windows else []
-    for run in runs:
-        pad = (factor - 1) * len(run) // 2 + 1
-        out.update(range(max(0, int(run[0]) - pad), min(N, int(run[-1]) + pad + 1)))
-    return sorted(out)
-
-
-def _free_samples(cont: ContinuationResult) -> np.ndarray:
-    """The samples a window NLP re-solves: fallback ones and, where a joint limit holds the
-    optimum (stationarity holds with respect to the bound), limit-held ones, which minimise
-    the criterion directly too but are not fallback samples."""
-    return np.array(sorted(set(cont.fallback) | set(cont.limited)), dtype=int)
-
-
-def _window_message(windows: list[int]) -> str:
-    return (f"joint steps above max_step at samples {_ranges(windows)} (square-root singularity or fold): the "
-            "criterion is minimised there under the step bound")
-
-
-def _lam_from(cont: ContinuationResult, form: Formulation) -> np.ndarray:
-    # the KKT multipliers of the continuation are the multiplier form's lambda
-    return cont.Z[:, form.n : form.n + form.n_lam]
-
-
-def _task_error(problem: Problem, Q: np.ndarray) -> np.ndarray:
-    e_pos, e_rot = problem.task_errors(Q)
-    return np.maximum(e_pos, e_rot)
-
-
-def _solve_levels(nlp, x0, fallback, problem: Problem, method: str, sides: dict[int, np.ndarray] | None = None,
-                  first: NLPSolution | None = None) -> tuple[NLPSolution, np.ndarray]:
-    """Lexicographic priorities: optimise level j with every earlier level bounded by its optimum.
-    `first` is the top level's solution when it is already known (then only lower levels are solved)."""
-    n_lv = nlp.n_levels
-    bounds = np.full(n_lv, np.inf)
-    # stationarity: the top level is a constraint (plus its criterion on fallback samples),
-    # solved first with no level in the cost; minimize: level 1 is the first cost
-    order = [None, *range(1, n_lv)] if method == "stationarity" else list(range(n_lv))
-    sol = None
-    if first is not None:
-        order = order[1:]
+    def _solve_levels(self, nlp: WholePathNLP, x0: np.ndarray, branch: _Branch,
+                      first: NLPSolution | None) -> NLPSolution:
+        """Lexicographic priorities: level j optimised with every earlier level bounded by its
+        optimum. `first`: the top level's solution when already known (only lower levels left)."""
+        n_lv, slack, method = nlp.n_levels, self.problem.options.slack, self.problem.options.method
+        bounds = np.full(n_lv, np.inf)
+        # stationarity: the top level is a constraint (plus its criterion on fallback samples),
+        # solved first with no level in the cost; minimize: level 1 is the first cost
+        order: list[int | None] = [None, *range(1, n_lv)] if method == "stationarity" else list(range(n_lv))
         sol = first
-        bounds[0] = _level_bound(first.integrals[0], problem.options.slack)
-        x0 = nlp.pack(first.Q, first.Lam if nlp.n_lam else None)
-    for j in order:
-        c = np.zeros(n_lv)
-        if j is not None:
-            c[j] = 1.0
-        sol = nlp.solve(x0, fallback, c, bounds, sides)
-        if not sol.success:
-            log.warning("level %s: %s", 1 if j is None else j + 1, sol.status)
-        jj = 0 if j is None else j
-        bounds[jj] = _level_bound(sol.integrals[jj], problem.options.slack)
-        x0 = nlp.pack(sol.Q, sol.Lam if nlp.n_lam else None, sol.Slack)
-    return sol, sol.integrals
+        if first is not None:
+            order = order[1:]
+            bounds[0] = _level_bound(first.integrals[0], slack)
+            x0 = nlp.pack(first.Q, first.Lam if nlp.n_lam else None)
+        for j in order:
+            c = np.zeros(n_lv)
+            if j is not None:
+                c[j] = 1.0
+            sol = nlp.solve(x0, branch.free, c, bounds, branch.cont.sides)
+            if not sol.success:
+                log.warning("level %s: %s", 1 if j is None else j + 1, sol.status)
+            jj = 0 if j is None else j
+            bounds[jj] = _level_bound(sol.integrals[jj], slack)
+            x0 = nlp.pack(sol.Q, sol.Lam if nlp.n_lam else None, sol.Slack)
+        assert sol is not None
+        return sol
 
+    def _keep_continuation(self, branch: _Branch, sol: NLPSolution, which: str) -> np.ndarray:
+        """The NLP failed: keep the continuation, unless it jumps further than max_step."""
+        pr, Q = self.problem, branch.cont.Q
+        branch.notes.append(Note(NoteKind.NLP_FAILED, f"{which} NLP ended with {sol.status}; kept the "
+                                 "continuation solution", (), {"status": sol.status}))
+        steps = joint_steps(Q)
+        over = np.flatnonzero(steps > pr.options.max_step * (1 + tolerances.STEP_RTOL))
+        if over.size:
+            raise StepBoundError(
+                f"the joint path jumps by up to {np.degrees(steps.max()):.3g} deg between samples, above "
+                f"redundancy.max_step ({np.degrees(pr.options.max_step):.3g} deg), after samples "
+                f"{sample_ranges(over.tolist())}, and the {which} NLP could not spread the jump ({sol.status}); "
+                "raise redundancy.max_step or change the path",
+                samples=over.tolist(), max_step=pr.options.max_step, largest=float(steps.max()),
+                sample=int(over[0]), time=float(pr.samples.t[over[0]]))
+        return Q
 
-def _classes(sm, Q: np.ndarray, P: np.ndarray, cont: ContinuationResult) -> list[str]:
-    """Sample classes: those the continuation's sweeps found at samples the NLP left
-    unchanged, the others classified here."""
-    same = np.all(Q == cont.Q, axis=1)
-    classes = [cont.classes.get(k) if same[k] else None for k in range(len(Q))]
-    todo = [k for k, c in enumerate(classes) if c is None]
-    if todo:
-        for k, c in zip(todo, sm.classify(Q[todo], P[todo]), strict=True):
-            classes[k] = c
-    return classes
+    def _note_windows(self, branch: _Branch) -> None:
+        if branch.windows:
+            branch.notes.insert(branch.window_note_at, Note(
+                NoteKind.STEP_WINDOWS, f"joint steps above max_step at samples {sample_ranges(branch.windows)} "
+                "(square-root singularity or fold): the criterion is minimised there under the step bound",
+                tuple(branch.windows)))
+
+    # ---- built once per planner -------------------------------------------------------------
+    def window_nlp(self, samples: int, verbose: bool = False) -> WindowNLP:
+        return self._nlps.get(WindowKey(samples, verbose),
+                              lambda: build_window_nlp(self.formulation, samples, verbose=verbose))
+
+    def whole_path_nlp(self, samples: int, method: str, verbose: bool = False) -> WholePathNLP:
+        return self._nlps.get(WholePathKey(samples, method, verbose),
+                              lambda: build_nlp(self.formulation, samples, method=method, verbose=verbose))
+
+    # ---- numbers along a path -----------------------------------------------------------------
+    def _task_error(self, Q: np.ndarray) -> np.ndarray:
+        e_pos, e_rot = self.problem.task_errors(Q)
+        return np.maximum(e_pos, e_rot)
+
+    def _integrals(self, Q: np.ndarray) -> np.ndarray:
+        """The NLP's level integrals I_j at Q (lower levels include their tracking residuals)."""
+        form = self.formulation
+        ds = 1.0 / max(len(Q) - 1, 1)
+        out = []
+        for j, f in enumerate(form.level_functions):
+            L, h = form.mapped(f, len(Q))(Q.T)
+            out.append((L.sum() + (np.sum(h**2) if j else 0.0)) * ds)
+        return np.array(out)
+
+    def _continuation_solution(self, cont: ContinuationResult) -> NLPSolution:
+        form, N = self.formulation, len(cont.Q)
+        return NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
+                           "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"),
+                           self._integrals(cont.Q))
 
 
 def _level_bound(best: float, slack: float) -> float:
@@ -416,41 +327,18 @@ def _level_bound(best: float, slack: float) -> float:
     return best + slack * max(abs(best), 1e-12)
 
 
-def _diagnose(problem, form, Q, task_error, sol, integrals, cont, times, messages, method) -> PlanResult:
-    sm = form.stationarity
-    P = problem.params
-    if form.has_L:
-        residual, rel = sm.residuals(Q)
-        classes = _classes(sm, Q, P, cont)
-    else:
-        residual, rel = np.zeros((len(Q), 0)), np.zeros(len(Q))
-        classes = ["none"] * len(Q)
-    top = problem.levels[0]
-    track = np.zeros((len(Q), len(top.directs)))
-    if top.directs:
-        for i, t in enumerate(top.directs):
-            track[:, i] = t.bound.values(Q) - t.bound.target
-    r = problem.robot
-    active = (np.abs(Q - r.lower) < 1e-6) | (np.abs(Q - r.upper) < 1e-6)
-    fallback = list(cont.fallback)
-    if top.directs:
-        tol = 1e-8 * np.maximum(1.0, np.abs(top.h_target))
-        bad = np.flatnonzero((np.abs(track) > tol).any(axis=1))
-        fallback = sorted(set(fallback) | set(bad.tolist()))
-    result = PlanResult(
-        problem=problem, Q=Q, status="optimal", solver_status=sol.status, iterations=sol.iterations,
-        times=times, task_error=task_error, residual=residual, residual_rel=rel,
-        tracking_error=track, sample_class=classes, fallback=fallback, switched=list(cont.optimiser_samples),
-        active_limits=active, level_integrals=np.asarray(integrals), form=form.form, method=method,
-        messages=messages,
-    )
-    if method == "stationarity":
-        _stationary_ok(result)
-    if result.fallback:
-        result.status = "fallback"
-        result.messages.append(
-            f"the top-priority kinematic function could not be met exactly on {len(result.fallback)} sample(s) "
-            f"({_ranges(result.fallback)}); met in the least-squares sense there")
-    if result.worst_task_error > TASK_TOL:
-        result.messages.append(f"worst task error {result.worst_task_error:.3g} exceeds {TASK_TOL:g}")
-    return result
+_PLANNERS: weakref.WeakKeyDictionary[Problem, Planner] = weakref.WeakKeyDictionary()
+
+
+def planner_for(problem: Problem) -> Planner:
+    """The planner of `problem`, built on first use and kept while the problem lives."""
+    if problem not in _PLANNERS:
+        _PLANNERS[problem] = Planner(problem)
+    return _PLANNERS[problem]
+
+
+def plan(problem: Problem, *, progress: Progress | None = None, verbose: bool = False,
+         widen_windows: bool = True) -> PlanResult:
+    """Plan `problem` (see `Planner.plan`). `progress(stage, done, total)` is called as work
+    proceeds. Raises `StepBoundError` when the plan would keep a joint step above max_step."""
+    return planner_for(problem).plan(PlanSettings(verbose, widen_windows), progress=progress)

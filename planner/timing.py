@@ -36,6 +36,7 @@ import toppra.constraint as ta_con
 from scipy.interpolate import CubicSpline
 from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 
+from planner.diagnostics import Note, NoteKind, PlanResult
 from planner.errors import InputError, TimingError
 from planner.model.robots import Robot
 
@@ -66,7 +67,11 @@ class TimedTrajectory:
     usage: dict[str, float]  # largest |use| / limit per kind
     grid_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     grid_sd: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    messages: list[str] = field(default_factory=list)
+    notes: list[Note] = field(default_factory=list)
+
+    @property
+    def messages(self) -> list[str]:
+        return [str(n) for n in self.notes]
 
     @property
     def duration(self) -> float:
@@ -191,7 +196,7 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
     grid = np.linspace(s[0], s[-1], n_grid)
     V = dyn.V
     scale = {"velocity": 1.0, "acceleration": 1.0, "torque": 1.0}
-    messages: list[str] = []
+    notes: list[Note] = []
     sd_bound = None
     for _attempt in range(8):
         vel, acc, tau_lim = (limits.velocity * scale["velocity"], limits.acceleration * scale["acceleration"],
@@ -228,10 +233,11 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
         tau, usage = verify(dyn, q, qd, qdd, limits)
         over = {k: v for k, v in usage.items() if v > 1 + VERIFY_RTOL}
         if not over:
-            return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, messages)
+            return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, notes)
         for k, v in over.items():
             scale[k] *= 0.995 / v
-        messages.append(f"verification found {over}; re-solved with tightened limits")
+        notes.append(Note(NoteKind.TIMING_RETRY, f"verification found {over}; re-solved with tightened limits",
+                          data=dict(over)))
     raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {over}")
 
 
@@ -275,11 +281,12 @@ def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingL
         t = np.append(t, t_path[-1])
     q, qd, qdd = spline(t), spline(t, 1), spline(t, 2)
     tau, usage = verify(dyn, q, qd, qdd, limits)
-    msgs = [f"the path's time law uses {k} up to {v:.3g} x its limit" for k, v in usage.items() if v > 1 + VERIFY_RTOL]
-    return TimedTrajectory("path", t - t[0], q, qd, qdd, tau, limits, usage, messages=msgs)
+    notes = [Note(NoteKind.TIMING_LIMITS, f"the path's time law uses {k} up to {v:.3g} x its limit", data={k: v})
+             for k, v in usage.items() if v > 1 + VERIFY_RTOL]
+    return TimedTrajectory("path", t - t[0], q, qd, qdd, tau, limits, usage, notes=notes)
 
 
-def time_plan(result) -> TimedTrajectory | None:
+def time_plan(result: PlanResult) -> TimedTrajectory | None:
     """Time-parameterise a `PlanResult` as its task file's `timing` section says."""
     pr = result.problem
     tm = pr.task.timing

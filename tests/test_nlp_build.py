@@ -41,15 +41,16 @@ def test_multiplier_form_sizes():
 def test_window_nlp_solves_what_the_whole_path_nlp_solves():
     """One level, stationarity: only the free samples of 3.2's fold windows are variables;
     the whole-path NLP over all 200 samples reaches the same plan."""
-    from planner.planning import _step_windows
-    from planner.solve.continuation import continuation
+    from planner.planning import Planner
     from planner.solve.transcription import build_window_nlp
+    from planner.solve.windows import step_windows
 
     pr = patent("3_2")
-    form = pr.formulation
-    cont = continuation(form, pr.q_start)
+    planner = Planner(pr)
+    form = planner.formulation
+    cont = planner.continuation(pr.q_start)
     N = len(cont.Q)
-    free = np.array(sorted(set(cont.fallback) | set(_step_windows(cont.Q, pr.options.max_step))))
+    free = np.array(sorted(set(cont.unmet) | set(step_windows(cont.Q, pr.options.max_step))))
     assert 0 < len(free) < N // 4
     win = build_window_nlp(form, len(free))
     # sized by the windows, not the path; q only (the stationarity rows, free there, are left out)

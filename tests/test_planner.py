@@ -7,8 +7,7 @@ import pytest
 from scipy.optimize import minimize, minimize_scalar
 
 from planner.errors import InputError, PlanningError, StepBoundError, UnreachablePathError
-from planner.planning import plan
-from planner.solve.continuation import continuation
+from planner.planning import Planner, plan, planner_for
 from planner.studies.bench import PANDA_POS
 from tests.helpers import patent, planar_task, planar_tip, problem_from
 
@@ -227,49 +226,37 @@ def test_newton_sweeps_match_the_per_sample_continuation(which):
     else:
         task = {k: v for k, v in PANDA_POS.items() if k != "name"}
         pr = problem_from({**task, "path": {**task["path"], "samples": 80}})
-    fast = continuation(pr.formulation, pr.q_start)
-    slow = continuation(pr.formulation, pr.q_start, sweeps=False)
+    planner = Planner(pr)
+    fast = planner.continuation(pr.q_start)
+    slow = planner.continuation(pr.q_start, sweeps=False)
     np.testing.assert_allclose(fast.Q, slow.Q, rtol=0, atol=1e-9)
-    assert (fast.fallback, fast.optimiser_samples) == (slow.fallback, slow.optimiser_samples)
+    assert (fast.unmet, fast.optimiser_samples) == (slow.unmet, slow.optimiser_samples)
     assert sorted(fast.limited) == sorted(slow.limited)
     assert fast.newton_samples == slow.newton_samples
     if which == "panda_limits":
         assert len(fast.limited) > 10  # the case exercises sweeps with held joints
 
 
-class _FailingSolver:
-    """Stands in for the per-sample SQP: never reaches anything, so Ipopt solves every sample."""
-
-    def __call__(self, *, x0, lbg, **_):
-        return {"x": np.full(np.size(x0), np.nan), "g": np.full(np.size(lbg), 1.0)}
-
-    def stats(self) -> dict:
-        return {"success": False}
-
-
-def test_sqp_confirmation_leaves_the_continuation_unchanged(monkeypatch):
+def test_sqp_confirmation_leaves_the_continuation_unchanged():
     """Where Newton found a minimum it could not accept for its joint step (case 3.2 near its
     square-root singularities) the per-sample optimiser tries CasADi's SQP first and takes its
     result only when it is that minimum. With Ipopt alone the continuation is the same."""
-    from planner.solve.continuation import SampleSolver
-
-    def problem():
-        return patent("3_2")
-
-    pr = problem()
-    fast = continuation(pr.formulation, pr.q_start)
-    assert pr.formulation.sample_solver._sqp.stats().get("iter_count", 0) > 0  # it was tried
-    monkeypatch.setattr(SampleSolver, "_sqp", _FailingSolver())
-    pr2 = problem()
-    ref = continuation(pr2.formulation, pr2.q_start)
-    assert (fast.fallback, fast.optimiser_samples) == (ref.fallback, ref.optimiser_samples)
-    regular = np.setdiff1d(np.arange(len(fast.Q)), fast.fallback)
+    pr = patent("3_2")
+    planner = Planner(pr)
+    fast = planner.continuation(pr.q_start)
+    assert planner.solver.optimiser.sqp_iterations > 0  # it was tried
+    ipopt_only = Planner(patent("3_2"))
+    ipopt_only.solver.optimiser.use_sqp = False
+    ref = ipopt_only.continuation(pr.q_start)
+    assert (fast.unmet, fast.optimiser_samples) == (ref.unmet, ref.optimiser_samples)
+    fallback = fast.unmet
+    regular = np.setdiff1d(np.arange(len(fast.Q)), fallback)
     np.testing.assert_allclose(fast.Q[regular], ref.Q[regular], rtol=0, atol=1e-9)
     # a fallback sample keeps the optimiser's point (only the window NLP's start): Newton's KKT
     # point with the SQP, Ipopt's without. At the fold of 3.2 the optimum lies where links 1
     # and 2 align (q2 = 0, design.md §12), ill-conditioned: Newton stops at q2 = -2e-10,
     # Ipopt at -1.1e-7
-    np.testing.assert_allclose(fast.Q[fast.fallback], ref.Q[fast.fallback], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(fast.Q[fallback], ref.Q[fallback], rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("which", ["3_1", "3_2", "panda_pose"])
@@ -283,7 +270,7 @@ def test_classes_found_by_the_sweeps_are_the_reported_classification(plans, whic
         r = plan(problem_from({**task, "path": {**task["path"], "samples": 60}}))
     else:
         r = plans[which]
-    sm = r.problem.formulation.stationarity
+    sm = planner_for(r.problem).formulation.stationarity
     assert r.sample_class == sm.classify(r.Q, r.problem.params)
 
 
@@ -384,7 +371,7 @@ def test_a_fine_sampling_of_case_3_2_spreads_its_fold_jumps():
 def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits():
     task = {k: v for k, v in PANDA_POS.items() if k != "name"}
     pr = problem_from({**task, "path": {**task["path"], "samples": 10}})
-    sv = pr.formulation.sample_solver
+    sv = Planner(pr).solver.optimiser
     rng = np.random.default_rng(3)
     moved = 0
     for _ in range(20):
@@ -400,7 +387,9 @@ def test_optimiser_starts_are_moved_onto_the_task_constraints_within_the_limits(
     # a start whose projection would leave the limits comes back unchanged
     q0 = pr.q_start + rng.normal(scale=0.05, size=pr.n)
     assert sv.onto_path(q0, pr.params[5]) is not q0
-    sv._within_limits = lambda q: False
+    from planner.model.limits import JointBounds
+
+    sv.bounds = JointBounds(q0 - 1e-6, q0 + 1e-6)  # limits the projected start leaves
     assert sv.onto_path(q0, pr.params[5]) is q0
 
 

@@ -7,8 +7,8 @@ from importlib import metadata
 import numpy as np
 import pytest
 
-from planner.model import robots
 from planner.errors import InputError, MissingExtraError, UnknownNameError
+from planner.model import robots
 from planner.model.robots import ERD_ROBOTS, erd_root, load_robot, planar_arm
 
 

@@ -198,7 +198,7 @@ def run_job(job: Job) -> dict[str, Any]:
         result = plan(problem)
         timed = time_plan(result)
         row = {
-            **base, "status": result.status, "error": "", "samples": len(result.Q),
+            **base, "status": result.status.value, "error": "", "samples": len(result.Q),
             "duration_s": timed.duration if timed else 0.0,
             "peak_torque_ratio": timed.peak_torque_ratio if timed else "",
             "worst_task_error": result.worst_task_error, "worst_residual": result.worst_residual,

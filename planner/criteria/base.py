@@ -21,7 +21,7 @@ from planner.errors import CriterionParameterError, shown
 from planner.model.robots import Robot
 from planner.model.symbolic import SymbolicModel, UserQuantities
 from planner.model.taskspace import TaskSpace
-from planner.numerics.codegen import mapped
+from planner.numerics.cache import FunctionCache
 
 Sense = Literal["min", "max", "track"]
 Length = Literal["n", "m", "scalar", "entry", "joint", "choice"]
@@ -204,7 +204,7 @@ class BoundCriterion:
     expr: ca.SX
     ctx: Context
     _fn: ca.Function | None = field(default=None, repr=False)
-    _maps: dict = field(default_factory=dict, repr=False, compare=False)  # mapped value functions by N
+    _cache: FunctionCache = field(default_factory=FunctionCache, repr=False, compare=False)  # mapped values by N
 
     @property
     def name(self) -> str:
@@ -232,7 +232,7 @@ class BoundCriterion:
 
     def values(self, Q: np.ndarray) -> np.ndarray:
         """Value at every row of Q (N x n), vectorised with map."""
-        f = mapped(self._maps, self._value_fn, len(Q))
+        f = self._cache.mapped(self._value_fn, len(Q))
         return f(np.asarray(Q).T)[0].ravel()
 
     def gradient(self, q: np.ndarray) -> np.ndarray:

@@ -57,7 +57,7 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
         a["joint_coordinates"] = robot.coordinates
         a["task"] = pr.text
         a["robot_sha256"] = robot.sha256 or ""
-        a["status"] = result.status
+        a["status"] = result.status.value
         a["messages"] = np.array(result.messages or [""], dtype=object)
         for k, v in (extra_attrs or {}).items():
             a[k] = v
@@ -107,7 +107,7 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
             tg.attrs["messages"] = np.array(tr.messages or [""], dtype=object)
         sg = f.create_group("solver")
         sg.attrs["status"] = result.solver_status
-        sg.attrs["plan_status"] = result.status
+        sg.attrs["plan_status"] = result.status.value
         sg.attrs["iterations"] = result.iterations
         sg.attrs["form"] = result.form
         sg.attrs["method"] = result.method

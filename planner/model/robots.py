@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from planner.errors import InputError, MissingExtraError, UnknownNameError
+from planner.model.limits import JointBounds
 
 log = logging.getLogger(__name__)
 
@@ -132,6 +133,11 @@ class Robot:
         if joint not in self.joint_names:
             raise UnknownNameError("joint", str(joint), self.joint_names, field=field)
         return self.joint_names.index(joint)
+
+    @cached_property
+    def bounds(self) -> JointBounds:
+        """The joint bounds and the limit tests (`planner.model.limits`)."""
+        return JointBounds(self.lower, self.upper)
 
     # ---- coordinates -----------------------------------------------------
     @cached_property

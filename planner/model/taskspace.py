@@ -25,7 +25,8 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.model.symbolic import SymbolicModel
-from planner.numerics.codegen import compiled, mapped
+from planner.numerics.cache import FunctionCache
+from planner.numerics.codegen import compiled
 
 Orientation = Literal["none", "full", "axis"]
 _POS = {"x": 0, "y": 1, "z": 2}
@@ -87,7 +88,7 @@ class TaskSpace:
         self.sym = sym
         self.spec = spec
         self.frame = frame or sym.robot.frame
-        self._maps: dict = {}  # mapped numeric functions by sample count
+        self._cache = FunctionCache()  # mapped numeric functions by sample count
         if spec.m == 0:
             raise InputError("the path prescribes no task coordinates", field="path.coordinates")
         unknown = [c for c in spec.coordinates if c not in (*_POS, "phi")]
@@ -178,7 +179,7 @@ class TaskSpace:
         N = len(Q)
         if not N:
             return np.zeros((0, len(self.spec.positions))), np.zeros(0), np.zeros((0, 3, 3))
-        R, p = mapped(self._maps, self._pose_fn, N)(np.asarray(Q, dtype=float).T)
+        R, p = self._cache.mapped(self._pose_fn, N)(np.asarray(Q, dtype=float).T)
         Rs_a = R.reshape(3, N, 3).transpose(1, 0, 2)  # mapped: horizontal concatenation of the R_k
         ps_a = p.T
         pos = ps_a[:, [_POS[c] for c in self.spec.positions]] if self.spec.positions else np.zeros((len(Q), 0))

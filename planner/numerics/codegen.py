@@ -8,9 +8,9 @@ compiler, the flags and the CasADi version, and loads it with `casadi.external`;
 `compiled_nlpsol` does the same for the functions an NLP solver calls. The library is
 kept under the cache directory, so a problem structure (robot, criteria, task rows,
 form) is compiled once per machine; plans of other paths with the same structure load
-it in milliseconds, without generating code again. `NumpyFunction` (and `mapped`, which
-returns one) calls a function on numpy arrays through CasADi's `Function.buffer()`, so the
-per-sample loops pay neither SWIG's nor the DM conversions' overhead.
+it in milliseconds, without generating code again. `NumpyFunction` calls a function on
+numpy arrays through CasADi's `Function.buffer()`, so the per-sample loops pay neither
+SWIG's nor the DM conversions' overhead.
 
 Configuration (environment):
 - `REDPLAN_COMPILE`: `auto` (default: compile when a C compiler is found), `0` (never:
@@ -232,13 +232,3 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
                 os.unlink(p)
     log.debug("compiled %s in %.2f s -> %s", name, time.perf_counter() - t0, lib)
     return lib
-
-
-def mapped(cache: dict, f: ca.Function, N: int) -> NumpyFunction:
-    """`f.map(N)` on numpy arrays (a `NumpyFunction`), kept in `cache` (the owner's dict):
-    building a map costs 0.1-0.3 ms, more than evaluating a compiled function over a few
-    hundred samples, and converting its results from DM as much again."""
-    key = (f.name(), id(f), N)
-    if key not in cache:
-        cache[key] = NumpyFunction(f.map(N))
-    return cache[key]

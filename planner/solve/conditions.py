@@ -27,7 +27,8 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from planner.numerics.codegen import compiled, mapped
+from planner.numerics.cache import FunctionCache
+from planner.numerics.codegen import compiled
 
 Form = Literal["cofactor", "multiplier"]
 SampleClass = Literal["min", "max", "saddle", "degenerate", "none"]
@@ -129,7 +130,7 @@ class StationarityModel:
     e: ca.SX
     J: ca.SX
     h: ca.SX  # k x 1 (possibly 0 x 1)
-    _maps: dict = field(default_factory=dict, init=False, repr=False)
+    _cache: FunctionCache = field(default_factory=FunctionCache, init=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -198,7 +199,7 @@ class StationarityModel:
     def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         """f over the rows of every argument; outputs as N x (output size) arrays."""
         N = len(args[0])
-        return [o.T for o in mapped(self._maps, f, N)(*[np.asarray(a, dtype=float).T for a in args])]
+        return [o.T for o in self._cache.mapped(f, N)(*[np.asarray(a, dtype=float).T for a in args])]
 
     def hessians(self, Q: np.ndarray, P: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hessians of the Lagrangian L - lam^T [e; h] (N x n x n) and constraint Jacobians

@@ -10,50 +10,42 @@ solutions are exactly the stationary points of either form.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
+from planner.errors import InputError
+from planner.numerics.cache import FunctionCache
+from planner.numerics.codegen import NumpyFunction, numpy_function
 from planner.solve.conditions import StationarityModel
 from planner.task.problem import Level, Problem
 
-if TYPE_CHECKING:
-    from planner.numerics.codegen import NumpyFunction
-    from planner.solve.continuation import SampleSolver
+
+class DirectKey(NamedTuple):
+    name: str
 
 
 @dataclass(eq=False)
 class Formulation:
-    """The problem's per-sample symbolic functions. Everything derived from them that is
-    expensive to build (CasADi functions, solvers, NLPs) is built on first use and kept here,
-    so planning the same `Problem` again costs only evaluations (`Problem.formulation`)."""
+    """The problem's per-sample symbolic functions, and their numeric twins (`direct`,
+    `mapped`), each built once and kept in the formulation's own cache. Solvers and NLPs
+    built from them belong to the `Planner` that owns this formulation."""
 
     problem: Problem
-    _memo: dict[Any, Any] = field(default_factory=dict, init=False, repr=False)
-
-    def memo(self, key: Any, build: Callable[[], Any]) -> Any:
-        """The object stored under `key`, built by `build()` the first time."""
-        if key not in self._memo:
-            self._memo[key] = build()
-        return self._memo[key]
+    _cache: FunctionCache = field(default_factory=FunctionCache, init=False, repr=False)
 
     def mapped(self, f: ca.Function, N: int) -> NumpyFunction:
-        """`f.map(N)` on numpy arrays, built once (`planner.numerics.codegen.mapped`)."""
-        from planner.numerics.codegen import mapped
-
-        return mapped(self._memo, f, N)
+        """`f.map(N)` on numpy arrays, built once."""
+        return self._cache.mapped(f, N)
 
     def direct(self, name: str) -> NumpyFunction:
         """The function `name` (a property of this class) for numerical evaluation on numpy
         arrays: compiled C when a compiler is available (`planner.numerics.codegen.numpy_function`);
         the property itself stays symbolic, for building larger expressions."""
-        from planner.numerics.codegen import numpy_function
-
-        return self.memo(("direct", name), lambda: numpy_function(getattr(self, name)))
+        return self._cache.get(DirectKey(name), lambda: numpy_function(getattr(self, name)))
 
     def __post_init__(self) -> None:
         pr = self.problem
@@ -63,13 +55,6 @@ class Formulation:
         self.hd = ca.SX.sym("hd", len(self.top.directs))
         self.e = pr.taskspace.residual(self.p)
         self.J = pr.taskspace.jacobian
-
-    @cached_property
-    def sample_solver(self) -> SampleSolver:
-        """Newton and per-sample optimisation at one sample (continuation, initial optimum)."""
-        from planner.solve.continuation import SampleSolver
-
-        return SampleSolver(self)
 
     # ---- sizes ------------------------------------------------------------------
     @property
@@ -97,8 +82,6 @@ class Formulation:
         if f == "auto":
             return "cofactor" if r_left == 1 else "multiplier"
         if f == "cofactor" and r_left != 1:
-            from planner.errors import InputError
-
             raise InputError(f"the cofactor form needs exactly one free direction (have {r_left}); use multiplier",
                              field="redundancy.form")
         return f
@@ -178,3 +161,9 @@ class Formulation:
             h = (lv.h - ca.DM(lv.h_target)) * ca.DM(lv.h_weight) if lv.directs else ca.SX(0, 1)
             out.append(ca.Function(f"level{lv.priority}", [self.q], [L, h]))
         return out
+
+    @cached_property
+    def top_cost(self) -> ca.Function:
+        """q -> the top level's objective plus its squared weighted tracking residuals."""
+        L, h = self.level_functions[0](self.q)
+        return ca.Function("top_cost", [self.q], [L + ca.sumsqr(h)])

@@ -23,6 +23,7 @@ import numpy as np
 from planner.errors import PlanningError
 from planner.solve.continuation import ContinuationResult
 from planner.solve.formulation import Formulation
+from planner.solve.sample import SampleSolver
 
 log = logging.getLogger(__name__)
 
@@ -69,8 +70,7 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
     q, p = form.q, form.p
     P = pr.params
     N = len(P)
-    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
-    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    lo, hi = robot.bounds.start_box()
     v_sym = ca.SX.sym("v")
     F = ca.vertcat(form.e, q[jsw] - v_sym)
     f = ca.Function("sweep", [q, p, v_sym], [F, ca.jacobian(F, q)])
@@ -119,7 +119,7 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
         X0, V0 = np.vstack(starts_q), np.concatenate(starts_v)
         X = robot.wrap(newton(X0, P[k], V0)) if len(X0) else X0
         good = np.isfinite(X).all(axis=1)
-        good &= np.all(robot.lower - 1e-9 <= X, axis=1) & np.all(robot.upper + 1e-9 >= X, axis=1)
+        good &= robot.bounds.contains(X)
         X, V = X[good], V0[good]
         # distinct configurations only (rounded to 1e-6 rad)
         _, keep = np.unique(np.round(X * 1e6).astype(np.int64), axis=0, return_index=True)
@@ -155,38 +155,25 @@ def dynamic_programming(nodes: list[np.ndarray], costs: list[np.ndarray], max_st
     return path[::-1]
 
 
-def global_continuation(form: Formulation, *, grid: int = 120,
+def global_continuation(solver: SampleSolver, *, grid: int = 120,
                         progress: Callable[[str, int, int], None] | None = None) -> ContinuationResult:
+    """The DP's cheapest continuous branch, every sample polished by `solver`."""
+    form = solver.form
     pr = form.problem
     robot = pr.robot
     nodes = sweep_manifold(form, grid=grid, progress=progress)
-    L, h = form.level_functions[0](form.q)
     allq = np.vstack(nodes)
-    cost_all = np.array(ca.Function("c", [form.q], [L + ca.sumsqr(h)]).map(len(allq))(allq.T)).ravel()
+    cost_all = form.mapped(form.top_cost, len(allq))(allq.T)[0].ravel()
     costs = np.split(cost_all, np.cumsum([len(K) for K in nodes])[:-1])
     wrap = robot.periodic
     choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)
     Qdp = np.array([nodes[k][i] for k, i in enumerate(choice)])
     # unwrap so the path has no 2 pi jumps
     Qdp[:, wrap] = np.unwrap(Qdp[:, wrap], axis=0)
-    solver = form.sample_solver
     N = len(Qdp)
-    Q = np.zeros_like(Qdp)
-    Z = np.zeros((N, form.z_size))
-    res = ContinuationResult(Q, Z, 0)
+    res = ContinuationResult(np.zeros_like(Qdp), np.zeros((N, form.z_size)))
     for k in range(N):
-        q_prev = Q[k - 1] if k else Qdp[0]
-        sol = solver.solve_sample(Qdp[k], None, pr.params[k], q_prev, check_step=False)
-        Q[k], Z[k] = sol.q, sol.z
-        if sol.at_limit:
-            res.limited.append(k)
-            if sol.side is not None:
-                res.sides[k] = sol.side
-        if sol.newton:
-            res.newton_samples += 1
-        elif sol.ok:
-            res.optimiser_samples.append(k)
-        else:
-            res.fallback.append(k)
+        q_prev = res.Q[k - 1] if k else Qdp[0]
+        res.record(k, solver.solve(Qdp[k], None, pr.params[k], q_prev, check_step=False))
     log.info("global search: DP cost %.6g over %d samples", sum(c[i] for c, i in zip(costs, choice, strict=True)), N)
     return res

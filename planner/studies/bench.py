@@ -33,7 +33,7 @@ import pinocchio as pin
 from scipy.optimize import minimize
 
 from planner.numerics.codegen import compiler
-from planner.planning import plan
+from planner.planning import plan, planner_for
 from planner.task.problem import Problem, build_problem
 from planner.task.schema import parse_task
 
@@ -167,9 +167,9 @@ class PinTask:
 def _score(problem: Problem, Q: np.ndarray) -> tuple[float, float, float, float]:
     b = problem.levels[0].objectives[0].bound
     e_pos, e_rot = problem.task_errors(Q)
-    sm = problem.formulation.stationarity
+    sm = planner_for(problem).formulation.stationarity
     _, rel = sm.residuals(Q)
-    active = (np.abs(Q - problem.robot.lower) < 1e-6) | (np.abs(Q - problem.robot.upper) < 1e-6)
+    active = problem.robot.bounds.side(Q) != 0
     rel = rel[~active.any(axis=1)]
     step = np.degrees(np.abs(np.diff(Q, axis=0)).max(initial=0.0)) if len(Q) > 1 else 0.0
     return float(b.values(Q).sum()), float(np.maximum(e_pos, e_rot).max()), float(rel.max(initial=0.0)), step

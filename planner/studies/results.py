@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from planner.diagnostics import NoteKind, sample_ranges
 from planner.errors import PlannerError
 
 log = logging.getLogger(__name__)
@@ -21,6 +22,10 @@ log = logging.getLogger(__name__)
 PATENT_BATCH = ["gravity", "mechanical_advantage", "compliance", "sensitivity", "impact", "manipulability",
                 "ee_mass"]
 ROBOT_BATCH = ["gravity", "manipulability", "joint_limits"]
+
+
+#: the notes results/README.md lists under "Where a plan cannot hold its kinematic function"
+RESULT_NOTES = (NoteKind.RESIDUAL_MISSED, NoteKind.BRANCH_SWITCH, NoteKind.STEP_WINDOWS, NoteKind.LIMIT_HELD)
 
 
 @dataclass
@@ -66,7 +71,6 @@ def sig(x: float, n: int = 5) -> str:
 
 def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
     from planner.api import run
-    from planner.planning import _ranges
 
     out = out_dir / f"{task.stem}.h5"
     fig = out_dir / f"{task.stem}.png"
@@ -79,14 +83,13 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
     top = (pr.levels[0].objectives + pr.levels[0].directs)[0].bound
     vals = top.values(r.Q)
     crit = "; ".join(f"{lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
-    notes = [m for m in r.messages if "fallback" in m or "left the Newton" in m or "max_step" in m
-             or "joint limits hold" in m]
+    notes = [str(n) for n in r.notes if n.kind in RESULT_NOTES]
     return ProblemRow(
         group=group, name=task.stem, robot=pr.robot.name, criteria=crit, status=r.status,
         task_error=bound(r.worst_task_error), residual=bound(r.worst_residual),
         duration=sig(o.timed.duration, 4) if o.timed else "-",
         start=f"{sig(vals[0])} {top.criterion.unit}", end=f"{sig(vals[-1])} {top.criterion.unit}",
-        fallback=_ranges(r.fallback) if r.fallback else "none", notes=notes,
+        fallback=sample_ranges(r.fallback) if r.fallback else "none", notes=notes,
         figure=f"{group}/{fig.name}",
     )
 

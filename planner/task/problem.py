@@ -1,8 +1,8 @@
 """From a validated task file to a `Problem`: robot, sampled path, prioritised levels.
 
 All values are converted to SI here (angles to radians, angle rates to rad/s).
-A `Problem` is everything the planner needs and nothing it computes; its symbolic
-functions (`Problem.formulation`) are built on first use and kept for later plans.
+A `Problem` is everything the planner needs and nothing it computes; the functions
+and solvers built from it belong to its `planner.planning.Planner`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,6 @@ import logging
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -24,9 +23,6 @@ from planner.model.symbolic import SymbolicModel
 from planner.model.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
 from planner.task.paths import PathSamples, sample_path
 from planner.task.schema import TaskFile
-
-if TYPE_CHECKING:
-    from planner.solve.formulation import Formulation
 
 log = logging.getLogger(__name__)
 
@@ -92,8 +88,11 @@ class Level:
         return [t.bound.name for t in self.objectives + self.directs]
 
 
-@dataclass
+@dataclass(eq=False)
 class Problem:
+    """Everything the planner needs and nothing it computes (identity, not value, equality:
+    a `Planner` is kept per problem)."""
+
     name: str
     task: TaskFile
     text: str
@@ -129,13 +128,6 @@ class Problem:
         """Per-sample task parameters (N x param_size)."""
         s = self.samples
         return self.taskspace.sample_params(s.positions, s.phi, s.rotations, s.directions)
-
-    @cached_property
-    def formulation(self) -> Formulation:
-        """The per-sample symbolic functions, built once per problem and reused by every plan."""
-        from planner.solve.formulation import Formulation
-
-        return Formulation(self)
 
     @property
     def angle_scale(self) -> float:

@@ -1,0 +1,224 @@
+"""A plan's outcome as data: its status, its notes and its per-sample diagnostics.
+
+`PlanResult` carries the joint path and everything design.md §6 asks to report
+(solver status, iterations, stage times, task errors, stationarity residuals,
+sample classes, active limits, fallback samples). What happened on the way is a
+list of `Note`s, each with a `NoteKind`, the samples it concerns and its
+numbers; `str(note)` is the sentence the command line prints. Callers select
+notes by kind and read their samples, never parse the sentences.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from planner import tolerances
+from planner.solve.conditions import SampleClass, StationarityModel
+from planner.solve.continuation import ContinuationResult
+from planner.solve.transcription import NLPSolution
+from planner.task.problem import Problem
+
+
+class PlanStatus(str, Enum):
+    OPTIMAL = "optimal"  # every sample meets the top level's conditions
+    FALLBACK = "fallback"  # some samples meet them in the least-squares sense (design.md §5)
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class NoteKind(str, Enum):
+    INITIAL_OPTIMAL = "initial_optimal"  # the start is the top criterion's global optimum at s_0
+    GLOBAL_SEARCH = "global_search"  # the branch came from the dynamic-programming search
+    BRANCH_SWITCH = "branch_switch"  # samples solved by the per-sample optimiser (fold or limit)
+    STEP_WINDOWS = "step_windows"  # samples around joint steps above max_step, minimised directly
+    WINDOW_RETRY = "window_retry"  # a window NLP failed and was solved again over wider windows
+    LIMIT_HELD = "limit_held"  # a joint limit holds the optimum at these samples
+    NLP_SKIPPED = "nlp_skipped"  # the NLP is square and the continuation meets every constraint
+    NLP_FAILED = "nlp_failed"  # the NLP failed; the continuation was kept
+    RESIDUAL_MISSED = "residual_missed"  # samples that missed the optimality condition
+    FALLBACK = "fallback"  # the top level is met in the least-squares sense at these samples
+    TASK_ERROR = "task_error"  # the worst task error exceeds the tolerance
+    TIMING_RETRY = "timing_retry"  # the timed trajectory's verification asked for tighter limits
+    TIMING_LIMITS = "timing_limits"  # the path's own time law exceeds a limit
+
+
+@dataclass(frozen=True)
+class Note:
+    """One thing worth telling about a plan: its kind, the samples it concerns, its numbers."""
+
+    kind: NoteKind
+    text: str
+    samples: tuple[int, ...] = ()
+    data: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def __str__(self) -> str:
+        return self.text
+
+
+def sample_ranges(idx: Sequence[int]) -> str:
+    """Sample numbers as ranges: "3-7, 12, 20-22" ("none" when empty)."""
+    idx = list(idx)
+    if not idx:
+        return "none"
+    out, start, prev = [], idx[0], idx[0]
+    for i in [*idx[1:], None]:
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        out.append(f"{start}-{prev}" if prev > start else f"{start}")
+        if i is not None:
+            start = prev = i
+    return ", ".join(out)
+
+
+@dataclass
+class StageTimes:
+    initial: float = 0.0
+    continuation: float = 0.0
+    build: float = 0.0
+    solve: float = 0.0
+    report: float = 0.0
+
+    @property
+    def total(self) -> float:
+        return self.initial + self.continuation + self.build + self.solve + self.report
+
+    def as_dict(self) -> dict[str, float]:
+        return {"initial": self.initial, "continuation": self.continuation, "build": self.build,
+                "solve": self.solve, "report": self.report, "total": self.total}
+
+
+@dataclass
+class PlanResult:
+    """A planned joint path with its diagnostics (design.md §6)."""
+
+    problem: Problem
+    Q: np.ndarray  # N x n model coordinates
+    status: PlanStatus
+    solver_status: str
+    iterations: int
+    times: StageTimes
+    task_error: np.ndarray  # N, max of position [m] and orientation [rad] error
+    residual: np.ndarray  # N x r_left reporting residual Z^T dL/dtheta (top level)
+    residual_rel: np.ndarray  # N, relative to |dL/dtheta|
+    tracking_error: np.ndarray  # N x k, top-level h - h_d
+    sample_class: list[SampleClass]
+    fallback: list[int]
+    switched: list[int]  # samples solved by the per-sample optimiser (branch switches)
+    active_limits: np.ndarray  # N x n bool
+    level_integrals: np.ndarray
+    form: str
+    method: str
+    notes: list[Note] = field(default_factory=list)
+
+    @property
+    def messages(self) -> list[str]:
+        """The notes as the sentences the command line prints."""
+        return [str(n) for n in self.notes]
+
+    def notes_of(self, kind: NoteKind) -> list[Note]:
+        return [n for n in self.notes if n.kind is kind]
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self.problem.robot.theta(self.Q)
+
+    @property
+    def worst_task_error(self) -> float:
+        return float(self.task_error.max(initial=0.0))
+
+    @property
+    def worst_residual(self) -> float:
+        """Largest relative stationarity residual where it must vanish: not on fallback
+        samples, and not where a joint limit holds the optimum (stationarity is then with
+        respect to the bound)."""
+        ok = ~self.active_limits.any(axis=1)
+        ok[self.fallback] = False
+        return float(self.residual_rel[ok].max(initial=0.0))
+
+    @property
+    def max_joint_step(self) -> float:
+        return float(np.abs(np.diff(self.Q, axis=0)).max(initial=0.0))
+
+    def integrated(self, name: str | None = None) -> float:
+        """sum_k L(q_k) of the top level's first objective (or of criterion `name`)."""
+        term = next((t for lv in self.problem.levels for t in lv.objectives + lv.directs
+                     if name is None or t.bound.name == name), None)
+        if term is None:
+            raise KeyError(name)
+        return float(term.bound.values(self.Q).sum())
+
+
+@dataclass(frozen=True)
+class Solved:
+    """What the solve stages hand to `diagnose`."""
+
+    Q: np.ndarray
+    task_error: np.ndarray
+    solution: NLPSolution
+    integrals: np.ndarray
+    continuation: ContinuationResult
+    fallback: list[int]  # samples the solve stages already know to be fallback
+
+
+def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name: str, method: str,
+             solved: Solved, times: StageTimes, notes: list[Note]) -> PlanResult:
+    """The plan's per-sample diagnostics, its fallback samples and status."""
+    Q = solved.Q
+    if stationarity is not None:
+        residual, rel = stationarity.residuals(Q)
+        classes = _classes(stationarity, Q, problem.params, solved.continuation)
+    else:
+        residual, rel = np.zeros((len(Q), 0)), np.zeros(len(Q))
+        classes = ["none"] * len(Q)
+    top = problem.levels[0]
+    track = np.zeros((len(Q), len(top.directs)))
+    for i, t in enumerate(top.directs):
+        track[:, i] = t.bound.values(Q) - t.bound.target
+    active = problem.robot.bounds.side(Q) != 0
+    fallback = set(solved.fallback)
+    if top.directs:
+        tol = tolerances.TRACKING_RTOL * np.maximum(1.0, np.abs(top.h_target))
+        fallback |= set(np.flatnonzero((np.abs(track) > tol).any(axis=1)).tolist())
+    if method == "stationarity":
+        miss = (rel > tolerances.RESIDUAL) & ~active.any(axis=1)
+        miss[sorted(fallback)] = False
+        bad = np.flatnonzero(miss).tolist()
+        if bad:
+            fallback |= set(bad)
+            notes.append(Note(NoteKind.RESIDUAL_MISSED, f"{len(bad)} sample(s) missed the optimality condition; "
+                              "listed as fallback", tuple(bad)))
+    fallback_list = sorted(fallback)
+    if fallback_list:
+        notes.append(Note(NoteKind.FALLBACK, f"the top-priority kinematic function could not be met exactly on "
+                          f"{len(fallback_list)} sample(s) ({sample_ranges(fallback_list)}); met in the "
+                          "least-squares sense there", tuple(fallback_list)))
+    worst = float(solved.task_error.max(initial=0.0))
+    if worst > tolerances.TASK:
+        notes.append(Note(NoteKind.TASK_ERROR, f"worst task error {worst:.3g} exceeds {tolerances.TASK:g}",
+                          (int(np.argmax(solved.task_error)),), {"worst": worst}))
+    sol = solved.solution
+    return PlanResult(
+        problem=problem, Q=Q, status=PlanStatus.FALLBACK if fallback_list else PlanStatus.OPTIMAL,
+        solver_status=sol.status, iterations=sol.iterations, times=times, task_error=solved.task_error,
+        residual=residual, residual_rel=rel, tracking_error=track, sample_class=classes, fallback=fallback_list,
+        switched=list(solved.continuation.optimiser_samples), active_limits=active,
+        level_integrals=np.asarray(solved.integrals), form=form_name, method=method, notes=notes)
+
+
+def _classes(sm: StationarityModel, Q: np.ndarray, P: np.ndarray, cont: ContinuationResult) -> list[SampleClass]:
+    """Sample classes: those the continuation's sweeps found at samples the NLP left
+    unchanged, the others classified here."""
+    same = np.all(Q == cont.Q, axis=1)
+    classes: list[SampleClass | None] = [cont.classes.get(k) if same[k] else None for k in range(len(Q))]
+    todo = [k for k, c in enumerate(classes) if c is None]
+    if todo:
+        for k, c in zip(todo, sm.classify(Q[todo], P[todo]), strict=True):
+            classes[k] = c
+    return [c for c in classes if c is not None]

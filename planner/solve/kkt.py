@@ -1,0 +1,136 @@
+"""The top level's KKT system at one sample, evaluated on numpy arrays.
+
+With the top level's objective L, task residual e and tracked functions h - h_d,
+    F(z) = [dL/dq - C^T mu; e; h - h_d],  z = [q; mu],  C = d[e; h]/dq,
+and F = [e; h - h_d] with z = q when the level has no objective and no free
+direction. `KKTSystem` gives F and dF/dz, least-squares multipliers, and the
+second-order test: the reduced Hessian Z^T (d2L/dq2 - sum mu_i d2c_i/dq2) Z (Z
+an orthonormal null basis of C and of the joints held at a bound) has no
+negative eigenvalue at a minimum (design.md §3).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from planner import tolerances
+from planner.solve.conditions import SampleClass, classes_from, reduced_eigenvalues
+from planner.solve.formulation import Formulation
+
+Residual = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWTON,
+                  max_iterations: int = 25) -> tuple[np.ndarray, bool]:
+    """Newton's method with step halving on the max-norm of the residual."""
+    w = w0.copy()
+    F, J = fun(w)
+    norm = np.abs(F).max(initial=0.0)
+    for _ in range(max_iterations):
+        if norm < tol:
+            return w, True
+        try:
+            dw = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            return w, False
+        if not np.all(np.isfinite(dw)):
+            return w, False
+        step = 1.0
+        for _ in range(12):
+            wt = w + step * dw
+            Ft, Jt = fun(wt)
+            nt = np.abs(Ft).max(initial=0.0)
+            if nt < norm or nt < tol:
+                break
+            step *= 0.5
+        else:
+            return w, False
+        w, F, J, norm = wt, Ft, Jt, nt
+    return w, norm < tol * 10
+
+
+class KKTSystem:
+    """F, dF/dz, multipliers and the second-order test of one problem's top level."""
+
+    def __init__(self, form: Formulation) -> None:
+        self.form = form
+        self.n = form.n
+        self.z_size = form.z_size
+        self.has_L = form.has_L
+        self.hd = form.problem.levels[0].h_target
+
+    def at(self, p: np.ndarray, q_prev: np.ndarray) -> Residual:
+        """z -> (F, dF/dz) at one sample. The careful path calls it hundreds of times per plan,
+        so it goes to the compiled code through a buffer (`NumpyFunction`)."""
+        f = self.form.direct("kkt")
+        hd = self.hd
+
+        def fun(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            F, Jz = f(z, p, hd, q_prev)
+            return F.ravel(), Jz
+
+        return fun
+
+    def newton(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray) -> tuple[np.ndarray, bool]:
+        return damped_newton(self.at(p, q_prev), z0)
+
+    def newton_held(self, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, side: np.ndarray,
+                    bound: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Newton with the joints where side != 0 held at `bound`; unknowns [q; mu; nu], nu the
+        bound multipliers."""
+        A = np.flatnonzero(side)
+        n, nz = self.n, self.z_size
+        E = np.zeros((n, len(A)))
+        E[A, np.arange(len(A))] = 1.0
+        b = bound[A]
+        kkt = self.at(p, q_prev)
+
+        def fun(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            z, nu = w[:nz], w[nz:]
+            F, Jz = kkt(z)
+            F[:n] -= E @ nu
+            top = np.hstack([Jz, np.zeros((nz, len(A)))])
+            top[:n, nz:] = -E
+            bottom = np.hstack([E.T, np.zeros((len(A), nz - n + len(A)))])
+            return np.concatenate([F, z[A] - b]), np.vstack([top, bottom])
+
+        return damped_newton(fun, np.concatenate([z0, np.zeros(len(A))]))
+
+    def multipliers(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """z = [q; mu] with the least-squares multipliers of dL/dq = C^T mu at q."""
+        extra = self.z_size - self.n
+        if extra == 0:
+            return q.copy()
+        F, Jz = self.at(p, q)(np.concatenate([q, np.zeros(extra)]))
+        CT = -Jz[: self.n, self.n :]  # the top block of dF/dmu is -C^T
+        return np.concatenate([q, np.linalg.lstsq(CT, F[: self.n], rcond=None)[0]])
+
+    def is_minimum(self, z: np.ndarray, p: np.ndarray, side: np.ndarray | None = None) -> bool:
+        """The reduced Hessian has no negative direction (a minimum, or degenerate); joints held
+        at a bound (side != 0) are constraints too."""
+        if not self.has_L:
+            return True
+        side = np.zeros(self.n, dtype=int) if side is None else side
+        n = self.n
+        K = self.at(p, z[:n])(z[: self.z_size])[1]  # [[H, -C^T], [C, 0]]; q_prev enters only without L
+        return bool(self.are_minima(K[None, :n, :n], K[None, n:, :n], side, classes=False)[0][0])
+
+    def are_minima(self, H: np.ndarray, C: np.ndarray, side: np.ndarray, *,
+                   classes: bool = True) -> tuple[np.ndarray, list[SampleClass] | None]:
+        """`is_minimum` at many samples at once from their Lagrangian Hessians H (N x n x n) and
+        constraint Jacobians C (N x (m + k) x n), the joints where side != 0 held at every
+        sample; with no joint held, also the samples' classes (same reduced Hessian)."""
+        N = len(H)
+        if not self.has_L or N == 0:
+            return np.ones(N, dtype=bool), None
+        n = self.n
+        if side.any():
+            E = np.eye(n)[np.flatnonzero(side)]
+            C = np.concatenate([C, np.broadcast_to(E, (N, *E.shape))], axis=1)
+            if C.shape[1] >= n:
+                return np.ones(N, dtype=bool), None
+        ev = reduced_eigenvalues(H, C)
+        ok = ev.min(axis=1) >= -tolerances.MINIMUM_RTOL * np.maximum(np.abs(ev).max(axis=1), 1e-12)
+        return ok, (None if side.any() or not classes else classes_from(ev, H))

@@ -1,0 +1,109 @@
+"""Newton's method at a run of consecutive samples in one compiled CasADi call.
+
+See `NewtonSweep`; the caller (`planner.solve.continuation`) validates each run
+and hands the first rejected sample to `planner.solve.sample.SampleSolver`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import casadi as ca
+import numpy as np
+
+from planner.numerics.codegen import NumpyFunction, try_compiled
+from planner.solve.formulation import Formulation
+
+CHUNKS = (4, 8, 16, 32, 64)  # samples per compiled Newton sweep; the size adapts to failures
+
+
+SWEEP_NEWTON_IT = 4  # Newton iterations of a compiled sweep step (a good predictor needs 2-3)
+
+
+class SweepRun(NamedTuple):
+    """One sweep's samples: W = [q; mu; nu] (rows), KKT residual max-norms (inf where the
+    sweep failed), Lagrangian Hessians H (N x n x n) and constraint Jacobians C (N x (m + k) x n)."""
+
+    W: np.ndarray
+    R: np.ndarray
+    H: np.ndarray
+    C: np.ndarray
+
+
+class NewtonSweep:
+    """Newton's method at a run of consecutive samples in one CasADi call.
+
+    One step of the sweep is the continuation at one sample: the secant predictor
+    q = 2 q_{k-1} - q_{k-2} with the previous multipliers, then undamped Newton on the
+    KKT system with a given set of joints held at a bound,
+        [(1 - a) o (dL/dq - C^T mu) + a o (q - b); c] = 0,
+    a_i = 1 for a held joint (b_i its bound), else 0. The bound multipliers follow after
+    the solve, nu = a o (dL/dq - C^T mu): they enter the full system [dL/dq - C^T mu - nu;
+    c; a o (q - b) + (1 - a) o nu] linearly, so Newton's iterates in (q, mu) are the same
+    and the linear solves are n unknowns smaller. `mapaccum` chains the steps, so a run of
+    samples costs one call instead of a Python loop with several calls per Newton
+    iteration. Each step also returns the KKT matrix at its solution, whose blocks are the
+    Lagrangian Hessian and the constraint Jacobian the second-order test needs.
+
+    A step runs `SWEEP_NEWTON_IT` iterations, compiled when a C compiler is available
+    (`planner.numerics.codegen`; CasADi's rootfinder cannot be code-generated, and its structural
+    rank check rejects a task row with a zero Jacobian, e.g. z of a planar arm). The
+    caller validates the run afterwards (residual, limits, step, multiplier signs,
+    second-order condition) and hands the first rejected sample to `SampleSolver`, whose
+    damped Newton, active-set Newton and per-sample optimiser handle folds and changes of
+    the active set.
+    """
+
+    def __init__(self, form: Formulation) -> None:
+        self.form = form
+        n, nz = form.n, form.z_size
+        n_p, n_h = form.p.shape[0], form.hd.shape[0]
+        z = ca.SX.sym("z", nz)  # [q; mu]
+        par = ca.SX.sym("par", n_p + n_h + 3 * n)  # [p; hd; q_prev; a; b]
+        a, bnd = par[n_p + n_h + n : n_p + n_h + 2 * n], par[n_p + n_h + 2 * n :]
+        F, Jz = form.kkt(z, par[:n_p], par[n_p : n_p + n_h], par[n_p + n_h : n_p + n_h + n])
+        Fr = ca.vertcat((1 - a) * F[:n] + a * (z[:n] - bnd), F[n:])
+        held = ca.diag(1 - a) @ Jz[:n, :] + ca.horzcat(ca.diag(a), ca.SX(n, nz - n))
+        kkt = ca.Function("kkt_held", [z, par], [Fr, ca.vertcat(held, Jz[n:, :]), F, Jz])
+        X = ca.MX.sym("X", nz + 2 * n)  # [z_{k-1}; nu_{k-1}; q_{k-2}]
+        U = ca.MX.sym("U", n_p + n_h + 2 * n)  # [p_k; hd; a; b]
+        q1, q2 = X[:n], X[nz + n :]
+        pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
+        zk = ca.vertcat(2 * q1 - q2, X[n:nz])
+
+        def step_to(zi: ca.MX) -> ca.Function:
+            """The next state [z; nu; q_{k-1}], the residual max-norm and vec(KKT matrix) at zi."""
+            Fr_i, _, F_i, Jz_i = kkt(zi, pk)
+            nu = pk[n_p + n_h + n : n_p + n_h + 2 * n] * F_i[:n]
+            return ca.Function("sweep_step", [X, U],
+                               [ca.vertcat(zi, nu, q1), ca.mmax(ca.fabs(Fr_i)), ca.vec(Jz_i)])
+
+        zi = zk
+        for _ in range(SWEEP_NEWTON_IT):
+            Fr_i, Jr_i, _, _ = kkt(zi, pk)
+            zi = zi - ca.solve(Jr_i, Fr_i, "qr")
+        step = step_to(zi)
+        compiled = try_compiled(step)
+        self.compiled = compiled is not None
+        self.step = compiled or step
+        self._sweeps: dict[int, NumpyFunction] = {}  # by run size, at most len(CHUNKS)
+
+    def sweep(self, size: int) -> NumpyFunction:
+        """`size` steps chained, called on numpy arrays (no DM conversion of the results)."""
+        if size not in self._sweeps:
+            self._sweeps[size] = NumpyFunction(self.step.mapaccum(f"sweep{size}", size))
+        return self._sweeps[size]
+
+    def run(self, w_prev: np.ndarray, q_prev2: np.ndarray, U: np.ndarray) -> SweepRun:
+        """The samples whose [p; hd; a; b] are the rows of U, from the previous sample's
+        w = [q; mu; nu] and the one before's q."""
+        size = next((c for c in CHUNKS if c >= len(U)), CHUNKS[-1])
+        pad = np.vstack([U, np.repeat(U[-1:], size - len(U), axis=0)])  # repeated last sample: converges at once
+        n, nz = self.form.n, self.form.z_size
+        try:
+            X, R, K = self.sweep(size)(np.concatenate([w_prev, q_prev2]), pad.T)
+        except RuntimeError:  # a singular Newton matrix stops the compiled sweep: the careful path decides
+            nan = np.full((len(U), nz, nz), np.nan)
+            return SweepRun(np.full((len(U), nz + n), np.nan), np.full(len(U), np.inf), nan[:, :n, :n], nan[:, n:, :n])
+        K = K[:, : len(U)].T.reshape(len(U), nz, nz).transpose(0, 2, 1)  # columns were stacked
+        return SweepRun(X[: nz + n, : len(U)].T, R.ravel()[: len(U)], K[:, :n, :n], K[:, n:, :n])
