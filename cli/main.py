@@ -273,7 +273,7 @@ def robots() -> None:
     Example: redplan robots
     """
     from planner.errors import MissingExtraError
-    from planner.model.robots import ERD_ROBOTS, load_robot
+    from planner.model.sources import ERD_ROBOTS, load_robot
 
     r = load_robot("planar3r")
     lines = [f"planar3r        n = {r.n}  frame {r.frame}  (built in; planarNr for N links)"]

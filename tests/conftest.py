@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.model.robots import load_robot
+from planner.model.sources import load_robot
 
 
 def random_q(robot, rng, n=1):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from planner.errors import InputError, MissingExtraError, UnknownNameError
-from planner.model import robots
-from planner.model.robots import ERD_ROBOTS, erd_root, load_robot, planar_arm
+from planner.model import sources as robots
+from planner.model.sources import ERD_ROBOTS, erd_root, load_robot, planar_arm
 
 
 def test_planar3r_matches_the_patent(planar3r):

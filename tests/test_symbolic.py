@@ -6,7 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from planner.model.robots import load_robot
+from planner.model.sources import load_robot
 from planner.model.symbolic import SymbolicModel
 from tests.conftest import random_q
 

@@ -11,7 +11,7 @@ from planner.api import run
 from planner.errors import TimingError
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import read_plan
-from planner.model.robots import load_robot
+from planner.model.sources import load_robot
 from planner.planning import plan
 from planner.timing import time_plan
 from tests.helpers import PATENT, ROOT, planar_task, problem_from

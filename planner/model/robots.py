@@ -1,6 +1,4 @@
-"""Robot models: the patent's planar arms, example-robot-data robots and any URDF.
-
-A `Robot` wraps a Pinocchio `Model` whose every joint has one degree of freedom
+"""The robot as redplan sees it: a `Robot` wraps a Pinocchio `Model` whose every joint has one degree of freedom
 (revolute, prismatic, or continuous = unbounded revolute). redplan's joint
 vector q has one entry per joint, in Pinocchio's order: continuous joints are
 plain angles in radians, converted to Pinocchio's (cos, sin) pair by
@@ -19,14 +17,13 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from importlib import metadata
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import pinocchio as pin
 
-from planner.errors import InputError, MissingExtraError, UnknownNameError
+from planner.errors import InputError, UnknownNameError
 from planner.model.limits import JointBounds
 
 log = logging.getLogger(__name__)
@@ -34,40 +31,8 @@ log = logging.getLogger(__name__)
 JointKind = Literal["revolute", "prismatic", "continuous"]
 Coordinates = Literal["relative", "absolute"]
 
-#: example-robot-data robots: URDF inside the package, default task frame and
-#: joints locked by default (grippers and fingers are not part of the arm).
-ERD_ROBOTS: dict[str, tuple[str, str, dict[str, float]]] = {
-    "panda": (
-        "panda_description/urdf/panda.urdf",
-        "panda_hand_tcp",
-        {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0},
-    ),
-    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef", {}),
-    "talos_left_arm": (
-        "talos_data/robots/talos_left_arm.urdf",
-        "gripper_left_base_link",
-        {"gripper_left_joint": 0.0},
-    ),
-    "ur3": ("ur_description/urdf/ur3_robot.urdf", "tool0", {}),
-    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0", {}),
-    "ur10": ("ur_description/urdf/ur10_robot.urdf", "tool0", {}),
-    "kinova": ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector", {}),
-    "z1": ("z1_description/urdf/z1.urdf", "link06", {"jointGripper": 0.0}),
-    "double_pendulum": (
-        "double_pendulum_description/urdf/double_pendulum.urdf",
-        "link2",
-        {},
-    ),
-}
-
-_PLANAR = re.compile(r"^planar(\d+)r?$")
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 
-#: the patent's reference arm (design.md §11)
-PLANAR_LINK_LENGTH = 1.0  # m
-PLANAR_LINK_MASS = 10.0  # kg
-PLANAR_FRICTION = 30.0  # N m s / rad
-GRAVITY = 9.81  # m / s^2
 
 
 @dataclass(frozen=True)
@@ -241,7 +206,7 @@ class Robot:
 # ---------------------------------------------------------------------------
 
 
-def _joint_kind(jm: pin.JointModel) -> tuple[JointKind, np.ndarray]:
+def joint_kind(jm: pin.JointModel) -> tuple[JointKind, np.ndarray]:
     short = jm.shortname()
     m = re.fullmatch(r"JointModel(R|P|RUB)([XYZ])", short)
     if m:
@@ -305,7 +270,7 @@ def robot_from_model(
                 f"joint {model.names[jid]!r} has {jm.nv} DOF; only single-DOF joints are supported",
                 field="robot.model",
             )
-        kind, axis = _joint_kind(jm)
+        kind, axis = joint_kind(jm)
         joints.append(Joint(model.names[jid], kind, axis / np.linalg.norm(axis), jid, jm.idx_q, jm.idx_v))
     n = len(joints)
     lower = np.full(n, -np.inf)
@@ -343,153 +308,3 @@ def robot_from_model(
     )
     robot.frame_id(frame, field="robot.frame")
     return robot
-
-
-MAX_PLANAR_LINKS = 64  # the symbolic model grows as n^3
-
-
-def planar_arm(
-    n: int = 3,
-    lengths: Sequence[float] | None = None,
-    masses: Sequence[float] | None = None,
-    friction: float = PLANAR_FRICTION,
-) -> Robot:
-    """The patent's planar arm family (design.md §11).
-
-    Revolute joints about z in the vertical x-y plane, link i a thin uniform rod
-    of length l_i [m] and mass m_i [kg] along its x axis (centre of mass at
-    l_i / 2, inertia m_i l_i^2 / 12 about the centre), gravity 9.81 m/s^2 along
-    -y, viscous friction `friction` [N m s/rad] at every joint, joints q1..qN,
-    frames link1..linkN (at each link's end) and `tip` (end of the last link).
-    """
-    if not 1 <= n <= MAX_PLANAR_LINKS:
-        raise InputError(f"a planar arm has 1 to {MAX_PLANAR_LINKS} links, got {n}", field="robot.model")
-    lengths = [PLANAR_LINK_LENGTH] * n if lengths is None else [float(v) for v in lengths]
-    masses = [PLANAR_LINK_MASS] * n if masses is None else [float(v) for v in masses]
-    if len(lengths) != n or len(masses) != n:
-        raise InputError(f"planar{n}r needs {n} link lengths and masses", field="robot.links")
-    if min(lengths) <= 0 or min(masses) <= 0:
-        raise InputError("link lengths and masses must be positive", field="robot.links")
-    model = pin.Model()
-    model.name = f"planar{n}r"
-    model.gravity = pin.Motion(np.array([0.0, -GRAVITY, 0.0]), np.zeros(3))
-    parent = 0
-    offset = 0.0
-    for i, (length, mass) in enumerate(zip(lengths, masses, strict=True), start=1):
-        placement = pin.SE3(np.eye(3), np.array([offset, 0.0, 0.0]))
-        jid = model.addJoint(
-            parent,
-            pin.JointModelRZ(),
-            placement,
-            f"q{i}",
-            np.array([np.inf]),
-            np.array([np.inf]),
-            np.array([-1e12]),
-            np.array([1e12]),
-        )
-        inertia = np.diag([0.0, mass * length**2 / 12.0, mass * length**2 / 12.0])
-        model.appendBodyToJoint(jid, pin.Inertia(mass, np.array([length / 2, 0, 0]), inertia), pin.SE3.Identity())
-        model.addFrame(
-            pin.Frame(f"link{i}", jid, 0, pin.SE3(np.eye(3), np.array([length, 0, 0])), pin.FrameType.OP_FRAME)
-        )
-        parent, offset = jid, length
-    model.addFrame(
-        pin.Frame("tip", parent, 0, pin.SE3(np.eye(3), np.array([lengths[-1], 0, 0])), pin.FrameType.OP_FRAME)
-    )
-    model.damping = np.full(n, friction)
-    return robot_from_model(model, name=f"planar{n}r", frame="tip", viscous_friction=np.full(n, friction))
-
-
-def erd_root() -> Path:
-    """Folder of example-robot-data's robots, or a MissingExtraError."""
-    try:
-        dist = metadata.distribution("example-robot-data")
-    except metadata.PackageNotFoundError as exc:
-        raise MissingExtraError("example-robot-data", "robots", "example-robot-data robots") from exc
-    root = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
-    if not root.is_dir():
-        raise MissingExtraError("example-robot-data", "robots", "example-robot-data robots")
-    return root
-
-
-def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str, angle_scale: float = 1.0,
-               scaled: frozenset[str] = frozenset()) -> tuple[pin.Model, dict[str, float]]:
-    """Model of a URDF with `lock` joints removed; values of the `scaled` revolute joints are
-    multiplied by `angle_scale` (a task file's angle unit), the others are SI."""
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-    except (RuntimeError, ValueError) as exc:
-        raise InputError(f"cannot read URDF {path}: {exc}", field=field) from exc
-    if not lock:
-        return model, {}
-    ids = []
-    locked: dict[str, float] = {}
-    ref = pin.neutral(model)
-    names = list(model.names)
-    for jname, value in lock.items():
-        if jname not in names:
-            raise UnknownNameError("joint", jname, names[1:], field="robot.lock")
-        jid = model.getJointId(jname)
-        jm = model.joints[jid]
-        if jm.nq != 1:
-            raise InputError(f"only single-DOF joints can be locked, not {jname!r}", field="robot.lock")
-        unit = angle_scale if jname in scaled and _joint_kind(jm)[0] != "prismatic" else 1.0
-        value = float(value) * unit
-        lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
-        if lo < hi and not lo - 1e-9 <= value <= hi + 1e-9:  # a URDF without limits has lo >= hi
-            raise InputError(f"{jname} locked at {value / unit:.6g} lies outside its limits "
-                             f"[{lo / unit:.6g}, {hi / unit:.6g}]", field=f"robot.lock.{jname}")
-        ref[jm.idx_q] = float(value)
-        locked[jname] = float(value)
-        ids.append(jid)
-    return pin.buildReducedModel(model, ids, ref), locked
-
-
-def robot_names() -> list[str]:
-    return ["planar3r", "planarNr (N >= 1)", *ERD_ROBOTS]
-
-
-def load_robot(
-    spec: str,
-    *,
-    frame: str | None = None,
-    lock: Mapping[str, float] | None = None,
-    coordinates: Coordinates = "relative",
-    lengths: Sequence[float] | None = None,
-    masses: Sequence[float] | None = None,
-    base_dir: Path | None = None,
-    lock_angle_scale: float = 1.0,
-) -> Robot:
-    """Load a robot by built-in name, example-robot-data name or URDF path.
-
-    `lock` values are in SI units (rad or m), except that revolute ones are multiplied by
-    `lock_angle_scale` (pi / 180 for a task file in degrees). Default locks of example-robot-data
-    robots (grippers, fingers) are kept unless overridden by name.
-    """
-    m = _PLANAR.match(spec)
-    if m:
-        if lock:
-            raise InputError("planar arms have no joints to lock", field="robot.lock")
-        robot = planar_arm(int(m.group(1)), lengths, masses)
-    elif spec in ERD_ROBOTS:
-        rel, default_frame, default_lock = ERD_ROBOTS[spec]
-        path = erd_root() / rel
-        merged = {**default_lock, **dict(lock or {})}
-        model, locked = _load_urdf(path, merged, field="robot.model", angle_scale=lock_angle_scale,
-                                   scaled=frozenset(lock or {}))
-        robot = robot_from_model(model, name=spec, frame=default_frame, source=path, locked=locked)
-    elif spec.endswith(".urdf") or "/" in spec:
-        path = Path(spec)
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
-        if not path.is_file():
-            raise InputError(f"URDF file {str(path)!r} does not exist", field="robot.model")
-        model, locked = _load_urdf(path, dict(lock or {}), field="robot.model", angle_scale=lock_angle_scale,
-                                   scaled=frozenset(lock or {}))
-        # default task frame: the last frame of the model (usually the tool)
-        robot = robot_from_model(
-            model, name=path.stem, frame=model.frames[len(model.frames) - 1].name, source=path, locked=locked
-        )
-    else:
-        raise UnknownNameError("robot", spec, ["planar3r", "planar<N>r", *ERD_ROBOTS], field="robot.model")
-    return robot.with_frame(frame).with_coordinates(coordinates)

@@ -18,7 +18,8 @@ import numpy as np
 from planner.criteria import BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
 from planner.errors import CriterionParameterError, InputError, NotApplicableError
-from planner.model.robots import Robot, load_robot
+from planner.model.robots import Robot
+from planner.model.sources import load_robot
 from planner.model.symbolic import SymbolicModel
 from planner.model.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
 from planner.task.paths import PathSamples, sample_path

@@ -1,0 +1,255 @@
+"""Where robots come from: a registry of robot sources (design.md §10 `robot.model`).
+
+- `planar`: the patent's planar arms, built in (`planar3r`, `planarNr`);
+- `example-robot-data`: robots of that package by name (the optional `[robots]` extra);
+- `urdf`: any URDF file, by path.
+
+`load_robot(spec)` asks each source in order whether `spec` is its own; an unknown
+name is answered with the names that exist. Adding a source is one `RobotSource`
+and one `register_robot_source` call.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from planner.errors import InputError, MissingExtraError, UnknownNameError
+from planner.model.robots import Coordinates, Robot, joint_kind, robot_from_model
+
+log = logging.getLogger(__name__)
+
+#: example-robot-data robots: URDF inside the package, default task frame and
+#: joints locked by default (grippers and fingers are not part of the arm).
+ERD_ROBOTS: dict[str, tuple[str, str, dict[str, float]]] = {
+    "panda": (
+        "panda_description/urdf/panda.urdf",
+        "panda_hand_tcp",
+        {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0},
+    ),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link_eef", {}),
+    "talos_left_arm": (
+        "talos_data/robots/talos_left_arm.urdf",
+        "gripper_left_base_link",
+        {"gripper_left_joint": 0.0},
+    ),
+    "ur3": ("ur_description/urdf/ur3_robot.urdf", "tool0", {}),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0", {}),
+    "ur10": ("ur_description/urdf/ur10_robot.urdf", "tool0", {}),
+    "kinova": ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector", {}),
+    "z1": ("z1_description/urdf/z1.urdf", "link06", {"jointGripper": 0.0}),
+    "double_pendulum": (
+        "double_pendulum_description/urdf/double_pendulum.urdf",
+        "link2",
+        {},
+    ),
+}
+
+_PLANAR = re.compile(r"^planar(\d+)r?$")
+
+#: the patent's reference arm (design.md §11)
+PLANAR_LINK_LENGTH = 1.0  # m
+PLANAR_LINK_MASS = 10.0  # kg
+PLANAR_FRICTION = 30.0  # N m s / rad
+GRAVITY = 9.81  # m / s^2
+
+
+@dataclass(frozen=True)
+class LoadRequest:
+    """What a task file asks of its robot (SI, except revolute lock values: see `lock_angle_scale`)."""
+
+    spec: str
+    lock: Mapping[str, float]
+    lengths: Sequence[float] | None
+    masses: Sequence[float] | None
+    base_dir: Path | None
+    lock_angle_scale: float
+
+
+@dataclass(frozen=True)
+class RobotSource:
+    name: str
+    names: Callable[[], list[str]]  # what `redplan robots` lists and an unknown name is told
+    claims: Callable[[str], bool]
+    load: Callable[[LoadRequest], Robot]
+
+
+ROBOT_SOURCES: list[RobotSource] = []
+
+
+def register_robot_source(source: RobotSource) -> None:
+    ROBOT_SOURCES.append(source)
+
+
+MAX_PLANAR_LINKS = 64  # the symbolic model grows as n^3
+
+
+def planar_arm(
+    n: int = 3,
+    lengths: Sequence[float] | None = None,
+    masses: Sequence[float] | None = None,
+    friction: float = PLANAR_FRICTION,
+) -> Robot:
+    """The patent's planar arm family (design.md §11).
+
+    Revolute joints about z in the vertical x-y plane, link i a thin uniform rod
+    of length l_i [m] and mass m_i [kg] along its x axis (centre of mass at
+    l_i / 2, inertia m_i l_i^2 / 12 about the centre), gravity 9.81 m/s^2 along
+    -y, viscous friction `friction` [N m s/rad] at every joint, joints q1..qN,
+    frames link1..linkN (at each link's end) and `tip` (end of the last link).
+    """
+    if not 1 <= n <= MAX_PLANAR_LINKS:
+        raise InputError(f"a planar arm has 1 to {MAX_PLANAR_LINKS} links, got {n}", field="robot.model")
+    lengths = [PLANAR_LINK_LENGTH] * n if lengths is None else [float(v) for v in lengths]
+    masses = [PLANAR_LINK_MASS] * n if masses is None else [float(v) for v in masses]
+    if len(lengths) != n or len(masses) != n:
+        raise InputError(f"planar{n}r needs {n} link lengths and masses", field="robot.links")
+    if min(lengths) <= 0 or min(masses) <= 0:
+        raise InputError("link lengths and masses must be positive", field="robot.links")
+    model = pin.Model()
+    model.name = f"planar{n}r"
+    model.gravity = pin.Motion(np.array([0.0, -GRAVITY, 0.0]), np.zeros(3))
+    parent = 0
+    offset = 0.0
+    for i, (length, mass) in enumerate(zip(lengths, masses, strict=True), start=1):
+        placement = pin.SE3(np.eye(3), np.array([offset, 0.0, 0.0]))
+        jid = model.addJoint(
+            parent,
+            pin.JointModelRZ(),
+            placement,
+            f"q{i}",
+            np.array([np.inf]),
+            np.array([np.inf]),
+            np.array([-1e12]),
+            np.array([1e12]),
+        )
+        inertia = np.diag([0.0, mass * length**2 / 12.0, mass * length**2 / 12.0])
+        model.appendBodyToJoint(jid, pin.Inertia(mass, np.array([length / 2, 0, 0]), inertia), pin.SE3.Identity())
+        model.addFrame(
+            pin.Frame(f"link{i}", jid, 0, pin.SE3(np.eye(3), np.array([length, 0, 0])), pin.FrameType.OP_FRAME)
+        )
+        parent, offset = jid, length
+    model.addFrame(
+        pin.Frame("tip", parent, 0, pin.SE3(np.eye(3), np.array([lengths[-1], 0, 0])), pin.FrameType.OP_FRAME)
+    )
+    model.damping = np.full(n, friction)
+    return robot_from_model(model, name=f"planar{n}r", frame="tip", viscous_friction=np.full(n, friction))
+
+
+def erd_root() -> Path:
+    """Folder of example-robot-data's robots, or a MissingExtraError."""
+    try:
+        dist = metadata.distribution("example-robot-data")
+    except metadata.PackageNotFoundError as exc:
+        raise MissingExtraError("example-robot-data", "robots", "example-robot-data robots") from exc
+    root = Path(str(dist.locate_file("cmeel.prefix/share/example-robot-data/robots")))
+    if not root.is_dir():
+        raise MissingExtraError("example-robot-data", "robots", "example-robot-data robots")
+    return root
+
+
+def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str, angle_scale: float = 1.0,
+               scaled: frozenset[str] = frozenset()) -> tuple[pin.Model, dict[str, float]]:
+    """Model of a URDF with `lock` joints removed; values of the `scaled` revolute joints are
+    multiplied by `angle_scale` (a task file's angle unit), the others are SI."""
+    try:
+        model = pin.buildModelFromUrdf(str(path))
+    except (RuntimeError, ValueError) as exc:
+        raise InputError(f"cannot read URDF {path}: {exc}", field=field) from exc
+    if not lock:
+        return model, {}
+    ids = []
+    locked: dict[str, float] = {}
+    ref = pin.neutral(model)
+    names = list(model.names)
+    for jname, value in lock.items():
+        if jname not in names:
+            raise UnknownNameError("joint", jname, names[1:], field="robot.lock")
+        jid = model.getJointId(jname)
+        jm = model.joints[jid]
+        if jm.nq != 1:
+            raise InputError(f"only single-DOF joints can be locked, not {jname!r}", field="robot.lock")
+        unit = angle_scale if jname in scaled and joint_kind(jm)[0] != "prismatic" else 1.0
+        value = float(value) * unit
+        lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
+        if lo < hi and not lo - 1e-9 <= value <= hi + 1e-9:  # a URDF without limits has lo >= hi
+            raise InputError(f"{jname} locked at {value / unit:.6g} lies outside its limits "
+                             f"[{lo / unit:.6g}, {hi / unit:.6g}]", field=f"robot.lock.{jname}")
+        ref[jm.idx_q] = float(value)
+        locked[jname] = float(value)
+        ids.append(jid)
+    return pin.buildReducedModel(model, ids, ref), locked
+
+
+def _load_planar(req: LoadRequest) -> Robot:
+    if req.lock:
+        raise InputError("planar arms have no joints to lock", field="robot.lock")
+    m = _PLANAR.match(req.spec)
+    assert m is not None
+    return planar_arm(int(m.group(1)), req.lengths, req.masses)
+
+
+def _load_erd(req: LoadRequest) -> Robot:
+    rel, default_frame, default_lock = ERD_ROBOTS[req.spec]
+    path = erd_root() / rel
+    merged = {**default_lock, **dict(req.lock)}
+    model, locked = _load_urdf(path, merged, field="robot.model", angle_scale=req.lock_angle_scale,
+                               scaled=frozenset(req.lock))
+    return robot_from_model(model, name=req.spec, frame=default_frame, source=path, locked=locked)
+
+
+def _load_urdf_file(req: LoadRequest) -> Robot:
+    path = Path(req.spec)
+    if not path.is_absolute() and req.base_dir is not None:
+        path = req.base_dir / path
+    if not path.is_file():
+        raise InputError(f"URDF file {str(path)!r} does not exist", field="robot.model")
+    model, locked = _load_urdf(path, dict(req.lock), field="robot.model", angle_scale=req.lock_angle_scale,
+                               scaled=frozenset(req.lock))
+    # default task frame: the last frame of the model (usually the tool)
+    return robot_from_model(model, name=path.stem, frame=model.frames[len(model.frames) - 1].name, source=path,
+                            locked=locked)
+
+
+register_robot_source(RobotSource("planar", lambda: ["planar3r", "planar<N>r"], lambda s: bool(_PLANAR.match(s)),
+                                  _load_planar))
+register_robot_source(RobotSource("example-robot-data", lambda: list(ERD_ROBOTS), lambda s: s in ERD_ROBOTS,
+                                  _load_erd))
+register_robot_source(RobotSource("urdf", lambda: ["path/to/robot.urdf"],
+                                  lambda s: s.endswith(".urdf") or "/" in s, _load_urdf_file))
+
+
+def robot_names() -> list[str]:
+    return ["planar3r", "planarNr (N >= 1)", *ERD_ROBOTS]
+
+
+def load_robot(
+    spec: str,
+    *,
+    frame: str | None = None,
+    lock: Mapping[str, float] | None = None,
+    coordinates: Coordinates = "relative",
+    lengths: Sequence[float] | None = None,
+    masses: Sequence[float] | None = None,
+    base_dir: Path | None = None,
+    lock_angle_scale: float = 1.0,
+) -> Robot:
+    """Load a robot by built-in name, example-robot-data name or URDF path.
+
+    `lock` values are in SI units (rad or m), except that revolute ones are multiplied by
+    `lock_angle_scale` (pi / 180 for a task file in degrees). Default locks of example-robot-data
+    robots (grippers, fingers) are kept unless overridden by name.
+    """
+    req = LoadRequest(spec, dict(lock or {}), lengths, masses, base_dir, lock_angle_scale)
+    source = next((s for s in ROBOT_SOURCES if s.claims(spec)), None)
+    if source is None:
+        valid = [n for s in ROBOT_SOURCES if s.name != "urdf" for n in s.names()]
+        raise UnknownNameError("robot", spec, valid, field="robot.model")
+    return source.load(req).with_frame(frame).with_coordinates(coordinates)
