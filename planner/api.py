@@ -11,11 +11,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from planner.diagnostics import PlanResult
 from planner.errors import InputError, shown
 from planner.io.destination import check_destination
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import read_plan
-from planner.planning import PlanResult, plan
+from planner.planning import plan
 from planner.task.problem import Problem, build_problem
 from planner.task.schema import MAX_SAMPLES, TaskFile, load_task
 from planner.timing import TimedTrajectory, time_plan

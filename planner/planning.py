@@ -37,6 +37,7 @@ from planner.errors import SolverError, StepBoundError
 from planner.numerics.cache import FunctionCache
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
+from planner.solve.globalsearch import global_continuation
 from planner.solve.initial import initial_optimum
 from planner.solve.newton import NewtonSweep
 from planner.solve.sample import SampleSolver
@@ -150,8 +151,6 @@ class Planner:
         pr = self.problem
         N = pr.samples.N
         if pr.options.search == "global":
-            from planner.solve.globalsearch import global_continuation
-
             cont = global_continuation(self.solver, progress=progress)
             notes.append(Note(NoteKind.GLOBAL_SEARCH,
                               "global branch search by dynamic programming over the self-motion manifold"))

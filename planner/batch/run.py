@@ -38,11 +38,16 @@ import h5py
 import numpy as np
 from scipy.integrate import trapezoid
 
-from planner.criteria import CATALOGUE
-from planner.errors import InputError, NotApplicableError, PlannerError, shown
+from planner.api import load_problem
+from planner.criteria import CATALOGUE, make_criterion
+from planner.errors import InputError, MissingExtraError, NotApplicableError, PlannerError, UnknownNameError, shown
 from planner.io.destination import check_destination
-from planner.task.schema import read_task_text
+from planner.io.hdf5 import write_plan
+from planner.io.planfile import redplan_version
+from planner.planning import plan
+from planner.task.schema import TaskEntry, read_task_text
 from planner.task.yamlsafe import load_yaml
+from planner.timing import time_plan
 
 log = logging.getLogger(__name__)
 
@@ -94,8 +99,6 @@ def expand_tasks(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _version() -> str:
-    from planner.io.planfile import redplan_version
-
     return redplan_version()
 
 
@@ -105,8 +108,6 @@ def make_jobs(tasks: Sequence[Path], criteria: Sequence[str], out_dir: Path,
     criteria_params = criteria_params or {}
     for c in criteria:
         if c not in CATALOGUE:
-            from planner.errors import UnknownNameError
-
             raise UnknownNameError("criterion", c, list(CATALOGUE), field="--criteria")
     scored = tuple(criteria) if criteria else tuple(CATALOGUE)
     score_params = {c: dict(criteria_params.get(c, {})) for c in scored}
@@ -140,8 +141,6 @@ def task_labels(tasks: Sequence[Path]) -> list[str]:
 
 def _override(job: Job):
     """Task-file transform: the job's criterion replaces the top-priority tasks."""
-    from planner.task.schema import TaskEntry
-
     def apply(task):
         if job.criterion is None:
             return task
@@ -161,8 +160,6 @@ def _fmt(v: Any) -> Any:
 
 def score(problem, Q: np.ndarray, scored: Sequence[str], score_params: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """Integral over path time and maximum of every scored criterion along Q."""
-    from planner.criteria import make_criterion
-
     t = problem.samples.t
     row: dict[str, Any] = {}
     for name in scored:
@@ -189,11 +186,6 @@ def run_job(job: Job) -> dict[str, Any]:
     base = {"job": job.name, "task": job.label or Path(job.task).stem, "criterion": job.criterion or AS_WRITTEN}
     t0 = time.perf_counter()
     try:
-        from planner.api import load_problem
-        from planner.io.hdf5 import write_plan
-        from planner.planning import plan
-        from planner.timing import time_plan
-
         problem = load_problem(job.task, overrides=_override(job))
         result = plan(problem)
         timed = time_plan(result)
@@ -261,8 +253,6 @@ def _execute(jobs: list[Job], workers: int, scheduler: str | None,
             from distributed import Client
             from distributed import as_completed as dask_completed
         except ImportError as exc:
-            from planner.errors import MissingExtraError
-
             raise MissingExtraError("dask[distributed]", "dask", "--scheduler") from exc
         try:
             client = Client(scheduler, timeout="10s")

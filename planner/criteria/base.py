@@ -17,7 +17,7 @@ from typing import Any, ClassVar, Literal
 import casadi as ca
 import numpy as np
 
-from planner.errors import CriterionParameterError, shown
+from planner.errors import CriterionParameterError, UnknownNameError, shown
 from planner.model.robots import Robot
 from planner.model.symbolic import SymbolicModel, UserQuantities
 from planner.model.taskspace import TaskSpace
@@ -107,8 +107,6 @@ class Criterion(ABC):
         known = {p.name for p in self.params}
         unknown = set(values) - known - {"sense"}
         if unknown:
-            from planner.errors import UnknownNameError
-
             raise UnknownNameError(
                 f"parameter of criterion {self.name!r}", sorted(unknown)[0], sorted(known | {"sense"})
             )

@@ -25,7 +25,10 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Literal
 
+import h5py
+
 from planner.errors import OutputError, shown
+from planner.io.planfile import FORMAT
 
 Kind = Literal["plan", "figure", "file"]
 
@@ -88,10 +91,6 @@ def check_destination(path: str | Path, *, kind: Kind, protect: Iterable[Path] =
 
 def is_plan_file(path: Path) -> bool:
     """A complete HDF5 file whose root says it is a redplan plan."""
-    import h5py
-
-    from planner.io.planfile import FORMAT
-
     try:
         with h5py.File(path, "r") as f:
             return f.attrs.get("format") in (FORMAT, FORMAT.encode())

@@ -16,11 +16,11 @@ from typing import Any
 import h5py
 import numpy as np
 
+from planner.diagnostics import PlanResult
 from planner.errors import OutputError, shown
 from planner.io.destination import check_destination, commit, temporary_for
 from planner.io.planfile import FORMAT, FORMAT_VERSION, redplan_version
 from planner.io.report import evaluate_catalogue, link_points, task_values
-from planner.planning import PlanResult
 from planner.timing import TimedTrajectory
 
 

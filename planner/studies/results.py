@@ -13,6 +13,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from planner.api import run
+from planner.batch.run import run_batch
 from planner.diagnostics import NoteKind, sample_ranges
 from planner.errors import PlannerError
 
@@ -70,7 +72,6 @@ def sig(x: float, n: int = 5) -> str:
 
 
 def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
-    from planner.api import run
 
     out = out_dir / f"{task.stem}.h5"
     fig = out_dir / f"{task.stem}.png"
@@ -169,8 +170,6 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path]) -> str:
 
 def regenerate(problems: Path = Path("problems"), out: Path = Path("results"), *, only: Sequence[str] | None = None,
                batch: bool = True, workers: int = 0, progress: Callable[[str], None] | None = None) -> Path:
-    from planner.batch.run import run_batch
-
     rows = problem_rows(problems, out, only, progress)
     batches: dict[str, Path] = {}
     if batch:

@@ -15,7 +15,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from planner.criteria import BoundCriterion, make_criterion
+from planner.criteria import CATALOGUE, BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
 from planner.errors import CriterionParameterError, InputError, NotApplicableError
 from planner.model.robots import Robot
@@ -289,8 +289,6 @@ def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]
         fld = f"redundancy.tasks[{i}]"
         params = entry.params
         # angle-valued parameters arrive in the file's unit
-        from planner.criteria import CATALOGUE
-
         cls = CATALOGUE.get(entry.criterion)
         if cls is not None:
             for p in cls.params:
