@@ -33,7 +33,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind, PlanResult, Solved, StageTimes, diagnose, sample_ranges
-from planner.errors import SolverError, StepBoundError
+from planner.errors import InputError, SolverError, StepBoundError, UnknownNameError
 from planner.numerics.cache import FunctionCache
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
@@ -67,6 +67,14 @@ class PlanSettings:
 
     verbose: bool = False  # solver output
     widen_windows: bool = True  # a window NLP that cannot spread a jump is solved again over wider windows
+    stages: tuple[str, ...] = ("square", "windows", "whole-path")  # solve stages tried in order
+
+    def __post_init__(self) -> None:
+        for name in self.stages:
+            if name not in SOLVE_STAGES:
+                raise UnknownNameError("solve stage", name, list(SOLVE_STAGES), field="stages")
+        if "whole-path" not in self.stages:
+            raise InputError("the whole-path stage must be among the stages (it always applies)", field="stages")
 
 
 @dataclass
@@ -120,7 +128,8 @@ class Planner:
             self._rebound[key] = Planner(self.problem.with_q0(q0))
         return self._rebound[key]
 
-    def plan(self, settings: PlanSettings = PlanSettings(), *, progress: Progress | None = None) -> PlanResult:
+    def plan(self, settings: PlanSettings | None = None, *, progress: Progress | None = None) -> PlanResult:
+        settings = settings or PlanSettings()
         times = StageTimes()
         t0 = time.perf_counter()
         if self.problem.q_start is None:
@@ -171,31 +180,26 @@ class Planner:
 
     # ---- stage 3: the NLP ---------------------------------------------------------------------
     def _solve(self, branch: _Branch, settings: PlanSettings, times: StageTimes) -> Solved:
-        pr, form, cont = self.problem, self.formulation, branch.cont
-        method = pr.options.method
+        pr, cont = self.problem, branch.cont
         e_cont = self._task_error(cont.Q)
-        meets_task = bool(e_cont.max() <= tolerances.TASK)
-        top_solved = meets_task and method == "stationarity" and not branch.fallback and (
-            form.m + form.n_hard_rows == form.n + form.n_lam)  # square, every sample a KKT point
-        windowed = bool(method == "stationarity" and len(pr.levels) == 1 and len(branch.free) and meets_task)
-        if top_solved and len(pr.levels) == 1:
-            sol = self._continuation_solution(cont)
-            branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "
-                                     "continuation meets every constraint"))
-        elif windowed:
-            sol = self._solve_windows(branch, settings, times)
-        else:
-            sol = self._solve_whole_path(branch, settings, times, top_solved)
+        situation = Situation(self, branch, bool(e_cont.max() <= tolerances.TASK))
+        stage = next(SOLVE_STAGES[name] for name in settings.stages if SOLVE_STAGES[name].applies(situation))
+        sol = stage.run(situation, settings, times)
         self._note_windows(branch)
         Q, e = sol.Q, (e_cont if sol.Q is cont.Q else self._task_error(sol.Q))
         if not sol.success or e.max() > tolerances.TASK:
-            if meets_task and method == "stationarity":
-                Q, e = self._keep_continuation(branch, sol, "window" if windowed else "whole-path"), e_cont
+            if situation.meets_task and pr.options.method == "stationarity":
+                Q, e = self._keep_continuation(branch, sol, stage.failure_name), e_cont
             elif e.max() > tolerances.UNREACHABLE:
                 k = int(np.argmax(e))
                 raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e[k]:.3g} (m or rad)",
                                   status=sol.status, sample=k, time=float(pr.samples.t[k]))
         return Solved(Q, e, sol, sol.integrals, cont, branch.fallback)
+
+    def _skip(self, branch: _Branch) -> NLPSolution:
+        branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "
+                                 "continuation meets every constraint"))
+        return self._continuation_solution(branch.cont)
 
     def _solve_windows(self, branch: _Branch, settings: PlanSettings, times: StageTimes) -> NLPSolution:
         """The free samples alone (every other one is an isolated solution of its hard rows),
@@ -319,6 +323,59 @@ class Planner:
         return NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
                            "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"),
                            self._integrals(cont.Q))
+
+
+@dataclass(frozen=True)
+class Situation:
+    """What the solve stages choose by: the planner, the branch, whether it meets the task."""
+
+    planner: Planner
+    branch: _Branch
+    meets_task: bool
+
+    @property
+    def stationarity(self) -> bool:
+        return self.planner.problem.options.method == "stationarity"
+
+    @property
+    def one_level(self) -> bool:
+        return len(self.planner.problem.levels) == 1
+
+    @property
+    def top_solved(self) -> bool:
+        """The top level has no freedom left in the whole-path NLP and the continuation solved it:
+        the system is square and every sample is a KKT point (no fallback, no step above max_step)."""
+        form = self.planner.formulation
+        return (self.meets_task and self.stationarity and not self.branch.fallback
+                and form.m + form.n_hard_rows == form.n + form.n_lam)
+
+
+@dataclass(frozen=True)
+class SolveStage:
+    """One way of solving the path after the continuation; the first that applies runs."""
+
+    name: str
+    failure_name: str  # how a failure report names the NLP
+    applies: Callable[[Situation], bool]
+    run: Callable[[Situation, PlanSettings, StageTimes], NLPSolution]
+
+
+SOLVE_STAGES: dict[str, SolveStage] = {}
+
+
+def register_solve_stage(stage: SolveStage) -> None:
+    SOLVE_STAGES[stage.name] = stage
+
+
+register_solve_stage(SolveStage(
+    "square", "whole-path", lambda s: s.top_solved and s.one_level,
+    lambda s, settings, times: s.planner._skip(s.branch)))
+register_solve_stage(SolveStage(
+    "windows", "window", lambda s: s.stationarity and s.one_level and bool(len(s.branch.free)) and s.meets_task,
+    lambda s, settings, times: s.planner._solve_windows(s.branch, settings, times)))
+register_solve_stage(SolveStage(
+    "whole-path", "whole-path", lambda s: True,
+    lambda s, settings, times: s.planner._solve_whole_path(s.branch, settings, times, s.top_solved)))
 
 
 def _level_bound(best: float, slack: float) -> float:
