@@ -138,7 +138,7 @@ class PlanResult:
         """Largest relative stationarity residual where it must vanish: not on fallback
         samples, and not where a joint limit holds the optimum (stationarity is then with
         respect to the bound)."""
-        ok = ~self.active_limits.any(axis=1)
+        ok = np.asarray(~self.active_limits.any(axis=1))
         ok[self.fallback] = False
         return float(self.residual_rel[ok].max(initial=0.0))
 

@@ -26,6 +26,7 @@ All limits refer to the model joints q (the actuators), in SI units.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -204,19 +205,12 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
         cons = [ta_con.JointVelocityConstraint(np.column_stack([-vel, vel])),
                 ta_con.JointAccelerationConstraint(np.column_stack([-acc, acc]))]
         torque_on = bool(np.all(np.isfinite(tau_lim)))
-        sd_grid = None
+        sd_grid = np.zeros(0)
         for stage in ("plain", "tightened") if torque_on and np.any(V > 0) else ("plain",):
             c_all = list(cons)
             if torque_on:
-                if stage == "plain":
-                    def fb(g, ps):
-                        return np.zeros_like(ps)
-                else:
-                    prev_s, prev_sd = grid, sd_bound
-
-                    def fb(g, ps, prev_s=prev_s, prev_sd=prev_sd):
-                        return V[None, :] * np.abs(ps) * np.interp(g, prev_s, prev_sd)[:, None]
-                c_all.append(_TorqueConstraint(dyn, tau_lim, fb))
+                c_all.append(_TorqueConstraint(dyn, tau_lim, _friction_bound(V, grid, sd_bound if stage != "plain"
+                                                                              else None)))
             inst = ta_algo.TOPPRA(c_all, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
             traj = inst.compute_trajectory(0, 0)
             data = inst.problem_data
@@ -239,6 +233,18 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
         notes.append(Note(NoteKind.TIMING_RETRY, f"verification found {over}; re-solved with tightened limits",
                           data=dict(over)))
     raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {over}")
+
+
+def _friction_bound(V: np.ndarray, grid: np.ndarray, sd: np.ndarray | None
+                    ) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """s-grid, q'(s) -> the largest friction torque V |q'| sd(s) a speed profile sd can cause
+    (none for the first, friction-free solve)."""
+    def bound(g: np.ndarray, ps: np.ndarray) -> np.ndarray:
+        if sd is None:
+            return np.zeros_like(ps)
+        return V[None, :] * np.abs(ps) * np.interp(g, grid, sd)[:, None]
+
+    return bound
 
 
 def check_trajectory_size(duration: float, dt: float) -> None:

@@ -381,10 +381,10 @@ def write_summaries(report: BatchReport, out_dir: Path, scored: Sequence[str]) -
     md.write_text(_markdown(report.rows, scored))
     timings = out_dir / "timings.csv"
     with timings.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["job", "wall_time_s"])
+        tw = csv.writer(f)
+        tw.writerow(["job", "wall_time_s"])
         for k, v in sorted(report.timings.items()):
-            w.writerow([k, f"{v:.3f}"])
+            tw.writerow([k, f"{v:.3f}"])
     files = {"csv": csv_path, "md": md, "timings": timings}
     png = out_dir / "summary.png"
     if _heatmap(report.rows, scored, png):
@@ -398,7 +398,7 @@ def _sense(name: str) -> str:
 
 def _best_marks(rows: list[dict[str, Any]], scored: Sequence[str]) -> set[tuple[str, str]]:
     """(job, column) pairs that are best among the plans of the same task."""
-    marks = set()
+    marks: set[tuple[str, str]] = set()
     by_task: dict[str, list[dict[str, Any]]] = {}
     for r in rows:
         if r.get("status") not in ("error", "n/a"):

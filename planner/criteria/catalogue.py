@@ -14,7 +14,10 @@ from planner.criteria.base import Context, Criterion, Param, Sense, as_entry
 from planner.errors import CriterionParameterError, NotApplicableError
 
 
-def _diag(w: np.ndarray) -> ca.DM:
+def _diag(w: np.ndarray | None) -> ca.DM:
+    """diag(w) of a weight vector (given, or filled by `Criterion.vector`)."""
+    if w is None:
+        raise ValueError("weights needed")
     return ca.DM(np.diag(w))
 
 
@@ -264,7 +267,7 @@ class Compliance(Criterion):
 
     def expression(self, ctx: Context) -> ca.SX:
         k = self.vector(ctx, "stiffness", fill=1.0)
-        C = ctx.J @ ca.DM(np.diag(1.0 / k)) @ ctx.J.T
+        C = ctx.J @ _diag(1.0 / np.asarray(k)) @ ctx.J.T
         entry = as_entry(self.name, self.values["entry"], ctx.m)
         if entry is None:
             return ca.sumsqr(C)
@@ -343,7 +346,8 @@ class JointLimits(Criterion):
         q = ctx.sym.q
         idx = np.flatnonzero(finite)
         mid, rng = 0.5 * (lo[idx] + hi[idx]), hi[idx] - lo[idx]
-        return ca.sum1(ca.vertcat(*[((q[i] - c) / w) ** 2 for i, c, w in zip(idx, mid, rng, strict=True)]))
+        terms = [((q[int(i)] - c) / w) ** 2 for i, c, w in zip(idx, mid, rng, strict=True)]
+        return ca.sum1(ca.vertcat(*terms))
 
 
 class Posture(Criterion):

@@ -104,7 +104,7 @@ def _temp_prefix(path: Path) -> str:
 
 def remove_stale_temporaries(path: Path) -> list[Path]:
     """Delete temporaries of `path` whose writing process no longer runs."""
-    removed = []
+    removed: list[Path] = []
     prefix = _temp_prefix(path)
     try:
         names = os.listdir(path.parent)

@@ -104,7 +104,9 @@ def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
     ax = fig.add_subplot(gs[1, 1])
     tt = d["trajectory/t"]
     if len(tt):
-        vl, tl = d.get("trajectory/velocity_limit"), d.get("trajectory/torque_limit")
+        n = d["trajectory/qd"].shape[1]
+        vl = d.get("trajectory/velocity_limit", np.full(n, np.inf))
+        tl = d.get("trajectory/torque_limit", np.full(n, np.inf))
         for j in range(d["trajectory/qd"].shape[1]):
             (line,) = ax.plot(tt, d["trajectory/qd"][:, j] / vl[j], lw=1)
             if np.isfinite(tl[j]):

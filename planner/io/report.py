@@ -69,10 +69,10 @@ def task_values(problem: Problem, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     pos, phi, Rs = ts.values(Q)
     cols_y = [pos]
     cols_d = [smp.positions]
-    if ts.spec.has_phi:
+    if ts.spec.has_phi and smp.phi is not None:
         cols_y.append(phi[:, None])
         cols_d.append(smp.phi[:, None])
-    if ts.spec.orientation == "full":
+    if ts.spec.orientation == "full" and smp.rotations is not None:
         R0 = smp.rotations[0]
         cols_y.append(np.array([pin.log3(R0.T @ R) for R in Rs]))
         cols_d.append(np.array([pin.log3(R0.T @ R) for R in smp.rotations]))

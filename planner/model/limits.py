@@ -42,7 +42,7 @@ class JointBounds:
 
     def contains(self, q: np.ndarray, tol: float = tolerances.IN_LIMITS) -> np.ndarray:
         """Per row of q (N x n, or one configuration): within the limits."""
-        return ((q >= self.lower - tol) & (q <= self.upper + tol)).all(axis=-1)
+        return np.asarray(((q >= self.lower - tol) & (q <= self.upper + tol)).all(axis=-1))
 
     def side(self, q: np.ndarray, tol: float = tolerances.AT_LIMIT) -> np.ndarray:
         """-1 / +1 where q sits at its lower / upper bound, else 0 (same shape as q)."""

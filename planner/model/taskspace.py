@@ -158,15 +158,15 @@ class TaskSpace:
                       rotations: np.ndarray | None, directions: np.ndarray | None) -> np.ndarray:
         """N x param_size matrix of per-sample parameters."""
         cols = [np.atleast_2d(positions).reshape(len(positions), -1)] if self.spec.positions else []
-        N = len(positions) if self.spec.positions else len(phi if phi is not None else (
-            rotations if rotations is not None else directions))
+        N = len(positions) if self.spec.positions else len(_given(phi if phi is not None else (
+            rotations if rotations is not None else directions)))
         if self.spec.has_phi:
             cols.append(np.asarray(phi).reshape(N, 1))
         if self.spec.orientation == "full":
             # column-major reshape to match ca.reshape
-            cols.append(np.stack([R.T.ravel() for R in rotations]))
+            cols.append(np.stack([R.T.ravel() for R in _given(rotations)]))
         elif self.spec.orientation == "axis":
-            bs = [np.concatenate(perpendicular_basis(d, self.axis_reference)) for d in directions]
+            bs = [np.concatenate(perpendicular_basis(d, self.axis_reference)) for d in _given(directions)]
             cols.append(np.stack(bs))
         return np.hstack(cols) if cols else np.zeros((N, 0))
 
@@ -196,13 +196,20 @@ class TaskSpace:
             e_rot = np.abs(np.angle(np.exp(1j * (phi_q - np.asarray(phi)))))
         elif self.spec.orientation == "full":
             # angle of R_d^T R from atan2(|sin|, cos): accurate near zero, unlike arccos
-            E = np.einsum("kji,kjl->kil", rotations, Rs)
+            E = np.einsum("kji,kjl->kil", _given(rotations), Rs)
             sin = 0.5 * np.linalg.norm(np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
                                                  E[:, 1, 0] - E[:, 0, 1]], axis=1), axis=1)
             cos = 0.5 * (np.einsum("kii->k", E) - 1)
             e_rot = np.arctan2(sin, cos)
         elif self.spec.orientation == "axis":
             a = Rs[:, :, _AXIS[self.spec.axis]]
-            d = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+            d = _given(directions) / np.linalg.norm(_given(directions), axis=1, keepdims=True)
             e_rot = np.arctan2(np.linalg.norm(np.cross(a, d), axis=1), np.einsum("ki,ki->k", a, d))
         return e_pos, e_rot
+
+
+def _given(a: np.ndarray | None) -> np.ndarray:
+    """A per-sample array the task's rows need (the task space says which are given)."""
+    if a is None:
+        raise ValueError("the task rows need this per-sample array, and it was not given")
+    return a

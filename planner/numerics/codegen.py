@@ -135,9 +135,9 @@ class NumpyFunction:
             ins = [np.zeros(k) for k in self._nnz_in]
             outs = [np.zeros(self.f.nnz_out(i)) for i in range(self.f.n_out())]
             for i, a in enumerate(ins):
-                buf.set_arg(i, memoryview(a))
+                buf.set_arg(i, memoryview(a))  # type: ignore[call-arg, arg-type]  # CasADi's stub
             for i, o in enumerate(outs):
-                buf.set_res(i, memoryview(o))
+                buf.set_res(i, memoryview(o))  # type: ignore[call-arg, arg-type]
             b = self._tls.b = (buf, trigger, ins, outs)  # the buffer does not own the arrays
         return b
 
@@ -204,7 +204,8 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
     """The shared library compiled from `source()`, once per machine: it is cached under the hash
     of `key` (the serialised CasADi function, which determines the generated code), so a cache
     hit neither generates nor compiles code. None: the source is too large (remembered)."""
-    digest = hashlib.sha256("\n".join([key, cc, *FLAGS, ca.__version__, CODE_VERSION]).encode()).hexdigest()[:20]
+    version = getattr(ca, "__version__", "?")
+    digest = hashlib.sha256("\n".join([key, cc, *FLAGS, version, CODE_VERSION]).encode()).hexdigest()[:20]
     out_dir = cache_dir() / "codegen"
     lib = out_dir / f"{name}_{digest}.so"
     skip = lib.with_suffix(f".over{MAX_SOURCE_BYTES}")  # known too large for this limit

@@ -133,6 +133,13 @@ class StationarityModel:
     _cache: FunctionCache = field(default_factory=FunctionCache, init=False, repr=False)
 
     @property
+    def objective(self) -> ca.SX:
+        """L, for the methods that need one (a level without L has no optimality condition)."""
+        if self.L is None:
+            raise ValueError("this level has no criterion to be stationary")
+        return self.L
+
+    @property
     def n(self) -> int:
         return self.q.shape[0]
 
@@ -160,7 +167,7 @@ class StationarityModel:
 
     @cached_property
     def grad_user(self) -> ca.SX:
-        return ca.DM(self.S).T @ ca.gradient(self.L, self.q)
+        return ca.DM(self.S).T @ ca.gradient(self.objective, self.q)
 
     def phi_cofactor(self) -> ca.SX:
         """Phi = N(A) dL/dtheta (1 row); needs r_left == 1."""
@@ -171,12 +178,12 @@ class StationarityModel:
         C = ca.vertcat(ca.jacobian(self.e, self.q), ca.jacobian(self.h, self.q)) if self.k else ca.jacobian(
             self.e, self.q
         )
-        return ca.gradient(self.L, self.q) - C.T @ lam
+        return ca.gradient(self.objective, self.q) - C.T @ lam
 
     # ---- numerics over many samples (mapped CasADi functions, batched numpy) ---------------
     @cached_property
     def _report_fn(self) -> ca.Function:
-        return compiled(ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, self.L]))
+        return compiled(ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, self.objective]))
 
     @cached_property
     def _constraints(self) -> ca.SX:
@@ -185,14 +192,15 @@ class StationarityModel:
 
     @cached_property
     def _constraint_fn(self) -> ca.Function:
-        return compiled(ca.Function("constraint_jac", [self.q, self.p],
-                                    [ca.vec(ca.jacobian(self._constraints, self.q)), ca.gradient(self.L, self.q)]))
+        C = ca.jacobian(self._constraints, self.q)
+        g = ca.gradient(self.objective, self.q)
+        return compiled(ca.Function("constraint_jac", [self.q, self.p], [ca.vec(C), g]))
 
     @cached_property
     def _lagrangian_fn(self) -> ca.Function:
         lam = ca.SX.sym("lam", self.m + self.k)
         c = self._constraints
-        H = ca.hessian(self.L - ca.dot(lam, c), self.q)[0]
+        H = ca.hessian(self.objective - ca.dot(lam, c), self.q)[0]
         return compiled(ca.Function("lagrangian_hessian", [self.q, self.p, lam],
                                     [ca.vec(H), ca.vec(ca.jacobian(c, self.q))]))
 

@@ -39,7 +39,7 @@ class ContinuationResult:
     def record(self, k: int, sol: SampleSolution) -> None:
         """Sample k's solution and what it says about the sample."""
         self.Q[k], self.Z[k] = sol.q, sol.z[: self.Z.shape[1]]
-        if sol.held:
+        if sol.side is not None:
             self.limited.append(k)
             self.sides[k] = sol.side
         if sol.status is SampleStatus.NEWTON:

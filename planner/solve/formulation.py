@@ -138,7 +138,7 @@ class Formulation:
         r_free = self.n - self.m - self.k
         C, c = self.constraint_jacobian, self.constraints
         if self.has_L or r_free > 0:
-            L = self.top.L if self.has_L else 0.5 * ca.sumsqr(self.q - qprev)
+            L = self.top.L if self.top.L is not None else 0.5 * ca.sumsqr(self.q - qprev)
             mu = ca.SX.sym("mu", self.m + self.k)
             z = ca.vertcat(self.q, mu)
             F = ca.vertcat(ca.gradient(L, self.q) - C.T @ mu, c)

@@ -11,7 +11,6 @@ task constraints by Gauss-Newton, so that the solver descends along them.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from functools import cached_property
 from typing import Any
 
@@ -45,7 +44,7 @@ class SampleOptimiser:
         wreg = ca.SX.sym("wreg")
         top = form.problem.levels[0]
         J = ca.SX(0)
-        if form.has_L:
+        if top.L is not None:
             J += top.L
         if top.directs:
             J += TRACKING_PENALTY * ca.sumsqr((top.h - form.hd) * ca.DM(top.h_weight))
@@ -53,13 +52,13 @@ class SampleOptimiser:
         return {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
 
     @cached_property
-    def _ipopt(self) -> Callable[..., dict]:
+    def _ipopt(self) -> ca.Function:
         opts = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
                 "calc_lam_p": False, "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
         return compiled_nlpsol("sample", "ipopt", self._nlp(), opts)
 
     @cached_property
-    def _sqp(self) -> Callable[..., dict]:
+    def _sqp(self) -> ca.Function:
         """CasADi's SQP with the exact Hessian, its negative eigenvalues reflected (the start may
         be a saddle), and the qrqp QP solver."""
         quiet = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}

@@ -238,7 +238,7 @@ def _stage_function(form: Formulation, method: str, *, optimality_rows: bool = T
     w_rows = np.ones(n_rows)
     if stationary:
         w_rows[form.k :] = 0.0
-    top_L = form.top.L if (form.has_L and method == "stationarity") else ca.SX(0)
+    top_L = form.top.L if (form.top.L is not None and method == "stationarity") else ca.SX(0)
     stage = ca.Function(
         "stage", [q, lam, sl, p, hd],
         [ca.vertcat(form.e, rows - sl), ca.vertcat(*lev),

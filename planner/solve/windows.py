@@ -26,7 +26,7 @@ def step_windows(Q: np.ndarray, max_step: float, widen: int = 1) -> list[int]:
     (`widen` times as many steps as the jump needs at max_step, and two more)."""
     steps = joint_steps(Q)
     out: set[int] = set()
-    for k in np.flatnonzero(steps > max_step):
+    for k in np.flatnonzero(steps > max_step).tolist():
         w = int(np.ceil(widen * steps[k] / max_step)) + 2
         out.update(range(max(0, k - w), min(len(Q), k + w + 2)))
     return sorted(out)

@@ -32,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import minimize
 
+from planner.diagnostics import PlanResult
 from planner.numerics.codegen import compiler
 from planner.planning import plan, planner_for
 from planner.task.problem import Problem, build_problem
@@ -118,6 +119,12 @@ class Case:
     def get(self, method: str) -> MethodResult | None:
         return next((r for r in self.results if r.method == method), None)
 
+    def need(self, method: str) -> MethodResult:
+        r = self.get(method)
+        if r is None:
+            raise KeyError(f"{self.name}: no result of {method}")
+        return r
+
 
 # ---------------------------------------------------------------------------
 # shared numerics (Pinocchio) for the baselines
@@ -158,7 +165,7 @@ class PinTask:
         s = self.pr.samples
         e = [s.positions[k] - M.translation[self.rows]]
         J = [Jf[self.rows]]
-        if self.spec.orientation == "full":
+        if self.spec.orientation == "full" and s.rotations is not None:
             e.append(pin.log3(s.rotations[k] @ M.rotation.T))
             J.append(Jf[3:])
         return np.concatenate(e), np.vstack(J)
@@ -219,21 +226,31 @@ def run_redplan(problem: Problem, repeats: int, search: str = "local",
     t0 = time.perf_counter()
     plan(problem)  # first plan: builds (or loads the compiled) CasADi functions, NLPs and solvers
     first = time.perf_counter() - t0
-    times, stages, res = [], [], None
+    times: list[float] = []
+    stages: list[dict[str, float]] = []
+    res: PlanResult | None = None
     while _more(times, repeats):
         t0 = time.perf_counter()
         res = plan(problem)
         times.append(time.perf_counter() - t0)
         stages.append(res.times.as_dict())
     med = {k: statistics.median(s[k] for s in stages) for k in stages[0]}
+    assert res is not None  # _more asks for at least one run
     L, err, rel, step = _score(problem, res.Q)
     note = res.status if max_step_deg is None else f"{res.status}; max_step {max_step_deg:g} deg"
     return MethodResult(method, times, med, L, err, rel, step, res.iterations, note, first)
 
 
+def _start(problem: Problem) -> np.ndarray:
+    """The baselines start where the bench problems say (every bench problem gives its start)."""
+    if problem.q_start is None:
+        raise ValueError(f"bench problem {problem.name} has no initial angles")
+    return problem.q_start.copy()
+
+
 def gradient_projection(problem: Problem, gain: float) -> np.ndarray:
     pt = PinTask(problem)
-    q = problem.q_start.copy()
+    q = _start(problem)
     t = problem.samples.t
     n = problem.n
     Q = [q.copy()]
@@ -278,9 +295,8 @@ def per_sample_slsqp(problem: Problem, step_bounded: bool = False) -> np.ndarray
     max_step of the previous sample (the continuous path a user who needs one would ask for;
     greedy, sample by sample)."""
     pt = PinTask(problem)
-    q = problem.q_start.copy()
-    lo = np.where(np.isfinite(problem.robot.lower), problem.robot.lower, -np.inf)
-    hi = np.where(np.isfinite(problem.robot.upper), problem.robot.upper, np.inf)
+    q = _start(problem)
+    lo, hi = problem.robot.lower, problem.robot.upper
     s = problem.options.max_step
     Q = []
     for k in range(problem.samples.N):
@@ -298,7 +314,7 @@ def run_slsqp(problem: Problem, repeats: int, step_bounded: bool = False,
               partner: Callable[[], float] | None = None) -> MethodResult:
     times: list[float] = []
     paired: list[float] = []
-    Q = None
+    Q = np.zeros((0, problem.n))
     while _more(times, repeats):
         Q = _timed(lambda: per_sample_slsqp(problem, step_bounded), times, paired, partner)
     L, err, rel, step = _score(problem, Q)
@@ -479,7 +495,7 @@ def run_bench(*, quick: bool = False, repeats: int | None = None, dp_grid: int =
             elif m == "redplan-global":
                 r = run_redplan(problem, repeats, "global")
             elif m == "redplan-slsqp-step":  # after per-sample-slsqp: its largest step, rounded up
-                jump = float(np.ceil(case.get("per-sample-slsqp").max_step_deg))
+                jump = float(np.ceil(case.need("per-sample-slsqp").max_step_deg))
                 r = run_redplan(problem, repeats, max_step_deg=jump)
             elif m == "gradient-projection":
                 r = run_gradient_projection(problem, repeats, partner=side)
@@ -531,7 +547,7 @@ def report(cases: list[Case], quick: bool, repeats: int, wall: float) -> dict[st
             out["ratios"].append({"case": c.name, "N": c.N, "baseline": "dp-reference (global search)",
                                   "speedup": _ratio(dp.time, glob.time),
                                   "objective_ratio": _ratio(glob.integrated, dp.integrated)})
-    pts = [(c.N, c.get("redplan").time) for c in cases if c.name == "patent-3.2" and c.get("redplan")]
+    pts = [(c.N, c.need("redplan").time) for c in cases if c.name == "patent-3.2" and c.get("redplan")]
     if len(pts) >= 2:
         N, T = np.array(pts, dtype=float).T
         slope = float(np.polyfit(np.log(N), np.log(T), 1)[0])

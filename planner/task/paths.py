@@ -39,14 +39,14 @@ class PathSamples:
         return len(self.t)
 
 
-def quat_wxyz_to_matrix(q: Sequence[float], *, field: str) -> np.ndarray:
-    q = np.asarray(q, dtype=float)
+def quat_wxyz_to_matrix(quaternion: Sequence[float], *, field: str) -> np.ndarray:
+    q = np.asarray(quaternion, dtype=float)
     if q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < 1e-12:
         raise InputError("a quaternion is four numbers [w, x, y, z], not all zero", field=field)
     return Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()
 
 
-def rpy_to_matrix(rpy: Sequence[float]) -> np.ndarray:
+def rpy_to_matrix(rpy: Sequence[float] | np.ndarray) -> np.ndarray:
     """Roll-pitch-yaw about fixed x, y, z (R = Rz(yaw) Ry(pitch) Rx(roll)), radians."""
     return Rotation.from_euler("xyz", rpy).as_matrix()
 

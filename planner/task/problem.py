@@ -68,7 +68,7 @@ class Level:
         """Combined objective (minimised; max-sense terms enter with a minus sign)."""
         if not self.objectives:
             return None
-        return sum(t.sign * t.weight * t.bound.expr / t.scale for t in self.objectives)
+        return ca.SX(sum(t.sign * t.weight * t.bound.expr / t.scale for t in self.objectives))
 
     @cached_property
     def h(self) -> ca.SX:

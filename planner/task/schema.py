@@ -180,7 +180,7 @@ class TaskFile(Strict):
     path: PathSpec
     initial: Initial
     redundancy: Redundancy
-    timing: Timing = Field(default_factory=Timing)
+    timing: Timing = Field(default_factory=lambda: Timing())
     output: str | None = None
 
     @field_validator("initial", mode="before")
@@ -244,7 +244,7 @@ def parse_task(data: Any, *, source: str = "task file") -> TaskFile:
     try:
         return TaskFile.model_validate(data)
     except ValidationError as exc:
-        errs = [_message(e) for e in exc.errors()]
+        errs = [_message(dict(e)) for e in exc.errors()]
         field, msg = errs[0]
         more = "".join(f"\n  {f}: {m}" for f, m in errs[1:6])
         raise InputError(msg + more, field=field or None) from None
