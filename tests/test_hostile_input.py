@@ -155,8 +155,6 @@ CASES = [
                                                      + "\n")], 2, "description"),
     Case("1000 summed terms", lambda t: ["check", write(t, task(path__expression={
         "x": "1.5" + "+0*t" * 1000, "y": "(sqrt(3)/2)*cos(0.5*t)"}))], 0, "ok"),
-    Case("5000 unary minus", lambda t: ["check", write(t, task(path__expression={"x": "-" * 5000 + "1.5",
-                                                                                "y": "0"}))], 2, "path.expression.x"),
     Case("400-digit literal", lambda t: ["check", write(t, task(path__expression={"x": "9" * 400, "y": "0"}))], 2,
          "path.expression.x"),
     # values that must be rejected
@@ -260,6 +258,14 @@ def test_hostile_input(case: Case, tmp_path: Path):
         assert h5_after == h5_before  # nothing written
         assert not list(tmp_path.rglob("*.tmp"))
     assert len(text) < 5000
+
+
+def test_5000_unary_minus_plan_or_name_the_field(tmp_path):
+    """Valid, so it plans where Python's parser takes it (its depth limit follows the
+    recursion limit); otherwise exit 2 naming the field, never a RecursionError."""
+    x = "-" * 5000 + "1.5"
+    code, text = invoke("check", write(tmp_path, task(path__expression={"x": x, "y": "(sqrt(3)/2)*cos(0.5*t)"})))
+    assert (code, "ok") == (0, text[:2]) or (code == 2 and "path.expression.x" in text), text
 
 
 def test_force_replaces_a_file_that_is_not_a_plan_but_never_the_task_file(tmp_path):

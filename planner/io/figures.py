@@ -10,6 +10,7 @@ imported here only, so numerical modules never pay for it.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,47 +27,56 @@ def _mpl():
 
 
 def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
+    """The standard figure (design.md §9): snapshots, tracking, kinematic function, joints,
+    limits, path speed."""
     plt = _mpl()
     out = Path(out)
-    d = plan.data
-    t = d["path/t"]
-    pts = d["path/link_points"]
-    theta = d["path/theta"]
-    planar = bool(np.allclose(pts[..., 2], pts[0, 0, 2]))
     fig = plt.figure(figsize=(15, 9), constrained_layout=True)
     gs = fig.add_gridspec(2, 3)
-    title = f"{plan.attrs.get('name', '')} - {plan.attrs['robot']} ({plan.attrs['status']})"
-    fig.suptitle(title)
+    fig.suptitle(f"{plan.attrs.get('name', '')} - {plan.attrs['robot']} ({plan.attrs['status']})")
+    _snapshots(fig, gs[0, 0], plan, snapshots, plt)
+    _tracking(fig.add_subplot(gs[0, 1]), plan)
+    _kinematic_function(fig.add_subplot(gs[0, 2]), plan)
+    _joints(fig.add_subplot(gs[1, 0]), plan)
+    _limits(fig.add_subplot(gs[1, 1]), plan)
+    _path_speed(fig.add_subplot(gs[1, 2]), plan)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
 
-    # (a) configuration snapshots
+
+def _snapshots(fig: Any, cell: Any, plan: PlanFile, snapshots: int, plt: Any) -> None:
+    d = plan.data
+    t, pts = d["path/t"], d["path/link_points"]
+    planar = bool(np.allclose(pts[..., 2], pts[0, 0, 2]))
     idx = np.unique(np.linspace(0, len(t) - 1, min(snapshots, len(t))).round().astype(int))
     colors = plt.cm.viridis(np.linspace(0, 1, len(idx)))
     if planar:
-        ax = fig.add_subplot(gs[0, 0])
+        ax = fig.add_subplot(cell)
         base = np.zeros((1, 3))
         for c, k in zip(colors, idx, strict=True):
             p = np.vstack([base, pts[k]]) if not np.allclose(pts[k, 0], 0) else pts[k]
             ax.plot(p[:, 0], p[:, 1], "-o", color=c, ms=3, lw=1.5, label=f"t = {t[k]:.2f} s")
         ax.plot(pts[:, -1, 0], pts[:, -1, 1], "k:", lw=1, label="tip path")
         ax.set_aspect("equal")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
     else:
-        ax = fig.add_subplot(gs[0, 0], projection="3d")
+        ax = fig.add_subplot(cell, projection="3d")
         for c, k in zip(colors, idx, strict=True):
             p = np.vstack([np.zeros((1, 3)), pts[k]])
             ax.plot(p[:, 0], p[:, 1], p[:, 2], "-o", color=c, ms=2, lw=1.2)
         ax.plot(pts[:, -1, 0], pts[:, -1, 1], pts[:, -1, 2], "k:", lw=1)
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
         ax.set_zlabel("z [m]")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     ax.set_title("configuration snapshots")
     if planar and len(idx) <= 10:
         ax.legend(fontsize=6, loc="best")
 
-    # (b) task tracking
-    ax = fig.add_subplot(gs[0, 1])
-    y, yd = d["path/y"], d["path/y_desired"]
+
+def _tracking(ax: Any, plan: PlanFile) -> None:
+    d = plan.data
+    t, y, yd = d["path/t"], d["path/y"], d["path/y_desired"]
     labels = plan.dataset_attrs["path/y"].get("labels", [str(i) for i in range(y.shape[1])])
     for i in range(y.shape[1]):
         (line,) = ax.plot(t, y[:, i], label=f"{labels[i]}")
@@ -78,9 +88,10 @@ def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
     ax.set_xlabel("t [s]")
     ax.legend(fontsize=7)
 
-    # (c) kinematic function
-    ax = fig.add_subplot(gs[0, 2])
-    phi = d["path/phi"]
+
+def _kinematic_function(ax: Any, plan: PlanFile) -> None:
+    d = plan.data
+    t, phi = d["path/t"], d["path/phi"]
     plabels = plan.dataset_attrs["path/phi"].get("labels", [])
     for i in range(phi.shape[1]):
         ax.plot(t, phi[:, i], label=plabels[i] if i < len(plabels) else f"phi{i + 1}")
@@ -91,49 +102,48 @@ def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
     ax.set_xlabel("t [s]")
     ax.legend(fontsize=7)
 
-    # (d) joint angles
-    ax = fig.add_subplot(gs[1, 0])
-    names = plan.attrs["joint_names"]
-    ax.plot(t, np.degrees(theta))
+
+def _joints(ax: Any, plan: PlanFile) -> None:
+    ax.plot(plan.data["path/t"], np.degrees(plan.data["path/theta"]))
     ax.set_title(f"joint angles theta ({plan.attrs['joint_coordinates']})")
     ax.set_xlabel("t [s] (path time)")
     ax.set_ylabel("deg")
-    ax.legend(names, fontsize=6, ncol=2)
+    ax.legend(plan.attrs["joint_names"], fontsize=6, ncol=2)
 
-    # (e) velocity and torque use against limits
-    ax = fig.add_subplot(gs[1, 1])
+
+def _limits(ax: Any, plan: PlanFile) -> None:
+    """Velocity and torque use against their limits along the timed trajectory."""
+    d = plan.data
     tt = d["trajectory/t"]
-    if len(tt):
-        n = d["trajectory/qd"].shape[1]
-        vl = d.get("trajectory/velocity_limit", np.full(n, np.inf))
-        tl = d.get("trajectory/torque_limit", np.full(n, np.inf))
-        for j in range(d["trajectory/qd"].shape[1]):
-            (line,) = ax.plot(tt, d["trajectory/qd"][:, j] / vl[j], lw=1)
-            if np.isfinite(tl[j]):
-                ax.plot(tt, d["trajectory/tau"][:, j] / tl[j], "--", color=line.get_color(), lw=1)
-        ax.axhline(1, color="k", lw=0.8)
-        ax.axhline(-1, color="k", lw=0.8)
-        ax.set_title("qd / limit (solid), tau / limit (dashed)")
-        ax.set_xlabel("t [s] (timed trajectory)")
-    else:
+    if not len(tt):
         ax.text(0.5, 0.5, "no timing", ha="center", va="center", transform=ax.transAxes)
         ax.set_title("joint velocity and torque")
+        return
+    n = d["trajectory/qd"].shape[1]
+    vl = d.get("trajectory/velocity_limit", np.full(n, np.inf))
+    tl = d.get("trajectory/torque_limit", np.full(n, np.inf))
+    for j in range(n):
+        (line,) = ax.plot(tt, d["trajectory/qd"][:, j] / vl[j], lw=1)
+        if np.isfinite(tl[j]):
+            ax.plot(tt, d["trajectory/tau"][:, j] / tl[j], "--", color=line.get_color(), lw=1)
+    ax.axhline(1, color="k", lw=0.8)
+    ax.axhline(-1, color="k", lw=0.8)
+    ax.set_title("qd / limit (solid), tau / limit (dashed)")
+    ax.set_xlabel("t [s] (timed trajectory)")
 
-    # (f) TOPP-RA profile
-    ax = fig.add_subplot(gs[1, 2])
+
+def _path_speed(ax: Any, plan: PlanFile) -> None:
+    """TOPP-RA's path speed profile, or the criteria along the path without timing."""
+    d = plan.data
     if "trajectory/grid_s" in d and len(d["trajectory/grid_s"]):
         ax.plot(d["trajectory/grid_s"], d["trajectory/grid_sd"])
         ax.set_xlabel("s")
         ax.set_ylabel("ds/dt [1/s]")
         ax.set_title(f"TOPP-RA path speed (duration {plan.group_attrs['trajectory']['duration']:.3f} s)")
-    else:
-        crit = plan.criteria
-        for name in list(crit)[:6]:
-            v = crit[name]
-            ax.plot(t, v / (np.abs(v).max() or 1), label=name)
-        ax.set_title("criteria along the path (normalised)")
-        ax.legend(fontsize=6)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
-    return out
+        return
+    crit = plan.criteria
+    for name in list(crit)[:6]:
+        v = crit[name]
+        ax.plot(d["path/t"], v / (np.abs(v).max() or 1), label=name)
+    ax.set_title("criteria along the path (normalised)")
+    ax.legend(fontsize=6)

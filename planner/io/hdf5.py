@@ -21,6 +21,7 @@ from planner.errors import OutputError, shown
 from planner.io.destination import check_destination, commit, temporary_for
 from planner.io.planfile import FORMAT, FORMAT_VERSION, redplan_version
 from planner.io.report import evaluate_catalogue, link_points, task_values
+from planner.model.robots import Robot
 from planner.timing import TimedTrajectory
 
 
@@ -36,88 +37,14 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
     """Write the plan atomically; returns the final path. `extra_attrs` go on the root.
     An existing file at `path` must be a plan unless `force` (`planner.io.destination`)."""
     path = check_destination(path, kind="plan", force=force)
-    pr = result.problem
-    robot = pr.robot
-    Q = result.Q
-    y, y_d = task_values(pr, Q)
-    crit = evaluate_catalogue(pr, Q)
     # built in memory, then written in one go: a full disk or a file size limit is one clean
     # OSError on a plain write, never a half-written HDF5 file
     buffer = io.BytesIO()
     with h5py.File(buffer, "w") as f:
-        a = f.attrs
-        a["format"] = FORMAT
-        a["format_version"] = FORMAT_VERSION
-        a["redplan_version"] = redplan_version()
-        a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-        a["name"] = pr.name
-        a["robot"] = robot.name
-        a["frame"] = robot.frame
-        a["joint_names"] = np.array(robot.joint_names, dtype=object)
-        a["joint_coordinates"] = robot.coordinates
-        a["task"] = pr.text
-        a["robot_sha256"] = robot.sha256 or ""
-        a["status"] = result.status.value
-        a["messages"] = np.array(result.messages or [""], dtype=object)
-        for k, v in (extra_attrs or {}).items():
-            a[k] = v
-        units = ["m" if j.kind == "prismatic" else "rad" for j in robot.joints]
-        g = f.create_group("path")
-        _ds(g, "s", pr.samples.s, "-")
-        _ds(g, "t", pr.samples.t, "s")
-        _ds(g, "q", Q, "rad", joint_units=units)
-        _ds(g, "theta", result.theta, "rad", joint_units=units)
-        rows = "orientation rows: log3(R_d(s_0)^T R) for full, perpendicular axis components for axis"
-        _ds(g, "y_desired", y_d, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units,
-            description=rows)
-        _ds(g, "y", y, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units, description=rows)
-        _ds(g, "task_error", result.task_error, "m|rad")
-        top = pr.levels[0]
-        phi = np.hstack([result.tracking_error, result.residual])
-        labels = [f"{t.bound.name}-target" for t in top.directs] + [
-            f"stationarity{i + 1}" for i in range(result.residual.shape[1])]
-        _ds(g, "phi", phi.reshape(len(Q), -1), "criterion units", labels=labels,
-            description="top level: tracked h - h_d, then Z^T dL/dtheta (Z orthonormal null-space basis)")
-        _ds(g, "phi_relative", result.residual_rel, "-")
-        _ds(g, "sample_class", np.array(result.sample_class, dtype=h5py.string_dtype()), "-")
-        _ds(g, "active_limits", result.active_limits.astype(np.int8), "-")
-        _ds(g, "link_points", link_points(pr, Q), "m", description="joint origins and task frame, world")
-        cg = g.create_group("criteria")
-        for name, series in crit.items():
-            _ds(cg, name, series.values, series.unit, sense=series.sense)
-        tg = f.create_group("trajectory")
-        n = robot.n
-        empty = np.zeros((0, n))
-        tr = timed
-        _ds(tg, "t", tr.t if tr else np.zeros(0), "s")
-        _ds(tg, "q", tr.q if tr else empty, "rad", joint_units=units)
-        _ds(tg, "qd", tr.qd if tr else empty, "rad/s")
-        _ds(tg, "qdd", tr.qdd if tr else empty, "rad/s^2")
-        _ds(tg, "tau", tr.tau if tr else empty, "N m")
-        tg.attrs["method"] = tr.method if tr else "none"
-        tg.attrs["duration"] = tr.duration if tr else 0.0
-        if tr:
-            for k, v in tr.usage.items():
-                tg.attrs[f"usage_{k}"] = v
-            _ds(tg, "velocity_limit", tr.limits.velocity, "rad/s")
-            _ds(tg, "acceleration_limit", tr.limits.acceleration, "rad/s^2")
-            _ds(tg, "torque_limit", tr.limits.torque, "N m")
-            _ds(tg, "grid_s", tr.grid_s, "-")
-            _ds(tg, "grid_sd", tr.grid_sd, "1/s")
-            tg.attrs["messages"] = np.array(tr.messages or [""], dtype=object)
-        sg = f.create_group("solver")
-        sg.attrs["status"] = result.solver_status
-        sg.attrs["plan_status"] = result.status.value
-        sg.attrs["iterations"] = result.iterations
-        sg.attrs["form"] = result.form
-        sg.attrs["method"] = result.method
-        for k, v in result.times.as_dict().items():
-            sg.attrs[f"time_{k}"] = v
-        sg.attrs["worst_task_error"] = result.worst_task_error
-        sg.attrs["worst_residual"] = result.worst_residual
-        _ds(sg, "fallback_samples", np.array(result.fallback, dtype=np.int64), "-")
-        _ds(sg, "switched_samples", np.array(result.switched, dtype=np.int64), "-")
-        _ds(sg, "level_integrals", np.asarray(result.level_integrals, dtype=float), "-")
+        _write_root(f, result, extra_attrs or {})
+        _write_path(f, result)
+        _write_trajectory(f, result, timed)
+        _write_solver(f, result)
     tmp = temporary_for(path)
     try:
         with tmp.open("wb") as out:
@@ -132,3 +59,98 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
     return path
 
 
+def _write_root(f: h5py.File, result: PlanResult, extra_attrs: dict[str, Any]) -> None:
+    pr = result.problem
+    robot = pr.robot
+    a = f.attrs
+    a["format"] = FORMAT
+    a["format_version"] = FORMAT_VERSION
+    a["redplan_version"] = redplan_version()
+    a["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    a["name"] = pr.name
+    a["robot"] = robot.name
+    a["frame"] = robot.frame
+    a["joint_names"] = np.array(robot.joint_names, dtype=object)
+    a["joint_coordinates"] = robot.coordinates
+    a["task"] = pr.text
+    a["robot_sha256"] = robot.sha256 or ""
+    a["status"] = result.status.value
+    a["messages"] = np.array(result.messages or [""], dtype=object)
+    for k, v in extra_attrs.items():
+        a[k] = v
+
+
+def _write_path(f: h5py.File, result: PlanResult) -> None:
+    pr = result.problem
+    robot = pr.robot
+    Q = result.Q
+    y, y_d = task_values(pr, Q)
+    crit = evaluate_catalogue(pr, Q)
+    units = _joint_units(robot)
+    g = f.create_group("path")
+    _ds(g, "s", pr.samples.s, "-")
+    _ds(g, "t", pr.samples.t, "s")
+    _ds(g, "q", Q, "rad", joint_units=units)
+    _ds(g, "theta", result.theta, "rad", joint_units=units)
+    rows = "orientation rows: log3(R_d(s_0)^T R) for full, perpendicular axis components for axis"
+    _ds(g, "y_desired", y_d, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units,
+        description=rows)
+    _ds(g, "y", y, "SI", labels=pr.taskspace.spec.labels, units=pr.taskspace.spec.units, description=rows)
+    _ds(g, "task_error", result.task_error, "m|rad")
+    top = pr.levels[0]
+    phi = np.hstack([result.tracking_error, result.residual])
+    labels = [f"{t.bound.name}-target" for t in top.directs] + [
+        f"stationarity{i + 1}" for i in range(result.residual.shape[1])]
+    _ds(g, "phi", phi.reshape(len(Q), -1), "criterion units", labels=labels,
+        description="top level: tracked h - h_d, then Z^T dL/dtheta (Z orthonormal null-space basis)")
+    _ds(g, "phi_relative", result.residual_rel, "-")
+    _ds(g, "sample_class", np.array(result.sample_class, dtype=h5py.string_dtype()), "-")
+    _ds(g, "active_limits", result.active_limits.astype(np.int8), "-")
+    _ds(g, "link_points", link_points(pr, Q), "m", description="joint origins and task frame, world")
+    cg = g.create_group("criteria")
+    for name, series in crit.items():
+        _ds(cg, name, series.values, series.unit, sense=series.sense)
+
+
+def _write_trajectory(f: h5py.File, result: PlanResult, tr: TimedTrajectory | None) -> None:
+    robot = result.problem.robot
+    units = _joint_units(robot)
+    tg = f.create_group("trajectory")
+    n = robot.n
+    empty = np.zeros((0, n))
+    _ds(tg, "t", tr.t if tr else np.zeros(0), "s")
+    _ds(tg, "q", tr.q if tr else empty, "rad", joint_units=units)
+    _ds(tg, "qd", tr.qd if tr else empty, "rad/s")
+    _ds(tg, "qdd", tr.qdd if tr else empty, "rad/s^2")
+    _ds(tg, "tau", tr.tau if tr else empty, "N m")
+    tg.attrs["method"] = tr.method if tr else "none"
+    tg.attrs["duration"] = tr.duration if tr else 0.0
+    if tr:
+        for k, v in tr.usage.items():
+            tg.attrs[f"usage_{k}"] = v
+        _ds(tg, "velocity_limit", tr.limits.velocity, "rad/s")
+        _ds(tg, "acceleration_limit", tr.limits.acceleration, "rad/s^2")
+        _ds(tg, "torque_limit", tr.limits.torque, "N m")
+        _ds(tg, "grid_s", tr.grid_s, "-")
+        _ds(tg, "grid_sd", tr.grid_sd, "1/s")
+        tg.attrs["messages"] = np.array(tr.messages or [""], dtype=object)
+
+
+def _write_solver(f: h5py.File, result: PlanResult) -> None:
+    sg = f.create_group("solver")
+    sg.attrs["status"] = result.solver_status
+    sg.attrs["plan_status"] = result.status.value
+    sg.attrs["iterations"] = result.iterations
+    sg.attrs["form"] = result.form
+    sg.attrs["method"] = result.method
+    for k, v in result.times.as_dict().items():
+        sg.attrs[f"time_{k}"] = v
+    sg.attrs["worst_task_error"] = result.worst_task_error
+    sg.attrs["worst_residual"] = result.worst_residual
+    _ds(sg, "fallback_samples", np.array(result.fallback, dtype=np.int64), "-")
+    _ds(sg, "switched_samples", np.array(result.switched, dtype=np.int64), "-")
+    _ds(sg, "level_integrals", np.asarray(result.level_integrals, dtype=float), "-")
+
+
+def _joint_units(robot: Robot) -> list[str]:
+    return ["m" if j.kind == "prismatic" else "rad" for j in robot.joints]

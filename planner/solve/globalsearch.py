@@ -61,30 +61,19 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
     return nodes
 
 
-def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed: int,
-                 progress: Callable[[str, int, int], None] | None) -> list[np.ndarray]:
-    """Manifold samples with joint `jsw` fixed at `grid` values, continued along the path."""
-    pr = form.problem
-    robot = pr.robot
-    n = robot.n
-    q, p = form.q, form.p
-    P = pr.params
-    N = len(P)
-    lo, hi = robot.bounds.start_box()
-    v_sym = ca.SX.sym("v")
-    F = ca.vertcat(form.e, q[jsw] - v_sym)
-    f = ca.Function("sweep", [q, p, v_sym], [F, ca.jacobian(F, q)])
-    values = np.linspace(lo[jsw], hi[jsw], grid, endpoint=not (hi[jsw] - lo[jsw] >= 2 * np.pi - 1e-9))
-    rng = np.random.default_rng(rng_seed)
+class _BatchedNewton:
+    """Newton's method on [e(q; p); q_j - v] = 0 over many starts at once (rows of X)."""
 
-    fmaps: dict[int, ca.Function] = {}
+    def __init__(self, f: ca.Function, n: int) -> None:
+        self.f, self.n = f, n
+        self._maps: dict[int, ca.Function] = {}  # by batch size
 
-    def newton(X: np.ndarray, pk: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """Batched Newton over rows of X; rows that fail come back as NaN."""
-        K = len(X)
-        fm = fmaps.get(K)
+    def __call__(self, X: np.ndarray, pk: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """The converged rows; rows that fail come back as NaN."""
+        K, n = len(X), self.n
+        fm = self._maps.get(K)
         if fm is None:
-            fm = fmaps[K] = f.map(K)
+            fm = self._maps[K] = self.f.map(K)
         X = X.copy()
         done = np.zeros(K, dtype=bool)
         Pk = np.repeat(pk[:, None], K, axis=1)
@@ -102,6 +91,24 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
             X = X + np.clip(np.nan_to_num(dx), -0.5, 0.5)
         X[~done] = np.nan
         return X
+
+
+def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed: int,
+                 progress: Callable[[str, int, int], None] | None) -> list[np.ndarray]:
+    """Manifold samples with joint `jsw` fixed at `grid` values, continued along the path."""
+    pr = form.problem
+    robot = pr.robot
+    n = robot.n
+    q, p = form.q, form.p
+    P = pr.params
+    N = len(P)
+    lo, hi = robot.bounds.start_box()
+    v_sym = ca.SX.sym("v")
+    F = ca.vertcat(form.e, q[jsw] - v_sym)
+    values = np.linspace(lo[jsw], hi[jsw], grid, endpoint=not (hi[jsw] - lo[jsw] >= 2 * np.pi - 1e-9))
+    rng = np.random.default_rng(rng_seed)
+
+    newton = _BatchedNewton(ca.Function("sweep", [q, p, v_sym], [F, ca.jacobian(F, q)]), n)
 
     nodes: list[np.ndarray] = []
     branch_q = np.zeros((0, n))

@@ -158,116 +158,105 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
     """Validate a task against its robot and build the `Problem` (SI units)."""
     base_dir = base_dir or Path.cwd()
     a = np.pi / 180 if task.angle_unit == "deg" else 1.0
-    rs = task.robot
-    robot = load_robot(
-        rs.model,
-        frame=rs.frame,
-        lock=rs.lock or None,
-        lock_angle_scale=a,  # lock values of revolute joints are in the file's angle unit
-        lengths=rs.links.lengths if rs.links else None,
-        masses=rs.links.masses if rs.links else None,
-        base_dir=base_dir,
-    )
-    robot = robot.with_coordinates(rs.joint_coordinates)
-    if rs.joint_limits:
-        kinds = {j.name: j.kind for j in robot.joints}
-        lim = {}
-        for k, (lo, hi) in rs.joint_limits.items():
-            s = a if kinds.get(k, "revolute") != "prismatic" else 1.0
-            lim[k] = (lo * s, hi * s)
-        robot = robot.with_limits(lim)
-
+    robot = _robot(task, a, base_dir)
     spec = TaskSpaceSpec(tuple(task.path.coordinates), task.path.orientation, task.path.axis)
-    m = spec.m
-    if robot.n - m <= 0:
+    if robot.n - spec.m <= 0:
         raise InputError(
-            f"the task has {m} rows ({', '.join(spec.labels)}) and the robot {robot.n} joints: "
-            f"no redundancy (r = n - m = {robot.n - m}); drop task rows or use a robot with more joints",
-            field="path.coordinates",
-        )
-
-    # initial configuration
-    q_start = None
-    if task.initial.angles is not None:
-        th = np.asarray(task.initial.angles, dtype=float)
-        if th.shape != (robot.n,):
-            raise InputError(f"expected {robot.n} angles ({', '.join(robot.joint_names)}), got {th.size}",
-                             field="initial.angles")
-        q_start = robot.q_from_theta(th * a)
-        tol = 1e-9
-        bad = np.flatnonzero((q_start < robot.lower - tol) | (q_start > robot.upper + tol))
-        if bad.size:
-            i = int(bad[0])
-            raise InputError(
-                f"joint {robot.joint_names[i]} at {q_start[i] / a:.6g} {task.angle_unit} lies outside its limits "
-                f"[{robot.lower[i] / a:.6g}, {robot.upper[i] / a:.6g}]",
-                field="initial.angles",
-            )
+            f"the task has {spec.m} rows ({', '.join(spec.labels)}) and the robot {robot.n} joints: "
+            f"no redundancy (r = n - m = {robot.n - spec.m}); drop task rows or use a robot with more joints",
+            field="path.coordinates")
+    q_start = _start(task, robot, a)
     # criteria scales and tracked targets refer to this configuration
-    q_ref = next(q for q in (q0_override, q_start, _mid_configuration(robot)) if q is not None)
-
+    q_ref = next(q for q in (q0_override, q_start, robot.bounds.middle()) if q is not None)
     sym = SymbolicModel(robot)
-    R0 = robot.frame_placement(q_ref).rotation
-    axis_idx = {"x": 0, "y": 1, "z": 2}[spec.axis]
-    have_start = q_start is not None
-    pth = task.path
-    if pth.kind == "circle" and pth.circle is not None and len(pth.circle.center) == 2 and "z" in spec.coordinates:
-        raise InputError("a circle with a 2-D center cannot prescribe z", field="path.circle.center")
-    samples = sample_path(
-        pth.model_dump(exclude_none=True),
-        coordinates=list(spec.coordinates),
-        orientation=spec.orientation,
-        samples=pth.samples,
-        time=pth.time,
-        angle_scale=a,
-        held_rotation=R0 if have_start else None,
-        held_direction=R0[:, axis_idx] if have_start else None,
-    )
+    samples = _samples(task, spec, robot, q_ref if q_start is not None else None, a)
     axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
     ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref)
-
-    levels = _build_levels(task, ctx, a, robot.n - m)
-    red = task.redundancy
-    options = PlanOptions(
-        method=red.method, form=red.form, search=red.search, slack=red.slack, smoothness=red.smoothness,
-        max_step=red.max_step * a if red.max_step is not None else auto_max_step(samples.N),
-        starts=task.initial.starts,
-    )
-    if options.search == "global" and robot.n - m != 1:
-        raise InputError(f"search: global needs r = 1 (this task has r = {robot.n - m})", field="redundancy.search")
-    if task.initial.optimal and not levels[0].objectives:
-        raise InputError("initial: optimal needs an optimising (min or max) criterion at the top priority",
-                         field="initial")
+    levels = _build_levels(task, ctx, a, robot.n - spec.m)
+    options = _options(task, samples.N, a, robot.n - spec.m, levels)
     output = None
     if task.output:
         output = Path(task.output)
         if not output.is_absolute():
             output = base_dir / output
-    problem = Problem(
-        name=task.name or "task",
-        task=task,
-        text=text,
-        robot=robot,
-        sym=sym,
-        ctx=ctx,
-        samples=samples,
-        levels=levels,
-        options=options,
-        q_start=q_start,
-        initial_tolerance=task.initial.tolerance,
-        output=output,
-        base_dir=base_dir,
-    )
+    problem = Problem(name=task.name or "task", task=task, text=text, robot=robot, sym=sym, ctx=ctx, samples=samples,
+                      levels=levels, options=options, q_start=q_start, initial_tolerance=task.initial.tolerance,
+                      output=output, base_dir=base_dir)
     if q_start is not None:
-        e_pos, e_rot = problem.task_errors(q_start[None])
-        err = max(e_pos[0], e_rot[0])
-        if err > task.initial.tolerance:
-            raise InputError(
-                f"the initial configuration is not on the path: task error {err:.3g} (m or rad) at "
-                f"t = {samples.t[0]:.6g} exceeds initial.tolerance = {task.initial.tolerance:g}",
-                field="initial.angles",
-            )
+        _check_on_path(problem, q_start)
     return problem
+
+
+def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:
+    """The task's robot with its coordinates and joint limits (`a`: radians per file angle unit)."""
+    rs = task.robot
+    robot = load_robot(
+        rs.model, frame=rs.frame, lock=rs.lock or None,
+        lock_angle_scale=a,  # lock values of revolute joints are in the file's angle unit
+        lengths=rs.links.lengths if rs.links else None, masses=rs.links.masses if rs.links else None,
+        base_dir=base_dir,
+    ).with_coordinates(rs.joint_coordinates)
+    if not rs.joint_limits:
+        return robot
+    kinds = {j.name: j.kind for j in robot.joints}
+    lim = {}
+    for k, (lo, hi) in rs.joint_limits.items():
+        s = a if kinds.get(k, "revolute") != "prismatic" else 1.0
+        lim[k] = (lo * s, hi * s)
+    return robot.with_limits(lim)
+
+
+def _start(task: TaskFile, robot: Robot, a: float) -> np.ndarray | None:
+    """The given initial configuration (model q), within the joint limits; None for optimal."""
+    if task.initial.angles is None:
+        return None
+    th = np.asarray(task.initial.angles, dtype=float)
+    if th.shape != (robot.n,):
+        raise InputError(f"expected {robot.n} angles ({', '.join(robot.joint_names)}), got {th.size}",
+                         field="initial.angles")
+    q_start = robot.q_from_theta(th * a)
+    bad = np.flatnonzero(robot.bounds.violated(q_start) != 0)
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(
+            f"joint {robot.joint_names[i]} at {q_start[i] / a:.6g} {task.angle_unit} lies outside its limits "
+            f"[{robot.lower[i] / a:.6g}, {robot.upper[i] / a:.6g}]", field="initial.angles")
+    return q_start
+
+
+def _samples(task: TaskFile, spec: TaskSpaceSpec, robot: Robot, q_held: np.ndarray | None, a: float) -> PathSamples:
+    """The sampled path; orientations the file does not give are those of q_held (the given start)."""
+    pth = task.path
+    if pth.kind == "circle" and pth.circle is not None and len(pth.circle.center) == 2 and "z" in spec.coordinates:
+        raise InputError("a circle with a 2-D center cannot prescribe z", field="path.circle.center")
+    R0 = robot.frame_placement(q_held).rotation if q_held is not None else None
+    return sample_path(
+        pth.model_dump(exclude_none=True), coordinates=list(spec.coordinates), orientation=spec.orientation,
+        samples=pth.samples, time=pth.time, angle_scale=a, held_rotation=R0,
+        held_direction=R0[:, {"x": 0, "y": 1, "z": 2}[spec.axis]] if R0 is not None else None)
+
+
+def _options(task: TaskFile, N: int, a: float, r: int, levels: list[Level]) -> PlanOptions:
+    red = task.redundancy
+    options = PlanOptions(
+        method=red.method, form=red.form, search=red.search, slack=red.slack, smoothness=red.smoothness,
+        max_step=red.max_step * a if red.max_step is not None else auto_max_step(N), starts=task.initial.starts)
+    if options.search == "global" and r != 1:
+        raise InputError(f"search: global needs r = 1 (this task has r = {r})", field="redundancy.search")
+    if task.initial.optimal and not levels[0].objectives:
+        raise InputError("initial: optimal needs an optimising (min or max) criterion at the top priority",
+                         field="initial")
+    return options
+
+
+def _check_on_path(problem: Problem, q_start: np.ndarray) -> None:
+    e_pos, e_rot = problem.task_errors(q_start[None])
+    err = max(e_pos[0], e_rot[0])
+    tol = problem.initial_tolerance
+    if err > tol:
+        raise InputError(
+            f"the initial configuration is not on the path: task error {err:.3g} (m or rad) at "
+            f"t = {problem.samples.t[0]:.6g} exceeds initial.tolerance = {tol:g}", field="initial.angles")
 
 
 def auto_max_step(N: int) -> float:
@@ -275,12 +264,6 @@ def auto_max_step(N: int) -> float:
     (5 deg per sample at N = 200). A bound on |dq/ds| rather than per sample, so that sampling
     the path more finely narrows what counts as continuous instead of admitting the same jump."""
     return float(np.radians(5.0) * 199.0 / max(N - 1, 1))
-
-
-def _mid_configuration(robot: Robot) -> np.ndarray:
-    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi / 4)
-    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi / 4)
-    return 0.5 * (lo + hi)
 
 
 def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]:
