@@ -25,3 +25,12 @@ def planar3r_abs():
 @pytest.fixture(scope="session")
 def panda():
     return load_robot("panda")
+
+
+@pytest.fixture(scope="session")
+def plans():
+    """The patent's cases 3.1 to 3.4 as their files say, planned once per session."""
+    from planner.planning import plan
+    from tests.helpers import patent
+
+    return {c: plan(patent(c)) for c in ("3_1", "3_2", "3_3", "3_4")}

@@ -36,8 +36,7 @@ class FunctionCache:
         return self._items[key]
 
     def mapped(self, f: ca.Function, N: int) -> NumpyFunction:
-        """`f.map(N)` called on numpy arrays: building a map costs 0.1-0.3 ms, more than
-        evaluating a compiled function over a few hundred samples."""
+        """`f.map(N)` called on numpy arrays (building a map costs more than evaluating it)."""
         return self.get(MapKey(f, N), lambda: NumpyFunction(f.map(N)))
 
     def __len__(self) -> int:

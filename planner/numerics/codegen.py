@@ -1,16 +1,16 @@
 """Per-sample CasADi functions and NLP functions as compiled C, cached on disk.
 
 CasADi evaluates SX functions in a virtual machine; the generated C code of the same
-function runs about ten times faster (design.md §12: the per-sample evaluations are
-the cost of a plan). `compiled(f)` generates the code, compiles it with the system's C
-compiler into a shared library named after the hash of the serialised function, the
-compiler, the flags and the CasADi version, and loads it with `casadi.external`;
-`compiled_nlpsol` does the same for the functions an NLP solver calls. The library is
-kept under the cache directory, so a problem structure (robot, criteria, task rows,
-form) is compiled once per machine; plans of other paths with the same structure load
-it in milliseconds, without generating code again. `NumpyFunction` calls a function on
-numpy arrays through CasADi's `Function.buffer()`, so the per-sample loops pay neither
-SWIG's nor the DM conversions' overhead.
+function runs faster, and per-sample evaluations are the cost of a plan (design.md
+§12). `compiled(f)` generates the code, compiles it with the system's C compiler into
+a shared library named after the hash of the serialised function, the compiler, the
+flags and the CasADi version, and loads it with `casadi.external`; `compiled_nlpsol`
+does the same for the functions an NLP solver calls. The library is kept under the
+cache directory, so a problem structure (robot, criteria, task rows, form) is compiled
+once per machine; plans of other paths with the same structure load it without
+generating code again. `NumpyFunction` calls a function on numpy arrays through
+CasADi's `Function.buffer()`, so the per-sample loops pay neither SWIG's nor the DM
+conversions' overhead.
 
 Configuration (environment):
 - `REDPLAN_COMPILE`: `auto` (default: compile when a C compiler is found), `0` (never:
@@ -110,13 +110,10 @@ class NumpyFunction:
     """`f` called on numpy arrays: `F(*arrays)` returns its outputs as dense numpy arrays
     (new arrays each call).
 
-    A CasADi call from Python costs about 20-30 us for SWIG and the DM conversions of
-    arguments and results (a 100 x 64 result alone takes about 0.25 ms to convert), where a
-    compiled KKT system of a 3- or 7-joint arm evaluates in about 1 us, and the careful path
-    of the continuation evaluates such functions hundreds of times per plan. CasADi's
-    `Function.buffer()` evaluates into preallocated memory instead (about 0.2 us a call);
-    the buffers here are per thread. Arguments are dense: vectors, or matrices given
-    column by column."""
+    A call through CasADi's Python interface converts every argument and result between
+    numpy and DM, which costs more than evaluating a small compiled function; CasADi's
+    `Function.buffer()` evaluates into preallocated memory instead. The buffers here are
+    per thread. Arguments are dense: vectors, or matrices given column by column."""
 
     def __init__(self, f: ca.Function) -> None:
         self.f = f

@@ -107,7 +107,7 @@ def classes_from(ev: np.ndarray, H: np.ndarray, rtol: float = 1e-7) -> list[Samp
     """Sample classes from reduced-Hessian eigenvalues, zero within rtol |H|_2."""
     # |H|_2 of the symmetric Hessians from their eigenvalues
     tol = rtol * np.maximum(np.abs(np.linalg.eigvalsh(H)).max(axis=1), 1e-12)[:, None]
-    # first match wins: min, max, degenerate, saddle (vectorised; a per-sample loop cost ms)
+    # first match wins: min, max, degenerate, saddle
     cls = np.where((ev > tol).all(axis=1), "min",
                    np.where((ev < -tol).all(axis=1), "max",
                             np.where((np.abs(ev) <= tol).any(axis=1), "degenerate", "saddle")))

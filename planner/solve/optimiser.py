@@ -73,7 +73,7 @@ class SampleOptimiser:
 
     @cached_property
     def _box_dm(self) -> tuple[ca.DM, ca.DM]:
-        return ca.DM(self._box[0]), ca.DM(self._box[1])  # converted once (about 15 us each)
+        return ca.DM(self._box[0]), ca.DM(self._box[1])  # converted once, not per solve
 
     @property
     def sqp_iterations(self) -> int:

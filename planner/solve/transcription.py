@@ -321,8 +321,7 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     t0 = time.perf_counter()
     n = form.n
     # every sample of a window is free: its stationarity rows would be met by free slacks, so
-    # they are left out (with them Ipopt's filter tracked their nonlinear violation and took
-    # 27 iterations on case 3.2, without them 20)
+    # they are left out (they would only give Ipopt's filter a nonlinear violation to track)
     stage, n_rows, _, n_p, n_h = _stage_function(form, "stationarity", optimality_rows=False)
     sym = ca.MX.sym
     Qm, Lm, Sm = sym("Q", n, M), sym("L", 0, M), sym("S", n_rows, M)
@@ -340,7 +339,6 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
-    # (case 3.2: 14 Ipopt iterations instead of 20 at N = 200, 6 instead of 5 at N = 1000)
     solver = compiled_nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p},
                              {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4})
     out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0)

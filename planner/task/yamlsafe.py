@@ -46,7 +46,7 @@ class _PyLoader(yaml.SafeLoader):
             self._depth -= 1
 
 
-# libyaml's parser is about ten times faster; its own nesting limit is 1000 levels
+# libyaml's parser, where present (faster; its own nesting limit is 1000 levels)
 _Loader: Any = getattr(yaml, "CSafeLoader", None) or _PyLoader
 
 

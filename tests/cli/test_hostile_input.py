@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from cli.main import cli
-from tests.helpers import PATENT
+from tests.helpers import PATENT, ROOT
 
 BASE = yaml.safe_load((PATENT / "case_3_3_inertia.yaml").read_text())
 BASE["path"]["samples"] = 20
@@ -344,7 +344,7 @@ def test_a_full_disk_is_exit_2_and_keeps_the_earlier_plan(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
 
     proc = subprocess.run([sys.executable, "-m", "cli.main", "plan", str(t), "-o", str(out)], preexec_fn=limit,
-                          capture_output=True, text=True, cwd=Path(__file__).resolve().parents[1], timeout=300)
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 2, proc.stderr
     assert "cannot write" in proc.stderr and "Traceback" not in proc.stderr
     assert out.read_bytes() == before and not list(tmp_path.glob(".*.tmp"))
@@ -409,7 +409,7 @@ def test_pool_workers_exit_when_the_batch_process_is_killed(tmp_path):
         write(folder, task(path__samples=200), f"t{i}.yaml")
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "batch", str(folder), "-o", str(tmp_path / "out"),
                              "--workers", "2", "--criteria", "gravity,manipulability,joint_limits"],
-                            cwd=Path(__file__).resolve().parents[1], stdout=subprocess.DEVNULL,
+                            cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
 
     def children() -> list[int]:
