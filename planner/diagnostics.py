@@ -172,7 +172,7 @@ def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name
     """The plan's per-sample diagnostics, its fallback samples and status."""
     Q = solved.Q
     if stationarity is not None:
-        residual, rel = stationarity.residuals(Q)
+        residual, rel = stationarity.residuals(Q, problem.params)
         classes = _classes(stationarity, Q, problem.params, solved.continuation)
     else:
         residual, rel = np.zeros((len(Q), 0)), np.zeros(len(Q))

@@ -34,7 +34,6 @@ import numpy as np
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind, PlanResult, Solved, StageTimes, diagnose, sample_ranges
 from planner.errors import InputError, SolverError, StepBoundError, UnknownNameError
-from planner.numerics.cache import FunctionCache
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.globalsearch import global_continuation
@@ -48,6 +47,10 @@ from planner.task.problem import Problem
 log = logging.getLogger(__name__)
 
 Progress = Callable[[str, int, int], None]
+
+
+class SweepKey(NamedTuple):
+    pass
 
 
 class WindowKey(NamedTuple):
@@ -100,19 +103,20 @@ class _Branch:
 class Planner:
     """Plans one problem; owns every object built for it."""
 
-    def __init__(self, problem: Problem) -> None:
+    def __init__(self, problem: Problem, formulation: Formulation | None = None) -> None:
+        """`formulation`: the functions of the same problem under other coefficients, to share."""
         self.problem = problem
-        self.formulation = Formulation(problem)
-        self._nlps = FunctionCache()
+        self.formulation = formulation.rebound(problem) if formulation is not None else Formulation(problem)
         self._rebound: dict[bytes, Planner] = {}
 
     @cached_property
     def solver(self) -> SampleSolver:
         return SampleSolver(self.formulation)
 
-    @cached_property
+    @property
     def sweep(self) -> NewtonSweep:
-        return NewtonSweep(self.formulation)
+        form = self.formulation
+        return form.built(SweepKey(), lambda: NewtonSweep(form))
 
     def continuation(self, q_first: np.ndarray, *, progress: Callable[[int], None] | None = None,
                      sweeps: bool = True) -> ContinuationResult:
@@ -122,10 +126,15 @@ class Planner:
         return initial_optimum(self.solver, starts=starts or self.problem.options.starts, seed=seed)
 
     def rebound(self, q0: np.ndarray) -> Planner:
-        """The planner of this problem with scales and targets referred to q0 (kept)."""
+        """The planner of this problem with scales and targets referred to q0 (kept for the next
+        plan). It shares every function and solver built here: the coefficients are parameters;
+        only a criterion whose expression follows the start (a posture without a reference)
+        needs functions of its own."""
         key = np.asarray(q0, dtype=float).tobytes()
         if key not in self._rebound:
-            self._rebound[key] = Planner(self.problem.with_q0(q0))
+            problem = self.problem.rebound(q0)
+            shared = None if self.problem.structure_follows_start else self.formulation
+            self._rebound[key] = Planner(problem, shared)
         return self._rebound[key]
 
     def plan(self, settings: PlanSettings | None = None, *, progress: Progress | None = None) -> PlanResult:
@@ -296,12 +305,15 @@ class Planner:
 
     # ---- built once per planner -------------------------------------------------------------
     def window_nlp(self, samples: int, verbose: bool = False) -> WindowNLP:
-        return self._nlps.get(WindowKey(samples, verbose),
-                              lambda: build_window_nlp(self.formulation, samples, verbose=verbose))
+        form = self.formulation
+        nlp = form.built(WindowKey(samples, verbose), lambda: build_window_nlp(form, samples, verbose=verbose))
+        return nlp if nlp.form is form else dataclasses.replace(nlp, form=form)  # this planner's numbers
 
     def whole_path_nlp(self, samples: int, method: str, verbose: bool = False) -> WholePathNLP:
-        return self._nlps.get(WholePathKey(samples, method, verbose),
-                              lambda: build_nlp(self.formulation, samples, method=method, verbose=verbose))
+        form = self.formulation
+        nlp = form.built(WholePathKey(samples, method, verbose),
+                         lambda: build_nlp(form, samples, method=method, verbose=verbose))
+        return nlp if nlp.form is form else dataclasses.replace(nlp, form=form)
 
     # ---- numbers along a path -----------------------------------------------------------------
     def _task_error(self, Q: np.ndarray) -> np.ndarray:
@@ -313,8 +325,9 @@ class Planner:
         form = self.formulation
         ds = 1.0 / max(len(Q) - 1, 1)
         out = []
+        P = self.problem.params
         for j, f in enumerate(form.level_functions):
-            L, h = form.mapped(f, len(Q))(Q.T)
+            L, h = form.mapped(f, len(Q))(Q.T, P.T)
             out.append((L.sum() + (np.sum(h**2) if j else 0.0)) * ds)
         return np.array(out)
 

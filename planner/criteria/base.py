@@ -175,6 +175,10 @@ class Criterion(ABC):
         v = self.values.get("value")
         return ctx.value_at_q0(expr) if v is None else float(v)
 
+    def uses_start(self) -> bool:
+        """Whether the expression itself depends on the initial configuration ctx.q0."""
+        return False
+
     def bind(self, ctx: Context) -> BoundCriterion:
         expr = self.expression(ctx)
         return BoundCriterion(self, expr, ctx)

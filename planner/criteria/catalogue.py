@@ -366,6 +366,9 @@ class Posture(Criterion):
         Param("weights", "n", "-", "weight per joint", nonnegative=True),
     )
 
+    def uses_start(self) -> bool:
+        return self.values["reference"] is None
+
     def expression(self, ctx: Context) -> ca.SX:
         W = _diag(self.vector(ctx, "weights", fill=1.0))
         ref = self.vector(ctx, "reference")

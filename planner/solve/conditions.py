@@ -183,7 +183,7 @@ class StationarityModel:
     # ---- numerics over many samples (mapped CasADi functions, batched numpy) ---------------
     @cached_property
     def _report_fn(self) -> ca.Function:
-        return compiled(ca.Function("report", [self.q], [ca.vec(self.A_user), self.grad_user, self.objective]))
+        return compiled(ca.Function("report", [self.q, self.p], [ca.vec(self.A_user), self.grad_user, self.objective]))
 
     @cached_property
     def _constraints(self) -> ca.SX:
@@ -215,7 +215,7 @@ class StationarityModel:
         H, C = self._mapped(self._lagrangian_fn, Q, P, lam)
         return H.reshape(len(Q), self.n, self.n), _unvec(C, self.m + self.k, self.n)  # H is symmetric
 
-    def residuals(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def residuals(self, Q: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Reporting residual per sample: (N x r_left) values of Z^T dL/dtheta, and the
         relative residual |Z^T dL/dtheta| / max_k |dL/dtheta(q_k)| (Z orthonormal; for
         r_left = 1 its sign follows the cofactor vector). The denominator is the
@@ -225,7 +225,7 @@ class StationarityModel:
         r = max(self.r_left, 0)
         if self.L is None or r == 0:
             return np.zeros((N, r)), np.zeros(N)
-        A, g, L = self._mapped(self._report_fn, Q)
+        A, g, L = self._mapped(self._report_fn, Q, P)
         A = _unvec(A, self.m + self.k, self.n)
         Z = null_bases(A)  # N x n x r
         if r == 1:

@@ -10,18 +10,21 @@ solutions are exactly the stationary points of either form.
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import casadi as ca
-import numpy as np
 
 from planner.errors import InputError
 from planner.numerics.cache import FunctionCache
 from planner.numerics.codegen import NumpyFunction, numpy_function
 from planner.solve.conditions import StationarityModel
 from planner.task.problem import Level, Problem
+
+T = TypeVar("T")
 
 
 class DirectKey(NamedTuple):
@@ -47,14 +50,51 @@ class Formulation:
         the property itself stays symbolic, for building larger expressions."""
         return self._cache.get(DirectKey(name), lambda: numpy_function(getattr(self, name)))
 
+    def built(self, key: Hashable, build: Callable[[], T]) -> T:
+        """An object built from these functions once (solvers, sweeps, NLPs), shared by every
+        rebinding of the problem (`rebound`)."""
+        return self._cache.get(key, build)
+
     def __post_init__(self) -> None:
         pr = self.problem
         self.q = pr.sym.q
-        self.p = ca.SX.sym("p", pr.taskspace.param_size)
+        n_task, n_terms = pr.taskspace.param_size, len(pr.terms)
+        # p = [task parameters of the sample; scale of every term; target of every term]
+        self.p = ca.SX.sym("p", n_task + 2 * n_terms)
+        self.scales = self.p[n_task : n_task + n_terms]
+        self.targets = self.p[n_task + n_terms :]
         self.top: Level = pr.levels[0]
         self.hd = ca.SX.sym("hd", len(self.top.directs))
-        self.e = pr.taskspace.residual(self.p)
+        self.e = pr.taskspace.residual(self.p[:n_task])
         self.J = pr.taskspace.jacobian
+
+    def rebound(self, problem: Problem) -> Formulation:
+        """These functions for `problem`, the same problem with other coefficients (scales and
+        targets: `Problem.rebound`): every symbolic function and built object is shared, only
+        the numbers read from the problem change. Not for a problem whose expressions follow
+        its start (`Problem.structure_follows_start`)."""
+        other = copy.copy(self)
+        other.problem = problem
+        other.top = problem.levels[0]
+        return other
+
+    @cached_property
+    def top_L(self) -> ca.SX | None:
+        """The top level's objective, its scales parameters (None without an objective)."""
+        return self.top.objective(self.scales)
+
+    def level_tracking(self, level: Level) -> ca.SX:
+        """(h - h_d) o w / scale of a level's tracked terms, targets and scales parameters."""
+        if not level.directs:
+            return ca.SX(0, 1)
+        target = ca.vertcat(*[self.targets[t.slot] for t in level.directs])
+        weight = ca.vertcat(*[t.weight / self.scales[t.slot] for t in level.directs])
+        return (level.h - target) * weight
+
+    @cached_property
+    def top_weights(self) -> ca.SX:
+        """w / scale of the top level's tracked terms (k)."""
+        return ca.vertcat(*[t.weight / self.scales[t.slot] for t in self.top.directs]) if self.k else ca.SX(0, 1)
 
     # ---- sizes ------------------------------------------------------------------
     @property
@@ -71,7 +111,7 @@ class Formulation:
 
     @property
     def has_L(self) -> bool:
-        return self.top.L is not None
+        return bool(self.top.objectives)
 
     @cached_property
     def form(self) -> str:
@@ -88,7 +128,7 @@ class Formulation:
 
     @cached_property
     def stationarity(self) -> StationarityModel:
-        return StationarityModel(self.q, self.p, self.problem.robot.S, self.top.L, self.e, self.J, self.top.h)
+        return StationarityModel(self.q, self.p, self.problem.robot.S, self.top_L, self.e, self.J, self.top.h)
 
     @property
     def n_lam(self) -> int:
@@ -115,11 +155,15 @@ class Formulation:
         return self.k + {"cofactor": 1, "multiplier": self.n, "none": 0}[self.form]
 
     @cached_property
-    def hard_row_scale(self) -> np.ndarray:
+    def hard_row_scale(self) -> ca.SX:
         """Scale of each hard row for the relative fallback penalty (1 for Phi rows)."""
-        out = [t.scale for t in self.top.directs]
-        out += [1.0] * (self.n_hard_rows - len(out))
-        return np.array(out)
+        out = [self.scales[t.slot] for t in self.top.directs]
+        out += [ca.SX(1.0)] * (self.n_hard_rows - len(out))
+        return ca.vertcat(*out) if out else ca.SX(0, 1)
+
+    @cached_property
+    def top_direct_scales(self) -> ca.SX:
+        return ca.vertcat(*[self.scales[t.slot] for t in self.top.directs]) if self.k else ca.SX(0, 1)
 
     # ---- continuation system (always KKT form) -------------------------------------
     @cached_property
@@ -138,7 +182,7 @@ class Formulation:
         r_free = self.n - self.m - self.k
         C, c = self.constraint_jacobian, self.constraints
         if self.has_L or r_free > 0:
-            L = self.top.L if self.top.L is not None else 0.5 * ca.sumsqr(self.q - qprev)
+            L = self.top_L if self.top_L is not None else 0.5 * ca.sumsqr(self.q - qprev)
             mu = ca.SX.sym("mu", self.m + self.k)
             z = ca.vertcat(self.q, mu)
             F = ca.vertcat(ca.gradient(L, self.q) - C.T @ mu, c)
@@ -154,16 +198,16 @@ class Formulation:
     # ---- level objectives ------------------------------------------------------------
     @cached_property
     def level_functions(self) -> list[ca.Function]:
-        """Per level: (q) -> (objective, tracking residuals weighted)."""
+        """Per level: (q, p) -> (objective, weighted tracking residuals)."""
         out = []
         for lv in self.problem.levels:
-            L = lv.L if lv.L is not None else ca.SX(0)
-            h = (lv.h - ca.DM(lv.h_target)) * ca.DM(lv.h_weight) if lv.directs else ca.SX(0, 1)
-            out.append(ca.Function(f"level{lv.priority}", [self.q], [L, h]))
+            L = lv.objective(self.scales)
+            out.append(ca.Function(f"level{lv.priority}", [self.q, self.p],
+                                   [L if L is not None else ca.SX(0), self.level_tracking(lv)]))
         return out
 
     @cached_property
     def top_cost(self) -> ca.Function:
-        """q -> the top level's objective plus its squared weighted tracking residuals."""
-        L, h = self.level_functions[0](self.q)
-        return ca.Function("top_cost", [self.q], [L + ca.sumsqr(h)])
+        """(q, p) -> the top level's objective plus its squared weighted tracking residuals."""
+        L, h = self.level_functions[0](self.q, self.p)
+        return ca.Function("top_cost", [self.q, self.p], [L + ca.sumsqr(h)])

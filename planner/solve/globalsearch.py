@@ -170,7 +170,8 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
     robot = pr.robot
     nodes = sweep_manifold(form, grid=grid, progress=progress)
     allq = np.vstack(nodes)
-    cost_all = form.mapped(form.top_cost, len(allq))(allq.T)[0].ravel()
+    allp = np.repeat(pr.params, [len(K) for K in nodes], axis=0)
+    cost_all = form.mapped(form.top_cost, len(allq))(allq.T, allp.T)[0].ravel()
     costs = np.split(cost_all, np.cumsum([len(K) for K in nodes])[:-1])
     wrap = robot.periodic
     choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)

@@ -30,7 +30,7 @@ def initial_optimum(solver: SampleSolver, *, starts: int, seed: int = 0) -> np.n
         e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
         if max(e_pos[0], e_rot[0]) > tolerances.START_ON_PATH:
             continue
-        val = solver.optimiser.objective(q)
+        val = solver.optimiser.objective(q, p0)
         if val < best_val - 1e-12:
             best, best_val = q, val
     if best is None:

@@ -12,7 +12,7 @@ task constraints by Gauss-Newton, so that the solver descends along them.
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Any
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -20,6 +20,11 @@ import numpy as np
 from planner import tolerances
 from planner.numerics.codegen import NumpyFunction, compiled_nlpsol, numpy_function
 from planner.solve.formulation import Formulation
+
+
+class BuiltKey(NamedTuple):
+    name: str
+
 
 PROJECTION_STEPS = 8  # Gauss-Newton steps of an optimiser start onto the task constraints
 TRACKING_PENALTY = 1e3  # weight of tracked rows in the per-sample objective
@@ -29,6 +34,7 @@ class SampleOptimiser:
     """Per-sample optimisation for one problem (solvers built once, on first use)."""
 
     def __init__(self, form: Formulation) -> None:
+        """Numbers (targets) from `form.problem`; solvers shared by every rebinding of it."""
         self.form = form
         self.n = form.n
         robot = form.problem.robot
@@ -42,12 +48,12 @@ class SampleOptimiser:
         q = form.q
         qprev = ca.SX.sym("qprev", self.n)
         wreg = ca.SX.sym("wreg")
-        top = form.problem.levels[0]
+        top = form.top
         J = ca.SX(0)
-        if top.L is not None:
-            J += top.L
+        if form.top_L is not None:
+            J += form.top_L
         if top.directs:
-            J += TRACKING_PENALTY * ca.sumsqr((top.h - form.hd) * ca.DM(top.h_weight))
+            J += TRACKING_PENALTY * ca.sumsqr((top.h - form.hd) * form.top_weights)
         J += wreg * ca.sumsqr(q - qprev)
         return {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
 
@@ -55,7 +61,7 @@ class SampleOptimiser:
     def _ipopt(self) -> ca.Function:
         opts = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
                 "calc_lam_p": False, "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
-        return compiled_nlpsol("sample", "ipopt", self._nlp(), opts)
+        return self.form.built(BuiltKey("sample_ipopt"), lambda: compiled_nlpsol("sample", "ipopt", self._nlp(), opts))
 
     @cached_property
     def _sqp(self) -> ca.Function:
@@ -65,7 +71,8 @@ class SampleOptimiser:
         opts = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
                 "qpsol": "qrqp", "qpsol_options": quiet, "convexify_strategy": "eigen-reflect",
                 "max_iter": 100, "tol_pr": 1e-12, "tol_du": 1e-12, "error_on_fail": False}
-        return compiled_nlpsol("sample_sqp", "sqpmethod", self._nlp(), opts)
+        return self.form.built(BuiltKey("sample_sqp"),
+                               lambda: compiled_nlpsol("sample_sqp", "sqpmethod", self._nlp(), opts))
 
     @cached_property
     def _box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -112,25 +119,28 @@ class SampleOptimiser:
         for x0 in unique:  # the same start twice would give the same optimum twice
             q, ok = self.optimise(self.onto_path(x0, p), p, q_prev, wreg, expect=expect)
             if ok:
-                cands.append((self.objective(q), float(np.abs(q - q_prev).max()), q))
+                cands.append((self.objective(q, p), float(np.abs(q - q_prev).max()), q))
         if not cands:
             return self.optimise(q_prev, p, q_prev, wreg)[0], False
         best = min(c[0] for c in cands)
         tol = tolerances.SAME_OPTIMUM_RTOL * max(1.0, abs(best))
         return min((c for c in cands if c[0] <= best + tol), key=lambda c: c[1])[2], True
 
-    def objective(self, q: np.ndarray) -> float:
+    def objective(self, q: np.ndarray, p: np.ndarray) -> float:
         """The top level's objective plus its squared weighted tracking residuals at q."""
-        L, h = self.top_level(q)
+        L, h = self.top_level(q, p)
         return float(L[0, 0]) + float(np.sum(h**2))
 
     @cached_property
     def top_level(self) -> NumpyFunction:
-        """q -> (top level objective, weighted tracking residuals), compiled, on numpy."""
-        return numpy_function(self.form.level_functions[0])
+        """(q, p) -> (top level objective, weighted tracking residuals), compiled, on numpy."""
+        return self.form.built(BuiltKey("top_level"), lambda: numpy_function(self.form.level_functions[0]))
 
-    @cached_property
+    @property
     def _projector(self) -> NumpyFunction:
+        return self.form.built(BuiltKey("onto_path"), self._build_projector)
+
+    def _build_projector(self) -> NumpyFunction:
         """(q0, p, hd) -> (q, max |c(q)|): `PROJECTION_STEPS` minimum-norm Gauss-Newton steps
         q <- q - C^T (C C^T + 1e-12 I)^-1 c(q) onto the task constraints c = [e; h - hd],
         unrolled into one compiled function (the tiny damping keeps a constant zero row,
@@ -143,8 +153,8 @@ class SampleOptimiser:
         for _ in range(PROJECTION_STEPS):
             c, C = fc(q, form.p, form.hd)
             q = q - C.T @ ca.solve(C @ C.T + 1e-12 * ca.DM.eye(rows), c)
-        return numpy_function(ca.Function("onto_path", [q0, form.p, form.hd],
-                                          [q, ca.mmax(ca.fabs(fc(q, form.p, form.hd)[0]))]))
+        f = ca.Function("onto_path", [q0, form.p, form.hd], [q, ca.mmax(ca.fabs(fc(q, form.p, form.hd)[0]))])
+        return numpy_function(f)
 
     def onto_path(self, q0: np.ndarray, p: np.ndarray) -> np.ndarray:
         """q0 moved onto this sample's task constraints; q0 itself where that does not converge

@@ -102,7 +102,7 @@ class SampleSolver:
         # limit holds it (the stationarity is then with respect to the bound)
         side = self.bounds.side(q_opt)
         at_limit = bool(side.any())
-        ok = self.hard_rows_ok(q_opt) and (not self.form.has_L or at_limit)
+        ok = self.hard_rows_ok(q_opt, p) and (not self.form.has_L or at_limit)
         return SampleSolution(q_opt, z_opt, SampleStatus.OPTIMISER if ok else SampleStatus.UNMET,
                               side if at_limit else None)
 
@@ -136,12 +136,12 @@ class SampleSolver:
             return SampleSolution(q, w[:nz], SampleStatus.NEWTON, side)
         return None
 
-    def hard_rows_ok(self, q: np.ndarray) -> bool:
+    def hard_rows_ok(self, q: np.ndarray, p: np.ndarray) -> bool:
         """Top-level tracked functions met (stationarity is checked by Newton/KKT)."""
         if not self.k:
             return True
         top = self.form.top
-        h = self.optimiser.top_level(q)[1].ravel()
+        h = self.optimiser.top_level(q, p)[1].ravel()
         return bool(np.abs(h).max() <= tolerances.TRACKING_RTOL * max(
             1.0, float(np.abs(top.h_weight * top.h_target).max())))
 

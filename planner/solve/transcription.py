@@ -228,17 +228,17 @@ def _stage_function(form: Formulation, method: str, *, optimality_rows: bool = T
     sl = ca.SX.sym("s", n_rows)
     lev = []
     for j, f in enumerate(form.level_functions):
-        L, h = f(q)
+        L, h = f(q, p)
         # the top level's tracked functions are hard rows; lower levels' enter the cost
         lev.append(L + (ca.sumsqr(h) if j > 0 else 0))
-    scale = ca.DM(form.hard_row_scale if stationary else np.array([t.scale for t in form.top.directs]))
+    scale = form.hard_row_scale if stationary else form.top_direct_scales
     # slack penalty: tracked rows are met in the least-squares sense on fallback samples; the
     # optimality rows are free there (the top criterion itself enters the cost), so the plan
     # does not depend on the form; a tiny penalty on multipliers keeps them determined
     w_rows = np.ones(n_rows)
     if stationary:
         w_rows[form.k :] = 0.0
-    top_L = form.top.L if (form.top.L is not None and method == "stationarity") else ca.SX(0)
+    top_L = form.top_L if (form.top_L is not None and method == "stationarity") else ca.SX(0)
     stage = ca.Function(
         "stage", [q, lam, sl, p, hd],
         [ca.vertcat(form.e, rows - sl), ca.vertcat(*lev),

@@ -175,7 +175,7 @@ def _score(problem: Problem, Q: np.ndarray) -> tuple[float, float, float, float]
     b = problem.levels[0].objectives[0].bound
     e_pos, e_rot = problem.task_errors(Q)
     sm = planner_for(problem).formulation.stationarity
-    _, rel = sm.residuals(Q)
+    _, rel = sm.residuals(Q, problem.params)
     active = problem.robot.bounds.side(Q) != 0
     rel = rel[~active.any(axis=1)]
     step = np.degrees(np.abs(np.diff(Q, axis=0)).max(initial=0.0)) if len(Q) > 1 else 0.0

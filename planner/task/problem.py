@@ -7,6 +7,7 @@ and solvers built from it belong to its `planner.planning.Planner`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -49,6 +50,8 @@ class Term:
     weight: float
     scale: float
     index: int  # position in redundancy.tasks
+    slot: int  # position among all terms (the problem's coefficient vector, see `Problem.coefficients`)
+    given_scale: float | None = None  # the task file's `scale`; None: the value at the initial configuration
 
     @property
     def sign(self) -> float:
@@ -63,12 +66,12 @@ class Level:
     objectives: list[Term] = field(default_factory=list)
     directs: list[Term] = field(default_factory=list)
 
-    @cached_property
-    def L(self) -> ca.SX | None:
-        """Combined objective (minimised; max-sense terms enter with a minus sign)."""
+    def objective(self, scales: ca.SX) -> ca.SX | None:
+        """The combined objective sum w_i L_i / scale_i (minimised; max-sense terms enter with a
+        minus sign), each scale the entry `slot` of `scales`."""
         if not self.objectives:
             return None
-        return ca.SX(sum(t.sign * t.weight * t.bound.expr / t.scale for t in self.objectives))
+        return ca.SX(sum(t.sign * t.weight * t.bound.expr / scales[t.slot] for t in self.objectives))
 
     @cached_property
     def h(self) -> ca.SX:
@@ -124,19 +127,50 @@ class Problem:
     def r(self) -> int:
         return self.n - self.m
 
+    @property
+    def terms(self) -> list[Term]:
+        """Every term of every level, in slot order."""
+        return sorted((t for lv in self.levels for t in lv.objectives + lv.directs), key=lambda t: t.slot)
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """The numbers the initial configuration decides: every term's scale (by slot), then every
+        tracked term's target h_d (by slot). The symbolic functions take them as parameters, so
+        rebinding the start (`rebound`) changes numbers, not functions."""
+        terms = self.terms
+        return np.array([t.scale for t in terms] + [t.bound.target or 0.0 for t in terms], dtype=float)
+
     @cached_property
     def params(self) -> np.ndarray:
-        """Per-sample task parameters (N x param_size)."""
+        """Per-sample parameters (N x (task parameters + coefficients)): the task space's
+        parameters of each sample, then `coefficients` (the same on every row)."""
         s = self.samples
-        return self.taskspace.sample_params(s.positions, s.phi, s.rotations, s.directions)
+        P = self.taskspace.sample_params(s.positions, s.phi, s.rotations, s.directions)
+        return np.hstack([P, np.tile(self.coefficients, (len(P), 1))])
+
+    def rebound(self, q0: np.ndarray) -> Problem:
+        """The same problem with scales and targets referred to the initial configuration q0."""
+        ctx = dataclasses.replace(self.ctx, q0=np.asarray(q0, dtype=float))
+        levels = []
+        for lv in self.levels:
+            new = Level(lv.priority)
+            for src, dst in ((lv.objectives, new.objectives), (lv.directs, new.directs)):
+                for t in src:
+                    c = t.bound.criterion
+                    bound = c.bind(ctx) if c.uses_start() else BoundCriterion(c, t.bound.expr, ctx)
+                    dst.append(dataclasses.replace(t, bound=bound, scale=_scale(t.given_scale, ctx, bound)))
+            levels.append(new)
+        return dataclasses.replace(self, ctx=ctx, levels=levels)
+
+    @property
+    def structure_follows_start(self) -> bool:
+        """True when a criterion's expression itself is defined by the initial configuration (a
+        posture without a reference): rebinding the start then changes functions too."""
+        return any(t.bound.criterion.uses_start() for t in self.terms)
 
     @property
     def angle_scale(self) -> float:
         return np.pi / 180 if self.task.angle_unit == "deg" else 1.0
-
-    def with_q0(self, q0: np.ndarray) -> Problem:
-        """The same problem with criteria re-bound at another initial configuration."""
-        return build_problem(self.task, self.text, self.base_dir, q0_override=q0)
 
     def task_errors(self, Q: np.ndarray, rows: slice | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Position [m] and orientation [rad] errors of Q against the samples `rows` (default all)."""
@@ -153,8 +187,7 @@ def _angles(values, scale: float) -> np.ndarray:
     return np.asarray(values, dtype=float) * scale
 
 
-def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, *,
-                  q0_override: np.ndarray | None = None) -> Problem:
+def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) -> Problem:
     """Validate a task against its robot and build the `Problem` (SI units)."""
     base_dir = base_dir or Path.cwd()
     a = np.pi / 180 if task.angle_unit == "deg" else 1.0
@@ -167,7 +200,7 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
             field="path.coordinates")
     q_start = _start(task, robot, a)
     # criteria scales and tracked targets refer to this configuration
-    q_ref = next(q for q in (q0_override, q_start, robot.bounds.middle()) if q is not None)
+    q_ref = q_start if q_start is not None else robot.bounds.middle()
     sym = SymbolicModel(robot)
     samples = _samples(task, spec, robot, q_ref if q_start is not None else None, a)
     axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
@@ -266,6 +299,14 @@ def auto_max_step(N: int) -> float:
     return float(np.radians(5.0) * 199.0 / max(N - 1, 1))
 
 
+def _scale(given: float | None, ctx: Context, bound: BoundCriterion) -> float:
+    """A term's scale: as given, else |L(q0)|, or 1 where that is zero (design.md §5)."""
+    if given is not None:
+        return given
+    value0 = abs(ctx.value_at_q0(bound.expr))
+    return value0 if value0 > 1e-12 else 1.0
+
+
 def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]:
     by_priority: dict[int, Level] = {}
     for i, entry in enumerate(task.redundancy.tasks):
@@ -293,9 +334,7 @@ def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]
             if exc.field is None or not exc.field.startswith("redundancy"):
                 raise InputError(exc.message, field=f"{fld}") from None
             raise
-        value0 = ctx.value_at_q0(bound.expr)
-        scale = entry.scale if entry.scale is not None else (abs(value0) if abs(value0) > 1e-12 else 1.0)
-        term = Term(bound, entry.weight, scale, i)
+        term = Term(bound, entry.weight, _scale(entry.scale, ctx, bound), i, i, entry.scale)
         level = by_priority.setdefault(entry.priority, Level(entry.priority))
         (level.directs if bound.sense == "track" else level.objectives).append(term)
     levels = [by_priority[p] for p in sorted(by_priority)]

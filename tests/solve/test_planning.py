@@ -308,3 +308,28 @@ def test_virtual_machine_sweep_plans_a_task_row_with_a_zero_jacobian(monkeypatch
                        "timing": {"method": "none"}})
     r = plan(pr)
     assert r.worst_task_error < 1e-9
+
+
+def test_the_optimal_start_rebinds_numbers_and_shares_every_function():
+    """`initial: optimal`: the rebound problem's coefficients are those of the same task with
+    the optimum given as its start, and its planner shares the search planner's functions
+    and solvers (no function is built twice)."""
+    from planner.api import load_problem
+    from tests.helpers import ROOT
+
+    pr = load_problem(ROOT / "problems" / "robots" / "panda_payload_line.yaml", samples=20)
+    planner = Planner(pr)
+    r = planner.plan()
+    q0 = planner.initial_optimum()
+    rebound = planner.rebound(q0)
+    assert rebound.formulation is not planner.formulation
+    assert rebound.formulation.kkt is planner.formulation.kkt  # the same symbolic functions
+    assert rebound.solver.optimiser._ipopt is planner.solver.optimiser._ipopt  # the same solver
+    task = pr.task.model_copy(update={"initial": pr.task.initial.model_copy(update={
+        "optimal": False, "angles": list(np.degrees(pr.robot.theta(q0)))})})
+    from planner.task.problem import build_problem
+
+    given = build_problem(task, pr.text, pr.base_dir)
+    np.testing.assert_allclose(rebound.problem.coefficients, given.coefficients, rtol=1e-12)
+    again = planner.plan()
+    np.testing.assert_array_equal(again.Q, r.Q)

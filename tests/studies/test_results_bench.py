@@ -79,7 +79,7 @@ def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value()
     assert e_pos.max() < 1e-9
     assert np.abs(np.diff(Q, axis=0)).max() <= pr.options.max_step + 1e-7
     # interior samples away from the step bound are stationary points of the criterion
-    _, rel = planner_for(pr).formulation.stationarity.residuals(Q)
+    _, rel = planner_for(pr).formulation.stationarity.residuals(Q, pr.params)
     free = np.abs(np.diff(Q, axis=0)).max(axis=1) < pr.options.max_step - 1e-4
     inner = free[:-1] & free[1:]
     assert rel[1:-1][inner].max() < 1e-6
