@@ -162,6 +162,8 @@ def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None
         f"  samples {len(r.Q)}, worst task error {r.worst_task_error:.2e} m|rad, "
         f"worst residual {r.worst_residual:.2e} (relative)",
     ]
+    if r.cyclic_error is not None:
+        lines.append(f"  closed path: cyclic error |q_N - q_0| = {r.cyclic_error:.3g} rad")
     if tm is not None:
         lines.append(f"  trajectory {tm.duration:.3f} s ({tm.method}), peak torque ratio {tm.peak_torque_ratio:.3f}, "
                      f"velocity {tm.usage['velocity']:.3f}, acceleration {tm.usage['acceleration']:.3f}")
@@ -211,6 +213,8 @@ def inspect(plan_file: Path) -> None:
         f"  samples {len(p['path/t'])}, worst task error {s.get('worst_task_error', float('nan')):.2e}, "
         f"worst residual {s.get('worst_residual', float('nan')):.2e}, "
         f"fallback samples {len(p['solver/fallback_samples'])}",
+        "  cyclic error |q_N - q_0|: " + (f"{p.group_attrs['path']['cyclic_error']:.3g} rad"
+                                         if "cyclic_error" in p.group_attrs.get("path", {}) else "n/a (path not closed)"),
         "  sample classes: " + ", ".join(f"{c} {n}" for c, n in zip(*np.unique(p['path/sample_class'],
                                                                                 return_counts=True), strict=True)),
         f"  trajectory: {tr.get('method')}, duration {tr.get('duration', 0.0):.3f} s, "

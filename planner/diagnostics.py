@@ -10,6 +10,7 @@ notes by kind and read their samples, never parse the sentences.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
@@ -46,6 +47,8 @@ class NoteKind(str, Enum):
     TASK_ERROR = "task_error"  # the worst task error exceeds the tolerance
     TIMING_RETRY = "timing_retry"  # the timed trajectory's verification asked for tighter limits
     TIMING_LIMITS = "timing_limits"  # the path's own time law exceeds a limit
+    CYCLIC = "cyclic"  # samples re-solved so that a closed path's plan ends where it starts
+    REPEATED = "repeated"  # the plan of one run of a repeated path, run every cycle
 
 
 @dataclass(frozen=True)
@@ -59,6 +62,15 @@ class Note:
 
     def __str__(self) -> str:
         return self.text
+
+
+def cyclic_error(problem: Problem, Q: np.ndarray) -> float | None:
+    if not problem.samples.closed:
+        return None
+    d = Q[-1] - Q[0]
+    per = problem.robot.periodic
+    d[per] = (d[per] + np.pi) % (2 * np.pi) - np.pi
+    return float(np.linalg.norm(d))
 
 
 def sample_ranges(idx: Sequence[int]) -> str:
@@ -143,6 +155,12 @@ class PlanResult:
         return float(self.residual_rel[ok].max(initial=0.0))
 
     @property
+    def cyclic_error(self) -> float | None:
+        """|q_N - q_0| [rad | m; Euclidean, model coordinates, unbounded revolute joints modulo a
+        turn] of a closed path (design.md §15); None when the path is not closed."""
+        return cyclic_error(self.problem, self.Q)
+
+    @property
     def max_joint_step(self) -> float:
         return float(np.abs(np.diff(self.Q, axis=0)).max(initial=0.0))
 
@@ -222,3 +240,23 @@ def _classes(sm: StationarityModel, Q: np.ndarray, P: np.ndarray, cont: Continua
         for k, c in zip(todo, sm.classify(Q[todo], P[todo]), strict=True):
             classes[k] = c
     return [c for c in classes if c is not None]
+
+
+def repeated(one: PlanResult, problem: Problem, k: int) -> PlanResult:
+    """The plan `one` of a closed path's first run, run k times over `problem` (the whole path):
+    every cycle returns to the same joints (its last sample is the next cycle's first)."""
+    N1 = len(one.Q)
+    idx = np.concatenate([np.arange(N1)] + [np.arange(1, N1)] * (k - 1))
+
+    def shifted(samples: Sequence[int]) -> list[int]:
+        return sorted({j + c * (N1 - 1) for c in range(k) for j in samples})
+
+    Q = one.Q[idx]  # each cycle's boundary is the run's own end sample
+    notes = [*one.notes, Note(NoteKind.REPEATED, f"the plan of one run ({N1} samples, cyclic error "
+                              f"{one.cyclic_error:.3g}) runs {k} times", (), {"runs": k})]
+    return dataclasses.replace(
+        one, problem=problem, Q=Q, task_error=one.task_error[idx], residual=one.residual[idx],
+        residual_rel=one.residual_rel[idx], tracking_error=one.tracking_error[idx],
+        sample_class=[one.sample_class[i] for i in idx], fallback=shifted(one.fallback),
+        switched=shifted(one.switched), active_limits=one.active_limits[idx],
+        level_integrals=np.asarray(one.level_integrals) * k, notes=notes)

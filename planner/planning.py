@@ -32,8 +32,18 @@ from typing import NamedTuple
 import numpy as np
 
 from planner import tolerances
-from planner.diagnostics import Note, NoteKind, PlanResult, Solved, StageTimes, diagnose, sample_ranges
-from planner.errors import InputError, SolverError, StepBoundError, UnknownNameError
+from planner.diagnostics import (
+    Note,
+    NoteKind,
+    PlanResult,
+    Solved,
+    StageTimes,
+    cyclic_error,
+    diagnose,
+    repeated,
+    sample_ranges,
+)
+from planner.errors import InputError, PlanningError, SolverError, StepBoundError, UnknownNameError
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.globalsearch import global_continuation
@@ -108,6 +118,7 @@ class Planner:
         self.problem = problem
         self.formulation = formulation.rebound(problem) if formulation is not None else Formulation(problem)
         self._rebound: dict[bytes, Planner] = {}
+        self._cycle: Planner | None = None  # the first run of a repeated path
 
     @cached_property
     def solver(self) -> SampleSolver:
@@ -139,6 +150,8 @@ class Planner:
 
     def plan(self, settings: PlanSettings | None = None, *, progress: Progress | None = None) -> PlanResult:
         settings = settings or PlanSettings()
+        if self.problem.options.repeat > 1:
+            return self._plan_repeated(settings, progress)
         times = StageTimes()
         t0 = time.perf_counter()
         if self.problem.q_start is None:
@@ -150,6 +163,18 @@ class Planner:
             q_first, planner, notes = self.problem.q_start, self, []
         times.initial = time.perf_counter() - t0
         return planner._plan_from(q_first, settings, times, notes, progress)
+
+    def _plan_repeated(self, settings: PlanSettings, progress: Progress | None) -> PlanResult:
+        """`path.repeat: k`: the first run planned, then run k times; it must end where it starts."""
+        if self._cycle is None:
+            self._cycle = Planner(self.problem.first_cycle(), self.formulation)
+        one = self._cycle.plan(settings, progress=progress)
+        err = one.cyclic_error
+        if err is None or err > tolerances.CYCLIC:
+            raise PlanningError(f"path.repeat: the plan of one run ends {err:.3g} (|q_N - q_0|, rad) from where it "
+                                "starts, so it cannot be run again; set redundancy.cyclic: true",
+                                sample=len(one.Q) - 1, time=float(one.problem.samples.t[-1]))
+        return repeated(one, self.problem, self.problem.options.repeat)
 
     def _plan_from(self, q_first: np.ndarray, settings: PlanSettings, times: StageTimes, notes: list[Note],
                    progress: Progress | None) -> PlanResult:
@@ -193,7 +218,7 @@ class Planner:
         e_cont = self._task_error(cont.Q)
         situation = Situation(self, branch, bool(e_cont.max() <= tolerances.TASK))
         stage = next(SOLVE_STAGES[name] for name in settings.stages if SOLVE_STAGES[name].applies(situation))
-        sol = stage.run(situation, settings, times)
+        sol = self._close_cycle(branch, stage.run(situation, settings, times), settings, times)
         self._note_windows(branch)
         Q, e = sol.Q, (e_cont if sol.Q is cont.Q else self._task_error(sol.Q))
         if not sol.success or e.max() > tolerances.TASK:
@@ -204,6 +229,38 @@ class Planner:
                 raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e[k]:.3g} (m or rad)",
                                   status=sol.status, sample=k, time=float(pr.samples.t[k]))
         return Solved(Q, e, sol, sol.integrals, cont, branch.fallback)
+
+    def _close_cycle(self, branch: _Branch, sol: NLPSolution, settings: PlanSettings,
+                     times: StageTimes) -> NLPSolution:
+        """`redundancy.cyclic`: a closed path's plan that does not end where it starts is solved
+        again from its last window (its second half without windows) to the end, the last
+        sample pinned at the first; where the criterion's stationary branch cannot close, the
+        samples that give way are the fallback samples the diagnosis finds."""
+        pr = self.problem
+        err = cyclic_error(pr, sol.Q)
+        if not pr.options.cyclic or err is None or err <= tolerances.CYCLIC or not sol.success:
+            return sol
+        if pr.options.method != "stationarity" or len(pr.levels) != 1:
+            raise InputError("a cyclic plan needs the stationarity method and one priority level",
+                             field="redundancy.cyclic")
+        N = len(sol.Q)
+        runs = np.split(np.asarray(branch.windows), np.flatnonzero(np.diff(branch.windows) > 1) + 1)
+        start = int(runs[-1][0]) if branch.windows else N // 2
+        free = np.array(sorted((set(branch.free.tolist()) | set(range(start, N - 1))) - {N - 1}), dtype=int)
+        Q = sol.Q.copy()
+        Q[-1] = Q[0]
+        t0 = time.perf_counter()
+        closed = self.window_nlp(len(free), settings.verbose).solve(Q, free, branch.cont.sides)
+        times.solve += time.perf_counter() - t0
+        again = cyclic_error(pr, closed.Q)
+        ok = closed.success and bool(self._task_error(closed.Q).max() <= tolerances.TASK)
+        text = (f"redundancy.cyclic: samples {sample_ranges(list(range(start, N)))} solved again with the last "
+                f"sample pinned at the first: cyclic error {err:.3g} -> {again if ok else err:.3g}")
+        branch.notes.append(Note(NoteKind.CYCLIC, text + ("" if ok else f" (failed: {closed.status})"),
+                                 tuple(range(start, N)), {"before": err, "after": again if ok else err}))
+        if not ok:
+            return sol
+        return dataclasses.replace(closed, integrals=self._integrals(closed.Q))
 
     def _skip(self, branch: _Branch) -> NLPSolution:
         branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "

@@ -27,3 +27,4 @@ SAME_POINT = 1e-7  # rad|m: an optimiser result this close to Newton's point is 
 SAME_OPTIMUM_RTOL = 1e-6  # objective values this close (relative) are the same optimum
 POLISH_DISTANCE = 1e-4  # rad|m: Newton's polish of an optimiser point must stay this close
 STEP_RTOL = 1e-9  # a joint step above max_step (1 + this) breaks the bound
+CYCLIC = 1e-6  # rad|m: a plan whose |q_N - q_0| is below this ends where it starts

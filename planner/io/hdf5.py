@@ -88,6 +88,8 @@ def _write_path(f: h5py.File, result: PlanResult) -> None:
     crit = evaluate_catalogue(pr, Q)
     units = _joint_units(robot)
     g = f.create_group("path")
+    if result.cyclic_error is not None:  # a closed path (design.md §15), model coordinates
+        g.attrs["cyclic_error"] = result.cyclic_error
     _ds(g, "s", pr.samples.s, "-")
     _ds(g, "t", pr.samples.t, "s")
     _ds(g, "q", Q, "rad", joint_units=units)

@@ -23,12 +23,31 @@ def joint_steps(Q: np.ndarray) -> np.ndarray:
 
 def step_windows(Q: np.ndarray, max_step: float, widen: int = 1) -> list[int]:
     """Samples around every joint step above max_step, wide enough to spread the jump
-    (`widen` times as many steps as the jump needs at max_step, and two more)."""
+    (`widen` times as many steps as the jump needs at max_step, and two more), each window
+    then grown until its fixed ends are within reach of each other at max_step per step
+    (the necessary condition for spreading its jump at all)."""
     steps = joint_steps(Q)
     out: set[int] = set()
     for k in np.flatnonzero(steps > max_step).tolist():
         w = int(np.ceil(widen * steps[k] / max_step)) + 2
         out.update(range(max(0, k - w), min(len(Q), k + w + 2)))
+    return _within_reach(Q, sorted(out), max_step)
+
+
+def _runs(windows: list[int]) -> list[np.ndarray]:
+    return np.split(np.asarray(windows), np.flatnonzero(np.diff(windows) > 1) + 1) if windows else []
+
+
+def _within_reach(Q: np.ndarray, windows: list[int], max_step: float) -> list[int]:
+    """Every run [a, b] of free samples grown (alternately on both sides) until the held
+    samples around it, a - 1 and b + 1, differ by at most (b - a + 2) max_step in every joint."""
+    N = len(Q)
+    out: set[int] = set()
+    for run in _runs(windows):
+        a, b = int(run[0]), int(run[-1])
+        while (a > 0 or b < N - 1) and np.abs(Q[min(b + 1, N - 1)] - Q[max(a - 1, 0)]).max() > (b - a + 2) * max_step:
+            a, b = max(a - 1, 0), min(b + 1, N - 1)
+        out.update(range(a, b + 1))
     return sorted(out)
 
 
@@ -53,8 +72,7 @@ def wider_windows(Q: np.ndarray, max_step: float, windows: list[int]) -> Iterato
 def _grown(windows: list[int], factor: int, N: int) -> list[int]:
     """Every contiguous run of `windows` extended on both sides to `factor` times its length."""
     out: set[int] = set()
-    runs = np.split(np.asarray(windows), np.flatnonzero(np.diff(windows) > 1) + 1) if windows else []
-    for run in runs:
+    for run in _runs(windows):
         pad = (factor - 1) * len(run) // 2 + 1
         out.update(range(max(0, int(run[0]) - pad), min(N, int(run[-1]) + pad + 1)))
     return sorted(out)

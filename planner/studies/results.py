@@ -17,6 +17,8 @@ from planner.api import run
 from planner.batch.run import run_batch
 from planner.diagnostics import NoteKind, sample_ranges
 from planner.errors import PlannerError
+from planner.studies.patent import markdown as patent_markdown
+from planner.studies.patent import patent_rows
 
 log = logging.getLogger(__name__)
 
@@ -45,14 +47,16 @@ class ProblemRow:
     fallback: str
     notes: list[str]
     figure: str
+    cyclic: str = "-"  # |q_N - q_0| of a closed path [rad]
+    integral: float = float("nan")  # the top criterion summed over the samples
 
     def cells(self) -> list[str]:
         return [f"`{self.group}/{self.name}`", self.robot, self.criteria, self.status, self.task_error,
-                self.residual, self.duration, self.start, self.end, self.fallback]
+                self.residual, self.duration, self.start, self.end, self.fallback, self.cyclic]
 
 
 HEADER = ["problem", "robot", "criteria (priority order)", "status", "task error", "residual", "duration [s]",
-          "criterion at start", "criterion at end", "fallback samples"]
+          "criterion at start", "criterion at end", "fallback samples", "cyclic error [rad]"]
 
 
 def bound(x: float) -> str:
@@ -91,7 +95,8 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
         duration=sig(o.timed.duration, 4) if o.timed else "-",
         start=f"{sig(vals[0])} {top.criterion.unit}", end=f"{sig(vals[-1])} {top.criterion.unit}",
         fallback=sample_ranges(r.fallback) if r.fallback else "none", notes=notes,
-        figure=f"{group}/{fig.name}",
+        figure=f"{group}/{fig.name}", cyclic="-" if r.cyclic_error is None else bound(r.cyclic_error),
+        integral=float(vals.sum()),
     )
 
 
@@ -116,7 +121,30 @@ def table(rows: Sequence[ProblemRow]) -> str:
     return "\n".join(lines)
 
 
-def readme(rows: Sequence[ProblemRow], batches: dict[str, Path]) -> str:
+def _patent_section(rows: Sequence[ProblemRow], out: Path) -> list[str]:
+    """The patent's numbers next to redplan's, and the cost of making case 3.2 cyclic."""
+    parts = ["## The patent's case studies, side by side", "",
+             "Patent values as its text reports them; redplan's from the plan files here (`planner/studies/patent.py`"
+             " computes every number, rerun with `redplan results`). Angles are absolute link angles.", ""]
+    try:
+        parts.append(patent_markdown(patent_rows(out)))
+    except (PlannerError, OSError, KeyError) as exc:  # a partial regeneration (--only)
+        parts.append(f"(not computed: {exc})")
+    by = {r.name: r for r in rows}
+    plain, cyc = by.get("case_3_2_gravity"), by.get("case_3_2_gravity_cyclic")
+    if plain and cyc:
+        cost = cyc.integral / plain.integral - 1 if plain.integral else float("nan")
+        parts += ["", "### Cyclic motion", "",
+                  f"Case 3.2 ends at the mirror elbow (cyclic error {plain.cyclic} rad): the circle cannot simply be "
+                  f"driven again. With `redundancy.cyclic: true` (`case_3_2_gravity_cyclic`) it ends where it starts "
+                  f"(cyclic error {cyc.cyclic} rad); the samples that give way are its fallback samples "
+                  f"({cyc.fallback}). The cost of cyclicity: the summed criterion rises from {sig(plain.integral)} "
+                  f"to {sig(cyc.integral)} ({100 * cost:+.2f} %). `path.repeat: k` runs such a plan k times, "
+                  "returning to the same joints every cycle."]
+    return parts
+
+
+def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Path("results")) -> str:
     parts = [
         "# Results",
         "",
@@ -144,7 +172,7 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path]) -> str:
             parts.append(f"- **{r.group}/{r.name}**: " + "; ".join(r.notes) + ".")
     if not any_note:
         parts.append("Every plan holds its kinematic function on every sample.")
-    parts += [
+    parts += [""] + _patent_section(rows, out) + [
         "",
         "In the patent's case 3.2 the arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); "
         "the optimum then moves onto the branch where links 1 and 2 are aligned (th1 = th2), which is a "
@@ -184,7 +212,7 @@ def regenerate(problems: Path = Path("problems"), out: Path = Path("results"), *
                 run_batch(tasks, crits, folder, workers=workers)
                 batches[f"{group} problems x {', '.join(crits)}"] = folder
     path = out / "README.md"
-    path.write_text(readme(rows, batches))
+    path.write_text(readme(rows, batches, out))
     return path
 
 

@@ -22,6 +22,8 @@ from scipy.spatial.transform import Rotation, Slerp
 from planner.errors import InputError, UnknownNameError
 from planner.task.expressions import Expression
 
+CLOSED_TOL = 1e-9  # m|rad: a path whose last task values are this close to its first is closed
+
 
 @dataclass(frozen=True)
 class PathSamples:
@@ -37,6 +39,36 @@ class PathSamples:
     @property
     def N(self) -> int:
         return len(self.t)
+
+    @property
+    def closed(self) -> bool:
+        """The last sample's task values equal the first's (design.md §15)."""
+        if self.N < 2:
+            return False
+        pairs = [(self.positions[0], self.positions[-1])]
+        if self.phi is not None:
+            pairs.append((np.exp(1j * self.phi[0]), np.exp(1j * self.phi[-1])))
+        for a in (self.rotations, self.directions):
+            if a is not None:
+                pairs.append((a[0], a[-1]))
+        return all(np.allclose(x, y, rtol=0, atol=CLOSED_TOL) for x, y in pairs)
+
+    def cycles(self, k: int) -> PathSamples:
+        """This closed path run k times: k (N - 1) + 1 samples, time and s continuing."""
+        if k == 1:
+            return self
+        N = self.N
+        idx = np.concatenate([np.arange(N)] + [np.arange(1, N)] * (k - 1))
+        cycle = np.repeat(np.arange(k), N - 1)
+        lap = np.concatenate([[0], cycle])
+        span = self.t[-1] - self.t[0]
+
+        def tiled(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[idx]
+
+        phi = None if self.phi is None else self.phi[idx] + lap * (self.phi[-1] - self.phi[0])
+        return PathSamples(t=self.t[idx] + lap * span, s=(self.s[idx] + lap) / k, positions=self.positions[idx],
+                           phi=phi, rotations=tiled(self.rotations), directions=tiled(self.directions))
 
 
 def quat_wxyz_to_matrix(quaternion: Sequence[float], *, field: str) -> np.ndarray:

@@ -38,8 +38,11 @@ class PlanOptions:
     search: str = "local"  # or "global"
     slack: float = 1e-6
     smoothness: float = 1e-3
-    max_step: float = np.radians(5.0)  # rad per sample (auto: 5 deg at N >= 200, wider below)
+    max_step: float = np.radians(5.0)  # rad per sample (auto: 995 deg over the path's N - 1 steps)
     starts: int = 48
+    cyclic: bool = False  # a closed path's plan ends where it starts
+    repeat: int = 1  # the path runs this many times; each cycle has `cycle_samples` samples
+    cycle_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -162,6 +165,18 @@ class Problem:
             levels.append(new)
         return dataclasses.replace(self, ctx=ctx, levels=levels)
 
+    def first_cycle(self) -> Problem:
+        """The problem of the first run of a repeated path (itself when it runs once)."""
+        if self.options.repeat == 1:
+            return self
+        n = self.options.cycle_samples
+        s = self.samples
+        cut = PathSamples(t=s.t[:n], s=s.s[:n] * self.options.repeat, positions=s.positions[:n],
+                          phi=None if s.phi is None else s.phi[:n],
+                          rotations=None if s.rotations is None else s.rotations[:n],
+                          directions=None if s.directions is None else s.directions[:n])
+        return dataclasses.replace(self, samples=cut, options=dataclasses.replace(self.options, repeat=1))
+
     @property
     def structure_follows_start(self) -> bool:
         """True when a criterion's expression itself is defined by the initial configuration (a
@@ -202,11 +217,15 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     # criteria scales and tracked targets refer to this configuration
     q_ref = q_start if q_start is not None else robot.bounds.middle()
     sym = SymbolicModel(robot)
-    samples = _samples(task, spec, robot, q_ref if q_start is not None else None, a)
+    cycle = _samples(task, spec, robot, q_ref if q_start is not None else None, a)
+    if task.path.repeat > 1 and not cycle.closed:
+        raise InputError("a path repeats only when it is closed (its last task values equal its first)",
+                         field="path.repeat")
+    samples = cycle.cycles(task.path.repeat)
     axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
     ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref)
     levels = _build_levels(task, ctx, a, robot.n - spec.m)
-    options = _options(task, samples.N, a, robot.n - spec.m, levels)
+    options = _options(task, cycle.N, a, robot.n - spec.m, levels)
     output = None
     if task.output:
         output = Path(task.output)
@@ -273,7 +292,8 @@ def _options(task: TaskFile, N: int, a: float, r: int, levels: list[Level]) -> P
     red = task.redundancy
     options = PlanOptions(
         method=red.method, form=red.form, search=red.search, slack=red.slack, smoothness=red.smoothness,
-        max_step=red.max_step * a if red.max_step is not None else auto_max_step(N), starts=task.initial.starts)
+        max_step=red.max_step * a if red.max_step is not None else auto_max_step(N), starts=task.initial.starts,
+        cyclic=red.cyclic, repeat=task.path.repeat, cycle_samples=N)
     if options.search == "global" and r != 1:
         raise InputError(f"search: global needs r = 1 (this task has r = {r})", field="redundancy.search")
     if task.initial.optimal and not levels[0].objectives:

@@ -91,6 +91,7 @@ class PathSpec(Strict):
     axis: Literal["x", "y", "z"] = "z"
     time: tuple[Num, Num] = (0.0, 1.0)
     samples: Int = Field(100, ge=1, le=MAX_SAMPLES)
+    repeat: Int = Field(1, ge=1, le=1000)  # the path run this many times (closed paths)
     expression: dict[str, ExpressionText] | None = None
     line: Line | None = None
     circle: Circle | None = None
@@ -159,6 +160,7 @@ class Redundancy(Strict):
     slack: Num = Field(1e-6, ge=0)
     smoothness: Num = Field(1e-3, ge=0)
     max_step: Num | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto
+    cyclic: bool = False  # a closed path's plan ends where it starts (design.md §15)
     tasks: list[TaskEntry] = Field(min_length=1)
 
 

@@ -10,7 +10,7 @@ robot:
   joint_limits: {q1: [45, 135], q3: [0, 180]}
 path:
   coordinates: [x, y]
-  point: [0, 1.8778618292877907]
+  point: [0, 2.5779354745735183]   # (0, (1 + sqrt 7)/sqrt 2)
 initial: optimal
 redundancy:
   tasks:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
+from planner.diagnostics import NoteKind
 from planner.errors import InputError, PlanningError, StepBoundError, UnreachablePathError
 from planner.planning import Planner, plan, planner_for
 from planner.studies.bench import PANDA_POS
@@ -189,34 +190,62 @@ def _xarm7_circle_under_gravity():
     return load_problem(ROOT / "problems" / "robots" / "xarm7_circle_coupling.yaml", overrides=gravity)
 
 
-def test_a_jump_the_window_cannot_spread_is_spread_over_a_wider_window():
-    """xarm7 circle scored under gravity: the branch ends in folds with jumps of up to 46 deg,
-    which the window NLP cannot spread within its first windows (Ipopt: infeasible); over
-    windows twice as wide it can, and every joint step of the plan is within max_step."""
+def _failing_windows(monkeypatch, first: int | None = None) -> list[int]:
+    """Window NLP solves fail (the first `first` of them; all with None); returns the sizes built."""
+    import dataclasses
+
+    import planner.planning as planning
+
+    build = planning.build_window_nlp
+    sizes: list[int] = []
+    calls = [0]
+
+    def failing(form, M, **kw):
+        sizes.append(M)
+        w = build(form, M, **kw)
+        solve = w.solve
+
+        def solve_or_fail(*a, **k):
+            calls[0] += 1
+            sol = solve(*a, **k)
+            if first is None or calls[0] <= first:
+                return dataclasses.replace(sol, success=False, status="Forced_Failure")
+            return sol
+
+        w.solve = solve_or_fail
+        return w
+
+    monkeypatch.setattr(planning, "build_window_nlp", failing)
+    return sizes
+
+
+def test_windows_within_reach_spread_the_xarm7_jumps_at_once():
+    """xarm7 circle scored under gravity: the branch ends in folds with jumps of up to 46 deg.
+    Windows grown until their held ends are within reach at max_step spread them at the first
+    solve, and every joint step of the plan is within max_step."""
     pr = _xarm7_circle_under_gravity()
     r = plan(pr)
-    assert any(m.startswith("window NLP ended with Infeasible") and "2 times as wide" in m for m in r.messages)
+    assert not r.notes_of(NoteKind.WINDOW_RETRY)
     assert r.solver_status == "Solve_Succeeded" and r.status == "fallback"
     assert r.max_joint_step <= pr.options.max_step * (1 + 1e-9)
     assert r.worst_task_error < 1e-9
-    # the samples reported as minimised under the step bound are the wider windows
-    (note,) = [m for m in r.messages if m.startswith("joint steps above max_step")]
-    assert set(r.fallback) <= set(_samples_in(note))
+    (windows,) = r.notes_of(NoteKind.STEP_WINDOWS)
+    assert set(r.fallback) <= set(windows.samples)
 
 
-def _samples_in(note: str) -> list[int]:
-    """Sample numbers of a message's ranges 'a-b, c, d-e'."""
-    text = note.split("samples ")[1].split(" (")[0]
-    out = []
-    for part in text.split(", "):
-        a, _, b = part.partition("-")
-        out.extend(range(int(a), int(b or a) + 1))
-    return out
+def test_a_failed_window_is_solved_again_over_wider_windows(monkeypatch):
+    sizes = _failing_windows(monkeypatch, first=1)
+    pr = _xarm7_circle_under_gravity()
+    r = plan(pr)
+    (retry,) = r.notes_of(NoteKind.WINDOW_RETRY)
+    assert retry.data["status"] == "Forced_Failure" and len(sizes) == 2 and sizes[1] > sizes[0]
+    assert r.max_joint_step <= pr.options.max_step * (1 + 1e-9)
 
 
-def test_a_jump_no_window_can_spread_ends_the_plan_naming_the_samples_and_the_bound():
-    """The same plan without wider windows: the window NLP fails, and a plan that would keep
-    joint steps above max_step is not returned: StepBoundError names where and by how much."""
+def test_a_jump_no_window_can_spread_ends_the_plan_naming_the_samples_and_the_bound(monkeypatch):
+    """A plan that would keep joint steps above max_step is not returned: StepBoundError names
+    where and by how much."""
+    _failing_windows(monkeypatch)
     pr = _xarm7_circle_under_gravity()
     with pytest.raises(StepBoundError) as info:
         plan(pr, widen_windows=False)
@@ -226,30 +255,16 @@ def test_a_jump_no_window_can_spread_ends_the_plan_naming_the_samples_and_the_bo
     assert "redundancy.max_step" in str(err) and f"{np.degrees(err.largest):.3g} deg" in str(err)
 
 
-def test_when_every_window_fails_the_plan_ends_naming_the_first_windows_jumps(monkeypatch):
+def test_when_every_window_fails_the_plan_ends_naming_the_continuations_jumps(monkeypatch):
     """Every widened window NLP failing is the same outcome as no widening: the continuation's
-    jumps, after the same samples, and the retries were made."""
-    import dataclasses
-
-    import planner.planning as planning
-
-    pr = _xarm7_circle_under_gravity()
+    jumps, after the same samples, and ever wider windows were tried."""
+    sizes = _failing_windows(monkeypatch)
     with pytest.raises(StepBoundError) as unwidened:
-        plan(pr, widen_windows=False)
-    build = planning.build_window_nlp
-    sizes = []
-
-    def failing(form, M, **kw):
-        sizes.append(M)
-        w = build(form, M, **kw)
-        solve = w.solve
-        w.solve = lambda *a, **k: dataclasses.replace(solve(*a, **k), success=False, status="Forced_Failure")
-        return w
-
-    monkeypatch.setattr(planning, "build_window_nlp", failing)
+        plan(_xarm7_circle_under_gravity(), widen_windows=False)
+    sizes.clear()
     with pytest.raises(StepBoundError) as widened:
         plan(_xarm7_circle_under_gravity())
-    assert len(sizes) >= 3 and sizes == sorted(sizes)  # ever wider windows were tried
+    assert len(sizes) >= 2 and sizes == sorted(sizes)
     assert widened.value.samples == unwidened.value.samples
 
 
@@ -333,3 +348,63 @@ def test_the_optimal_start_rebinds_numbers_and_shares_every_function():
     np.testing.assert_allclose(rebound.problem.coefficients, given.coefficients, rtol=1e-12)
     again = planner.plan()
     np.testing.assert_array_equal(again.Q, r.Q)
+
+
+def test_a_closed_path_reports_its_cyclic_error_and_an_open_one_none(plans):
+    r = plans["3_2"]
+    assert r.problem.samples.closed
+    # case 3.2 ends at the mirror elbow: th1 and th2 swap (design.md §12)
+    np.testing.assert_allclose(np.degrees(r.theta[-1]), [-45, 45, 90], atol=1e-6)
+    assert r.cyclic_error == pytest.approx(np.linalg.norm(r.Q[-1] - r.Q[0]))
+    assert r.cyclic_error > 1.0
+    open_path = plan(problem_from(planar_task(path={"coordinates": ["x", "y"], "time": [0, 1], "samples": 10,
+                                                    "line": {"start": [1.2, 0.6], "end": [1.5, 0.3]}})))
+    assert open_path.cyclic_error is None
+
+
+def test_cyclic_true_makes_case_3_2_end_where_it_starts():
+    from planner.diagnostics import NoteKind
+
+    pr = patent("3_2")
+    task = pr.task.model_copy(update={"redundancy": pr.task.redundancy.model_copy(update={"cyclic": True})})
+    from planner.task.problem import build_problem
+
+    r = plan(build_problem(task, pr.text, pr.base_dir))
+    assert r.cyclic_error is not None and r.cyclic_error <= 1e-6
+    assert r.worst_task_error <= 1e-9 and r.max_joint_step <= pr.options.max_step * (1 + 1e-9)
+    (note,) = r.notes_of(NoteKind.CYCLIC)
+    assert note.data["after"] <= 1e-6 < note.data["before"]
+    # samples that give way are listed as fallback; the rest stay stationary
+    ok = np.setdiff1d(np.arange(len(r.Q)), r.fallback)
+    assert r.residual_rel[ok].max() <= 1e-8
+
+
+def test_a_repeated_cyclic_plan_returns_to_the_same_joints_every_cycle():
+    pr = patent("3_2", samples=100)
+    red = pr.task.redundancy.model_copy(update={"cyclic": True})
+    task = pr.task.model_copy(update={"redundancy": red, "path": pr.task.path.model_copy(update={"repeat": 3})})
+    from planner.task.problem import build_problem
+
+    rep = build_problem(task, pr.text, pr.base_dir)
+    assert rep.samples.N == 3 * 99 + 1 and rep.samples.t[-1] == pytest.approx(3 * 4 * np.pi)
+    r = plan(rep)
+    for c in range(4):
+        np.testing.assert_array_equal(r.Q[c * 99], r.Q[0])
+    assert r.worst_task_error <= 1e-9
+
+
+def test_repeating_a_plan_that_does_not_close_is_exit_1():
+    pr = patent("3_2", samples=60)
+    task = pr.task.model_copy(update={"path": pr.task.path.model_copy(update={"repeat": 2})})
+    from planner.task.problem import build_problem
+
+    with pytest.raises(PlanningError, match="redundancy.cyclic"):
+        plan(build_problem(task, pr.text, pr.base_dir))
+
+
+def test_an_open_path_cannot_repeat():
+    d = planar_task()
+    d["path"] = {**d["path"], "repeat": 2}
+    with pytest.raises(InputError, match="closed") as info:
+        problem_from(d)
+    assert info.value.field == "path.repeat"
