@@ -213,8 +213,7 @@ def inspect(plan_file: Path) -> None:
         f"  samples {len(p['path/t'])}, worst task error {s.get('worst_task_error', float('nan')):.2e}, "
         f"worst residual {s.get('worst_residual', float('nan')):.2e}, "
         f"fallback samples {len(p['solver/fallback_samples'])}",
-        "  cyclic error |q_N - q_0|: " + (f"{p.group_attrs['path']['cyclic_error']:.3g} rad"
-                                         if "cyclic_error" in p.group_attrs.get("path", {}) else "n/a (path not closed)"),
+        "  cyclic error |q_N - q_0|: " + _cyclic(p.group_attrs.get("path", {})),
         "  sample classes: " + ", ".join(f"{c} {n}" for c, n in zip(*np.unique(p['path/sample_class'],
                                                                                 return_counts=True), strict=True)),
         f"  trajectory: {tr.get('method')}, duration {tr.get('duration', 0.0):.3f} s, "
@@ -227,6 +226,11 @@ def inspect(plan_file: Path) -> None:
         lines.append(f"    {name:22s} {v[0]:12.6g} -> {v[-1]:12.6g}   sum {v.sum():.6g} "
                      f"[{p.units[f'path/criteria/{name}']}]")
     _echo("\n".join(lines))
+
+
+def _cyclic(path_attrs: dict[str, Any]) -> str:
+    err = path_attrs.get("cyclic_error")
+    return "n/a (path not closed)" if err is None else f"{err:.3g} rad"
 
 
 @cli.command()

@@ -52,6 +52,7 @@ from planner.solve.newton import NewtonSweep
 from planner.solve.sample import SampleSolver
 from planner.solve.transcription import NLPSolution, WholePathNLP, WindowNLP, build_nlp, build_window_nlp
 from planner.solve.windows import joint_steps, step_windows, wider_windows
+from planner.task.paths import PathSamples
 from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
@@ -232,10 +233,11 @@ class Planner:
 
     def _close_cycle(self, branch: _Branch, sol: NLPSolution, settings: PlanSettings,
                      times: StageTimes) -> NLPSolution:
-        """`redundancy.cyclic`: a closed path's plan that does not end where it starts is solved
-        again from its last window (its second half without windows) to the end, the last
-        sample pinned at the first; where the criterion's stationary branch cannot close, the
-        samples that give way are the fallback samples the diagnosis finds."""
+        """`redundancy.cyclic`: a closed path's plan that does not end where it starts. The path
+        is continued backwards from its start configuration at the end down to its last window
+        (the middle without windows): the branch that ends where the plan starts. The window
+        NLP then joins the two branches over that window, the last sample pinned at the first;
+        the samples that give way are the fallback samples the diagnosis finds."""
         pr = self.problem
         err = cyclic_error(pr, sol.Q)
         if not pr.options.cyclic or err is None or err <= tolerances.CYCLIC or not sol.success:
@@ -245,22 +247,36 @@ class Planner:
                              field="redundancy.cyclic")
         N = len(sol.Q)
         runs = np.split(np.asarray(branch.windows), np.flatnonzero(np.diff(branch.windows) > 1) + 1)
-        start = int(runs[-1][0]) if branch.windows else N // 2
-        free = np.array(sorted((set(branch.free.tolist()) | set(range(start, N - 1))) - {N - 1}), dtype=int)
-        Q = sol.Q.copy()
-        Q[-1] = Q[0]
+        a, b = (int(runs[-1][0]), int(runs[-1][-1])) if branch.windows else (N // 2 - 2, N // 2 + 2)
         t0 = time.perf_counter()
+        Q = sol.Q.copy()
+        Q[a:] = self._backward(sol.Q[0], a)
+        Q[-1] = sol.Q[0]
+        free = np.array(sorted((set(branch.free.tolist()) - set(range(b + 1, N))) | set(range(a, b + 1))), dtype=int)
         closed = self.window_nlp(len(free), settings.verbose).solve(Q, free, branch.cont.sides)
         times.solve += time.perf_counter() - t0
         again = cyclic_error(pr, closed.Q)
-        ok = closed.success and bool(self._task_error(closed.Q).max() <= tolerances.TASK)
-        text = (f"redundancy.cyclic: samples {sample_ranges(list(range(start, N)))} solved again with the last "
-                f"sample pinned at the first: cyclic error {err:.3g} -> {again if ok else err:.3g}")
+        ok = (closed.success and bool(self._task_error(closed.Q).max() <= tolerances.TASK)
+              and float(joint_steps(closed.Q).max(initial=0.0)) <= pr.options.max_step * (1 + tolerances.STEP_RTOL))
+        text = (f"redundancy.cyclic: samples {a}-{N - 1} follow the branch that ends where the plan starts, joined "
+                f"over samples {a}-{b}: cyclic error {err:.3g} -> {again if ok else err:.3g}")
         branch.notes.append(Note(NoteKind.CYCLIC, text + ("" if ok else f" (failed: {closed.status})"),
-                                 tuple(range(start, N)), {"before": err, "after": again if ok else err}))
+                                 tuple(range(a, N)), {"before": err, "after": again if ok else err}))
         if not ok:
             return sol
         return dataclasses.replace(closed, integrals=self._integrals(closed.Q))
+
+    def _backward(self, q_end: np.ndarray, start: int) -> np.ndarray:
+        """Samples start..N-1 by continuation from the last one, at q_end, backwards."""
+        s = self.problem.samples
+
+        def back(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[start:][::-1]
+
+        reverse = PathSamples(t=s.t[start:][::-1], s=s.s[start:][::-1], positions=s.positions[start:][::-1],
+                              phi=back(s.phi), rotations=back(s.rotations), directions=back(s.directions))
+        sub = dataclasses.replace(self.problem, samples=reverse)
+        return Planner(sub, self.formulation).continuation(q_end).Q[::-1]
 
     def _skip(self, branch: _Branch) -> NLPSolution:
         branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "

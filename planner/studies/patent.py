@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from planner.io.planfile import read_plan
+from planner.io.planfile import PlanFile, read_plan
 from planner.model.sources import load_robot
 
 Y_TIP = (1 + np.sqrt(7)) / np.sqrt(2)  # cases 3.5 and 3.6: the tip at (0, Y_TIP)
@@ -31,14 +31,32 @@ class Row:
     difference: str
 
 
-def elbow_up(theta1: float, tip: tuple[float, float] = (0.0, Y_TIP)) -> np.ndarray | None:
-    """Absolute angles reaching `tip` with link 1 at theta1 on the elbow-up branch (th2 < th3)."""
+def elbow_up(theta1: float, tip: tuple[float, float] = (0.0, Y_TIP), elbow: int = 1) -> np.ndarray | None:
+    """Absolute angles reaching `tip` with link 1 at theta1 on the elbow-up branch (th2 < th3;
+    `elbow=-1`: the elbow-down branch)."""
     px, py = tip[0] - np.cos(theta1), tip[1] - np.sin(theta1)
     D = np.hypot(px, py)
     if D > 2:
         return None
     a, b = np.arctan2(py, px), np.arccos(min(D / 2, 1.0))
-    return np.array([theta1, a - b, a + b])
+    return np.array([theta1, a - elbow * b, a + elbow * b])
+
+
+def self_motion_curve(count: int = 36001) -> tuple[np.ndarray, np.ndarray]:
+    """The whole self-motion manifold at (0, Y_TIP), a closed curve: the elbow-up branch, then
+    the elbow-down one backwards (they meet where links 2 and 3 align); and which rows are
+    elbow-up."""
+    t1 = np.radians(np.linspace(-180.0, 180.0, count))
+    up = [x for x in (elbow_up(t) for t in t1) if x is not None]
+    down = [x for x in (elbow_up(t, elbow=-1) for t in t1) if x is not None][::-1]
+    return np.array(up + down), np.arange(len(up) + len(down)) < len(up)
+
+
+def stationary_on_curve(values: np.ndarray) -> list[tuple[int, str]]:
+    """(index, min|max) of the stationary points of values along a closed curve."""
+    dv = np.diff(np.append(values, values[0]))
+    idx = np.flatnonzero(np.sign(dv) != np.sign(np.roll(dv, 1)))
+    return [(int(i), "min" if np.roll(dv, 1)[i] < 0 else "max") for i in idx]
 
 
 def manifold(lo_deg: float = 45.0, hi_deg: float = 135.0, count: int = 9001) -> np.ndarray:
@@ -112,34 +130,41 @@ def case_3_6_rows(plan_theta: np.ndarray) -> list[Row]:
 
 
 def case_3_5_rows(plan_theta: np.ndarray) -> list[Row]:
-    th = manifold()
     d = np.radians([5.0, 1.0, 1.0])
-    L = (np.cos(th) @ d) ** 2
-    ext = extremes(np.degrees(th[:, 0]), L)
-    mins = [e for e in ext if e[2] == "min"]
+    curve, up = self_motion_curve()
+    points = stationary_on_curve((np.cos(curve) @ d) ** 2)
+    on_up = [(i, k) for i, k in points if up[i] or np.allclose(curve[i, 1], curve[i, 2], atol=1e-6)]
+    seen: dict[float, str] = {}
+    for i, k in on_up:  # a branch point (links 2 and 3 aligned) lies on both branches: once
+        seen.setdefault(round(float(np.degrees(curve[i, 0])), 2), k)
+    listed = ", ".join(f"{k} at theta1 = {t:.2f}" for t, k in sorted(seen.items()))
     patent = np.array([90.0, 52.09, 127.91])
+    minima = sum(k == "min" for k in seen.values())
     return [
         Row("3.5", "elbow-up optimum theta [deg]", _deg(patent), _deg(np.degrees(plan_theta)),
             f"{np.abs(np.degrees(plan_theta) - patent).max():.3f} deg"),
-        Row("3.5", "stationary points on the self-motion manifold", "3, one a true minimum",
-            f"{len(ext)} on theta1 in [45, 135] deg: " + ", ".join(f"{e[2]} at {e[0]:.2f}" for e in ext)
-            + f"; the global minimum (dy = 0) at theta1 = {np.degrees(plan_theta[0]):.2f}",
-            f"{len(mins)} minima in the sweep" if len(ext) != 3 else "same count"),
+        Row("3.5", "stationary points of dy^2 on the elbow-up branch", "3, one a true minimum",
+            f"{len(seen)}: {listed} (the maxima where links 2 and 3 align); redplan's plan is the minimum, "
+            "classified min", "same" if len(seen) == 3 and minima == 1 else f"{len(seen)} points, {minima} minima"),
     ]
 
 
-def case_3_2_rows(theta: np.ndarray, t: np.ndarray) -> list[Row]:
+def case_3_2_rows(theta: np.ndarray, t: np.ndarray, fallback: np.ndarray) -> list[Row]:
     """Where theta3 = 90 deg is unreachable: the tip minus link 3 (pointing up) is out of
     reach of links 1 and 2, |p - (0, 1)| > 2."""
     p = np.column_stack([np.sqrt(2) + np.sin(0.5 * t), np.cos(0.5 * t)])
     out = np.hypot(p[:, 0], p[:, 1] - 1.0) > 2.0
+    windows = np.zeros(len(t), dtype=bool)
+    windows[np.asarray(fallback, dtype=int)] = True
     dev = np.abs(np.degrees(theta[:, 2]) - 90.0)
+    held = ~out & ~windows
     span = f"t in [{t[out].min():.2f}, {t[out].max():.2f}] s" if out.any() else "never"
     return [
         Row("3.2", "theta3 held at its initial optimum 90 deg", "as close as possible",
-            f"|theta3 - 90| <= {dev[~out].max():.2g} deg where reachable; up to {dev[out].max():.1f} deg while "
-            f"unreachable ({span}, samples {np.flatnonzero(out).min()}-{np.flatnonzero(out).max()})",
-            "the plan leaves 90 deg only where 90 deg cannot be reached"),
+            f"|theta3 - 90| <= {dev[held].max():.1e} deg wherever 90 deg is reachable outside the two switch "
+            f"windows; up to {dev[windows & ~out].max():.1f} deg in the windows (the joints may not move faster "
+            f"than max_step) and {dev[out].max():.1f} deg while unreachable ({span})",
+            "90 deg is left only where it cannot be reached or reached in time"),
     ]
 
 
@@ -148,18 +173,23 @@ def patent_rows(results: Path) -> list[Row]:
     folder = results / "patent"
     rows: list[Row] = []
     p32 = read_plan(folder / "case_3_2_gravity.h5")
-    rows += case_3_2_rows(p32["path/theta"], p32["path/t"])
-    th = read_plan(folder / "case_3_3_inertia.h5")["path/theta"]
+    rows += case_3_2_rows(_absolute(p32), p32["path/t"], p32["solver/fallback_samples"])
+    th = _absolute(read_plan(folder / "case_3_3_inertia.h5"))
     M11 = 40 + 30 * np.cos(th[:, 1] - th[:, 0]) + 10 * np.cos(th[:, 2] - th[:, 1]) + 10 * np.cos(th[:, 2] - th[:, 0])
     rows.append(Row("3.3", "M_11(theta_0) [kg m^2], held along the line", "30, constant",
                     f"{M11[0]:.12g}, within {np.abs(M11 - M11[0]).max():.1e} of it", f"{abs(M11[0] - 30):.1e}"))
-    th = read_plan(folder / "case_3_4_compliance.h5")["path/theta"]
+    th = _absolute(read_plan(folder / "case_3_4_compliance.h5"))
     c22 = 10 * (np.cos(th) ** 2).sum(axis=1)
     rows.append(Row("3.4", "c_22(theta_0) [m/N], held along x = 1", "10, constant",
                     f"{c22[0]:.12g}, within {np.abs(c22 - c22[0]).max():.1e} of it", f"{abs(c22[0] - 10):.1e}"))
-    rows += case_3_5_rows(read_plan(folder / "case_3_5_sensitivity.h5")["path/theta"][0])
-    rows += case_3_6_rows(read_plan(folder / "case_3_6_impact.h5")["path/theta"][0])
+    rows += case_3_5_rows(_absolute(read_plan(folder / "case_3_5_sensitivity.h5"))[0])
+    rows += case_3_6_rows(_absolute(read_plan(folder / "case_3_6_impact.h5"))[0])
     return rows
+
+
+def _absolute(plan: PlanFile) -> np.ndarray:
+    """Absolute link angles of a planar plan (its model joints are relative)."""
+    return np.cumsum(plan["path/q"], axis=1)
 
 
 def markdown(rows: list[Row]) -> str:

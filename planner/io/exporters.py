@@ -1,0 +1,223 @@
+"""Execution exports of a plan file (design.md §14): a registry of formats.
+
+- `csv`: header `t,q.<joint>...,qd.<joint>...,qdd.<joint>...,tau.<joint>...`
+  (model joint names), one row per `/trajectory` sample, SI units;
+- `json`: the same samples plus the plan's metadata (robot, frame, joint names,
+  the limits used, status, the source task);
+- `ros2-bag`: a ROS 2 bag folder, MCAP storage, written with `rosbags`:
+  `/joint_trajectory` (trajectory_msgs/msg/JointTrajectory, one message, one
+  point per sample) and `/joint_states` (sensor_msgs/msg/JointState, one message
+  per sample, header stamps t0 + t with t0 the plan's creation time).
+
+Every export is written under a temporary name next to its destination and
+renamed when complete. An existing destination is replaced only when it is an
+earlier redplan export of the same format (or with `force`); never a device, a
+folder that is not a bag, or a file of another kind.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import io
+import json
+import shutil
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.errors import OutputError, UnknownNameError, shown
+from planner.io.destination import check_destination, commit, temporary_for
+from planner.io.planfile import PlanFile, read_plan, redplan_version
+
+EXPORT_FORMAT = "redplan-export"  # the JSON export's and the bag's marker
+BAG_MARKER = ".redplan-export"  # a file inside an exported bag folder
+
+
+@dataclass(frozen=True)
+class Exporter:
+    name: str
+    suffix: str  # the destination suffix that selects this format ("" for a folder)
+    write: Callable[[PlanFile, Path], None]  # writes the export to a new path
+    is_export: Callable[[Path], bool]  # an existing destination is an earlier export of this format
+
+
+EXPORTERS: dict[str, Exporter] = {}
+
+
+def register_exporter(exporter: Exporter) -> None:
+    EXPORTERS[exporter.name] = exporter
+
+
+def trajectory_columns(plan: PlanFile) -> tuple[list[str], np.ndarray]:
+    """The CSV header and the K x (1 + 4 n) samples of the plan's timed trajectory."""
+    names = list(plan.attrs["joint_names"])
+    d = plan.data
+    header = ["t"] + [f"{k}.{j}" for k in ("q", "qd", "qdd", "tau") for j in names]
+    t = d["trajectory/t"]
+    if not len(t):
+        raise OutputError(f"{shown(str(plan.path))} has no timed trajectory (timing.method: none); nothing to "
+                          "export", field="PLAN")
+    return header, np.column_stack([t, d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"],
+                                    d["trajectory/tau"]])
+
+
+# ---- CSV ---------------------------------------------------------------------------------
+def _write_csv(plan: PlanFile, out: Path) -> None:
+    header, rows = trajectory_columns(plan)
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows([[repr(float(x)) for x in row] for row in rows])
+    out.write_text(buf.getvalue())
+
+
+def _is_csv_export(path: Path) -> bool:
+    try:
+        with path.open() as f:
+            first = f.readline()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return first.startswith("t,q.")
+
+
+# ---- JSON --------------------------------------------------------------------------------
+def _metadata(plan: PlanFile) -> dict[str, Any]:
+    a, ta = plan.attrs, plan.group_attrs.get("trajectory", {})
+    d = plan.data
+    limits = {k: d[f"trajectory/{k}_limit"].tolist() for k in ("velocity", "acceleration", "torque")
+              if f"trajectory/{k}_limit" in d}
+    return {"format": EXPORT_FORMAT, "format_version": 1, "redplan_version": redplan_version(),
+            "plan": str(plan.path), "name": a.get("name"), "robot": a["robot"], "frame": a["frame"],
+            "joint_names": list(a["joint_names"]), "joint_coordinates": a["joint_coordinates"],
+            "status": a["status"], "timing": ta.get("method"), "duration": ta.get("duration"),
+            "limits": {k: [None if not np.isfinite(v) else v for v in vals] for k, vals in limits.items()},
+            "units": {"t": "s", "q": "rad|m", "qd": "rad/s|m/s", "qdd": "rad/s^2|m/s^2", "tau": "N m|N"},
+            "task": a.get("task", "")}
+
+
+def _write_json(plan: PlanFile, out: Path) -> None:
+    header, rows = trajectory_columns(plan)
+    n = len(plan.attrs["joint_names"])
+    doc = {**_metadata(plan), "trajectory": {
+        "t": rows[:, 0].tolist(), "q": rows[:, 1 : 1 + n].tolist(), "qd": rows[:, 1 + n : 1 + 2 * n].tolist(),
+        "qdd": rows[:, 1 + 2 * n : 1 + 3 * n].tolist(), "tau": rows[:, 1 + 3 * n :].tolist()}}
+    out.write_text(json.dumps(doc))
+
+
+def _is_json_export(path: Path) -> bool:
+    try:
+        with path.open() as f:
+            head = f.read(64)
+    except (OSError, UnicodeDecodeError):
+        return False
+    return f'"format": "{EXPORT_FORMAT}"' in head
+
+
+# ---- ROS 2 bag ---------------------------------------------------------------------------
+def _write_bag(plan: PlanFile, out: Path) -> None:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    header, rows = trajectory_columns(plan)
+    names = list(plan.attrs["joint_names"])
+    n = len(names)
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    T = ts.types
+    created = _dt.datetime.fromisoformat(str(plan.attrs["created"]))
+    t0 = int(created.timestamp()) * 10**9
+
+    def stamp(t: float) -> Any:
+        ns = t0 + int(round(t * 1e9))
+        return T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+    def duration(t: float) -> Any:
+        ns = int(round(t * 1e9))
+        return T["builtin_interfaces/msg/Duration"](sec=ns // 10**9, nanosec=ns % 10**9)
+
+    def header_at(t: float) -> Any:
+        return T["std_msgs/msg/Header"](stamp=stamp(t), frame_id="")
+
+    points = [T["trajectory_msgs/msg/JointTrajectoryPoint"](
+        positions=r[1 : 1 + n], velocities=r[1 + n : 1 + 2 * n], accelerations=r[1 + 2 * n : 1 + 3 * n],
+        effort=r[1 + 3 * n :], time_from_start=duration(float(r[0]))) for r in rows]
+    traj = T["trajectory_msgs/msg/JointTrajectory"](header=header_at(0.0), joint_names=names, points=points)
+    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c_traj = w.add_connection("/joint_trajectory", traj.__msgtype__, typestore=ts)
+        w.write(c_traj, t0, ts.serialize_cdr(traj, traj.__msgtype__))
+        c_js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=ts)
+        for r in rows:
+            t = float(r[0])
+            msg = T["sensor_msgs/msg/JointState"](header=header_at(t), name=names, position=r[1 : 1 + n],
+                                                   velocity=r[1 + n : 1 + 2 * n], effort=r[1 + 3 * n :])
+            w.write(c_js, t0 + int(round(t * 1e9)), ts.serialize_cdr(msg, msg.__msgtype__))
+    (out / BAG_MARKER).write_text(json.dumps({"format": EXPORT_FORMAT, "plan": str(plan.path)}))
+
+
+def _is_bag_export(path: Path) -> bool:
+    return path.is_dir() and (path / BAG_MARKER).is_file()
+
+
+register_exporter(Exporter("csv", ".csv", _write_csv, _is_csv_export))
+register_exporter(Exporter("json", ".json", _write_json, _is_json_export))
+register_exporter(Exporter("ros2-bag", "", _write_bag, _is_bag_export))
+
+
+def format_for(out: Path, fmt: str | None) -> Exporter:
+    """The exporter named `fmt`, or the one the destination's suffix selects."""
+    if fmt is not None:
+        if fmt not in EXPORTERS:
+            raise UnknownNameError("export format", fmt, list(EXPORTERS), field="--format")
+        return EXPORTERS[fmt]
+    by_suffix = {e.suffix: e for e in EXPORTERS.values() if e.suffix}
+    if out.suffix.lower() in by_suffix:
+        return by_suffix[out.suffix.lower()]
+    raise OutputError(f"cannot tell the format of {shown(str(out))} from its suffix; give --format "
+                      f"({', '.join(EXPORTERS)})", field="--format")
+
+
+def export_plan(plan_path: str | Path, out: str | Path, *, format: str | None = None, force: bool = False) -> Path:
+    """Export the plan file at `plan_path` to `out` (design.md §14); returns `out`."""
+    out = Path(out)
+    exporter = format_for(out, format)
+    plan = read_plan(plan_path)
+    if exporter.suffix:
+        check_destination(out, kind="file", protect=[Path(plan_path)], field="--output")
+        if out.exists() and not force and not exporter.is_export(out):
+            raise OutputError(f"{shown(str(out))} exists and is not an earlier {exporter.name} export; it is not "
+                              "replaced (delete it, choose another name, or pass --force)", field="--output")
+        tmp = temporary_for(out)
+        try:
+            exporter.write(plan, tmp)
+            commit(tmp, out)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return out
+    return _export_folder(exporter, plan, out, force)
+
+
+def _export_folder(exporter: Exporter, plan: PlanFile, out: Path, force: bool) -> Path:
+    replaceable = out.is_dir() and (exporter.is_export(out) or (force and not any(out.iterdir())))
+    if (out.exists() or out.is_symlink()) and not replaceable:
+        raise OutputError(f"{shown(str(out))} exists and is not an earlier {exporter.name} export; it is not "
+                          "replaced", field="--output")
+    if not out.exists():
+        check_destination(out, kind="file", field="--output")  # system paths, writable parent
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        exporter.write(plan, work / "bag")
+        if out.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            out.rename(old / "bag")
+            (work / "bag").rename(out)
+            shutil.rmtree(old)
+        else:
+            (work / "bag").rename(out)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
