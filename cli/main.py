@@ -252,6 +252,39 @@ def plot(plan_file: Path, output: Path) -> None:
 
 
 @cli.command()
+@click.argument("plan_file", metavar="PLAN.h5", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path), required=True,
+              help="Destination: .csv, .json, or a folder for a ROS 2 bag.")
+@click.option("--format", "fmt", help="csv, json or ros2-bag (default: from the suffix).")
+@click.option("--force", is_flag=True, help="Replace an existing file that is not an earlier export.")
+@handle_errors
+def export(plan_file: Path, output: Path, fmt: str | None, force: bool) -> None:
+    """Export a plan's timed trajectory for execution (design.md §14).
+
+    Example: redplan export results/patent/case_3_2_gravity.h5 -o out/case_3_2.csv
+    """
+    from planner.io.exporters import export_plan
+
+    _echo(f"written {export_plan(plan_file, output, format=fmt, force=force)}")
+
+
+@cli.command()
+@click.argument("plan_file", metavar="PLAN.h5", type=click.Path(path_type=Path))
+@click.option("-o", "--output", type=click.Path(path_type=Path),
+              help="The page (.html); default: next to the plan file.")
+@handle_errors
+def view(plan_file: Path, output: Path | None) -> None:
+    """Write a self-contained 3-D page of a plan: the robot, its path and the animated
+    trajectory (play/pause, time slider), which opens from disk with no network.
+
+    Example: redplan view results/patent/case_3_2_gravity.h5 -o out/case_3_2.html
+    """
+    from planner.io.viewer import view_plan
+
+    _echo(f"written {view_plan(plan_file, output or plan_file.with_suffix('.html'))}")
+
+
+@cli.command()
 @handle_errors
 def criteria() -> None:
     """List the criteria with their parameters, units and sense.
@@ -305,9 +338,10 @@ def robots() -> None:
               show_default=True, help="Output folder.")
 @click.option("--workers", type=int, default=0, help="Local worker processes (default: number of cores).")
 @click.option("--scheduler", help="Dask scheduler address (tcp://host:port): run on that cluster.")
+@click.option("--export", "export_format", help="Also export every plan: csv, json or ros2-bag (next to the plan).")
 @handle_errors
 def batch(tasks: tuple[Path, ...], criteria_list: str, criteria_file: Path | None, out_dir: Path, workers: int,
-          scheduler: str | None) -> None:
+          scheduler: str | None, export_format: str | None) -> None:
     """Plan every task (file or folder) as written and under every listed criterion,
     and score every plan on every criterion. Writes DIR/summary.csv, summary.md,
     summary.png and one plan file per job; a rerun skips finished jobs.
@@ -323,7 +357,7 @@ def batch(tasks: tuple[Path, ...], criteria_list: str, criteria_file: Path | Non
             def bar(done: int, failed: int, total: int) -> None:
                 prog(f"jobs ({failed} failed)", done, total)
         rep = run_batch(list(tasks), crits, out_dir, workers=workers, scheduler=scheduler,
-                        criteria_file=criteria_file, progress=bar)
+                        criteria_file=criteria_file, progress=bar, export=export_format)
     _echo(f"batch: {len(rep.rows)} jobs: planned {rep.planned}, skipped {rep.skipped} (unchanged), "
           f"failed {rep.failed}, not applicable {rep.not_applicable}\n"
           + "\n".join(f"  {k}: {v}" for k, v in rep.files.items()))

@@ -27,6 +27,7 @@ _EXPORTS = {
     "InputError": "planner.errors", "PlannerError": "planner.errors", "PlanningError": "planner.errors",
     "load_problem": "planner.api", "run": "planner.api",
     "write_plan": "planner.io.hdf5", "PlanFile": "planner.io.planfile", "read_plan": "planner.io.planfile",
+    "export_plan": "planner.io.exporters", "view_plan": "planner.io.viewer",
     "Planner": "planner.planning", "plan": "planner.planning",
     "Problem": "planner.task.problem",
     "TimedTrajectory": "planner.timing", "time_plan": "planner.timing",

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import hashlib
 import json
 import logging
@@ -42,6 +43,7 @@ from planner.api import load_problem
 from planner.criteria import CATALOGUE, make_criterion
 from planner.errors import InputError, MissingExtraError, NotApplicableError, PlannerError, UnknownNameError, shown
 from planner.io.destination import check_destination
+from planner.io.exporters import EXPORTERS, export_plan
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import redplan_version
 from planner.planning import plan
@@ -67,6 +69,7 @@ class Job:
     score_params: dict[str, dict[str, Any]]
     key: str  # content hash
     label: str = ""  # the task's distinct name in this batch (default: the file's stem)
+    export: str | None = None  # an export format written next to the plan (planner.io.exporters)
 
     @property
     def name(self) -> str:
@@ -199,6 +202,8 @@ def run_job(job: Job) -> dict[str, Any]:
         }
         row = {k: _fmt(v) for k, v in row.items()}
         write_plan(job.output, result, timed, extra_attrs={"batch_key": job.key, "batch_row": json.dumps(row)})
+        if job.export and timed is not None:
+            export_plan(job.output, export_destination(Path(job.output), job.export), format=job.export)
     except NotApplicableError as exc:
         row = {**base, "status": "n/a", "error": str(exc)}
     except PlannerError as exc:
@@ -207,6 +212,12 @@ def run_job(job: Job) -> dict[str, Any]:
         row = {**base, "status": "error", "error": f"internal error {type(exc).__name__}: {exc}"}
     row["_time"] = time.perf_counter() - t0
     return row
+
+
+def export_destination(plan: Path, fmt: str) -> Path:
+    """Where a batch writes a plan's export: next to it, the format's suffix (a bag: a folder)."""
+    suffix = EXPORTERS[fmt].suffix
+    return plan.with_suffix(suffix) if suffix else plan.with_name(f"{plan.stem}_bag")
 
 
 def finished_row(job: Job) -> dict[str, Any] | None:
@@ -314,19 +325,23 @@ def folder_lock(out_dir: Path) -> Iterator[None]:
 
 def run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: str | Path, *, workers: int = 0,
               scheduler: str | None = None, criteria_file: str | Path | None = None,
-              progress: Callable[[int, int, int], None] | None = None) -> BatchReport:
+              progress: Callable[[int, int, int], None] | None = None, export: str | None = None) -> BatchReport:
+    """Plan every task as written and under every criterion (see the module's docstring);
+    `export`: an export format (planner.io.exporters) written next to every plan."""
     out_dir = Path(out_dir)
     if scheduler:
         check_scheduler(scheduler)
+    if export is not None and export not in EXPORTERS:
+        raise UnknownNameError("export format", export, list(EXPORTERS), field="--export")
     check_destination(out_dir / "summary.csv", kind="file", field="--output")
     with folder_lock(out_dir):
         return _run_batch(tasks, criteria, out_dir, workers=workers, scheduler=scheduler,
-                          criteria_file=criteria_file, progress=progress)
+                          criteria_file=criteria_file, progress=progress, export=export)
 
 
 def _run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: Path, *, workers: int,
                scheduler: str | None, criteria_file: str | Path | None,
-               progress: Callable[[int, int, int], None] | None) -> BatchReport:
+               progress: Callable[[int, int, int], None] | None, export: str | None) -> BatchReport:
     params: dict[str, dict[str, Any]] = {}
     if criteria_file:
         try:
@@ -335,7 +350,8 @@ def _run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: Pa
             raise InputError(f"cannot read criteria file: {exc}", field="--criteria-file") from None
         if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
             raise InputError("expected a mapping criterion -> {parameter: value}", field="--criteria-file")
-    jobs = make_jobs(expand_tasks(tasks), list(criteria), out_dir, params)
+    jobs = [dataclasses.replace(j, export=export)
+            for j in make_jobs(expand_tasks(tasks), list(criteria), out_dir, params)]
     report = BatchReport(rows=[])
     todo = []
     for j in jobs:
@@ -345,6 +361,9 @@ def _run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: Pa
         else:
             report.rows.append(row)
             report.skipped += 1
+            target = export_destination(Path(j.output), export) if export else None
+            if target is not None and not target.exists() and row.get("status") not in ("error", "n/a"):
+                export_plan(j.output, target, format=export)  # a plan finished before the export was asked
     workers = workers or os.cpu_count() or 1
     new_rows = _execute(todo, workers, scheduler, progress)
     report.planned = sum(1 for r in new_rows if r.get("status") not in ("error", "n/a"))

@@ -1,0 +1,225 @@
+"""`redplan view`: a plan as one self-contained HTML page (design.md §14).
+
+The page is MeshCat's viewer (three.js, shipped inside the `meshcat` package as
+`main.min.js`) with the scene embedded: the robot's visual meshes loaded by
+Pinocchio's `MeshcatVisualizer` (built-in planar arms: a cylinder per link), the
+end-effector path as a line, and the timed trajectory as a MeshCat animation
+(play/pause and a time slider in the viewer's controls, camera orbit with the
+mouse). Nothing is fetched when it opens: the script and every mesh are inside.
+
+MeshCat normally streams commands to a server process; here a recording window
+keeps them in MeshCat's own scene tree and writes the page the server's static
+export would write, so no server, socket or network is involved.
+"""
+
+from __future__ import annotations
+
+import base64
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from planner.errors import MissingExtraError, OutputError, shown
+from planner.io.destination import check_destination, commit, temporary_for
+from planner.io.planfile import PlanFile, read_plan
+from planner.model.robots import Robot
+from planner.model.sources import erd_root, load_robot
+
+MAX_FRAMES = 400  # animation frames (the trajectory is resampled to at most this many)
+ROBOT_NODE = "robot"
+LINK_RADIUS = 0.05  # m, the built-in planar arms' links
+
+
+class RecordingWindow:
+    """A MeshCat window that keeps the scene instead of sending it to a server."""
+
+    def __init__(self) -> None:
+        from meshcat.servers.tree import SceneTree
+
+        self.tree = SceneTree()
+
+    def send(self, command: Any) -> None:
+        import umsgpack
+        from meshcat.servers.tree import find_node
+
+        data = command.lower()
+        node = find_node(self.tree, [p for p in data["path"].split("/") if p])
+        packed = umsgpack.packb(data)
+        kind = data["type"]
+        if kind == "set_object":
+            node.object, node.properties = packed, []
+        elif kind == "set_transform":
+            node.transform = packed
+        elif kind == "set_property":
+            node.properties.append(packed)
+        elif kind == "set_animation":
+            node.animation = packed
+
+    def commands(self) -> Iterator[bytes]:
+        from meshcat.servers.tree import walk
+
+        for node in walk(self.tree):
+            yield from [b for b in (node.object, *node.properties, node.transform, node.animation) if b]
+
+    def html(self, title: str) -> str:
+        from meshcat.servers.zmqserver import VIEWER_ROOT
+
+        script = (Path(VIEWER_ROOT) / "main.min.js").read_text()
+        calls = "\n".join(
+            "viewer.handle_command_bytearray(Uint8Array.from(atob('"
+            + base64.b64encode(c).decode() + "'), ch => ch.charCodeAt(0)));" for c in self.commands())
+        return _PAGE.format(title=title.replace("<", "&lt;"), script=script, commands=calls)
+
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#title {{ position: absolute; left: 8px; bottom: 8px; font: 13px sans-serif; color: #333; }}</style></head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="title">{title}</div>
+<script>{script}</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+{commands}
+</script>
+</body>
+</html>
+"""
+
+
+def _geometry(robot: Robot) -> pin.GeometryModel:
+    """The robot's visual geometry: its URDF's (locked joints removed as its model was), or a
+    cylinder per link of a built-in planar arm."""
+    if robot.source is None:
+        return _planar_links(robot)
+    full = pin.buildModelFromUrdf(str(robot.source))
+    dirs = [str(robot.source.parent)]
+    try:
+        root = erd_root()
+        dirs += [str(root), str(root.parent), str(root.parent.parent)]
+    except MissingExtraError:  # a plain URDF: its own folder is enough
+        pass
+    geom = pin.buildGeomFromUrdf(full, str(robot.source), pin.GeometryType.VISUAL, package_dirs=dirs)
+    if not robot.locked:
+        return geom
+    q = pin.neutral(full)
+    for name, value in robot.locked.items():
+        q[full.joints[full.getJointId(name)].idx_q] = value
+    _, reduced = pin.buildReducedModel(full, geom, [full.getJointId(n) for n in robot.locked], q)
+    return reduced
+
+
+def _planar_links(robot: Robot) -> pin.GeometryModel:
+    import coal
+
+    model = robot.model
+    geom = pin.GeometryModel()
+    tip = model.frames[robot.frame_id()].placement.translation
+    for jid in range(1, model.njoints):
+        end = model.jointPlacements[jid + 1].translation if jid + 1 < model.njoints else tip
+        length = float(np.linalg.norm(end))
+        # a cylinder's axis is its z axis: turn it onto the link's x axis, centred on the link
+        place = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([length / 2, 0.0, 0.0]))
+        obj = pin.GeometryObject(f"link{jid}", jid, place, coal.Cylinder(LINK_RADIUS, length))
+        obj.meshColor = np.array([0.2 + 0.2 * (jid % 3), 0.45, 0.8, 1.0])
+        geom.addGeometryObject(obj)
+    return geom
+
+
+def _frames(plan: PlanFile) -> tuple[np.ndarray, np.ndarray, float]:
+    """Model configurations of the animation frames, their times and the frame rate."""
+    d = plan.data
+    t, Q = d["trajectory/t"], d["trajectory/q"]
+    if not len(t):  # no timing: the path at one sample per frame over its own time
+        t, Q = d["path/t"] - d["path/t"][0], d["path/q"]
+    count = min(len(t), MAX_FRAMES)
+    times = np.linspace(t[0], t[-1], count) if count > 1 else t[:1]
+    frames = np.column_stack([np.interp(times, t, Q[:, j]) for j in range(Q.shape[1])])
+    rate = (count - 1) / (times[-1] - times[0]) if count > 1 and times[-1] > times[0] else 30.0
+    return frames, times, float(rate)
+
+
+def view_plan(plan_path: str | Path, out: str | Path) -> Path:
+    """Write the 3-D page of the plan file at `plan_path` to `out` (.html); returns `out`."""
+    import meshcat
+    import meshcat.geometry as g
+    from meshcat.animation import Animation
+    from pinocchio.visualize import MeshcatVisualizer
+
+    out = Path(out)
+    if out.suffix.lower() not in (".html", ".htm"):
+        raise OutputError(f"the viewer page must end in .html, got {shown(str(out))}", field="--output")
+    check_destination(out, kind="file", protect=[Path(plan_path)], field="--output")
+    plan = read_plan(plan_path)
+    robot = _robot_of(plan)
+    geom = _geometry(robot)
+    window = RecordingWindow()
+    vis = meshcat.Visualizer(window=window)
+    viz = MeshcatVisualizer(robot.model, geom, geom)
+    viz.initViewer(viewer=vis)
+    viz.loadViewerModel(rootNodeName=ROBOT_NODE)
+    tip = plan["path/link_points"][:, -1, :]
+    vis["path"].set_object(g.Line(g.PointsGeometry(tip.T.astype(np.float32)), g.LineBasicMaterial(color=0x222222)))
+    frames, _, rate = _frames(plan)
+    data, gdata = robot.model.createData(), geom.createData()
+    names = [viz.getViewerNodeName(o, pin.GeometryType.VISUAL) for o in geom.geometryObjects]
+    anim = Animation(default_framerate=rate)
+    for i, q in enumerate(frames):
+        pin.forwardKinematics(robot.model, data, robot.pin_q(q))
+        pin.updateGeometryPlacements(robot.model, data, geom, gdata)
+        with anim.at_frame(vis, i) as frame:
+            for name, M in zip(names, gdata.oMg, strict=True):
+                frame[name].set_transform(M.homogeneous)
+        if i == 0:
+            for name, M in zip(names, gdata.oMg, strict=True):
+                vis[name].set_transform(M.homogeneous)
+    vis.set_animation(anim, play=False)
+    points = plan["path/link_points"].reshape(-1, 3)
+    if robot.source is None:  # a built-in planar arm moves in the vertical x-y plane: y up on screen
+        up = pin.utils.rotate("x", np.pi / 2)
+        for node in (ROBOT_NODE, "path"):
+            vis[node].set_transform(pin.SE3(up, np.zeros(3)).homogeneous)
+        points = points @ up.T
+    _camera(vis, points)
+    title = f"{plan.attrs.get('name', '')} - {plan.attrs['robot']} ({plan.attrs['status']})"
+    tmp = temporary_for(out)
+    try:
+        tmp.write_text(window.html(title))
+        commit(tmp, out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return out
+
+
+def _camera(vis: Any, points: np.ndarray) -> None:
+    """Look at the middle of everything the plan moves through, from the front (-y), far
+    enough to see all of it; the mouse orbits from there."""
+    lo, hi = np.vstack([points, np.zeros((1, 3))]).min(axis=0), points.max(axis=0)
+    centre, size = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo)) + 0.5
+    vis["/Cameras/default"].set_transform(pin.SE3(np.eye(3), centre).homogeneous)
+    # the camera's own position is in three.js axes (y up): world (x, -y, z) is (x, z, y)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [0.15 * size, 0.3 * size, 0.95 * size])
+
+
+def _robot_of(plan: PlanFile) -> Robot:
+    """The plan's robot as its task file loaded it (model, locks, coordinates)."""
+    from planner.task.schema import parse_task
+    from planner.task.yamlsafe import load_yaml
+
+    task = parse_task(load_yaml(plan.attrs.get("task", ""), source="the plan's task"), source="the plan's task")
+    a = np.pi / 180 if task.angle_unit == "deg" else 1.0
+    rs = task.robot
+    base = Path(str(plan.path)).resolve().parent
+    robot = load_robot(rs.model, frame=rs.frame, lock=rs.lock or None, lock_angle_scale=a,
+                       lengths=rs.links.lengths if rs.links else None, masses=rs.links.masses if rs.links else None,
+                       base_dir=base)
+    if list(robot.joint_names) != list(plan.attrs["joint_names"]):
+        raise OutputError(f"the robot {robot.name} loaded for {shown(str(plan.path))} has joints "
+                          f"{robot.joint_names}, the plan {plan.attrs['joint_names']}", field="PLAN")
+    return robot

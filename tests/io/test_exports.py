@@ -1,0 +1,191 @@
+"""Execution exports (CSV, JSON, ROS 2 bag) and the 3-D viewer page (issue 19, design.md §14)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli.main import cli
+from planner.io.exporters import export_plan
+from planner.io.planfile import read_plan
+from tests.helpers import PATENT
+
+
+def invoke(*args) -> tuple[int, str]:
+    res = CliRunner().invoke(cli, list(map(str, args)))
+    out = res.output + (res.stderr if res.stderr_bytes is not None else "")
+    assert "Traceback" not in out, out
+    return res.exit_code, out
+
+
+@pytest.fixture(scope="module")
+def plan_file(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("plan")
+    task = folder / "task.yaml"
+    task.write_text((PATENT / "case_3_2_gravity.yaml").read_text().replace("samples: 200", "samples: 60")
+                    .replace("output: ../../results/patent/case_3_2_gravity.h5", ""))
+    out = folder / "p.h5"
+    code, text = invoke("plan", task, "-o", out)
+    assert code == 0, text
+    return out
+
+
+def _trajectory(plan: Path) -> np.ndarray:
+    d = read_plan(plan).data
+    return np.column_stack([d["trajectory/t"], d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"],
+                            d["trajectory/tau"]])
+
+
+def test_csv_round_trip(plan_file, tmp_path):
+    out = tmp_path / "p.csv"
+    code, text = invoke("export", plan_file, "-o", out)
+    assert code == 0, text
+    with out.open() as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["t"] + [f"{k}.q{j}" for k in ("q", "qd", "qdd", "tau") for j in (1, 2, 3)]
+    np.testing.assert_allclose(np.array(rows[1:], dtype=float), _trajectory(plan_file), rtol=0, atol=1e-9)
+
+
+def test_json_round_trip_with_metadata(plan_file, tmp_path):
+    out = export_plan(plan_file, tmp_path / "p.json")
+    doc = json.loads(out.read_text())
+    assert doc["format"] == "redplan-export" and doc["robot"] == "planar3r" and doc["joint_names"] == ["q1", "q2", "q3"]
+    assert doc["status"] in ("optimal", "fallback") and "torque" in doc["limits"] and "planar3r" in doc["task"]
+    traj = _trajectory(plan_file)
+    np.testing.assert_allclose(doc["trajectory"]["t"], traj[:, 0], atol=1e-9)
+    np.testing.assert_allclose(doc["trajectory"]["tau"], traj[:, 10:], atol=1e-9)
+
+
+def test_ros2_bag_read_back_by_rosbags(plan_file, tmp_path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = tmp_path / "bag"
+    code, text = invoke("export", plan_file, "-o", out, "--format", "ros2-bag")
+    assert code == 0, text
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    traj = _trajectory(plan_file)
+    with Reader(out) as reader:
+        assert "storage_identifier: mcap" in (out / "metadata.yaml").read_text()
+        topics = {c.topic: c for c in reader.connections}
+        assert topics["/joint_trajectory"].msgtype == "trajectory_msgs/msg/JointTrajectory"
+        assert topics["/joint_states"].msgcount == len(traj)
+        states, stamps = [], []
+        for con, _, raw in reader.messages():
+            msg = ts.deserialize_cdr(raw, con.msgtype)
+            if con.topic == "/joint_trajectory":
+                assert list(msg.joint_names) == ["q1", "q2", "q3"]
+                got = np.array([[p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec, *p.positions,
+                                 *p.velocities, *p.accelerations, *p.effort] for p in msg.points])
+                np.testing.assert_allclose(got, traj, rtol=0, atol=1e-9)
+            else:
+                states.append([*msg.position, *msg.velocity, *msg.effort])
+                stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)  # integer ns
+    np.testing.assert_allclose(np.array(states), np.hstack([traj[:, 1:7], traj[:, 10:]]), atol=1e-9)
+    np.testing.assert_allclose((np.array(stamps) - stamps[0]) * 1e-9, traj[:, 0], atol=1e-9)
+    # an earlier export is replaced; a folder that is not one is not
+    assert invoke("export", plan_file, "-o", out, "--format", "ros2-bag")[0] == 0
+    other = tmp_path / "notabag"
+    other.mkdir()
+    (other / "keep.txt").write_text("x")
+    code, text = invoke("export", plan_file, "-o", other, "--format", "ros2-bag")
+    assert code == 2 and "not an earlier ros2-bag export" in text and (other / "keep.txt").exists()
+
+
+@pytest.mark.parametrize("args,says", [
+    (["-o", "x.txt"], "--format"),
+    (["-o", "x.csv", "--format", "yaml"], "ros2-bag"),
+])
+def test_bad_export_arguments_name_the_field(plan_file, tmp_path, args, says):
+    args = [str(tmp_path / a) if a.startswith("x.") else a for a in args]
+    code, text = invoke("export", plan_file, *args)
+    assert code == 2 and says in text
+    assert not list(tmp_path.iterdir())
+
+
+def test_export_refuses_what_is_not_a_plan_or_not_an_export(plan_file, tmp_path):
+    notes = tmp_path / "notes.csv"
+    notes.write_text("my spreadsheet\n")
+    code, text = invoke("export", plan_file, "-o", notes)
+    assert code == 2 and "not an earlier csv export" in text and notes.read_text() == "my spreadsheet\n"
+    code, text = invoke("export", notes, "-o", tmp_path / "out.csv")
+    assert code == 2 and "PLAN" in text and not (tmp_path / "out.csv").exists()
+
+
+def test_batch_exports_next_to_each_plan(tmp_path):
+    task = tmp_path / "t.yaml"
+    task.write_text((PATENT / "case_3_3_inertia.yaml").read_text().replace("samples: 200", "samples: 20")
+                    .replace("output: ../../results/patent/case_3_3_inertia.h5", ""))
+    code, text = invoke("batch", task, "-o", tmp_path / "b", "--workers", "1", "--export", "csv")
+    assert code == 0, text
+    assert (tmp_path / "b" / "t__as_written.csv").read_text().startswith("t,q.q1")
+
+
+def test_the_viewer_page_is_self_contained(plan_file, tmp_path):
+    out = tmp_path / "p.html"
+    code, text = invoke("view", plan_file, "-o", out)
+    assert code == 0, text
+    html = out.read_text()
+    assert "MeshCat.Viewer" in html and "handle_command_bytearray" in html
+    # nothing is loaded from elsewhere: no external script, stylesheet, image or fetch
+    for pattern in ('src="http', "src='http", 'href="http', "fetch(\"http", "import(\"http"):
+        assert pattern not in html
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _render(page: Path, tmp_path: Path) -> tuple[np.ndarray, list[str]]:
+    """Headless Debian chromium: the screenshot of `page` and the URLs the page itself asked for
+    (the browser's own background requests, "not an origin", do not count; every URL fails
+    anyway: the proxy is a closed port)."""
+    from matplotlib.image import imread
+
+    shot, netlog = tmp_path / f"{page.stem}.png", tmp_path / f"{page.stem}.net.json"
+    browser = _chromium()
+    assert browser is not None, "CI installs Debian's chromium"
+    subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                    f"--user-data-dir={tmp_path / ('profile-' + page.stem)}", "--proxy-server=http://127.0.0.1:9",
+                    "--window-size=800,600", "--virtual-time-budget=8000", f"--screenshot={shot}",
+                    f"--log-net-log={netlog}", page.as_uri()], check=True, capture_output=True, timeout=120)
+    log = json.loads(netlog.read_text())
+    start = log["constants"]["logEventTypes"]["URL_REQUEST_START_JOB"]
+    jobs = [e.get("params", {}) for e in log["events"] if e["type"] == start]
+    asked = [p["url"] for p in jobs if "url" in p and p.get("initiator") != "not an origin"
+             and not p["url"].startswith(("file:", "data:", "blob:"))]
+    return imread(shot)[..., :3], asked
+
+
+needs_chromium = pytest.mark.skipif(_chromium() is None and not os.environ.get("CI"),
+                                    reason="Debian's chromium is not installed")
+
+
+@needs_chromium
+def test_the_network_check_sees_a_page_that_fetches(tmp_path):
+    page = tmp_path / "leaky.html"
+    page.write_text('<html><body><img src="http://example.invalid/x.png"></body></html>')
+    _, asked = _render(page, tmp_path)
+    assert any("example.invalid" in u for u in asked)
+
+
+@needs_chromium
+def test_the_viewer_page_shows_the_robot_in_a_headless_browser_with_no_network(plan_file, tmp_path):
+    """Rendered by a real browser from disk: the screenshot is not a blank canvas (the robot's
+    links are drawn), and the page asks the network for nothing."""
+    page = tmp_path / "p.html"
+    assert invoke("view", plan_file, "-o", page)[0] == 0
+    img, asked = _render(page, tmp_path)
+    # the sky and the floor are smooth gradients; the robot adds pixels far from their row's colour
+    off_background = np.abs(img - np.median(img, axis=1, keepdims=True)).max(axis=2) > 0.15
+    assert off_background.mean() > 0.002, "the page shows no robot"
+    assert asked == []
