@@ -17,6 +17,7 @@ from planner.api import run
 from planner.batch.run import run_batch
 from planner.diagnostics import NoteKind, sample_ranges
 from planner.errors import PlannerError
+from planner.io.viewer import view_plan
 from planner.studies.patent import markdown as patent_markdown
 from planner.studies.patent import patent_rows
 
@@ -29,6 +30,7 @@ ROBOT_BATCH = ["gravity", "manipulability", "joint_limits"]
 
 
 #: the notes results/README.md lists under "Where a plan cannot hold its kinematic function"
+MAX_COMMITTED_PAGE = 5 * 2**20  # bytes: larger viewer pages are regenerated, not committed
 RESULT_NOTES = (NoteKind.RESIDUAL_MISSED, NoteKind.BRANCH_SWITCH, NoteKind.STEP_WINDOWS, NoteKind.LIMIT_HELD)
 
 
@@ -47,6 +49,8 @@ class ProblemRow:
     fallback: str
     notes: list[str]
     figure: str
+    page: str = ""  # the 3-D viewer page (redplan view)
+    page_bytes: int = 0
     cyclic: str = "-"  # |q_N - q_0| of a closed path [rad]
     integral: float = float("nan")  # the top criterion summed over the samples
 
@@ -81,6 +85,7 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
     fig = out_dir / f"{task.stem}.png"
     try:
         o = run(task, output=out, plot=fig)
+        page = view_plan(out, out_dir / f"{task.stem}.html")
     except PlannerError as exc:
         return ProblemRow(group, task.stem, "?", "?", f"failed: {exc}", "", "", "", "", "", "", [], "")
     r = o.result
@@ -95,7 +100,8 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
         duration=sig(o.timed.duration, 4) if o.timed else "-",
         start=f"{sig(vals[0])} {top.criterion.unit}", end=f"{sig(vals[-1])} {top.criterion.unit}",
         fallback=sample_ranges(r.fallback) if r.fallback else "none", notes=notes,
-        figure=f"{group}/{fig.name}", cyclic="-" if r.cyclic_error is None else bound(r.cyclic_error),
+        figure=f"{group}/{fig.name}", page=f"{group}/{page.name}", page_bytes=page.stat().st_size,
+        cyclic="-" if r.cyclic_error is None else bound(r.cyclic_error),
         integral=float(vals.sum()),
     )
 
@@ -138,8 +144,9 @@ def _patent_section(rows: Sequence[ProblemRow], out: Path) -> list[str]:
                   f"Case 3.2 ends at the mirror elbow (cyclic error {plain.cyclic} rad): the circle cannot simply be "
                   f"driven again. With `redundancy.cyclic: true` (`case_3_2_gravity_cyclic`) it ends where it starts "
                   f"(cyclic error {cyc.cyclic} rad); the samples that give way are its fallback samples "
-                  f"({cyc.fallback}). The cost of cyclicity: the summed criterion rises from {sig(plain.integral)} "
-                  f"to {sig(cyc.integral)} ({100 * cost:+.2f} %). `path.repeat: k` runs such a plan k times, "
+                  f"({cyc.fallback}): the elbow flips back in the second switch window, where links 1 and 2 align. "
+                  f"The cost of cyclicity: the summed criterion goes from {plain.integral:.10g} to "
+                  f"{cyc.integral:.10g} ({100 * cost:+.2g} %). `path.repeat: k` runs such a plan k times, "
                   "returning to the same joints every cycle."]
     return parts
 
@@ -188,10 +195,16 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
     for name, folder in batches.items():
         parts += [f"### {name}", "", f"[summary table]({folder.name}/summary.md), "
                   f"[csv]({folder.name}/summary.csv)", "", f"![{name} cross-evaluation]({folder.name}/summary.png)", ""]
-    parts += ["## Figures", ""]
+    parts += ["## Figures and 3-D pages", "",
+              f"Each problem has its figure and a 3-D page (`redplan view`: the robot, its path and the timed "
+              f"trajectory animated; open it from disk, no network needed). Pages larger than "
+              f"{MAX_COMMITTED_PAGE // 2**20} MB (robots with visual meshes) are not committed: `redplan results` "
+              "writes them.", ""]
     for r in rows:
         if r.figure:
-            parts += [f"### {r.group}/{r.name}", "", f"![{r.name}]({r.figure})", ""]
+            big = " (regenerate with `redplan results`)" if r.page_bytes > MAX_COMMITTED_PAGE else ""
+            link = f"[3-D page]({r.page}){big}" if r.page else ""
+            parts += [f"### {r.group}/{r.name}", "", link, "", f"![{r.name}]({r.figure})", ""]
     parts += ["## Benchmarks", "", "See [bench/bench.md](bench/bench.md) (produced by `redplan bench`).", ""]
     return "\n".join(parts)
 
@@ -213,6 +226,9 @@ def regenerate(problems: Path = Path("problems"), out: Path = Path("results"), *
                 batches[f"{group} problems x {', '.join(crits)}"] = folder
     path = out / "README.md"
     path.write_text(readme(rows, batches, out))
+    big = sorted(r.page for r in rows if r.page and r.page_bytes > MAX_COMMITTED_PAGE)
+    (out / ".gitignore").write_text("# written by `redplan results`: 3-D pages too large to commit\n"
+                                    + "".join(f"/{p}\n" for p in big))
     return path
 
 
