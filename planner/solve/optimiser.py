@@ -140,7 +140,15 @@ class SampleOptimiser:
     def _projector(self) -> NumpyFunction:
         return self.form.built(BuiltKey("onto_path"), self._build_projector)
 
+    @property
+    def projection(self) -> ca.Function:
+        """(q0, p, hd) -> (q, max |c(q)|), the symbolic function behind `onto_path`."""
+        return self.form.built(BuiltKey("onto_path_function"), self._projection_function)
+
     def _build_projector(self) -> NumpyFunction:
+        return numpy_function(self.projection)
+
+    def _projection_function(self) -> ca.Function:
         """(q0, p, hd) -> (q, max |c(q)|): `PROJECTION_STEPS` minimum-norm Gauss-Newton steps
         q <- q - C^T (C C^T + 1e-12 I)^-1 c(q) onto the task constraints c = [e; h - hd],
         unrolled into one compiled function (the tiny damping keeps a constant zero row,
@@ -153,8 +161,7 @@ class SampleOptimiser:
         for _ in range(PROJECTION_STEPS):
             c, C = fc(q, form.p, form.hd)
             q = q - C.T @ ca.solve(C @ C.T + 1e-12 * ca.DM.eye(rows), c)
-        f = ca.Function("onto_path", [q0, form.p, form.hd], [q, ca.mmax(ca.fabs(fc(q, form.p, form.hd)[0]))])
-        return numpy_function(f)
+        return ca.Function("onto_path", [q0, form.p, form.hd], [q, ca.mmax(ca.fabs(fc(q, form.p, form.hd)[0]))])
 
     def onto_path(self, q0: np.ndarray, p: np.ndarray) -> np.ndarray:
         """q0 moved onto this sample's task constraints; q0 itself where that does not converge
