@@ -183,7 +183,7 @@ def check(task: Path) -> None:
 
     Example: redplan check problems/patent/case_3_2_gravity.yaml
     """
-    from planner.api import load_problem
+    from planner.task.load import load_problem
 
     pr = load_problem(task)
     levels = "; ".join(f"priority {lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)

@@ -25,7 +25,7 @@ _EXPORTS = {
     "Note": "planner.diagnostics", "NoteKind": "planner.diagnostics", "PlanResult": "planner.diagnostics",
     "PlanStatus": "planner.diagnostics",
     "InputError": "planner.errors", "PlannerError": "planner.errors", "PlanningError": "planner.errors",
-    "load_problem": "planner.api", "run": "planner.api",
+    "load_problem": "planner.task.load", "run": "planner.api",
     "write_plan": "planner.io.hdf5", "PlanFile": "planner.io.planfile", "read_plan": "planner.io.planfile",
     "export_plan": "planner.io.exporters", "view_plan": "planner.io.viewer",
     "Planner": "planner.planning", "plan": "planner.planning",

@@ -12,13 +12,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from planner.diagnostics import PlanResult
-from planner.errors import InputError, shown
 from planner.io.destination import check_destination
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import read_plan
 from planner.planning import plan
-from planner.task.problem import Problem, build_problem
-from planner.task.schema import MAX_SAMPLES, TaskFile, load_task
+from planner.task.load import load_problem
+from planner.task.problem import Problem
 from planner.timing import TimedTrajectory, time_plan
 
 log = logging.getLogger(__name__)
@@ -30,20 +29,6 @@ class Outcome:
     timed: TimedTrajectory | None
     output: Path | None
     figure: Path | None
-
-
-def load_problem(task_path: str | Path, *, samples: int | None = None,
-                 overrides: Callable[[TaskFile], TaskFile] | None = None) -> Problem:
-    """Read, validate and build a task file (no planning)."""
-    task_path = Path(task_path)
-    task, text = load_task(task_path)
-    if samples is not None:
-        if not 1 <= samples <= MAX_SAMPLES:
-            raise InputError(f"must be between 1 and {MAX_SAMPLES}, got {shown(samples, 40)}", field="--samples")
-        task = task.model_copy(update={"path": task.path.model_copy(update={"samples": samples})})
-    if overrides is not None:
-        task = overrides(task)
-    return build_problem(task, text, task_path.resolve().parent)
 
 
 def default_output(problem: Problem, task_path: Path) -> Path:

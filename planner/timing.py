@@ -25,24 +25,21 @@ All limits refer to the model joints q (the actuators), in SI units.
 
 from __future__ import annotations
 
+import functools
 import logging
+import types
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
-import toppra as ta
-import toppra.algorithm as ta_algo
-import toppra.constraint as ta_con
-from scipy.interpolate import CubicSpline
-from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 
 from planner.diagnostics import Note, NoteKind, PlanResult
 from planner.errors import InputError, TimingError
 from planner.model.robots import Robot
 
 log = logging.getLogger(__name__)
-ta.setup_logging("WARNING")
 logging.getLogger("toppra").setLevel(logging.WARNING)
 
 VERIFY_RTOL = 1e-3
@@ -107,30 +104,43 @@ class Dynamics:
         return np.array([self.rnea(a, b, c) + self.V * b for a, b, c in zip(q, qd, qdd, strict=True)])
 
 
-class _TorqueConstraint(ta_con.SecondOrderConstraint):
-    """Two-sided torque limits, tightened pointwise by a friction bound."""
+@functools.cache
+def _toppra() -> Any:
+    """TOPP-RA and the torque constraint class, imported on first timing (the import costs
+    about a third of a second, which `redplan check` need not pay)."""
+    import toppra as ta
+    import toppra.algorithm as ta_algo
+    import toppra.constraint as ta_con
+    from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
 
-    def __init__(self, dyn: Dynamics, limit: np.ndarray, friction_bound) -> None:
-        n = len(limit)
-        self.dyn = dyn
-        self.limit = limit
-        self.friction_bound = friction_bound  # s-grid -> (N, n) friction torque bound
-        F = np.vstack([np.eye(n), -np.eye(n)])
-        super().__init__(dyn.rnea, lambda _: F, lambda _: np.concatenate([limit, limit]), n,
-                         discretization_scheme=ta_con.DiscretizationType.Interpolation)
+    ta.setup_logging("WARNING")
 
-    def compute_constraint_params(self, path, gridpoints):
-        n = self.dof
-        p, ps, pss = path(gridpoints), path(gridpoints, 1), path(gridpoints, 2)
-        zero = np.zeros(n)
-        c = np.array([self.dyn.rnea(x, zero, zero) for x in p])
-        a = np.array([self.dyn.rnea(x, zero, y) for x, y in zip(p, ps, strict=True)]) - c
-        b = np.array([self.dyn.rnea(x, y, z) for x, y, z in zip(p, ps, pss, strict=True)]) - c
-        fb = self.friction_bound(gridpoints, ps)
-        lim = self.limit[None, :] - fb
-        F = np.repeat(np.vstack([np.eye(n), -np.eye(n)])[None], len(gridpoints), axis=0)
-        g = np.hstack([lim, lim])
-        return canlinear_colloc_to_interpolate(a, b, c, F, g, None, None, gridpoints)
+    class _TorqueConstraint(ta_con.SecondOrderConstraint):
+        """Two-sided torque limits, tightened pointwise by a friction bound."""
+
+        def __init__(self, dyn: Dynamics, limit: np.ndarray, friction_bound) -> None:
+            n = len(limit)
+            self.dyn = dyn
+            self.limit = limit
+            self.friction_bound = friction_bound  # s-grid -> (N, n) friction torque bound
+            F = np.vstack([np.eye(n), -np.eye(n)])
+            super().__init__(dyn.rnea, lambda _: F, lambda _: np.concatenate([limit, limit]), n,
+                             discretization_scheme=ta_con.DiscretizationType.Interpolation)
+
+        def compute_constraint_params(self, path, gridpoints):
+            n = self.dof
+            p, ps, pss = path(gridpoints), path(gridpoints, 1), path(gridpoints, 2)
+            zero = np.zeros(n)
+            c = np.array([self.dyn.rnea(x, zero, zero) for x in p])
+            a = np.array([self.dyn.rnea(x, zero, y) for x, y in zip(p, ps, strict=True)]) - c
+            b = np.array([self.dyn.rnea(x, y, z) for x, y, z in zip(p, ps, pss, strict=True)]) - c
+            fb = self.friction_bound(gridpoints, ps)
+            lim = self.limit[None, :] - fb
+            F = np.repeat(np.vstack([np.eye(n), -np.eye(n)])[None], len(gridpoints), axis=0)
+            g = np.hstack([lim, lim])
+            return canlinear_colloc_to_interpolate(a, b, c, F, g, None, None, gridpoints)
+
+    return types.SimpleNamespace(ta=ta, algo=ta_algo, con=ta_con, TorqueConstraint=_TorqueConstraint)
 
 
 def resolve_limits(robot: Robot, velocity, acceleration, torque, *, need_acceleration: bool) -> TimingLimits:
@@ -190,6 +200,8 @@ def _check_static(dyn: Dynamics, Q: np.ndarray, t: np.ndarray, limits: TimingLim
 
 def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray, limits: TimingLimits,
                   *, dt: float, payload: float = 0.0, gridpoints: int | None = None) -> TimedTrajectory:
+    tp = _toppra()
+    ta, ta_algo, ta_con = tp.ta, tp.algo, tp.con
     dyn = Dynamics(robot, payload)
     _check_static(dyn, Q, t_path, limits)
     path = ta.SplineInterpolator(s, Q, bc_type="natural") if len(s) > 2 else ta.SplineInterpolator(s, Q)
@@ -209,7 +221,7 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
         for stage in ("plain", "tightened") if torque_on and np.any(V > 0) else ("plain",):
             c_all = list(cons)
             if torque_on:
-                c_all.append(_TorqueConstraint(dyn, tau_lim, _friction_bound(V, grid, sd_bound if stage != "plain"
+                c_all.append(tp.TorqueConstraint(dyn, tau_lim, _friction_bound(V, grid, sd_bound if stage != "plain"
                                                                               else None)))
             inst = ta_algo.TOPPRA(c_all, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
             traj = inst.compute_trajectory(0, 0)
@@ -263,7 +275,7 @@ def _infeasible(data, constraints: list, path, grid: np.ndarray, s: np.ndarray, 
     kinds = ["velocity", "acceleration", "torque"][: len(constraints)]
     which = kinds[-1]
     for i in range(1, len(constraints)):
-        trial = ta_algo.TOPPRA(constraints[:i], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        trial = _toppra().algo.TOPPRA(constraints[:i], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
         if trial.compute_trajectory(0, 0) is None:
             which, data = kinds[i - 1], trial.problem_data
             break
@@ -279,6 +291,8 @@ def _infeasible(data, constraints: list, path, grid: np.ndarray, s: np.ndarray, 
 
 def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingLimits, *, dt: float,
                 payload: float = 0.0) -> TimedTrajectory:
+    from scipy.interpolate import CubicSpline
+
     dyn = Dynamics(robot, payload)
     check_trajectory_size(float(t_path[-1] - t_path[0]), dt)
     spline = CubicSpline(t_path, Q, axis=0)

@@ -16,8 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation, Slerp
+import pinocchio as pin
 
 from planner.errors import InputError, UnknownNameError
 from planner.task.expressions import Expression
@@ -75,12 +74,13 @@ def quat_wxyz_to_matrix(quaternion: Sequence[float], *, field: str) -> np.ndarra
     q = np.asarray(quaternion, dtype=float)
     if q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < 1e-12:
         raise InputError("a quaternion is four numbers [w, x, y, z], not all zero", field=field)
-    return Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()
+    return pin.Quaternion(q[0], q[1], q[2], q[3]).normalized().toRotationMatrix()
 
 
 def rpy_to_matrix(rpy: Sequence[float] | np.ndarray) -> np.ndarray:
     """Roll-pitch-yaw about fixed x, y, z (R = Rz(yaw) Ry(pitch) Rx(roll)), radians."""
-    return Rotation.from_euler("xyz", rpy).as_matrix()
+    r, p, y = (float(v) for v in rpy)
+    return pin.rpy.rpyToMatrix(r, p, y)  # R = Rz(yaw) Ry(pitch) Rx(roll)
 
 
 def _circle_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -179,6 +179,10 @@ def _circle(path: Mapping[str, Any], g: PathGrid) -> KindResult:
 
 @path_kind("waypoints")
 def _waypoints(path: Mapping[str, Any], g: PathGrid) -> KindResult:
+    # scipy's interpolation and rotations load in a third of a second: only this kind needs them
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import Rotation, Slerp
+
     wps, field = path["waypoints"], "path.waypoints"
     t0, t1 = g.time
     tw = np.array([float(w["t"]) for w in wps])
