@@ -396,8 +396,11 @@ def results(problems: Path, output: Path, only: tuple[str, ...], no_batch: bool,
 @click.option("--markdown", "md_path", type=click.Path(path_type=Path), help="Write the report as markdown.")
 @click.option("--dp-grid", type=click.IntRange(min=36), default=3600, show_default=True,
               help="th1 grid of the planar dynamic-programming reference.")
+@click.option("--end-to-end", is_flag=True, help="Also time what users run: robot problems as written, per stage, "
+                                                 "and whole commands with a warm and an empty cache.")
 @handle_errors
-def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None, dp_grid: int) -> None:
+def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None, dp_grid: int,
+          end_to_end: bool) -> None:
     """Benchmark redplan against gradient projection, per-sample SLSQP and a
     dynamic-programming reference on the same problems, in one process.
 
@@ -406,6 +409,10 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
     from planner.studies.bench import markdown, run_bench, write_outputs
 
     rep = run_bench(quick=quick, repeats=repeats, dp_grid=dp_grid, progress=lambda s: log.info("bench: %s", s))
+    if end_to_end:
+        from planner.studies.endtoend import run_end_to_end
+
+        rep["end_to_end"] = run_end_to_end(progress=lambda s: log.info("bench: %s", s))
     files = write_outputs(rep, json_path, md_path)
     if not files:
         _echo(markdown(rep))

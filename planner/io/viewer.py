@@ -15,6 +15,10 @@ export would write, so no server, socket or network is involved.
 from __future__ import annotations
 
 import base64
+import contextlib
+import itertools
+import types
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -146,12 +150,32 @@ def _frames(plan: PlanFile) -> tuple[np.ndarray, np.ndarray, float]:
 
 def view_plan(plan_path: str | Path, out: str | Path) -> Path:
     """Write the 3-D page of the plan file at `plan_path` to `out` (.html); returns `out`."""
+    out = Path(out)
+    with _stable_ids():
+        return _view_plan(plan_path, out)
+
+
+@contextlib.contextmanager
+def _stable_ids() -> Iterator[None]:
+    """MeshCat names every geometry and material by a fresh uuid1; numbered ones instead make
+    the page of the same plan the same bytes every time (no churn in results/)."""
+    import meshcat.geometry as mg
+
+    counter = itertools.count(1)
+    original = mg.uuid
+    mg.uuid = types.SimpleNamespace(uuid1=lambda: uuid.UUID(int=next(counter)))  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        mg.uuid = original
+
+
+def _view_plan(plan_path: str | Path, out: Path) -> Path:
     import meshcat
     import meshcat.geometry as g
     from meshcat.animation import Animation
     from pinocchio.visualize import MeshcatVisualizer
 
-    out = Path(out)
     if out.suffix.lower() not in (".html", ".htm"):
         raise OutputError(f"the viewer page must end in .html, got {shown(str(out))}", field="--output")
     check_destination(out, kind="file", protect=[Path(plan_path)], field="--output")

@@ -83,6 +83,11 @@ class SampleOptimiser:
         return ca.DM(self._box[0]), ca.DM(self._box[1])  # converted once, not per solve
 
     @property
+    def ipopt(self) -> ca.Function:
+        """The per-sample Ipopt solver (built once per formulation, shared by its rebindings)."""
+        return self._ipopt
+
+    @property
     def sqp_iterations(self) -> int:
         """Iterations of the SQP's last solve (0 before its first)."""
         return int(self._sqp.stats().get("iter_count", 0)) if "_sqp" in self.__dict__ else 0

@@ -35,6 +35,7 @@ from scipy.optimize import minimize
 from planner.diagnostics import PlanResult
 from planner.numerics.codegen import compiler
 from planner.planning import plan, planner_for
+from planner.studies.endtoend import markdown as end_to_end_markdown
 from planner.task.problem import Problem, build_problem
 from planner.task.schema import parse_task
 
@@ -78,7 +79,7 @@ PANDA_POS = {
 }
 
 
-def _with_samples(d: dict, N: int) -> dict:
+def with_samples(d: dict, N: int) -> dict:
     d = json.loads(json.dumps(d))
     d["path"]["samples"] = N
     return d
@@ -465,7 +466,7 @@ def _warm_up(first: tuple[dict, int, list[str]]) -> None:
     a process runs slower (the first case's timed plans went from 58 to 36 ms over 19 runs,
     while the next case's were flat)."""
     task, N, _ = first
-    problem = build_problem(parse_task({k: v for k, v in _with_samples(task, N).items() if k != "name"}))
+    problem = build_problem(parse_task({k: v for k, v in with_samples(task, N).items() if k != "name"}))
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < WARM_UP_S:
         plan(problem)
@@ -478,7 +479,7 @@ def run_bench(*, quick: bool = False, repeats: int | None = None, dp_grid: int =
     t_start = time.perf_counter()
     _warm_up(suite(quick)[0])
     for task, N, methods in suite(quick):
-        problem = build_problem(parse_task({k: v for k, v in _with_samples(task, N).items() if k != "name"}))
+        problem = build_problem(parse_task({k: v for k, v in with_samples(task, N).items() if k != "name"}))
         case = Case(task["name"], N, problem.n, problem.m)
 
         def partner(problem: Problem = problem) -> float:
@@ -604,6 +605,8 @@ def markdown(rep: dict[str, Any]) -> str:
                   "| N | redplan time [s] |", "|---|---|",
                   *[f"| {int(n)} | {t:.4g} |" for n, t in zip(s["N"], s["time_s"], strict=True)],
                   "", f"Fitted exponent (log time vs log N): **{s['exponent']:.3f}**."]
+    if "end_to_end" in rep:
+        lines += ["", end_to_end_markdown(rep["end_to_end"])]
     return "\n".join(lines) + "\n"
 
 

@@ -339,7 +339,7 @@ def test_the_optimal_start_rebinds_numbers_and_shares_every_function():
     rebound = planner.rebound(q0)
     assert rebound.formulation is not planner.formulation
     assert rebound.formulation.kkt is planner.formulation.kkt  # the same symbolic functions
-    assert rebound.solver.optimiser._ipopt is planner.solver.optimiser._ipopt  # the same solver
+    assert rebound.solver.optimiser.ipopt is planner.solver.optimiser.ipopt  # the same solver
     task = pr.task.model_copy(update={"initial": pr.task.initial.model_copy(update={
         "optimal": False, "angles": list(np.degrees(pr.robot.theta(q0)))})})
     from planner.task.problem import build_problem

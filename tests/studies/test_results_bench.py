@@ -68,7 +68,7 @@ def test_bench_quick_report_structure(tmp_path, monkeypatch):
 def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value():
     from planner.studies import bench
 
-    task = bench._with_samples(bench.PLANAR_BRANCH, 30)
+    task = bench.with_samples(bench.PLANAR_BRANCH, 30)
     task.pop("name")
     pr = build_problem(parse_task(task))
     Q_dp = bench.planar_dp_path(pr, grid=720)
@@ -83,3 +83,20 @@ def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value()
     free = np.abs(np.diff(Q, axis=0)).max(axis=1) < pr.options.max_step - 1e-4
     inner = free[:-1] & free[1:]
     assert rel[1:-1][inner].max() < 1e-6
+
+
+def test_end_to_end_report_states_every_target_with_its_measurement():
+    from planner.studies.endtoend import markdown, targets
+
+    stage = {"load": 0.1, "initial": 0.6, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "timing": 0.1,
+             "write": 0.01, "total": 0.87}
+    e2e = {"problems": {"a": stage, "b": {**stage, "initial": 0.05, "total": 0.32}},
+           "process": {"import casadi, pinocchio": 0.2, "redplan check 3.2": 0.35,
+                       "redplan plan 3.2 (warm cache)": 1.3, "redplan plan 3.2 (empty cache)": 4.0},
+           "panda": {1000: {"total": 0.8, "initial": 0.7}, 5000: {"total": 2.0, "initial": 0.7}}}
+    rows = targets(e2e)
+    assert len(rows) == 6
+    assert rows[0][2] is False and "(a)" in rows[0][1]  # 0.6 s start against 0.16 s of the rest
+    assert [ok for _, _, ok in rows[1:]] == [False, True, False, False, True]
+    text = markdown(e2e)
+    assert "| a |" in text and "Targets (issue 18)" in text and text.count("| no |") == 4
