@@ -251,7 +251,9 @@ def repeated(one: PlanResult, problem: Problem, k: int) -> PlanResult:
     def shifted(samples: Sequence[int]) -> list[int]:
         return sorted({j + c * (N1 - 1) for c in range(k) for j in samples})
 
-    Q = one.Q[idx]  # each cycle's boundary is the run's own end sample
+    run = one.Q.copy()
+    run[-1] = run[0]  # within the cyclic tolerance already: every cycle starts from the same joints
+    Q = run[idx]
     notes = [*one.notes, Note(NoteKind.REPEATED, f"the plan of one run ({N1} samples, cyclic error "
                               f"{one.cyclic_error:.3g}) runs {k} times", (), {"runs": k})]
     return dataclasses.replace(

@@ -217,6 +217,7 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     # criteria scales and tracked targets refer to this configuration
     q_ref = q_start if q_start is not None else robot.bounds.middle()
     sym = SymbolicModel(robot)
+    task = _turns_as_runs(task)
     cycle = _samples(task, spec, robot, q_ref if q_start is not None else None, a)
     if task.path.repeat > 1 and not cycle.closed:
         raise InputError("a path repeats only when it is closed (its last task values equal its first)",
@@ -237,6 +238,22 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     if q_start is not None:
         _check_on_path(problem, q_start)
     return problem
+
+
+def _turns_as_runs(task: TaskFile) -> TaskFile:
+    """A cyclic plan of a circle of k whole turns is one turn run k times (its samples per
+    turn), so that the joints return to the same values every turn (design.md §15)."""
+    pth = task.path
+    c = pth.circle
+    if not task.redundancy.cyclic or c is None or c.turns <= 1 or not float(c.turns).is_integer():
+        return task
+    k = int(c.turns)
+    per_turn = max(2, (pth.samples - 1) // k + 1)
+    t0, t1 = pth.time
+    circle = c.model_copy(update={"turns": 1.0})
+    path = pth.model_copy(update={"circle": circle, "repeat": pth.repeat * k, "samples": per_turn,
+                                  "time": (t0, t0 + (t1 - t0) / k)})
+    return task.model_copy(update={"path": path})
 
 
 def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:

@@ -134,7 +134,10 @@ def test_path_timing_keeps_time_law_and_reports_violations(tmp_path):
     out = run(f, output=tmp_path / "p.h5", samples=50)
     tm = out.timed
     assert tm.method == "path" and tm.duration == pytest.approx(4 * np.pi)
-    assert any("velocity" in m for m in tm.messages)
+    from planner.diagnostics import NoteKind
+
+    (note,) = [n for n in tm.notes if n.kind is NoteKind.TIMING_LIMITS and "velocity" in n.data]
+    assert note.data["velocity"] > 1
 
 
 @pytest.mark.parametrize("task", [PATENT / "case_3_2_gravity.yaml",

@@ -408,3 +408,15 @@ def test_an_open_path_cannot_repeat():
     with pytest.raises(InputError, match="closed") as info:
         problem_from(d)
     assert info.value.field == "path.repeat"
+
+
+def test_a_cyclic_circle_of_two_turns_returns_to_the_same_joints_each_turn():
+    d = planar_task(path={"coordinates": ["x", "y"], "time": [0, 8], "samples": 81,
+                          "circle": {"center": [1.6, 0.3], "radius": 0.3, "turns": 2}},
+                    redundancy={"cyclic": True, "tasks": [{"criterion": "gravity"}]})
+    pr = problem_from(d)
+    assert pr.options.repeat == 2 and pr.samples.N == 81 and pr.samples.t[-1] == pytest.approx(8.0)
+    r = plan(pr)
+    np.testing.assert_array_equal(r.Q[40], r.Q[0])
+    np.testing.assert_array_equal(r.Q[80], r.Q[0])
+    assert r.worst_task_error <= 1e-9
