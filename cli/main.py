@@ -272,8 +272,9 @@ def export(plan_file: Path, output: Path, fmt: str | None, force: bool) -> None:
 @click.argument("plan_file", metavar="PLAN.h5", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path),
               help="The page (.html); default: next to the plan file.")
+@click.option("--force", is_flag=True, help="Replace an existing file that is not an earlier page.")
 @handle_errors
-def view(plan_file: Path, output: Path | None) -> None:
+def view(plan_file: Path, output: Path | None, force: bool) -> None:
     """Write a self-contained 3-D page of a plan: the robot, its path and the animated
     trajectory (play/pause, time slider), which opens from disk with no network.
 
@@ -281,7 +282,7 @@ def view(plan_file: Path, output: Path | None) -> None:
     """
     from planner.io.viewer import view_plan
 
-    _echo(f"written {view_plan(plan_file, output or plan_file.with_suffix('.html'))}")
+    _echo(f"written {view_plan(plan_file, output or plan_file.with_suffix('.html'), force=force)}")
 
 
 @cli.command()

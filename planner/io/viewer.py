@@ -32,6 +32,7 @@ from planner.io.planfile import PlanFile, read_plan
 from planner.model.robots import Robot
 from planner.model.sources import erd_root, load_robot
 
+GENERATOR = "redplan view"  # the page's marker: an existing page is replaced only when it has it
 MAX_FRAMES = 400  # animation frames (the trajectory is resampled to at most this many)
 ROBOT_NODE = "robot"
 LINK_RADIUS = 0.05  # m, the built-in planar arms' links
@@ -75,12 +76,12 @@ class RecordingWindow:
         calls = "\n".join(
             "viewer.handle_command_bytearray(Uint8Array.from(atob('"
             + base64.b64encode(c).decode() + "'), ch => ch.charCodeAt(0)));" for c in self.commands())
-        return _PAGE.format(title=title.replace("<", "&lt;"), script=script, commands=calls)
+        return _PAGE.format(title=title.replace("<", "&lt;"), script=script, commands=calls, generator=GENERATOR)
 
 
 _PAGE = """<!DOCTYPE html>
 <html>
-<head><meta charset="utf-8"><title>{title}</title>
+<head><meta charset="utf-8"><meta name="generator" content="{generator}"><title>{title}</title>
 <style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
 #title {{ position: absolute; left: 8px; bottom: 8px; font: 13px sans-serif; color: #333; }}</style></head>
 <body>
@@ -148,11 +149,23 @@ def _frames(plan: PlanFile) -> tuple[np.ndarray, np.ndarray, float]:
     return frames, times, float(rate)
 
 
-def view_plan(plan_path: str | Path, out: str | Path) -> Path:
-    """Write the 3-D page of the plan file at `plan_path` to `out` (.html); returns `out`."""
+def view_plan(plan_path: str | Path, out: str | Path, *, force: bool = False) -> Path:
+    """Write the 3-D page of the plan file at `plan_path` to `out` (.html); returns `out`. An
+    existing file there is replaced only when it is an earlier page (or with `force`)."""
     out = Path(out)
+    if out.is_file() and not force and not _is_page(out):
+        raise OutputError(f"{shown(str(out))} exists and is not a redplan view page; it is not replaced "
+                          "(delete it, choose another name, or pass --force)", field="--output")
     with _stable_ids():
         return _view_plan(plan_path, out)
+
+
+def _is_page(path: Path) -> bool:
+    try:
+        with path.open(encoding="utf-8", errors="replace") as f:
+            return f'content="{GENERATOR}"' in f.read(300)
+    except OSError:
+        return False
 
 
 @contextlib.contextmanager

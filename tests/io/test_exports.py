@@ -140,6 +140,18 @@ def test_the_viewer_page_is_self_contained(plan_file, tmp_path):
         assert pattern not in html
 
 
+def test_the_viewer_replaces_its_own_pages_only(plan_file, tmp_path):
+    page = tmp_path / "p.html"
+    assert invoke("view", plan_file, "-o", page)[0] == 0
+    assert invoke("view", plan_file, "-o", page)[0] == 0  # an earlier page
+    mine = tmp_path / "mine.html"
+    mine.write_text("<html>my notes</html>")
+    code, text = invoke("view", plan_file, "-o", mine)
+    assert code == 2 and "not a redplan view page" in text and mine.read_text() == "<html>my notes</html>"
+    code, text = invoke("view", plan_file, "-o", tmp_path / "p.png")
+    assert code == 2 and ".html" in text
+
+
 def _chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
