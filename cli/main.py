@@ -214,6 +214,7 @@ def inspect(plan_file: Path) -> None:
         f"worst residual {s.get('worst_residual', float('nan')):.2e}, "
         f"fallback samples {len(p['solver/fallback_samples'])}",
         "  cyclic error |q_N - q_0|: " + _cyclic(p.group_attrs.get("path", {})),
+        "  smallest clearance: " + _clearance(p),
         "  sample classes: " + ", ".join(f"{c} {n}" for c, n in zip(*np.unique(p['path/sample_class'],
                                                                                 return_counts=True), strict=True)),
         f"  trajectory: {tr.get('method')}, duration {tr.get('duration', 0.0):.3f} s, "
@@ -226,6 +227,16 @@ def inspect(plan_file: Path) -> None:
         lines.append(f"    {name:22s} {v[0]:12.6g} -> {v[-1]:12.6g}   sum {v.sum():.6g} "
                      f"[{p.units[f'path/criteria/{name}']}]")
     _echo("\n".join(lines))
+
+
+def _clearance(p: Any) -> str:
+    if "path/clearance" not in p.data:
+        return "n/a (no environment)"
+    d, pairs = p["path/clearance"], p["path/clearance_pair"]
+    k = int(np.argmin(d))
+    traj = p.data.get("trajectory/clearance")
+    along = f"; {float(np.min(traj)):.4g} m along the trajectory" if traj is not None and len(traj) else ""
+    return f"{d[k]:.4g} m at sample {k} ({pairs[k]}){along}"
 
 
 def _cyclic(path_attrs: dict[str, Any]) -> str:

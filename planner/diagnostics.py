@@ -128,6 +128,8 @@ class PlanResult:
     form: str
     method: str
     notes: list[Note] = field(default_factory=list)
+    clearance: np.ndarray | None = None  # N, m: the smallest distance over the environment's pairs
+    clearance_pair: list[str] | None = None  # N, "link|obstacle" or "link|link"
 
     @property
     def messages(self) -> list[str]:

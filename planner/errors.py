@@ -121,6 +121,16 @@ class StepBoundError(PlanningError):
         super().__init__(message, **kwargs)
 
 
+class ClearanceError(PlanningError):
+    """A configuration comes closer to an obstacle (or to the robot itself) than the margin:
+    `pair` names the link and the obstacle ("link|obstacle" or "link|link"), `distance` [m]."""
+
+    def __init__(self, message: str, *, pair: str, distance: float, **kwargs: Any) -> None:
+        self.pair = pair
+        self.distance = distance
+        super().__init__(message, **kwargs)
+
+
 class SolverError(PlanningError):
     """The NLP solver did not converge to a usable solution."""
 

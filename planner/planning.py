@@ -43,7 +43,14 @@ from planner.diagnostics import (
     repeated,
     sample_ranges,
 )
-from planner.errors import InputError, PlanningError, SolverError, StepBoundError, UnknownNameError
+from planner.errors import (
+    ClearanceError,
+    InputError,
+    PlanningError,
+    SolverError,
+    StepBoundError,
+    UnknownNameError,
+)
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.globalsearch import global_continuation
@@ -151,6 +158,7 @@ class Planner:
 
     def plan(self, settings: PlanSettings | None = None, *, progress: Progress | None = None) -> PlanResult:
         settings = settings or PlanSettings()
+        self.check_start_clearance()
         if self.problem.options.repeat > 1:
             return self._plan_repeated(settings, progress)
         times = StageTimes()
@@ -163,7 +171,40 @@ class Planner:
         else:
             q_first, planner, notes = self.problem.q_start, self, []
         times.initial = time.perf_counter() - t0
-        return planner._plan_from(q_first, settings, times, notes, progress)
+        result = planner._plan_from(q_first, settings, times, notes, progress)
+        return self._checked_clearance(result)
+
+    def check_start_clearance(self) -> None:
+        """A given start that penetrates an obstacle or the robot itself ends planning (exit 1)."""
+        pr = self.problem
+        if pr.scene is None or pr.q_start is None:
+            return
+        c = pr.scene.clearance(pr.q_start[None])
+        if c.distance[0] < 0:
+            link, other = c.pair[0].split("|")
+            raise ClearanceError(f"the initial configuration penetrates {other} with {link} "
+                                 f"(distance {c.distance[0]:.3g} m)", pair=c.pair[0], distance=float(c.distance[0]),
+                                 sample=0, time=float(pr.samples.t[0]))
+
+    def _checked_clearance(self, result: PlanResult) -> PlanResult:
+        """The plan's clearance along the path, measured on the collision geometry; a plan that
+        comes closer than the margin is not returned. Collision avoidance is not planned yet
+        (issue 16): this check keeps an unsafe plan from leaving redplan."""
+        pr = self.problem
+        if pr.scene is None:
+            return result
+        c = pr.scene.clearance(result.Q)
+        result = dataclasses.replace(result, clearance=c.distance, clearance_pair=c.pair)
+        bad = np.flatnonzero(c.distance < pr.margin - tolerances.TASK)
+        if bad.size:
+            k = int(bad[np.argmin(c.distance[bad])])
+            link, other = c.pair[k].split("|")
+            raise ClearanceError(
+                f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
+                f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); redplan measures "
+                "clearance but does not yet plan around obstacles", pair=c.pair[k], distance=float(c.distance[k]),
+                sample=k, time=float(pr.samples.t[k]))
+        return result
 
     def _plan_repeated(self, settings: PlanSettings, progress: Progress | None) -> PlanResult:
         """`path.repeat: k`: the first run planned, then run k times; it must end where it starts."""
@@ -175,7 +216,7 @@ class Planner:
             raise PlanningError(f"path.repeat: the plan of one run ends {err:.3g} (|q_N - q_0|, rad) from where it "
                                 "starts, so it cannot be run again; set redundancy.cyclic: true",
                                 sample=len(one.Q) - 1, time=float(one.problem.samples.t[-1]))
-        return repeated(one, self.problem, self.problem.options.repeat)
+        return self._checked_clearance(repeated(one, self.problem, self.problem.options.repeat))
 
     def _plan_from(self, q_first: np.ndarray, settings: PlanSettings, times: StageTimes, notes: list[Note],
                    progress: Progress | None) -> PlanResult:

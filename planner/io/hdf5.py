@@ -88,6 +88,10 @@ def _write_path(f: h5py.File, result: PlanResult) -> None:
     crit = evaluate_catalogue(pr, Q)
     units = _joint_units(robot)
     g = f.create_group("path")
+    if result.clearance is not None and result.clearance_pair is not None:
+        _ds(g, "clearance", result.clearance, "m", description="smallest distance over the checked pairs, "
+            "measured on the collision geometry")
+        _ds(g, "clearance_pair", np.array(result.clearance_pair, dtype=h5py.string_dtype()), "-")
     if result.cyclic_error is not None:  # a closed path (design.md §15), model coordinates
         g.attrs["cyclic_error"] = result.cyclic_error
     _ds(g, "s", pr.samples.s, "-")
@@ -125,6 +129,9 @@ def _write_trajectory(f: h5py.File, result: PlanResult, tr: TimedTrajectory | No
     _ds(tg, "qd", tr.qd if tr else empty, "rad/s")
     _ds(tg, "qdd", tr.qdd if tr else empty, "rad/s^2")
     _ds(tg, "tau", tr.tau if tr else empty, "N m")
+    scene = result.problem.scene
+    if scene is not None and tr is not None:
+        _ds(tg, "clearance", scene.clearance(tr.q).distance, "m")
     tg.attrs["method"] = tr.method if tr else "none"
     tg.attrs["duration"] = tr.duration if tr else 0.0
     if tr:

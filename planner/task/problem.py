@@ -19,6 +19,7 @@ import numpy as np
 from planner.criteria import CATALOGUE, BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
 from planner.errors import CriterionParameterError, InputError, NotApplicableError
+from planner.model.collision import CollisionScene, obstacle
 from planner.model.robots import Robot
 from planner.model.sources import load_robot
 from planner.model.symbolic import SymbolicModel
@@ -113,6 +114,8 @@ class Problem:
     initial_tolerance: float
     output: Path | None
     base_dir: Path
+    scene: CollisionScene | None = None  # the environment's obstacles and the robot's links
+    margin: float = 0.0  # m, the clearance the plan keeps
 
     @property
     def taskspace(self) -> TaskSpace:
@@ -232,9 +235,11 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
         output = Path(task.output)
         if not output.is_absolute():
             output = base_dir / output
+    scene = _scene(task, robot, a, base_dir)
     problem = Problem(name=task.name or "task", task=task, text=text, robot=robot, sym=sym, ctx=ctx, samples=samples,
                       levels=levels, options=options, q_start=q_start, initial_tolerance=task.initial.tolerance,
-                      output=output, base_dir=base_dir)
+                      output=output, base_dir=base_dir, scene=scene,
+                      margin=task.environment.margin if task.environment else 0.0)
     if q_start is not None:
         _check_on_path(problem, q_start)
     return problem
@@ -254,6 +259,16 @@ def _turns_as_runs(task: TaskFile) -> TaskFile:
     path = pth.model_copy(update={"circle": circle, "repeat": pth.repeat * k, "samples": per_turn,
                                   "time": (t0, t0 + (t1 - t0) / k)})
     return task.model_copy(update={"path": path})
+
+
+def _scene(task: TaskFile, robot: Robot, a: float, base_dir: Path) -> CollisionScene | None:
+    env = task.environment
+    if env is None:
+        return None
+    obstacles = [obstacle(o.model_dump(exclude_none=True), a, base_dir, f"environment.obstacles[{i}]")
+                 for i, o in enumerate(env.obstacles)]
+    self_collision = env.self_collision if env.self_collision is not None else True
+    return CollisionScene(robot, obstacles, self_collision=self_collision, link_radius=task.robot.link_radius)
 
 
 def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:

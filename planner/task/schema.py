@@ -59,6 +59,7 @@ class Links(Strict):
 
 class RobotSpec(Strict):
     model: str
+    link_radius: Annotated[Num, Field(gt=0)] = 0.05  # m, the built-in planar arms' link capsules
     frame: str | None = None
     joint_coordinates: Literal["relative", "absolute"] = "relative"
     lock: dict[str, Num] = Field(default_factory=dict)
@@ -174,6 +175,52 @@ class Timing(Strict):
     gridpoints: Int | None = Field(None, ge=10, le=MAX_GRIDPOINTS)
 
 
+Positive = Annotated[Num, Field(gt=0)]
+SHAPE_KEYS = {"sphere": ("center", "radius"), "box": ("center", "size"), "capsule": ("start", "end", "radius"),
+              "cylinder": ("start", "end", "radius"), "mesh": ("file",)}
+
+
+class Obstacle(Strict):
+    name: str
+    shape: Literal["sphere", "box", "capsule", "cylinder", "mesh"]
+    center: list[Num] | None = None
+    radius: Positive | None = None
+    size: list[Positive] | None = None
+    start: list[Num] | None = None
+    end: list[Num] | None = None
+    file: str | None = None
+    position: list[Num] | None = None
+    rotation: list[Num] | None = None
+    rpy: list[Num] | None = None
+
+    @model_validator(mode="after")
+    def _keys_of_the_shape(self) -> Obstacle:
+        missing = [k for k in SHAPE_KEYS[self.shape] if getattr(self, k) is None]
+        if missing:
+            raise ValueError(f"a {self.shape} needs {', '.join(missing)}")
+        for key, sizes in (("center", (2, 3)), ("start", (2, 3)), ("end", (2, 3)), ("size", (3,)),
+                           ("position", (3,)), ("rotation", (4,)), ("rpy", (3,))):
+            v = getattr(self, key)
+            if v is not None and len(v) not in sizes:
+                raise ValueError(f"{key} needs {' or '.join(map(str, sizes))} values, got {len(v)}")
+        return self
+
+
+class Environment(Strict):
+    margin: Annotated[Num, Field(ge=0)] = 0.01  # m, the clearance kept
+    self_collision: bool | None = None  # default: where the robot has link geometry
+    obstacles: list[Obstacle] = Field(default_factory=list)
+
+    @field_validator("obstacles")
+    @classmethod
+    def _unique_names(cls, v: list[Obstacle]) -> list[Obstacle]:
+        names = [o.name for o in v]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"obstacle names must be distinct: {', '.join(dup)}")
+        return v
+
+
 class TaskFile(Strict):
     name: str | None = None
     description: str | None = None
@@ -183,6 +230,7 @@ class TaskFile(Strict):
     initial: Initial
     redundancy: Redundancy
     timing: Timing = Field(default_factory=lambda: Timing())
+    environment: Environment | None = None
     output: str | None = None
 
     @field_validator("initial", mode="before")
@@ -204,7 +252,7 @@ class TaskFile(Strict):
 _MODELS: dict[str, type[BaseModel]] = {
     "": TaskFile, "robot": RobotSpec, "robot.links": Links, "path": PathSpec, "path.line": Line,
     "path.circle": Circle, "path.waypoints": Waypoint, "initial": Initial, "redundancy": Redundancy,
-    "redundancy.tasks": TaskEntry, "timing": Timing,
+    "redundancy.tasks": TaskEntry, "timing": Timing, "environment": Environment, "environment.obstacles": Obstacle,
 }
 
 

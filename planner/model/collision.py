@@ -1,0 +1,177 @@
+"""The robot among its obstacles: collision geometry and exact clearances (design.md §13).
+
+Robot geometry is the URDF's `<collision>` elements (meshes included) read with
+Pinocchio's geometry model, locked joints removed as the robot's model was; the
+built-in planar arms get a capsule per link of radius `link_radius`.
+Obstacles are coal shapes fixed in the world. Distances are coal's, between the
+robot's links and every obstacle, and between the robot's own links except
+adjacent ones and the pairs the robot's SRDF disables.
+
+`CollisionScene.clearance(Q)` is the smallest distance over all checked pairs
+at every row of Q, measured on the collision geometry itself, with the pair.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from planner.errors import InputError, MissingExtraError
+from planner.model.robots import Robot
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """An obstacle in SI units: a coal shape and its placement in the world."""
+
+    name: str
+    shape: Any  # coal.ShapeBase or coal.BVHModelBase
+    placement: pin.SE3
+
+
+@dataclass(frozen=True)
+class Clearance:
+    distance: np.ndarray  # N, m (negative: penetration depth where coal reports it)
+    pair: list[str]  # N, "link|obstacle" or "link|link"
+
+
+class CollisionScene:
+    """Robot links and obstacles in one Pinocchio geometry model, with the pairs to check."""
+
+    def __init__(self, robot: Robot, obstacles: list[ObstacleSpec], *, self_collision: bool,
+                 link_radius: float = 0.05) -> None:
+        self.robot = robot
+        geom = _robot_geometry(robot, link_radius)
+        self.link_count = len(geom.geometryObjects)
+        for ob in obstacles:
+            geom.addGeometryObject(pin.GeometryObject(ob.name, 0, ob.placement, ob.shape))
+        self.names = [g.name for g in geom.geometryObjects]
+        links = range(self.link_count)
+        pairs = [(i, j) for i in links for j in range(self.link_count, len(self.names))]
+        if self_collision:
+            pairs += [(i, j) for i in links for j in links if i < j and self._may_touch(geom, i, j)]
+        for i, j in pairs:
+            geom.addCollisionPair(pin.CollisionPair(i, j))
+        srdf = _srdf(robot)
+        if self_collision and srdf is not None:
+            pin.removeCollisionPairs(robot.model, geom, str(srdf))  # the pairs the SRDF disables
+        self.pairs = [(int(p.first), int(p.second)) for p in geom.collisionPairs]
+        self.geom = geom
+        self.data = robot.model.createData()
+        self.gdata = geom.createData()
+
+    def _may_touch(self, geom: pin.GeometryModel, i: int, j: int) -> bool:
+        """Not the same or adjacent bodies (their geometries meet at the joint by design)."""
+        a, b = geom.geometryObjects[i].parentJoint, geom.geometryObjects[j].parentJoint
+        parents = self.robot.model.parents
+        return a != b and parents[a] != b and parents[b] != a
+
+    def clearance(self, Q: np.ndarray) -> Clearance:
+        """The smallest pair distance [m] at every row of Q (model coordinates), and its pair."""
+        dist = np.full(len(Q), np.inf)
+        which: list[str] = []
+        for k, q in enumerate(np.atleast_2d(Q)):
+            pin.computeDistances(self.robot.model, self.data, self.geom, self.gdata, self.robot.pin_q(q))
+            values = [r.min_distance for r in self.gdata.distanceResults]
+            if not values:
+                which.append("")
+                continue
+            m = int(np.argmin(values))
+            i, j = self.pairs[m]
+            dist[k] = values[m]
+            which.append(f"{self.names[i]}|{self.names[j]}")
+        return Clearance(dist, which)
+
+
+def _srdf(robot: Robot) -> Path | None:
+    """The SRDF next to a robot's URDF (example-robot-data: ../srdf/<name>.srdf)."""
+    if robot.source is None:
+        return None
+    folder = robot.source.parent.parent / "srdf"
+    found = sorted(folder.glob(f"{robot.source.stem}*.srdf")) if folder.is_dir() else []
+    return found[0] if found else None
+
+
+def _robot_geometry(robot: Robot, link_radius: float) -> pin.GeometryModel:
+    if robot.source is None:
+        return _planar_capsules(robot, link_radius)
+    from planner.model.sources import erd_root
+
+    full = pin.buildModelFromUrdf(str(robot.source))
+    dirs = [str(robot.source.parent)]
+    try:
+        root = erd_root()
+        dirs += [str(root), str(root.parent), str(root.parent.parent)]
+    except MissingExtraError:
+        pass
+    geom = pin.buildGeomFromUrdf(full, str(robot.source), pin.GeometryType.COLLISION, package_dirs=dirs)
+    if not robot.locked:
+        return geom
+    q = pin.neutral(full)
+    for name, value in robot.locked.items():
+        q[full.joints[full.getJointId(name)].idx_q] = value
+    _, reduced = pin.buildReducedModel(full, geom, [full.getJointId(n) for n in robot.locked], q)
+    return reduced
+
+
+def _planar_capsules(robot: Robot, radius: float) -> pin.GeometryModel:
+    """A capsule of `radius` along every link of a built-in planar arm."""
+    import coal
+
+    model = robot.model
+    geom = pin.GeometryModel()
+    tip = model.frames[robot.frame_id()].placement.translation
+    for jid in range(1, model.njoints):
+        end = model.jointPlacements[jid + 1].translation if jid + 1 < model.njoints else tip
+        length = float(np.linalg.norm(end))
+        place = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([length / 2, 0.0, 0.0]))
+        geom.addGeometryObject(pin.GeometryObject(f"link{jid}", jid, place, coal.Capsule(radius, length)))
+    return geom
+
+
+def planar3(v: Any) -> np.ndarray:
+    """A point of the task file: [x, y] means z = 0 (planar arms)."""
+    a = np.asarray(v, dtype=float)
+    return np.append(a, 0.0) if a.size == 2 else a
+
+
+def obstacle(spec: dict[str, Any], angle_scale: float, base_dir: Path, field: str) -> ObstacleSpec:
+    """An obstacle of the task file (validated by the schema) as a coal shape and placement."""
+    import coal
+
+    shape = spec["shape"]
+    name = spec["name"]
+    rotation = np.eye(3)
+    if spec.get("rotation") is not None:
+        w, x, y, z = spec["rotation"]
+        rotation = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+    elif spec.get("rpy") is not None:
+        r, p, yaw = (float(v) * angle_scale for v in spec["rpy"])
+        rotation = pin.rpy.rpyToMatrix(r, p, yaw)
+    if shape == "sphere":
+        return ObstacleSpec(name, coal.Sphere(spec["radius"]), pin.SE3(np.eye(3), planar3(spec["center"])))
+    if shape == "box":
+        return ObstacleSpec(name, coal.Box(*map(float, spec["size"])), pin.SE3(rotation, planar3(spec["center"])))
+    if shape in ("capsule", "cylinder"):
+        a, b = planar3(spec["start"]), planar3(spec["end"])
+        axis = b - a
+        length = float(np.linalg.norm(axis))
+        if length == 0:
+            raise InputError("start and end must differ", field=f"{field}.end")
+        z = axis / length
+        helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
+        x = np.cross(helper, z)
+        x /= np.linalg.norm(x)
+        R = np.column_stack([x, np.cross(z, x), z])
+        cls = coal.Capsule if shape == "capsule" else coal.Cylinder
+        return ObstacleSpec(name, cls(spec["radius"], length), pin.SE3(R, 0.5 * (a + b)))
+    path = Path(spec["file"])
+    path = path if path.is_absolute() else base_dir / path
+    if not path.is_file():
+        raise InputError(f"mesh file {str(path)!r} does not exist", field=f"{field}.file")
+    mesh = coal.MeshLoader().load(str(path))
+    return ObstacleSpec(name, mesh, pin.SE3(rotation, planar3(spec.get("position") or [0, 0, 0])))

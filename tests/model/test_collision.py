@@ -1,0 +1,105 @@
+"""Environments (design.md §13, first part of issue 16): obstacles validated, clearance measured
+with coal on the collision geometry, and no plan that comes closer than the margin leaves redplan.
+Planning around obstacles is not built yet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from cli.main import cli
+from planner.model.collision import CollisionScene, obstacle
+from planner.model.sources import load_robot
+from tests.helpers import PATENT
+
+
+def _task(obstacles, margin=0.02) -> dict:
+    d = yaml.safe_load((PATENT / "case_3_2_gravity.yaml").read_text())
+    d.pop("output")
+    d["path"]["samples"] = 60
+    d["environment"] = {"margin": margin, "obstacles": obstacles}
+    return d
+
+
+def invoke(tmp_path: Path, d: dict, *args) -> tuple[int, str]:
+    task = tmp_path / "t.yaml"
+    task.write_text(yaml.safe_dump(d))
+    res = CliRunner().invoke(cli, ["plan", str(task), "-o", str(tmp_path / "p.h5"), *map(str, args)])
+    out = res.output + (res.stderr if res.stderr_bytes is not None else "")
+    assert "Traceback" not in out, out
+    return res.exit_code, out
+
+
+def _segment_distance(p, a, b) -> float:
+    t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0, 1)
+    return float(np.linalg.norm(p - (a + t * (b - a))))
+
+
+def test_planar_clearance_is_the_closed_form_capsule_to_sphere_distance():
+    robot = load_robot("planar3r", coordinates="absolute")
+    ball = obstacle({"name": "ball", "shape": "sphere", "center": [0.4, 1.6], "radius": 0.2}, 1.0, Path("."),
+                    "environment.obstacles[0]")
+    scene = CollisionScene(robot, [ball], self_collision=False, link_radius=0.05)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        th = rng.uniform(-np.pi, np.pi, 3)
+        q = robot.q_from_theta(th)
+        joints = np.vstack([[0, 0], np.cumsum(np.column_stack([np.cos(th), np.sin(th)]), axis=0)])
+        c = np.array([0.4, 1.6])
+        expected = min(_segment_distance(c, joints[i], joints[i + 1]) for i in range(3)) - 0.05 - 0.2
+        got = scene.clearance(q[None])
+        if expected > 1e-3:  # coal's distance is exact for separated convex shapes
+            assert got.distance[0] == pytest.approx(expected, abs=1e-9)
+            assert got.pair[0].endswith("|ball")
+
+
+def test_a_plan_clear_of_its_obstacles_records_its_clearance(tmp_path):
+    code, text = invoke(tmp_path, _task([{"name": "ball", "shape": "sphere", "center": [-1.0, 1.5], "radius": 0.2}]))
+    assert code == 0, text
+    from planner.io.planfile import read_plan as read
+
+    p = read(tmp_path / "p.h5")
+    assert p["path/clearance"].min() >= 0.02 and len(p["path/clearance_pair"]) == len(p["path/t"])
+    assert p["trajectory/clearance"].min() >= 0.02 - 0.005
+    res = CliRunner().invoke(cli, ["inspect", str(tmp_path / "p.h5")])
+    assert "smallest clearance" in res.output
+
+
+def test_a_plan_through_an_obstacle_is_exit_1_naming_the_link_and_the_obstacle(tmp_path):
+    post = {"name": "post", "shape": "capsule", "start": [1.2, -1.5], "end": [1.2, -0.9], "radius": 0.1}
+    code, text = invoke(tmp_path, _task([post]))
+    assert code == 1 and "post" in text and "link" in text and "sample" in text
+    assert not (tmp_path / "p.h5").exists()
+
+
+def test_a_start_inside_an_obstacle_is_exit_1(tmp_path):
+    code, text = invoke(tmp_path, _task([{"name": "ball", "shape": "sphere", "center": [0.3, 0.3], "radius": 0.1}]))
+    assert code == 1 and "initial configuration penetrates ball with link1" in text
+
+
+@pytest.mark.parametrize("obstacles,field", [
+    ([{"name": "b", "shape": "sphere", "center": [0, 1], "radius": -1}], "environment.obstacles[0].radius"),
+    ([{"name": "b", "shape": "sphere", "center": [0, 1]}], "environment.obstacles[0]"),
+    ([{"name": "b", "shape": "box", "center": [0, 1, 0], "size": [1, 1]}], "environment.obstacles[0]"),
+    ([{"name": "b", "shape": "cone", "center": [0, 1]}], "environment.obstacles[0].shape"),
+    ([{"name": "b", "shape": "sphere", "center": [0, 1], "radius": 1}] * 2, "environment.obstacles"),
+    ([{"name": "m", "shape": "mesh", "file": "nothere.stl"}], "environment.obstacles[0].file"),
+])
+def test_malformed_obstacles_are_exit_2_naming_the_field(tmp_path, obstacles, field):
+    code, text = invoke(tmp_path, _task(obstacles))
+    assert code == 2 and field in text, text
+
+
+def test_self_collision_pairs_leave_out_adjacent_links_and_the_srdf_ones():
+    robot = load_robot("panda")
+    with_srdf = CollisionScene(robot, [], self_collision=True)
+    names = with_srdf.names
+    links = {n.rsplit("_", 1)[0] for n in names}
+    assert "panda_link0" in links
+    pairs = {tuple(sorted((names[i].rsplit("_", 1)[0], names[j].rsplit("_", 1)[0]))) for i, j in with_srdf.pairs}
+    assert ("panda_link0", "panda_link1") not in pairs  # adjacent
+    assert 0 < len(pairs) < len(links) * (len(links) - 1) // 2
