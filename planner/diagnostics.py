@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from planner import tolerances
+from planner.errors import ClearanceError
 from planner.solve.conditions import SampleClass, StationarityModel
 from planner.solve.continuation import ContinuationResult
 from planner.solve.transcription import NLPSolution
@@ -264,3 +265,36 @@ def repeated(one: PlanResult, problem: Problem, k: int) -> PlanResult:
         sample_class=[one.sample_class[i] for i in idx], fallback=shifted(one.fallback),
         switched=shifted(one.switched), active_limits=one.active_limits[idx],
         level_integrals=np.asarray(one.level_integrals) * k, notes=notes)
+
+
+def check_start_clearance(problem: Problem) -> None:
+    """A given start that penetrates an obstacle or the robot itself ends planning (exit 1)."""
+    pr = problem
+    if pr.scene is None or pr.q_start is None:
+        return
+    c = pr.scene.clearance(pr.q_start[None])
+    if c.distance[0] < 0:
+        link, other = c.pair[0].split("|")
+        raise ClearanceError(f"the initial configuration penetrates {other} with {link} "
+                             f"(distance {c.distance[0]:.3g} m)", pair=c.pair[0], distance=float(c.distance[0]),
+                             sample=0, time=float(pr.samples.t[0]))
+
+def checked_clearance(result: PlanResult) -> PlanResult:
+    """The plan's clearance along the path, measured on the collision geometry; a plan that
+    comes closer than the margin is not returned. Collision avoidance is not planned yet
+    (issue 16): this check keeps an unsafe plan from leaving redplan."""
+    pr = result.problem
+    if pr.scene is None:
+        return result
+    c = pr.scene.clearance(result.Q)
+    result = dataclasses.replace(result, clearance=c.distance, clearance_pair=c.pair)
+    bad = np.flatnonzero(c.distance < pr.margin - tolerances.TASK)
+    if bad.size:
+        k = int(bad[np.argmin(c.distance[bad])])
+        link, other = c.pair[k].split("|")
+        raise ClearanceError(
+            f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
+            f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); redplan measures "
+            "clearance but does not yet plan around obstacles", pair=c.pair[k], distance=float(c.distance[k]),
+            sample=k, time=float(pr.samples.t[k]))
+    return result

@@ -38,13 +38,14 @@ from planner.diagnostics import (
     PlanResult,
     Solved,
     StageTimes,
+    check_start_clearance,
+    checked_clearance,
     cyclic_error,
     diagnose,
     repeated,
     sample_ranges,
 )
 from planner.errors import (
-    ClearanceError,
     InputError,
     PlanningError,
     SolverError,
@@ -158,7 +159,7 @@ class Planner:
 
     def plan(self, settings: PlanSettings | None = None, *, progress: Progress | None = None) -> PlanResult:
         settings = settings or PlanSettings()
-        self.check_start_clearance()
+        check_start_clearance(self.problem)
         if self.problem.options.repeat > 1:
             return self._plan_repeated(settings, progress)
         times = StageTimes()
@@ -171,40 +172,7 @@ class Planner:
         else:
             q_first, planner, notes = self.problem.q_start, self, []
         times.initial = time.perf_counter() - t0
-        result = planner._plan_from(q_first, settings, times, notes, progress)
-        return self._checked_clearance(result)
-
-    def check_start_clearance(self) -> None:
-        """A given start that penetrates an obstacle or the robot itself ends planning (exit 1)."""
-        pr = self.problem
-        if pr.scene is None or pr.q_start is None:
-            return
-        c = pr.scene.clearance(pr.q_start[None])
-        if c.distance[0] < 0:
-            link, other = c.pair[0].split("|")
-            raise ClearanceError(f"the initial configuration penetrates {other} with {link} "
-                                 f"(distance {c.distance[0]:.3g} m)", pair=c.pair[0], distance=float(c.distance[0]),
-                                 sample=0, time=float(pr.samples.t[0]))
-
-    def _checked_clearance(self, result: PlanResult) -> PlanResult:
-        """The plan's clearance along the path, measured on the collision geometry; a plan that
-        comes closer than the margin is not returned. Collision avoidance is not planned yet
-        (issue 16): this check keeps an unsafe plan from leaving redplan."""
-        pr = self.problem
-        if pr.scene is None:
-            return result
-        c = pr.scene.clearance(result.Q)
-        result = dataclasses.replace(result, clearance=c.distance, clearance_pair=c.pair)
-        bad = np.flatnonzero(c.distance < pr.margin - tolerances.TASK)
-        if bad.size:
-            k = int(bad[np.argmin(c.distance[bad])])
-            link, other = c.pair[k].split("|")
-            raise ClearanceError(
-                f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
-                f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); redplan measures "
-                "clearance but does not yet plan around obstacles", pair=c.pair[k], distance=float(c.distance[k]),
-                sample=k, time=float(pr.samples.t[k]))
-        return result
+        return checked_clearance(planner._plan_from(q_first, settings, times, notes, progress))
 
     def _plan_repeated(self, settings: PlanSettings, progress: Progress | None) -> PlanResult:
         """`path.repeat: k`: the first run planned, then run k times; it must end where it starts."""
@@ -216,7 +184,7 @@ class Planner:
             raise PlanningError(f"path.repeat: the plan of one run ends {err:.3g} (|q_N - q_0|, rad) from where it "
                                 "starts, so it cannot be run again; set redundancy.cyclic: true",
                                 sample=len(one.Q) - 1, time=float(one.problem.samples.t[-1]))
-        return self._checked_clearance(repeated(one, self.problem, self.problem.options.repeat))
+        return checked_clearance(repeated(one, self.problem, self.problem.options.repeat))
 
     def _plan_from(self, q_first: np.ndarray, settings: PlanSettings, times: StageTimes, notes: list[Note],
                    progress: Progress | None) -> PlanResult:
@@ -260,7 +228,7 @@ class Planner:
         e_cont = self._task_error(cont.Q)
         situation = Situation(self, branch, bool(e_cont.max() <= tolerances.TASK))
         stage = next(SOLVE_STAGES[name] for name in settings.stages if SOLVE_STAGES[name].applies(situation))
-        sol = self._close_cycle(branch, stage.run(situation, settings, times), settings, times)
+        sol = CycleCloser(self).close(branch, stage.run(situation, settings, times), settings, times)
         self._note_windows(branch)
         Q, e = sol.Q, (e_cont if sol.Q is cont.Q else self._task_error(sol.Q))
         if not sol.success or e.max() > tolerances.TASK:
@@ -271,53 +239,6 @@ class Planner:
                 raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e[k]:.3g} (m or rad)",
                                   status=sol.status, sample=k, time=float(pr.samples.t[k]))
         return Solved(Q, e, sol, sol.integrals, cont, branch.fallback)
-
-    def _close_cycle(self, branch: _Branch, sol: NLPSolution, settings: PlanSettings,
-                     times: StageTimes) -> NLPSolution:
-        """`redundancy.cyclic`: a closed path's plan that does not end where it starts. The path
-        is continued backwards from its start configuration at the end down to its last window
-        (the middle without windows): the branch that ends where the plan starts. The window
-        NLP then joins the two branches over that window, the last sample pinned at the first;
-        the samples that give way are the fallback samples the diagnosis finds."""
-        pr = self.problem
-        err = cyclic_error(pr, sol.Q)
-        if not pr.options.cyclic or err is None or err <= tolerances.CYCLIC or not sol.success:
-            return sol
-        if pr.options.method != "stationarity" or len(pr.levels) != 1:
-            raise InputError("a cyclic plan needs the stationarity method and one priority level",
-                             field="redundancy.cyclic")
-        N = len(sol.Q)
-        runs = np.split(np.asarray(branch.windows), np.flatnonzero(np.diff(branch.windows) > 1) + 1)
-        a, b = (int(runs[-1][0]), int(runs[-1][-1])) if branch.windows else (N // 2 - 2, N // 2 + 2)
-        t0 = time.perf_counter()
-        Q = sol.Q.copy()
-        Q[a:] = self._backward(sol.Q[0], a)
-        Q[-1] = sol.Q[0]
-        free = np.array(sorted((set(branch.free.tolist()) - set(range(b + 1, N))) | set(range(a, b + 1))), dtype=int)
-        closed = self.window_nlp(len(free), settings.verbose).solve(Q, free, branch.cont.sides)
-        times.solve += time.perf_counter() - t0
-        again = cyclic_error(pr, closed.Q)
-        ok = (closed.success and bool(self._task_error(closed.Q).max() <= tolerances.TASK)
-              and float(joint_steps(closed.Q).max(initial=0.0)) <= pr.options.max_step * (1 + tolerances.STEP_RTOL))
-        text = (f"redundancy.cyclic: samples {a}-{N - 1} follow the branch that ends where the plan starts, joined "
-                f"over samples {a}-{b}: cyclic error {err:.3g} -> {again if ok else err:.3g}")
-        branch.notes.append(Note(NoteKind.CYCLIC, text + ("" if ok else f" (failed: {closed.status})"),
-                                 tuple(range(a, N)), {"before": err, "after": again if ok else err}))
-        if not ok:
-            return sol
-        return dataclasses.replace(closed, integrals=self._integrals(closed.Q))
-
-    def _backward(self, q_end: np.ndarray, start: int) -> np.ndarray:
-        """Samples start..N-1 by continuation from the last one, at q_end, backwards."""
-        s = self.problem.samples
-
-        def back(a: np.ndarray | None) -> np.ndarray | None:
-            return None if a is None else a[start:][::-1]
-
-        reverse = PathSamples(t=s.t[start:][::-1], s=s.s[start:][::-1], positions=s.positions[start:][::-1],
-                              phi=back(s.phi), rotations=back(s.rotations), directions=back(s.directions))
-        sub = dataclasses.replace(self.problem, samples=reverse)
-        return Planner(sub, self.formulation).continuation(q_end).Q[::-1]
 
     def _skip(self, branch: _Branch) -> NLPSolution:
         branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "
@@ -450,6 +371,60 @@ class Planner:
         return NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
                            "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"),
                            self._integrals(cont.Q))
+
+
+class CycleCloser:
+    """`redundancy.cyclic` for one planner: a closed path's plan made to end where it starts."""
+
+    def __init__(self, planner: Planner) -> None:
+        self.planner = planner
+
+    def close(self, branch: _Branch, sol: NLPSolution, settings: PlanSettings, times: StageTimes) -> NLPSolution:
+        """`redundancy.cyclic`: a closed path's plan that does not end where it starts. The path
+        is continued backwards from its start configuration at the end down to its last window
+        (the middle without windows): the branch that ends where the plan starts. The window
+        NLP then joins the two branches over that window, the last sample pinned at the first;
+        the samples that give way are the fallback samples the diagnosis finds."""
+        planner = self.planner
+        pr = planner.problem
+        err = cyclic_error(pr, sol.Q)
+        if not pr.options.cyclic or err is None or err <= tolerances.CYCLIC or not sol.success:
+            return sol
+        if pr.options.method != "stationarity" or len(pr.levels) != 1:
+            raise InputError("a cyclic plan needs the stationarity method and one priority level",
+                             field="redundancy.cyclic")
+        N = len(sol.Q)
+        runs = np.split(np.asarray(branch.windows), np.flatnonzero(np.diff(branch.windows) > 1) + 1)
+        a, b = (int(runs[-1][0]), int(runs[-1][-1])) if branch.windows else (N // 2 - 2, N // 2 + 2)
+        t0 = time.perf_counter()
+        Q = sol.Q.copy()
+        Q[a:] = self._backward(sol.Q[0], a)
+        Q[-1] = sol.Q[0]
+        free = np.array(sorted((set(branch.free.tolist()) - set(range(b + 1, N))) | set(range(a, b + 1))), dtype=int)
+        closed = planner.window_nlp(len(free), settings.verbose).solve(Q, free, branch.cont.sides)
+        times.solve += time.perf_counter() - t0
+        again = cyclic_error(pr, closed.Q)
+        ok = (closed.success and bool(planner._task_error(closed.Q).max() <= tolerances.TASK)
+              and float(joint_steps(closed.Q).max(initial=0.0)) <= pr.options.max_step * (1 + tolerances.STEP_RTOL))
+        text = (f"redundancy.cyclic: samples {a}-{N - 1} follow the branch that ends where the plan starts, joined "
+                f"over samples {a}-{b}: cyclic error {err:.3g} -> {again if ok else err:.3g}")
+        branch.notes.append(Note(NoteKind.CYCLIC, text + ("" if ok else f" (failed: {closed.status})"),
+                                 tuple(range(a, N)), {"before": err, "after": again if ok else err}))
+        if not ok:
+            return sol
+        return dataclasses.replace(closed, integrals=planner._integrals(closed.Q))
+
+    def _backward(self, q_end: np.ndarray, start: int) -> np.ndarray:
+        """Samples start..N-1 by continuation from the last one, at q_end, backwards."""
+        s = self.planner.problem.samples
+
+        def back(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[start:][::-1]
+
+        reverse = PathSamples(t=s.t[start:][::-1], s=s.s[start:][::-1], positions=s.positions[start:][::-1],
+                              phi=back(s.phi), rotations=back(s.rotations), directions=back(s.directions))
+        sub = dataclasses.replace(self.planner.problem, samples=reverse)
+        return Planner(sub, self.planner.formulation).continuation(q_end).Q[::-1]
 
 
 @dataclass(frozen=True)
