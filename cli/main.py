@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import signal
 import sys
 from collections.abc import Callable, Iterator
@@ -433,6 +434,9 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
 
 
 def main() -> None:
+    # a new problem's functions compile in parallel, for the next run, while this one runs
+    # them in CasADi's virtual machine (same results): a first plan does not wait for the compiler
+    os.environ.setdefault("REDPLAN_COMPILE", "background")
     cli(prog_name="redplan")
 
 

@@ -15,7 +15,9 @@ conversions' overhead.
 Configuration (environment):
 - `REDPLAN_COMPILE`: `auto` (default: compile when a C compiler is found), `0` (never:
   every function runs in the virtual machine, with identical results), `1` (always;
-  a failing compiler is an error then);
+  a failing compiler is an error then), `background` (what is not compiled yet runs in
+  the virtual machine while the compiler builds it in parallel threads, for the next
+  process; the `redplan` command's default);
 - `REDPLAN_CACHE`: cache directory (default `$XDG_CACHE_HOME/redplan` or `~/.cache/redplan`);
 - `CC`: the compiler (default `cc`).
 Compilation never changes a result: the generated code performs the same IEEE operations.
@@ -23,6 +25,7 @@ Compilation never changes a result: the generated code performs the same IEEE op
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import logging
 import os
@@ -53,6 +56,8 @@ CODE_VERSION = "2"
 def _mode() -> str:
     """REDPLAN_COMPILE as "off", "on" or "auto"."""
     mode = os.environ.get("REDPLAN_COMPILE", "auto").strip().lower()
+    if mode == "background":
+        return mode
     return "off" if mode in ("0", "off", "no", "false") else "on" if mode in ("1", "on", "yes", "true") else "auto"
 
 
@@ -216,6 +221,40 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
         log.debug("%s: %d bytes of C, above %d; kept in the virtual machine", name, len(src), MAX_SOURCE_BYTES)
         skip.touch()
         return None
+    if _mode() == "background":  # this process runs the virtual machine; the library is for the next
+        _background(name, src, lib, cc)
+        return None
+    _compile(name, src, lib, cc)
+    return lib
+
+
+_PENDING: list[threading.Thread] = []
+
+
+def _background(name: str, src: str, lib: Path, cc: str) -> None:
+    """Compile in a thread (the compiler is another process: the cores work in parallel); the
+    process waits for its compilations at exit, so that they reach the cache."""
+    def work() -> None:
+        try:
+            _compile(name, src, lib, cc)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            log.warning("compiling %s failed (%s)", name, getattr(exc, "stderr", None) or exc)
+
+    if not _PENDING:
+        atexit.register(wait_for_compilations)
+    thread = threading.Thread(target=work, name=f"compile {name}")
+    thread.start()
+    _PENDING.append(thread)
+
+
+def wait_for_compilations() -> None:
+    """Wait until every background compilation has reached the cache."""
+    while _PENDING:
+        _PENDING.pop().join()
+
+
+def _compile(name: str, src: str, lib: Path, cc: str) -> None:
+    out_dir = lib.parent
     t0 = time.perf_counter()
     fd, tmp_src = tempfile.mkstemp(suffix=".c", dir=out_dir)
     with os.fdopen(fd, "w") as fh:
@@ -229,4 +268,3 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
             if os.path.exists(p):
                 os.unlink(p)
     log.debug("compiled %s in %.2f s -> %s", name, time.perf_counter() - t0, lib)
-    return lib
