@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import signal
 import sys
 from collections.abc import Callable, Iterator
@@ -153,7 +152,7 @@ def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None
     """
     from planner.api import run
 
-    with progress_bar(not State.quiet) as prog:
+    with _compile_in_background(), progress_bar(not State.quiet) as prog:
         out = run(task, output=output, samples=samples, plot=plot, progress=prog, verbose=State.verbose,
                   force=force)
     r, tm = out.result, out.timed
@@ -365,7 +364,7 @@ def batch(tasks: tuple[Path, ...], criteria_list: str, criteria_file: Path | Non
 
     crits = [c.strip() for c in criteria_list.split(",") if c.strip()]
     bar = None
-    with progress_bar(not State.quiet) as prog:
+    with _compile_in_background(), progress_bar(not State.quiet) as prog:
         if prog is not None:
             def bar(done: int, failed: int, total: int) -> None:
                 prog(f"jobs ({failed} failed)", done, total)
@@ -433,10 +432,16 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
         _echo("\n".join(f"written {f}" for f in files))
 
 
+def _compile_in_background() -> contextlib.AbstractContextManager[None]:
+    """A new problem's functions compile in parallel, for the next run, while this one runs them
+    in CasADi's virtual machine (same results): a first plan does not wait for the compiler.
+    Not for `bench` and `results`, which time and regenerate with compiled code."""
+    from planner.numerics.codegen import compile_in_background
+
+    return compile_in_background()
+
+
 def main() -> None:
-    # a new problem's functions compile in parallel, for the next run, while this one runs
-    # them in CasADi's virtual machine (same results): a first plan does not wait for the compiler
-    os.environ.setdefault("REDPLAN_COMPILE", "background")
     cli(prog_name="redplan")
 
 

@@ -26,6 +26,7 @@ Compilation never changes a result: the generated code performs the same IEEE op
 from __future__ import annotations
 
 import atexit
+import contextlib
 import hashlib
 import logging
 import os
@@ -34,7 +35,7 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TypeVar
 
@@ -55,10 +56,26 @@ CODE_VERSION = "2"
 
 def _mode() -> str:
     """REDPLAN_COMPILE as "off", "on" or "auto"."""
-    mode = os.environ.get("REDPLAN_COMPILE", "auto").strip().lower()
+    mode = os.environ.get("REDPLAN_COMPILE", _DEFAULT_MODE[0]).strip().lower()
     if mode == "background":
         return mode
     return "off" if mode in ("0", "off", "no", "false") else "on" if mode in ("1", "on", "yes", "true") else "auto"
+
+
+_DEFAULT_MODE = ["auto"]  # REDPLAN_COMPILE when the environment does not set it
+
+
+@contextlib.contextmanager
+def compile_in_background() -> Iterator[None]:
+    """Within the block, REDPLAN_COMPILE defaults to `background`; at its end every background
+    compilation has reached the cache (worker processes forked inside inherit the default)."""
+    previous = _DEFAULT_MODE[0]
+    _DEFAULT_MODE[0] = "background"
+    try:
+        yield
+    finally:
+        _DEFAULT_MODE[0] = previous
+        wait_for_compilations()
 
 
 def compiler() -> str | None:

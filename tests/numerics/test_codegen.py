@@ -123,3 +123,17 @@ def test_numpy_function_equals_casadi_dense_and_sparse_outputs_from_threads(tmp_
     U = rng.normal(size=(1, 4))
     for a, b in zip(h(np.ones(2), U), acc(np.ones(2), U), strict=True):
         np.testing.assert_array_equal(a, np.array(b))
+
+
+def test_background_compilation_runs_the_virtual_machine_and_fills_the_cache(tmp_path, monkeypatch):
+    """Inside `compile_in_background` a function not compiled yet stays in the virtual machine
+    while the compiler builds it; when the block ends the library is in the cache, and the next
+    request loads it."""
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    monkeypatch.delenv("REDPLAN_COMPILE", raising=False)
+    f = _fn("background_probe")
+    with codegen.compile_in_background():
+        assert codegen.compiled(f) is f
+    assert list((tmp_path / "codegen").glob("background_probe_*.so"))
+    g = codegen.compiled(_fn("background_probe"))
+    assert g.class_name() != f.class_name()
