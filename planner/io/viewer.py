@@ -193,8 +193,12 @@ def _view_plan(plan_path: str | Path, out: Path) -> Path:
         raise OutputError(f"the viewer page must end in .html, got {shown(str(out))}", field="--output")
     check_destination(out, kind="file", protect=[Path(plan_path)], field="--output")
     plan = read_plan(plan_path)
-    robot = _robot_of(plan)
+    robot, task = _robot_of(plan)
     geom = _geometry(robot)
+    for ob in _obstacles(task, plan):  # static: attached to the world, drawn in red
+        obj = pin.GeometryObject(f"obstacle_{ob.name}", 0, ob.placement, ob.shape)
+        obj.meshColor = np.array([0.85, 0.2, 0.15, 0.8])
+        geom.addGeometryObject(obj)
     window = RecordingWindow()
     vis = meshcat.Visualizer(window=window)
     viz = MeshcatVisualizer(robot.model, geom, geom)
@@ -244,8 +248,20 @@ def _camera(vis: Any, points: np.ndarray) -> None:
     vis["/Cameras/default/rotated/<object>"].set_property("position", [0.15 * size, 0.3 * size, 0.95 * size])
 
 
-def _robot_of(plan: PlanFile) -> Robot:
-    """The plan's robot as its task file loaded it (model, locks, coordinates)."""
+def _obstacles(task: Any, plan: PlanFile) -> list[Any]:
+    """The task's obstacles (design.md §13), mesh files relative to the plan's folder."""
+    from planner.model.collision import obstacle
+
+    if task.environment is None:
+        return []
+    a = np.pi / 180 if task.angle_unit == "deg" else 1.0
+    base = Path(str(plan.path)).resolve().parent
+    return [obstacle(o.model_dump(exclude_none=True), a, base, f"environment.obstacles[{i}]")
+            for i, o in enumerate(task.environment.obstacles)]
+
+
+def _robot_of(plan: PlanFile) -> tuple[Robot, Any]:
+    """The plan's robot as its task file loaded it (model, locks, coordinates), and the task."""
     from planner.task.schema import parse_task
     from planner.task.yamlsafe import load_yaml
 
@@ -259,4 +275,4 @@ def _robot_of(plan: PlanFile) -> Robot:
     if list(robot.joint_names) != list(plan.attrs["joint_names"]):
         raise OutputError(f"the robot {robot.name} loaded for {shown(str(plan.path))} has joints "
                           f"{robot.joint_names}, the plan {plan.attrs['joint_names']}", field="PLAN")
-    return robot
+    return robot, task

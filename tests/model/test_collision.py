@@ -103,3 +103,15 @@ def test_self_collision_pairs_leave_out_adjacent_links_and_the_srdf_ones():
     pairs = {tuple(sorted((names[i].rsplit("_", 1)[0], names[j].rsplit("_", 1)[0]))) for i, j in with_srdf.pairs}
     assert ("panda_link0", "panda_link1") not in pairs  # adjacent
     assert 0 < len(pairs) < len(links) * (len(links) - 1) // 2
+
+
+def test_the_viewer_page_draws_the_obstacles(tmp_path):
+    import base64
+    import re
+
+    code, text = invoke(tmp_path, _task([{"name": "ball", "shape": "sphere", "center": [-1.0, 1.5], "radius": 0.2}]))
+    assert code == 0, text
+    res = CliRunner().invoke(cli, ["view", str(tmp_path / "p.h5"), "-o", str(tmp_path / "p.html")])
+    assert res.exit_code == 0, res.output
+    blobs = [base64.b64decode(b) for b in re.findall(r"atob\('([^']+)'\)", (tmp_path / "p.html").read_text())]
+    assert any(b"obstacle_ball" in b for b in blobs)
