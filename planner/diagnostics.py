@@ -49,6 +49,7 @@ class NoteKind(str, Enum):
     TIMING_RETRY = "timing_retry"  # the timed trajectory's verification asked for tighter limits
     TIMING_LIMITS = "timing_limits"  # the path's own time law exceeds a limit
     CYCLIC = "cyclic"  # samples re-solved so that a closed path's plan ends where it starts
+    OBSTACLE_HELD = "obstacle_held"  # a clearance constraint holds the optimum at these samples
     REPEATED = "repeated"  # the plan of one run of a repeated path, run every cycle
 
 
@@ -131,6 +132,7 @@ class PlanResult:
     notes: list[Note] = field(default_factory=list)
     clearance: np.ndarray | None = None  # N, m: the smallest distance over the environment's pairs
     clearance_pair: list[str] | None = None  # N, "link|obstacle" or "link|link"
+    held_by_obstacle: list[int] = field(default_factory=list)  # a clearance constraint holds the optimum
 
     @property
     def messages(self) -> list[str]:
@@ -155,6 +157,7 @@ class PlanResult:
         respect to the bound)."""
         ok = np.asarray(~self.active_limits.any(axis=1))
         ok[self.fallback] = False
+        ok[self.held_by_obstacle] = False
         return float(self.residual_rel[ok].max(initial=0.0))
 
     @property
@@ -186,6 +189,7 @@ class Solved:
     integrals: np.ndarray
     continuation: ContinuationResult
     fallback: list[int]  # samples the solve stages already know to be fallback
+    held_by_obstacle: list[int] = field(default_factory=list)  # stationary with respect to an obstacle
 
 
 def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name: str, method: str,
@@ -210,6 +214,7 @@ def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name
     if method == "stationarity":
         miss = (rel > tolerances.RESIDUAL) & ~active.any(axis=1)
         miss[sorted(fallback)] = False
+        miss[solved.held_by_obstacle] = False
         bad = np.flatnonzero(miss).tolist()
         if bad:
             fallback |= set(bad)
@@ -230,7 +235,8 @@ def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name
         solver_status=sol.status, iterations=sol.iterations, times=times, task_error=solved.task_error,
         residual=residual, residual_rel=rel, tracking_error=track, sample_class=classes, fallback=fallback_list,
         switched=list(solved.continuation.optimiser_samples), active_limits=active,
-        level_integrals=np.asarray(solved.integrals), form=form_name, method=method, notes=notes)
+        level_integrals=np.asarray(solved.integrals), form=form_name, method=method, notes=notes,
+        held_by_obstacle=list(solved.held_by_obstacle))
 
 
 def _classes(sm: StationarityModel, Q: np.ndarray, P: np.ndarray, cont: ContinuationResult) -> list[SampleClass]:
@@ -281,8 +287,9 @@ def check_start_clearance(problem: Problem) -> None:
 
 def checked_clearance(result: PlanResult) -> PlanResult:
     """The plan's clearance along the path, measured on the collision geometry; a plan that
-    comes closer than the margin is not returned. Collision avoidance is not planned yet
-    (issue 16): this check keeps an unsafe plan from leaving redplan."""
+    comes closer than the margin is not returned. Avoidance (`planning.ObstacleAvoider`) covers
+    the planar arms among spheres, capsules and cylinders; this check keeps any unsafe plan,
+    planar or not, from leaving redplan."""
     pr = result.problem
     if pr.scene is None:
         return result
@@ -294,7 +301,8 @@ def checked_clearance(result: PlanResult) -> PlanResult:
         link, other = c.pair[k].split("|")
         raise ClearanceError(
             f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
-            f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); redplan measures "
-            "clearance but does not yet plan around obstacles", pair=c.pair[k], distance=float(c.distance[k]),
-            sample=k, time=float(pr.samples.t[k]))
+            f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); no collision-free "
+            "continuous branch was found near the plan (avoidance is planned for the planar arms among spheres, "
+            "capsules and cylinders; other robots and shapes are verified only)",
+            pair=c.pair[k], distance=float(c.distance[k]), sample=k, time=float(pr.samples.t[k]))
     return result

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import NamedTuple
 
+import casadi as ca
 import numpy as np
 
 from planner import tolerances
@@ -54,7 +55,7 @@ from planner.errors import (
 )
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
-from planner.solve.globalsearch import global_continuation
+from planner.solve.globalsearch import dynamic_programming, global_continuation, sweep_manifold
 from planner.solve.initial import initial_optimum
 from planner.solve.newton import NewtonSweep
 from planner.solve.sample import SampleSolver
@@ -107,6 +108,7 @@ class _Branch:
     windows: list[int]
     notes: list[Note] = field(default_factory=list)
     window_note_at: int = 0
+    held_by_obstacle: list[int] = field(default_factory=list)  # samples a clearance constraint holds
 
     @property
     def fallback(self) -> list[int]:
@@ -229,6 +231,7 @@ class Planner:
         situation = Situation(self, branch, bool(e_cont.max() <= tolerances.TASK))
         stage = next(SOLVE_STAGES[name] for name in settings.stages if SOLVE_STAGES[name].applies(situation))
         sol = CycleCloser(self).close(branch, stage.run(situation, settings, times), settings, times)
+        sol = ObstacleAvoider(self).avoid(branch, sol, settings, times)
         self._note_windows(branch)
         Q, e = sol.Q, (e_cont if sol.Q is cont.Q else self._task_error(sol.Q))
         if not sol.success or e.max() > tolerances.TASK:
@@ -238,7 +241,7 @@ class Planner:
                 k = int(np.argmax(e))
                 raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e[k]:.3g} (m or rad)",
                                   status=sol.status, sample=k, time=float(pr.samples.t[k]))
-        return Solved(Q, e, sol, sol.integrals, cont, branch.fallback)
+        return Solved(Q, e, sol, sol.integrals, cont, branch.fallback, list(branch.held_by_obstacle))
 
     def _skip(self, branch: _Branch) -> NLPSolution:
         branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "
@@ -371,6 +374,113 @@ class Planner:
         return NLPSolution(cont.Q, cont.Z[:, form.n : form.n + form.n_lam], np.zeros((N, 0)),
                            "Square_System_Solved_By_Continuation", True, 0, 0.0, float("nan"),
                            self._integrals(cont.Q))
+
+
+class ClearanceKey(NamedTuple):
+    samples: int
+    verbose: bool
+
+
+class ObstacleAvoider:
+    """Clearance constraints for the samples a plan brings too close to an obstacle (design.md
+    §13): they are solved again, with their neighbours, in the window NLP with every link-obstacle
+    distance at least the margin; the stationarity there holds with respect to the obstacle. Built
+    for the planar arms among spheres, capsules and cylinders; elsewhere the plan is verified only."""
+
+    GROW = 10  # samples added on both sides of every run of too-close samples
+
+    def __init__(self, planner: Planner) -> None:
+        self.planner = planner
+
+    def avoid(self, branch: _Branch, sol: NLPSolution, settings: PlanSettings, times: StageTimes) -> NLPSolution:
+        planner = self.planner
+        pr, form = planner.problem, planner.formulation
+        scene = pr.scene
+        if scene is None or not sol.success or pr.options.method != "stationarity" or len(pr.levels) != 1:
+            return sol
+        close = np.flatnonzero(scene.clearance(sol.Q).distance < pr.margin)
+        if not close.size:
+            return sol
+        function = form.built(ClearanceKey(0, False), lambda: self._function())
+        if function is None:
+            return sol
+        N = len(sol.Q)
+        free = set(branch.free.tolist())
+        for k in close.tolist():
+            free.update(range(max(1, k - self.GROW), min(N, k + self.GROW + 1)))
+        idx = np.array(sorted(free), dtype=int)
+        t0 = time.perf_counter()
+        try:
+            start = self._clear_start(sol.Q, idx) if pr.r == 1 else sol.Q
+        except PlanningError as exc:
+            log.debug("no collision-free start near the plan: %s", exc)
+            return sol  # the verification that follows reports the obstacle
+        nlp = form.built(ClearanceKey(len(idx), settings.verbose),
+                         lambda: build_window_nlp(form, len(idx), verbose=settings.verbose, clearance=function))
+        nlp = nlp if nlp.form is form else dataclasses.replace(nlp, form=form)
+        held = nlp.solve(start, idx, branch.cont.sides)
+        times.solve += time.perf_counter() - t0
+        if not held.success or planner._task_error(held.Q).max() > tolerances.TASK:
+            return sol  # the verification that follows reports the obstacle
+        active = idx[function.map(len(idx))(held.Q[idx].T).full().min(axis=0) < 1e-6]
+        branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(active.tolist()))
+        again = sample_ranges(idx.tolist())
+        names = sorted({pair.split("|")[1] for pair in scene.clearance(held.Q[active]).pair})
+        text = (f"{', '.join(names)} holds the optimum at samples {sample_ranges(branch.held_by_obstacle)} (clearance "
+                f"constraints active; samples {again} solved again)" if branch.held_by_obstacle else
+                f"samples {again} solved again to clear the obstacles; no clearance constraint is active there")
+        branch.notes.append(Note(NoteKind.OBSTACLE_HELD, text, tuple(branch.held_by_obstacle)))
+        return dataclasses.replace(held, integrals=planner._integrals(held.Q))
+
+    def _clear_start(self, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """A collision-free start for the window NLP (one free direction): at every run of
+        consecutive samples with a too-close one, the self-motion manifold swept and the
+        cheapest continuous collision-free branch joining the held neighbours chosen by
+        dynamic programming (design.md §6's global search, with clearance). PlanningError where
+        a run's held neighbours cannot be joined without collision."""
+        pr = self.planner.problem
+        assert pr.scene is not None
+        out = Q.copy()
+        for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
+            if (pr.scene.clearance(Q[run]).distance < pr.margin).any():
+                out[run] = self._run_start(Q, run)
+        return out
+
+    def _run_start(self, Q: np.ndarray, run: np.ndarray) -> np.ndarray:
+        planner = self.planner
+        pr, form = planner.problem, planner.formulation
+        scene = pr.scene
+        assert scene is not None
+        s = pr.samples
+        sub = dataclasses.replace(pr, samples=PathSamples(
+            t=s.t[run], s=s.s[run], positions=s.positions[run], phi=None if s.phi is None else s.phi[run],
+            rotations=None if s.rotations is None else s.rotations[run],
+            directions=None if s.directions is None else s.directions[run]))
+        nodes = sweep_manifold(Planner(sub, form).formulation, grid=90, seeds=4)
+        step = 2 * pr.options.max_step
+        costs = []
+        for k, K in enumerate(nodes):
+            cost = np.asarray(form.mapped(form.top_cost, len(K))(K.T, np.tile(sub.params[k], (len(K), 1)).T)[0]).ravel()
+            cost[scene.clearance(K).distance < pr.margin + 1e-3] = np.inf
+            costs.append(cost)
+        # the held neighbours as fixed first and last nodes
+        if run[0] > 0:
+            nodes.insert(0, Q[run[0] - 1][None, :])
+            costs.insert(0, np.zeros(1))
+        if run[-1] + 1 < len(Q):
+            nodes.append(Q[run[-1] + 1][None, :])
+            costs.append(np.zeros(1))
+        choice = dynamic_programming(nodes, costs, step, pr.robot.periodic)
+        chosen = np.array([nodes[k][i] for k, i in enumerate(choice)])
+        return chosen[int(run[0] > 0): len(chosen) - int(run[-1] + 1 < len(Q))]
+
+    def _function(self) -> ca.Function | None:
+        pr = self.planner.problem
+        if pr.scene is None or pr.robot.source is not None:
+            return None
+        sym = pr.sym
+        ends = [sym.frame_pose(f"link{j}").p for j in range(1, pr.robot.n + 1)]
+        return pr.scene.symbolic(sym.q, [ca.SX.zeros(3), *ends], pr.margin + 1e-4)
 
 
 class CycleCloser:

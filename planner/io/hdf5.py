@@ -92,6 +92,10 @@ def _write_path(f: h5py.File, result: PlanResult) -> None:
         _ds(g, "clearance", result.clearance, "m", description="smallest distance over the checked pairs, "
             "measured on the collision geometry")
         _ds(g, "clearance_pair", np.array(result.clearance_pair, dtype=h5py.string_dtype()), "-")
+        held = np.zeros(len(Q), dtype=bool)
+        held[result.held_by_obstacle] = True
+        _ds(g, "held_by_obstacle", held, "-", description="a clearance constraint holds the optimum "
+            "(the obstacle is clearance_pair's second name)")
     if result.cyclic_error is not None:  # a closed path (design.md §15), model coordinates
         g.attrs["cyclic_error"] = result.cyclic_error
     _ds(g, "s", pr.samples.s, "-")

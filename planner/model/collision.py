@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 
@@ -31,6 +32,19 @@ class ObstacleSpec:
     name: str
     shape: Any  # coal.ShapeBase or coal.BVHModelBase
     placement: pin.SE3
+    kind: str = "sphere"
+    radius: float = 0.0
+    length: float = 0.0
+
+    def spheres(self) -> list[tuple[np.ndarray, float]]:
+        """Spheres (centre, radius) covering a sphere or a capsule's axis, at most a quarter
+        radius apart (for the avoidance constraints; clearances are measured on the shape)."""
+        if self.kind == "sphere":
+            return [(self.placement.translation.copy(), self.radius)]
+        count = int(np.ceil(self.length / (0.25 * self.radius))) + 1
+        axis = self.placement.rotation[:, 2]
+        c = self.placement.translation
+        return [(c + s * axis, self.radius) for s in np.linspace(-self.length / 2, self.length / 2, count)]
 
 
 @dataclass(frozen=True)
@@ -45,6 +59,8 @@ class CollisionScene:
     def __init__(self, robot: Robot, obstacles: list[ObstacleSpec], *, self_collision: bool,
                  link_radius: float = 0.05) -> None:
         self.robot = robot
+        self.specs = obstacles
+        self.link_radius = link_radius
         geom = _robot_geometry(robot, link_radius)
         self.link_count = len(geom.geometryObjects)
         for ob in obstacles:
@@ -70,6 +86,20 @@ class CollisionScene:
         parents = self.robot.model.parents
         return a != b and parents[a] != b and parents[b] != a
 
+    def symbolic(self, q: ca.SX, positions: list[ca.SX], margin: float) -> ca.Function | None:
+        """q -> distance - (margin + radii) for every link capsule of a planar arm against every
+        sphere, capsule or cylinder obstacle (capsule axes as spheres of its radius at most a
+        quarter radius apart); None where the scene has other shapes or a URDF robot. `positions`
+        are the link end points from the base (symbolic)."""
+        if self.robot.source is None and all(o.kind in ("sphere", "capsule", "cylinder") for o in self.specs):
+            rows = []
+            for a, b in zip(positions[:-1], positions[1:], strict=True):
+                for ob in self.specs:
+                    for c, r in ob.spheres():
+                        rows.append(_point_segment(ca.DM(c), a, b) - (self.link_radius + r + margin))
+            return ca.Function("clearance", [q], [ca.vertcat(*rows)]) if rows else None
+        return None
+
     def clearance(self, Q: np.ndarray) -> Clearance:
         """The smallest pair distance [m] at every row of Q (model coordinates), and its pair."""
         dist = np.full(len(Q), np.inf)
@@ -85,6 +115,14 @@ class CollisionScene:
             dist[k] = values[m]
             which.append(f"{self.names[i]}|{self.names[j]}")
         return Clearance(dist, which)
+
+
+def _point_segment(c: ca.DM, a: ca.SX, b: ca.SX) -> ca.SX:
+    """Distance from point c to the segment a-b (smooth where the nearest point is inside)."""
+    ab = b - a
+    t = ca.fmin(ca.fmax(ca.dot(c - a, ab) / (ca.dot(ab, ab) + 1e-12), 0.0), 1.0)
+    d = c - (a + t * ab)
+    return ca.sqrt(ca.dot(d, d) + 1e-12)
 
 
 def _srdf(robot: Robot) -> Path | None:
@@ -153,9 +191,11 @@ def obstacle(spec: dict[str, Any], angle_scale: float, base_dir: Path, field: st
         r, p, yaw = (float(v) * angle_scale for v in spec["rpy"])
         rotation = pin.rpy.rpyToMatrix(r, p, yaw)
     if shape == "sphere":
-        return ObstacleSpec(name, coal.Sphere(spec["radius"]), pin.SE3(np.eye(3), planar3(spec["center"])))
+        return ObstacleSpec(name, coal.Sphere(spec["radius"]), pin.SE3(np.eye(3), planar3(spec["center"])),
+                            "sphere", float(spec["radius"]))
     if shape == "box":
-        return ObstacleSpec(name, coal.Box(*map(float, spec["size"])), pin.SE3(rotation, planar3(spec["center"])))
+        return ObstacleSpec(name, coal.Box(*map(float, spec["size"])), pin.SE3(rotation, planar3(spec["center"])),
+                            "box")
     if shape in ("capsule", "cylinder"):
         a, b = planar3(spec["start"]), planar3(spec["end"])
         axis = b - a
@@ -168,10 +208,11 @@ def obstacle(spec: dict[str, Any], angle_scale: float, base_dir: Path, field: st
         x /= np.linalg.norm(x)
         R = np.column_stack([x, np.cross(z, x), z])
         cls = coal.Capsule if shape == "capsule" else coal.Cylinder
-        return ObstacleSpec(name, cls(spec["radius"], length), pin.SE3(R, 0.5 * (a + b)))
+        return ObstacleSpec(name, cls(spec["radius"], length), pin.SE3(R, 0.5 * (a + b)), shape, float(spec["radius"]),
+                            length)
     path = Path(spec["file"])
     path = path if path.is_absolute() else base_dir / path
     if not path.is_file():
         raise InputError(f"mesh file {str(path)!r} does not exist", field=f"{field}.file")
     mesh = coal.MeshLoader().load(str(path))
-    return ObstacleSpec(name, mesh, pin.SE3(rotation, planar3(spec.get("position") or [0, 0, 0])))
+    return ObstacleSpec(name, mesh, pin.SE3(rotation, planar3(spec.get("position") or [0, 0, 0])), "mesh")

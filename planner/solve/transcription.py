@@ -181,9 +181,7 @@ def _joint_bounds(form: Formulation, samples: np.ndarray, sides: dict[int, np.nd
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Joint bounds of the given (sorted) samples, len(samples) x n; joints held at a limit on
     sample k (sides[k] = -1 / +1) are fixed there."""
-    r = form.problem.robot
-    lo = np.where(np.isfinite(r.lower), r.lower, -np.inf)
-    hi = np.where(np.isfinite(r.upper), r.upper, np.inf)
+    lo, hi = form.problem.robot.lower, form.problem.robot.upper  # -inf / +inf where unbounded
     LO, HI = np.tile(lo, (len(samples), 1)), np.tile(hi, (len(samples), 1))
     for k, side in (sides or {}).items():
         i = int(np.searchsorted(samples, k))
@@ -268,6 +266,7 @@ class WindowNLP:
     n_g: int
     n_rows: int
     build_time: float
+    n_clear: int = 0  # clearance rows per configuration checked (distance - required >= 0)
 
     def solve(self, Q: np.ndarray, free: np.ndarray, sides: dict[int, np.ndarray] | None = None) -> NLPSolution:
         """Re-solve the samples `free` (M of them) of the plan Q (N x n), the rest held."""
@@ -296,14 +295,20 @@ class WindowNLP:
         def band(mask: np.ndarray) -> np.ndarray:
             return np.repeat(np.where(mask, step, np.inf), n)
 
-        n_eq = self.n_g - n * (M - 1)
-        ub = np.concatenate([np.zeros(n_eq), band(adjacent)])
+        def floor(mask: np.ndarray) -> np.ndarray:  # clearance rows: >= 0 where the step exists
+            return np.repeat(np.where(mask, 0.0, -np.inf), self.n_clear)
+
+        n_cl = self.n_clear * (4 * M - 1)
+        n_eq = self.n_g - n * (M - 1) - n_cl
+        ub = np.concatenate([np.zeros(n_eq), band(adjacent), np.full(n_cl, np.inf)])
+        lb = np.concatenate([np.zeros(n_eq), -band(adjacent), floor(np.ones(M, bool)), floor(adjacent),
+                             floor(prev_fixed), floor(next_fixed)])
         HD = np.tile(pr.levels[0].h_target, (M, 1))
         par = np.concatenate([pr.params[free].ravel(), HD.ravel(), Qprev.ravel(), Qnext.ravel(),
                               adjacent.astype(float), prev_fixed.astype(float), next_fixed.astype(float),
                               [1.0 / max(N - 1, 1)]])
         t0 = time.perf_counter()
-        sol = self.solver(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=-ub, ubg=ub)
+        sol = self.solver(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=lb, ubg=ub)
         dt = time.perf_counter() - t0
         st = self.solver.stats()
         x = np.array(sol["x"]).ravel()
@@ -316,8 +321,11 @@ class WindowNLP:
                            np.full(1, np.nan))
 
 
-def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> WindowNLP:
-    """Build the NLP over M free samples of a one-level stationarity plan (no solve)."""
+def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
+                     clearance: ca.Function | None = None) -> WindowNLP:
+    """Build the NLP over M free samples of a one-level stationarity plan (no solve).
+    `clearance`: q -> distances that must stay >= 0 at every free sample and at the midpoint
+    of every step from one (obstacles)."""
     t0 = time.perf_counter()
     n = form.n
     # every sample of a window is free: its stationarity rows would be met by free slacks, so
@@ -335,12 +343,18 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False) -> Win
     # per-sample variables contiguous (row-major N x n, like WholePathNLP)
     x = ca.vertcat(ca.vec(Qm), ca.vec(Sm))
     # step bounds between free samples; those to a held neighbour are bounds on x (`solve`)
-    g = ca.vertcat(ca.vec(g_stage), ca.vec(d_adj))
+    n_clear = int(clearance.size1_out(0)) if clearance is not None else 0
+    rows = [ca.vec(g_stage), ca.vec(d_adj)]
+    if clearance is not None:
+        # at the samples and at the midpoints of every step (to free and to held neighbours)
+        for at in (Qm, (Qm[:, 1:] + Qm[:, :-1]) / 2, (Qm + Qprev) / 2, (Qm + Qnext) / 2):
+            rows.append(ca.vec(clearance.map(at.shape[1])(at)))
+    g = ca.vertcat(*rows)
     p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
-    solver = compiled_nlpsol("window", "ipopt", {"x": x, "f": cost, "g": g, "p": p},
-                             {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4})
-    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0)
+    solver = compiled_nlpsol("window" if clearance is None else "window_clear", "ipopt",
+                             {"x": x, "f": cost, "g": g, "p": p}, {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4})
+    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_clear)
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

@@ -31,7 +31,8 @@ ROBOT_BATCH = ["gravity", "manipulability", "joint_limits"]
 
 #: the notes results/README.md lists under "Where a plan cannot hold its kinematic function"
 MAX_COMMITTED_PAGE = 5 * 2**20  # bytes: larger viewer pages are regenerated, not committed
-RESULT_NOTES = (NoteKind.RESIDUAL_MISSED, NoteKind.BRANCH_SWITCH, NoteKind.STEP_WINDOWS, NoteKind.LIMIT_HELD)
+RESULT_NOTES = (NoteKind.RESIDUAL_MISSED, NoteKind.BRANCH_SWITCH, NoteKind.STEP_WINDOWS, NoteKind.LIMIT_HELD,
+                NoteKind.OBSTACLE_HELD)
 
 
 @dataclass
@@ -109,7 +110,7 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
 def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
                  progress: Callable[[str], None] | None = None) -> list[ProblemRow]:
     rows = []
-    for group in ("patent", "robots"):
+    for group in ("patent", "robots", "obstacles"):
         folder = problems / group
         for task in sorted(folder.glob("*.yaml")):
             if only and task.stem not in only:

@@ -1,6 +1,6 @@
-"""Environments (design.md §13, first part of issue 16): obstacles validated, clearance measured
-with coal on the collision geometry, and no plan that comes closer than the margin leaves redplan.
-Planning around obstacles is not built yet."""
+"""Environments (design.md §13, issue 16): obstacles validated, clearance measured with coal on
+the collision geometry, planar arms planned around spheres (the optimum held by the obstacle
+where it is active), and no plan that comes closer than the margin leaves redplan."""
 
 from __future__ import annotations
 
@@ -115,3 +115,50 @@ def test_the_viewer_page_draws_the_obstacles(tmp_path):
     assert res.exit_code == 0, res.output
     blobs = [base64.b64decode(b) for b in re.findall(r"atob\('([^']+)'\)", (tmp_path / "p.html").read_text())]
     assert any(b"obstacle_ball" in b for b in blobs)
+
+
+def _tangent(robot, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Unit self-motion direction at q: the null space of the tip's planar position Jacobian
+    (central differences of Pinocchio's frame placement)."""
+    J = np.column_stack([(robot.frame_placement(q + eps * e).translation[:2]
+                          - robot.frame_placement(q - eps * e).translation[:2]) / (2 * eps) for e in np.eye(3)])
+    return np.linalg.svd(J)[2][-1]
+
+
+def test_a_planar_plan_goes_around_a_post_and_the_post_holds_its_optimum(tmp_path):
+    # the unconstrained plan sweeps link 1 through this post (min clearance -0.15 m)
+    post = {"name": "post", "shape": "sphere", "center": [-0.2, -0.4], "radius": 0.1}
+    code, text = invoke(tmp_path, _task([post]))
+    assert code == 0, text
+    from planner.api import load_problem
+    from planner.io.planfile import read_plan as read
+    from planner.planning import planner_for
+
+    p = read(tmp_path / "p.h5")
+    assert p["path/clearance"].min() >= 0.02 - 1e-9
+    assert p["trajectory/clearance"].min() >= 0.02 - 0.005  # the timed spline between samples
+    assert p["path/task_error"].max() < 1e-9
+    assert "post holds the optimum" in text
+    # at the samples the obstacle holds, the criterion would fall only by moving towards it:
+    # along the self-motion direction, dL and d(clearance) have the same sign (KKT, mu > 0)
+    pr = load_problem(tmp_path / "t.yaml")
+    form = planner_for(pr).formulation
+    Q, scene = p["path/q"], pr.scene
+    held = np.flatnonzero(p["path/held_by_obstacle"])
+    assert held.size >= 3 and np.all(np.abs(p["path/clearance"][held] - 0.02) < 1e-3)
+    h = 1e-5
+    agree = 0
+    for k in held:
+        t = _tangent(pr.robot, Q[k])
+        qa, qb = Q[k] + h * t, Q[k] - h * t
+        dL = float(form.top_cost(qa, pr.params[k])) - float(form.top_cost(qb, pr.params[k]))
+        dd = scene.clearance(np.array([qa, qb])).distance @ [1.0, -1.0]
+        agree += dL * dd > 0
+    assert agree >= 0.8 * held.size, (agree, held.size)
+
+
+def test_a_post_the_tip_circles_cannot_be_avoided_and_is_exit_1(tmp_path):
+    # the tip's path winds around (0.7, 0.3): the chain from the fixed base must cross it
+    code, text = invoke(tmp_path, _task([{"name": "post", "shape": "sphere", "center": [0.7, 0.3], "radius": 0.1}]))
+    assert code == 1 and "no collision-free continuous branch" in text
+    assert not (tmp_path / "p.h5").exists()
