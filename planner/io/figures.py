@@ -3,7 +3,9 @@
 Panels: configuration snapshots (stick figures in the plane for planar arms,
 link polylines with the task frame in 3-D for spatial arms), task tracking,
 the kinematic function along the path, joint angles, joint velocity and torque
-use against their limits, and the TOPP-RA path-speed profile. matplotlib is
+use against their limits, and the TOPP-RA path-speed profile. A task's obstacles
+are drawn in the plane of a planar arm's snapshots, and the smallest clearance
+is in the title. matplotlib is
 imported here only, so numerical modules never pay for it.
 """
 
@@ -33,7 +35,10 @@ def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
     out = Path(out)
     fig = plt.figure(figsize=(15, 9), constrained_layout=True)
     gs = fig.add_gridspec(2, 3)
-    fig.suptitle(f"{plan.attrs.get('name', '')} - {plan.attrs['robot']} ({plan.attrs['status']})")
+    title = f"{plan.attrs.get('name', '')} - {plan.attrs['robot']} ({plan.attrs['status']})"
+    if "path/clearance" in plan.data:
+        title += f", smallest clearance {float(np.min(plan.data['path/clearance'])):.3g} m"
+    fig.suptitle(title)
     _snapshots(fig, gs[0, 0], plan, snapshots, plt)
     _tracking(fig.add_subplot(gs[0, 1]), plan)
     _kinematic_function(fig.add_subplot(gs[0, 2]), plan)
@@ -59,6 +64,7 @@ def _snapshots(fig: Any, cell: Any, plan: PlanFile, snapshots: int, plt: Any) ->
             p = np.vstack([base, pts[k]]) if not np.allclose(pts[k, 0], 0) else pts[k]
             ax.plot(p[:, 0], p[:, 1], "-o", color=c, ms=3, lw=1.5, label=f"t = {t[k]:.2f} s")
         ax.plot(pts[:, -1, 0], pts[:, -1, 1], "k:", lw=1, label="tip path")
+        draw_obstacles(ax, plan, plt)
         ax.set_aspect("equal")
     else:
         ax = fig.add_subplot(cell, projection="3d")
@@ -72,6 +78,43 @@ def _snapshots(fig: Any, cell: Any, plan: PlanFile, snapshots: int, plt: Any) ->
     ax.set_title("configuration snapshots")
     if planar and len(idx) <= 10:
         ax.legend(fontsize=6, loc="best")
+
+
+def draw_obstacles(ax: Any, plan: PlanFile, plt: Any) -> int:
+    """The task's spheres (circles), capsules and cylinders (outlines of their diameter) and
+    boxes (footprints) in the x-y plane; the number drawn. Meshes are named in the legend only."""
+    import yaml
+    from scipy.spatial import ConvexHull
+
+    from planner.model.collision import obstacle
+
+    task = yaml.safe_load(plan.attrs.get("task", "") or "{}") or {}
+    env, angle_unit = task.get("environment") or {}, task.get("angle_unit", "deg")
+    drawn = 0
+    for ob in env.get("obstacles") or []:
+        shape, name = ob.get("shape"), ob.get("name")
+        style = {"color": "tab:red", "alpha": 0.35, "label": f"obstacle {name}"}
+        if shape == "sphere":
+            ax.add_patch(plt.Circle(ob["center"][:2], ob["radius"], **style))
+        elif shape in ("capsule", "cylinder"):
+            (x0, y0), (x1, y1) = ob["start"][:2], ob["end"][:2]
+            d = np.array([y0 - y1, x1 - x0]) / max(np.hypot(x1 - x0, y1 - y0), 1e-12) * ob["radius"]
+            corners = np.array([[x0, y0], [x1, y1], [x1, y1], [x0, y0]]) + np.array([d, d, -d, -d])
+            ax.add_patch(plt.Polygon(corners, **style))
+            if shape == "capsule":
+                for end in ((x0, y0), (x1, y1)):
+                    ax.add_patch(plt.Circle(end, ob["radius"], color="tab:red", alpha=0.35))
+        elif shape == "box":  # its x-y footprint, rotation included
+            spec = obstacle(ob, np.pi / 180 if angle_unit == "deg" else 1.0, Path("."), "environment.obstacles")
+            hx, hy, hz = spec.shape.halfSide
+            box = np.array([[x, y, z] for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)])
+            xy = (box @ spec.placement.rotation.T + spec.placement.translation)[:, :2]
+            ax.add_patch(plt.Polygon(xy[ConvexHull(xy).vertices], **style))
+        else:
+            ax.plot([], [], color="tab:red", label=f"obstacle {name} (mesh)")
+            continue
+        drawn += 1
+    return drawn
 
 
 def _tracking(ax: Any, plan: PlanFile) -> None:

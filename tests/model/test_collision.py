@@ -162,3 +162,26 @@ def test_a_post_the_tip_circles_cannot_be_avoided_and_is_exit_1(tmp_path):
     code, text = invoke(tmp_path, _task([{"name": "post", "shape": "sphere", "center": [0.7, 0.3], "radius": 0.1}]))
     assert code == 1 and "no collision-free continuous branch" in text
     assert not (tmp_path / "p.h5").exists()
+
+
+def test_the_figure_draws_a_planar_arms_obstacles_and_its_clearance(tmp_path):
+    obstacles = [{"name": "ball", "shape": "sphere", "center": [-1.0, 1.5], "radius": 0.2},
+                 {"name": "rod", "shape": "capsule", "start": [-1.5, -1.0], "end": [-1.0, -1.5], "radius": 0.05},
+                 {"name": "crate", "shape": "box", "center": [-1.5, 0.0], "size": [0.2, 0.4, 0.2], "rpy": [0, 0, 90]}]
+    code, text = invoke(tmp_path, _task(obstacles), "--plot", tmp_path / "p.png")
+    assert code == 0, text
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planner.io.figures import draw_obstacles
+    from planner.io.planfile import read_plan as read
+
+    fig, ax = plt.subplots()
+    assert draw_obstacles(ax, read(tmp_path / "p.h5"), plt) == 3
+    crate = [p for p in ax.patches if p.get_label() == "obstacle crate"][0].get_xy()
+    # rotated a quarter turn about z: 0.4 m along x, 0.2 m along y
+    assert np.ptp(crate[:, 0]) == pytest.approx(0.4) and np.ptp(crate[:, 1]) == pytest.approx(0.2)
+    plt.close(fig)
+    assert (tmp_path / "p.png").stat().st_size > 10_000
