@@ -9,8 +9,8 @@ itself and stored inside its plan file, so
 
 - a job's output is complete exactly when its plan file exists (atomic write),
 - a rerun skips every job whose file carries the same content hash (task text,
-  criterion, parameters, redplan version), and rebuilds the summary from the
-  stored rows,
+  criterion, parameters, redplan version and a digest of its source), and
+  rebuilds the summary from the stored rows,
 - an interrupted or partly failed batch loses no finished result.
 
 Wall-clock times vary run to run, so they go to `timings.csv`, not to the
@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import functools
 import hashlib
 import json
 import logging
@@ -102,7 +103,19 @@ def expand_tasks(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _version() -> str:
-    return redplan_version()
+    """The redplan version and a digest of the library's source: a plan made by other code is
+    planned again, whatever the version number says."""
+    return f"{redplan_version()}+{source_digest()}"
+
+
+@functools.cache
+def source_digest() -> str:
+    """sha256 (first 16 hex digits) of every module of the installed `planner` package."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def make_jobs(tasks: Sequence[Path], criteria: Sequence[str], out_dir: Path,

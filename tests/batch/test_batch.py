@@ -60,6 +60,15 @@ def test_rerun_plans_nothing_and_keeps_summary(local, tasks):
     assert (out / "summary.csv").read_text() == before
 
 
+def test_a_plan_made_by_other_code_is_not_reused(local, tasks, monkeypatch):
+    import planner.batch.run as batch_run
+
+    out, _ = local
+    assert all(batch_run.finished_row(j) is not None for j in batch_run.make_jobs(tasks, CRITERIA, out))
+    monkeypatch.setattr(batch_run, "source_digest", lambda: "0" * 16)  # as if a module had changed
+    assert all(batch_run.finished_row(j) is None for j in batch_run.make_jobs(tasks, CRITERIA, out))
+
+
 def test_diagonal(local):
     out, _ = local
     rows = [r for r in _rows(out / "summary.csv") if r["status"] not in ("error", "n/a")]
