@@ -1,7 +1,7 @@
 """`redplan bench --end-to-end`: what users run, timed (issue 18's targets).
 
-- every problem in problems/robots as written (`initial: optimal` mostly), in
-  one process, per stage: load (task file to problem), initial optimum,
+- every problem in problems/robots (`initial: optimal` mostly) and
+  problems/obstacles as written, in one process, per stage: load (task file to problem), initial optimum,
   continuation, NLP (build and solve), timing, write;
 - whole processes: `redplan check` and `redplan plan` of case 3.2 with a warm
   compile cache and with an empty one, against a bare
@@ -61,7 +61,8 @@ def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 
 
 def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     out: dict[str, Any] = {"problems": {}, "process": {}, "panda": {}}
-    for task in sorted((ROOT / "problems" / "robots").glob("*.yaml")):
+    tasks = [t for group in ("robots", "obstacles") for t in sorted((ROOT / "problems" / group).glob("*.yaml"))]
+    for task in tasks:
         if progress:
             progress(f"end to end: {task.stem}")
         _stages(task)  # builds the problem's functions (compiled code from the cache)
@@ -118,7 +119,7 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
 
 def markdown(e2e: dict[str, Any]) -> str:
     lines = ["## End to end (what users run)", "",
-             "Robot problems as written, in one process, after a first plan built their functions "
+             "Robot and obstacle problems as written, in one process, after a first plan built their functions "
              "(median of two) [s]:", "",
              "| problem | load | initial optimum | continuation | NLP | report | timing | write | total |",
              "|---|---|---|---|---|---|---|---|---|"]
