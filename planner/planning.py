@@ -61,7 +61,6 @@ from planner.solve.newton import NewtonSweep
 from planner.solve.sample import SampleSolver
 from planner.solve.transcription import NLPSolution, WholePathNLP, WindowNLP, build_nlp, build_window_nlp
 from planner.solve.windows import joint_steps, step_windows, wider_windows
-from planner.task.paths import PathSamples
 from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
@@ -411,7 +410,7 @@ class ObstacleAvoider:
         idx = np.array(sorted(free), dtype=int)
         t0 = time.perf_counter()
         try:
-            start = self._clear_start(sol.Q, idx) if pr.r == 1 else sol.Q
+            start = self._clear_start(sol.Q, idx, close) if pr.r == 1 else sol.Q
         except PlanningError as exc:
             log.debug("no collision-free start near the plan: %s", exc)
             return sol  # the verification that follows reports the obstacle
@@ -432,17 +431,16 @@ class ObstacleAvoider:
         branch.notes.append(Note(NoteKind.OBSTACLE_HELD, text, tuple(branch.held_by_obstacle)))
         return dataclasses.replace(held, integrals=planner._integrals(held.Q))
 
-    def _clear_start(self, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    def _clear_start(self, Q: np.ndarray, idx: np.ndarray, close: np.ndarray) -> np.ndarray:
         """A collision-free start for the window NLP (one free direction): at every run of
         consecutive samples with a too-close one, the self-motion manifold swept and the
         cheapest continuous collision-free branch joining the held neighbours chosen by
-        dynamic programming (design.md §6's global search, with clearance). PlanningError where
-        a run's held neighbours cannot be joined without collision."""
-        pr = self.planner.problem
-        assert pr.scene is not None
+        dynamic programming (design.md §6's global search, with clearance). `close`: the
+        too-close samples. PlanningError where a run's held neighbours cannot be joined without
+        collision."""
         out = Q.copy()
         for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
-            if (pr.scene.clearance(Q[run]).distance < pr.margin).any():
+            if np.isin(run, close).any():
                 out[run] = self._run_start(Q, run)
         return out
 
@@ -451,11 +449,7 @@ class ObstacleAvoider:
         pr, form = planner.problem, planner.formulation
         scene = pr.scene
         assert scene is not None
-        s = pr.samples
-        sub = dataclasses.replace(pr, samples=PathSamples(
-            t=s.t[run], s=s.s[run], positions=s.positions[run], phi=None if s.phi is None else s.phi[run],
-            rotations=None if s.rotations is None else s.rotations[run],
-            directions=None if s.directions is None else s.directions[run]))
+        sub = dataclasses.replace(pr, samples=pr.samples.take(run))
         nodes = sweep_manifold(Planner(sub, form).formulation, grid=90, seeds=4)
         step = 2 * pr.options.max_step
         costs = []
@@ -527,13 +521,7 @@ class CycleCloser:
     def _backward(self, q_end: np.ndarray, start: int) -> np.ndarray:
         """Samples start..N-1 by continuation from the last one, at q_end, backwards."""
         s = self.planner.problem.samples
-
-        def back(a: np.ndarray | None) -> np.ndarray | None:
-            return None if a is None else a[start:][::-1]
-
-        reverse = PathSamples(t=s.t[start:][::-1], s=s.s[start:][::-1], positions=s.positions[start:][::-1],
-                              phi=back(s.phi), rotations=back(s.rotations), directions=back(s.directions))
-        sub = dataclasses.replace(self.planner.problem, samples=reverse)
+        sub = dataclasses.replace(self.planner.problem, samples=s.take(np.arange(start, s.N)[::-1]))
         return Planner(sub, self.planner.formulation).continuation(q_end).Q[::-1]
 
 

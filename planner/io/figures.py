@@ -83,38 +83,42 @@ def _snapshots(fig: Any, cell: Any, plan: PlanFile, snapshots: int, plt: Any) ->
 def draw_obstacles(ax: Any, plan: PlanFile, plt: Any) -> int:
     """The task's spheres (circles), capsules and cylinders (outlines of their diameter) and
     boxes (footprints) in the x-y plane; the number drawn. Meshes are named in the legend only."""
-    import yaml
     from scipy.spatial import ConvexHull
 
-    from planner.model.collision import obstacle
+    from planner.task.problem import task_obstacles
+    from planner.task.schema import parse_task
+    from planner.task.yamlsafe import load_yaml
 
-    task = yaml.safe_load(plan.attrs.get("task", "") or "{}") or {}
-    env, angle_unit = task.get("environment") or {}, task.get("angle_unit", "deg")
-    drawn = 0
-    for ob in env.get("obstacles") or []:
-        shape, name = ob.get("shape"), ob.get("name")
-        style = {"color": "tab:red", "alpha": 0.35, "label": f"obstacle {name}"}
-        if shape == "sphere":
-            ax.add_patch(plt.Circle(ob["center"][:2], ob["radius"], **style))
-        elif shape in ("capsule", "cylinder"):
-            (x0, y0), (x1, y1) = ob["start"][:2], ob["end"][:2]
-            d = np.array([y0 - y1, x1 - x0]) / max(np.hypot(x1 - x0, y1 - y0), 1e-12) * ob["radius"]
-            corners = np.array([[x0, y0], [x1, y1], [x1, y1], [x0, y0]]) + np.array([d, d, -d, -d])
-            ax.add_patch(plt.Polygon(corners, **style))
-            if shape == "capsule":
-                for end in ((x0, y0), (x1, y1)):
-                    ax.add_patch(plt.Circle(end, ob["radius"], color="tab:red", alpha=0.35))
-        elif shape == "box":  # its x-y footprint, rotation included
-            spec = obstacle(ob, np.pi / 180 if angle_unit == "deg" else 1.0, Path("."), "environment.obstacles")
+    text = plan.attrs.get("task", "")
+    if not text:
+        return 0
+    task = parse_task(load_yaml(text, source="the plan's task"), source="the plan's task")
+    if task.environment is None:
+        return 0
+    for ob in task.environment.obstacles:
+        if ob.shape == "mesh":
+            ax.plot([], [], color="tab:red", label=f"obstacle {ob.name} (mesh)")
+    specs = task_obstacles(task, np.pi / 180 if task.angle_unit == "deg" else 1.0, Path("."), meshes=False)
+    for spec in specs:
+        style = {"color": "tab:red", "alpha": 0.35, "label": f"obstacle {spec.name}"}
+        c, R = spec.placement.translation, spec.placement.rotation
+        if spec.kind == "sphere":
+            ax.add_patch(plt.Circle(c[:2], spec.radius, **style))
+        elif spec.kind in ("capsule", "cylinder"):
+            ends = np.array([c - 0.5 * spec.length * R[:, 2], c + 0.5 * spec.length * R[:, 2]])[:, :2]
+            (x0, y0), (x1, y1) = ends
+            d = np.array([y0 - y1, x1 - x0]) / max(np.hypot(x1 - x0, y1 - y0), 1e-12) * spec.radius
+            ax.add_patch(plt.Polygon(np.array([ends[0], ends[1], ends[1], ends[0]]) + np.array([d, d, -d, -d]),
+                                     **style))
+            if spec.kind == "capsule":
+                for end in ends:
+                    ax.add_patch(plt.Circle(end, spec.radius, color="tab:red", alpha=0.35))
+        else:  # a box: its x-y footprint, rotation included
             hx, hy, hz = spec.shape.halfSide
             box = np.array([[x, y, z] for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)])
-            xy = (box @ spec.placement.rotation.T + spec.placement.translation)[:, :2]
+            xy = (box @ R.T + c)[:, :2]
             ax.add_patch(plt.Polygon(xy[ConvexHull(xy).vertices], **style))
-        else:
-            ax.plot([], [], color="tab:red", label=f"obstacle {name} (mesh)")
-            continue
-        drawn += 1
-    return drawn
+    return len(specs)
 
 
 def _tracking(ax: Any, plan: PlanFile) -> None:

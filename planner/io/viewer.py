@@ -250,14 +250,9 @@ def _camera(vis: Any, points: np.ndarray) -> None:
 
 def _obstacles(task: Any, plan: PlanFile) -> list[Any]:
     """The task's obstacles (design.md §13), mesh files relative to the plan's folder."""
-    from planner.model.collision import obstacle
+    from planner.task.problem import task_obstacles
 
-    if task.environment is None:
-        return []
-    a = np.pi / 180 if task.angle_unit == "deg" else 1.0
-    base = Path(str(plan.path)).resolve().parent
-    return [obstacle(o.model_dump(exclude_none=True), a, base, f"environment.obstacles[{i}]")
-            for i, o in enumerate(task.environment.obstacles)]
+    return task_obstacles(task, np.pi / 180 if task.angle_unit == "deg" else 1.0, Path(str(plan.path)).resolve().parent)
 
 
 def _robot_of(plan: PlanFile) -> tuple[Robot, Any]:

@@ -12,7 +12,7 @@ kind is one function, one `@path_kind` line and one key in the task schema.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -39,6 +39,15 @@ class PathSamples:
     def N(self) -> int:
         return len(self.t)
 
+    def take(self, rows: np.ndarray | slice) -> PathSamples:
+        """These samples' rows `rows` (indices, in any order, or a slice) of every array."""
+
+        def pick(a: np.ndarray | None) -> np.ndarray | None:
+            return None if a is None else a[rows]
+
+        return PathSamples(t=self.t[rows], s=self.s[rows], positions=self.positions[rows], phi=pick(self.phi),
+                           rotations=pick(self.rotations), directions=pick(self.directions))
+
     @property
     def closed(self) -> bool:
         """The last sample's task values equal the first's (design.md §15)."""
@@ -60,14 +69,9 @@ class PathSamples:
         idx = np.concatenate([np.arange(N)] + [np.arange(1, N)] * (k - 1))
         cycle = np.repeat(np.arange(k), N - 1)
         lap = np.concatenate([[0], cycle])
-        span = self.t[-1] - self.t[0]
-
-        def tiled(a: np.ndarray | None) -> np.ndarray | None:
-            return None if a is None else a[idx]
-
+        tiled = self.take(idx)
         phi = None if self.phi is None else self.phi[idx] + lap * (self.phi[-1] - self.phi[0])
-        return PathSamples(t=self.t[idx] + lap * span, s=(self.s[idx] + lap) / k, positions=self.positions[idx],
-                           phi=phi, rotations=tiled(self.rotations), directions=tiled(self.directions))
+        return replace(tiled, t=tiled.t + lap * (self.t[-1] - self.t[0]), s=(tiled.s + lap) / k, phi=phi)
 
 
 def quat_wxyz_to_matrix(quaternion: Sequence[float], *, field: str) -> np.ndarray:

@@ -19,7 +19,7 @@ import numpy as np
 from planner.criteria import CATALOGUE, BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
 from planner.errors import CriterionParameterError, InputError, NotApplicableError
-from planner.model.collision import CollisionScene, obstacle
+from planner.model.collision import CollisionScene, ObstacleSpec, obstacle
 from planner.model.robots import Robot
 from planner.model.sources import load_robot
 from planner.model.symbolic import SymbolicModel
@@ -174,10 +174,7 @@ class Problem:
             return self
         n = self.options.cycle_samples
         s = self.samples
-        cut = PathSamples(t=s.t[:n], s=s.s[:n] * self.options.repeat, positions=s.positions[:n],
-                          phi=None if s.phi is None else s.phi[:n],
-                          rotations=None if s.rotations is None else s.rotations[:n],
-                          directions=None if s.directions is None else s.directions[:n])
+        cut = dataclasses.replace(s.take(slice(None, n)), s=s.s[:n] * self.options.repeat)
         return dataclasses.replace(self, samples=cut, options=dataclasses.replace(self.options, repeat=1))
 
     @property
@@ -261,12 +258,20 @@ def _turns_as_runs(task: TaskFile) -> TaskFile:
     return task.model_copy(update={"path": path})
 
 
+def task_obstacles(task: TaskFile, a: float, base_dir: Path, *, meshes: bool = True) -> list[ObstacleSpec]:
+    """The task's obstacles (`a`: radians per file angle unit; mesh files relative to
+    `base_dir`, left out when not `meshes`)."""
+    if task.environment is None:
+        return []
+    return [obstacle(o.model_dump(exclude_none=True), a, base_dir, f"environment.obstacles[{i}]")
+            for i, o in enumerate(task.environment.obstacles) if meshes or o.shape != "mesh"]
+
+
 def _scene(task: TaskFile, robot: Robot, a: float, base_dir: Path) -> CollisionScene | None:
     env = task.environment
     if env is None:
         return None
-    obstacles = [obstacle(o.model_dump(exclude_none=True), a, base_dir, f"environment.obstacles[{i}]")
-                 for i, o in enumerate(env.obstacles)]
+    obstacles = task_obstacles(task, a, base_dir)
     self_collision = env.self_collision if env.self_collision is not None else True
     return CollisionScene(robot, obstacles, self_collision=self_collision, link_radius=task.robot.link_radius)
 
