@@ -153,6 +153,23 @@ class TaskSpace:
             rows += [ca.dot(p[k : k + 3], a), ca.dot(p[k + 3 : k + 6], a)]
         return ca.vertcat(*rows)
 
+    def reach_residual(self, p: ca.SX) -> ca.SX:
+        """Rows zero exactly where the task is met and nowhere else, for reaching the path from
+        far away: `residual` is also zero where an orientation is met by its opposite (a rotation
+        by pi, an axis or a planar angle reversed). Here: the positions, [cos, sin] of phi - the
+        target's, R - R_d (9 rows), a - d with d = b1 x b2 (3 rows)."""
+        R, pos = self.pose.R, self.pose.p
+        rows = [pos[_POS[c]] - p[i] for i, c in enumerate(self.spec.positions)]
+        k = len(self.spec.positions)
+        if self.spec.has_phi:
+            rows += [R[0, 0] - ca.cos(p[k]), R[1, 0] - ca.sin(p[k])]
+            k += 1
+        if self.spec.orientation == "full":
+            rows.append(ca.vec(R - ca.reshape(p[k : k + 9], 3, 3)))
+        elif self.spec.orientation == "axis":
+            rows.append(self.axis_vector - ca.cross(p[k : k + 3], p[k + 3 : k + 6]))
+        return ca.vertcat(*rows)
+
     # ---- numeric ---------------------------------------------------------------
     def sample_params(self, positions: np.ndarray, phi: np.ndarray | None,
                       rotations: np.ndarray | None, directions: np.ndarray | None) -> np.ndarray:

@@ -172,6 +172,13 @@ class Formulation:
         return ca.vertcat(self.e, self.top.h - self.hd) if self.k else self.e
 
     @cached_property
+    def reach_constraints(self) -> ca.SX:
+        """Rows zero where `constraints` are and the task's orientation is not reversed
+        (`TaskSpace.reach_residual`): what a start far from the path descends on."""
+        e = self.problem.taskspace.reach_residual(self.p[: self.problem.taskspace.param_size])
+        return ca.vertcat(e, self.top.h - self.hd) if self.k else e
+
+    @cached_property
     def constraint_jacobian(self) -> ca.SX:
         return ca.jacobian(self.constraints, self.q)
 

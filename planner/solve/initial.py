@@ -1,34 +1,224 @@
 """`initial: optimal`: the top criterion's global optimum at s_0 (design.md §6).
 
-A multi-start search over the self-motion manifold at the path's first point:
-random starts within the joint limits (one turn where a joint has none), each
-taken to a local optimum by the per-sample optimiser; the lowest objective wins.
+A multi-start search over the self-motion manifold at the path's first point,
+batched over the starts: each step below is one mapped, compiled call for all
+of them and numpy linear algebra over the stack.
+
+1. Random starts within the joint limits (one turn where a joint has none) are
+   moved onto the task constraints c = [e; h - h_d] = 0 by Levenberg-Marquardt
+   in u, q = mid + half sin(u) (no iterate leaves the limits): first on rows
+   that vanish only at the task itself (`TaskSpace.reach_residual`; e also
+   vanishes at reversed orientations), then on c.
+2. They descend together along the manifold by the reduced Newton step
+       dq = -Z |Z^T H Z|^-1 Z^T dL/dq,   H = d2L/dq2 - sum_i mu_i d2c_i/dq2,
+   Z an orthonormal null basis of C = dc/dq and of the joints a bound holds,
+   |.| the eigenvalues reflected and floored (a saddle is not an end), mu the
+   least-squares multipliers; every step is backtracked on L after projecting
+   its trial points, all fractions in one call.
+3. The best end points of distinct objective values are polished: Newton on the
+   KKT system where it ends at an interior minimum, the per-sample optimiser
+   (Ipopt) near a joint limit or where Newton fails.
+
+`initial_optimum_reference` is the search this replaces, one Ipopt solve per
+start: the reference the tests and the benchmark compare against.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import casadi as ca
 import numpy as np
 
 from planner import tolerances
 from planner.errors import PlanningError
+from planner.numerics.codegen import NumpyFunction, numpy_function
 from planner.solve.sample import SampleSolver
 
+DESCENT_ITERATIONS = 40  # batched reduced-Newton iterations (most starts stop within 10)
+PROJECTION_ITERATIONS = 40  # batched Levenberg-Marquardt iterations onto the constraints
+REACHED = 1e-10  # reach rows below this: near the path itself, the constraints take over
+TRIAL_PROJECTION_ITERATIONS = 8  # the same, for a descent step's trial points (near the constraints)
+STEP_FRACTIONS = (1.0, 0.5, 0.25, 0.1, 0.03)  # backtracking, all tried in the same mapped calls
+MAX_STEP = 0.5  # rad|m: the largest joint change of one descent step
+POLISHED = 4  # distinct best end points polished
+NEAR_BOUND = 1e-4  # rad|m: an end point this close to a joint limit is polished by Ipopt
 
-def initial_optimum(solver: SampleSolver, *, starts: int, seed: int = 0) -> np.ndarray:
-    """The best of `starts` local optima of the top level at sample 0 (model coordinates)."""
+
+class BuiltKey(NamedTuple):
+    name: str
+
+
+class StartSearch(NamedTuple):
+    """The optimal start and how it was found."""
+
+    q: np.ndarray  # model coordinates
+    value: float  # the top level's objective (with squared tracking residuals) at q
+    starts: int  # random starts drawn
+    on_path: int  # starts moved onto the path's first point within the joint limits
+    polished_by_ipopt: int  # polished candidates Newton could not finish (a bound holds them)
+
+
+class _Batch:
+    """Evaluations at many configurations of sample 0, one mapped, compiled call each."""
+
+    def __init__(self, solver: SampleSolver, p0: np.ndarray) -> None:
+        form = self.form = solver.form
+        self.n, self.p0, self.hd = form.n, p0, solver.optimiser.hd
+        self.bounds = solver.optimiser.bounds
+
+        def rows(name: str, c: ca.SX) -> NumpyFunction:
+            return form.built(BuiltKey(name), lambda: numpy_function(
+                ca.Function(name, [form.q, form.p, form.hd], [c, ca.jacobian(c, form.q)])))
+
+        self._c = rows("constraints", form.constraints)
+        self._reach = rows("reach_constraints", form.reach_constraints)
+        self._L = solver.optimiser.top_level
+        self._kkt = form.direct("kkt")
+
+    def _par(self, N: int) -> tuple[np.ndarray, np.ndarray]:
+        return np.repeat(self.p0[:, None], N, axis=1), np.repeat(self.hd[:, None], N, axis=1)
+
+    def rows(self, f: NumpyFunction, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """f's rows c (N x r) and their Jacobian dc/dq (N x r x n) at the rows of Q."""
+        N = len(Q)
+        c, C = self.form.mapped(f.f, N)(Q.T, *self._par(N))
+        return c.T, C.reshape(-1, N, self.n).transpose(1, 0, 2)
+
+    def values(self, Q: np.ndarray) -> np.ndarray:
+        """The top level's objective plus squared weighted tracking residuals at the rows of Q."""
+        L, h = self.form.mapped(self._L.f, len(Q))(Q.T, self._par(len(Q))[0])
+        return L.ravel() + (h**2).sum(axis=0)
+
+    def kkt(self, Q: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F (N x nz) and dF/dz (N x nz x nz) of the KKT system at z = [q; mu] per row."""
+        N, nz = len(Q), Q.shape[1] + mu.shape[1]
+        F, J = self.form.mapped(self._kkt.f, N)(np.hstack([Q, mu]).T, *self._par(N), Q.T)
+        return F.T, J.reshape(nz, N, nz).transpose(1, 0, 2)  # the map puts the matrices side by side
+
+    def onto_path(self, Q: np.ndarray, *, far: bool = True,
+                  iterations: int = PROJECTION_ITERATIONS) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of Q moved onto the task constraints within the joint limits, and max |c| where
+        each ended: Levenberg-Marquardt on the constraints, from points `far` from them on the
+        reach rows first (the constraints alone also reach reversed orientations)."""
+        if not far:
+            return self._least_squares(self._c, Q, iterations, tolerances.PROJECTION)
+        Q, near = self._least_squares(self._reach, Q, iterations, REACHED)
+        Q, r = self._least_squares(self._c, Q, iterations, tolerances.PROJECTION)
+        return Q, np.where(near < REACHED, r, np.inf)  # stalled far away: the rest may reach a reversal
+
+    def _least_squares(self, f: NumpyFunction, Q: np.ndarray, iterations: int,
+                       tol: float) -> tuple[np.ndarray, np.ndarray]:
+        """Levenberg-Marquardt on f's rows in u, q = mid + half sin(u) on joints with two limits
+        (no iterate leaves them; unbounded joints: q = u)."""
+        lo, hi = self.bounds.lower, self.bounds.upper
+        two = np.isfinite(lo) & np.isfinite(hi)
+        mid = np.where(two, 0.5 * (np.where(two, lo, 0.0) + np.where(two, hi, 0.0)), 0.0)
+        half = np.where(two, 0.5 * (np.where(two, hi, 1.0) - np.where(two, lo, -1.0)), 1.0)
+
+        def at(U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            Qu = np.where(two, mid + half * np.sin(U), U)
+            c, C = self.rows(f, Qu)
+            return Qu, c, C * np.where(two, half * np.cos(U), 1.0)[:, None, :], np.abs(c).max(axis=1, initial=0.0)
+
+        U = np.where(two, np.arcsin(np.clip((Q - mid) / half, -1.0, 1.0)), Q)
+        Qu, c, C, r = at(U)
+        lam = np.full(len(U), 1e-3)
+        eye = np.eye(self.n)
+        for _ in range(iterations):
+            todo = r >= tol
+            if not todo.any():
+                break
+            A = C.transpose(0, 2, 1) @ C
+            A += (lam * (1e-9 + np.einsum("sii->s", A)))[:, None, None] * eye
+            step = -np.linalg.solve(A, np.einsum("sri,sr->si", C, c)[..., None])[..., 0]
+            T = np.where(todo[:, None], U + step, U)
+            QT, cT, CT, rT = at(T)
+            better = todo & (rT < r)
+            U[better], Qu[better], r[better] = T[better], QT[better], rT[better]
+            c[better], C[better] = cT[better], CT[better]
+            lam = np.where(better, np.maximum(lam / 10, 1e-15), np.where(todo, lam * 10, lam))
+        return Qu, r
+
+
+def _descend(batch: _Batch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Batched reduced-Newton descent of the rows of Q (on the constraints): end points and objectives."""
+    n, S = batch.n, len(Q)
+    fr = np.asarray(STEP_FRACTIONS)
+    L = batch.values(Q)
+    r = batch.rows(batch._c, Q[:1])[0].shape[1]
+    mu = np.zeros((S, r))
+    lo, hi = batch.bounds.lower, batch.bounds.upper
+    active = np.ones(S, dtype=bool)
+    for _ in range(DESCENT_ITERATIONS):
+        if not active.any():
+            break
+        F, J = batch.kkt(Q, mu)
+        C = J[:, n:, :n]
+        g = F[:, :n] + np.einsum("sji,sj->si", C, mu)  # F[:n] = dL/dq - C^T mu
+        H = J[:, :n, :n]  # the Lagrangian Hessian at the previous multipliers
+        mu = np.einsum("srn,sn->sr", np.linalg.pinv(C.transpose(0, 2, 1)), g)
+        at_lo, at_hi = lo + tolerances.AT_LIMIT >= Q, hi - tolerances.AT_LIMIT <= Q
+        held = np.zeros((S, n), dtype=bool)
+        for _ in range(2):  # joints at a bound the step would leave by are held there
+            dq = _reduced_step(C, held, g, H)
+            held = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
+        dq *= np.minimum(1.0, MAX_STEP / np.maximum(np.abs(dq).max(axis=1, keepdims=True), 1e-300))
+        slope = np.einsum("sn,sn->s", g, dq)
+        active &= slope < -1e-14 * np.maximum(1.0, np.abs(L))
+        dq[~active] = 0.0  # the trial points of a stopped start are its point: nothing to project
+        Qt, res = batch.onto_path((Q[None] + fr[:, None, None] * dq[None]).reshape(-1, n), far=False,
+                                  iterations=TRIAL_PROJECTION_ITERATIONS)  # fraction-major
+        Lt = batch.values(Qt).reshape(len(fr), S)
+        ok = (res.reshape(len(fr), S) < tolerances.PROJECTION) & (Lt < L[None] + 1e-4 * fr[:, None] * slope)
+        first = np.where(ok.any(axis=0), ok.argmax(axis=0), -1)
+        active &= first >= 0
+        idx = np.flatnonzero(active)
+        L_new = Lt[first[idx], idx]
+        active[idx] = L[idx] - L_new > 1e-12 * np.maximum(1.0, np.abs(L[idx]))  # still descending
+        Q[idx] = Qt.reshape(len(fr), S, n)[first[idx], idx]
+        L[idx] = L_new
+    return Q, L
+
+
+def _reduced_step(C: np.ndarray, held: np.ndarray, g: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """dq = -Z |Z^T H Z|^-1 Z^T g per start, Z an orthonormal basis of the null space of C and of
+    the held joints' unit rows (columns outside it zeroed, so every start has n columns)."""
+    A = np.concatenate([C, held[:, :, None] * np.eye(C.shape[2])], axis=1)
+    _, s, Vt = np.linalg.svd(A, full_matrices=True)
+    Z = Vt.transpose(0, 2, 1) * (s < 1e-9 * s.max(axis=1, keepdims=True))[:, None, :]
+    gr = np.einsum("sni,sn->si", Z, g)
+    Hr = Z.transpose(0, 2, 1) @ H @ Z
+    w, V = np.linalg.eigh(0.5 * (Hr + Hr.transpose(0, 2, 1)))
+    w = np.maximum(np.abs(w), 1e-8 * np.abs(w).max(axis=1, keepdims=True) + 1e-12)  # reflected, floored
+    return -np.einsum("sni,sij,sj,skj,sk->sn", Z, V, 1.0 / w, V, gr)
+
+
+def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> StartSearch:
+    """The best local optimum of the top level at sample 0 over `starts` random starts."""
     problem = solver.form.problem
     robot = problem.robot
     lo, hi = robot.bounds.start_box()
-    rng = np.random.default_rng(seed)
+    X0 = np.random.default_rng(seed).uniform(lo, hi, size=(starts, robot.n))
     p0 = problem.params[0]
-    best, best_val = None, np.inf
-    for x0 in rng.uniform(lo, hi, size=(starts, robot.n)):
-        q, ok = solver.optimiser.optimise(x0, p0, x0, 0.0)
-        if not ok:
-            continue
-        q = robot.wrap(q)  # the same configuration, a sane number
-        e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
-        if max(e_pos[0], e_rot[0]) > tolerances.START_ON_PATH:
+    batch = _Batch(solver, p0)
+    Q, res = batch.onto_path(X0.copy())
+    on = res < tolerances.PROJECTION
+    if on.any():  # c = 0 also where a direction row is met by the opposite direction
+        e_pos, e_rot = problem.task_errors(Q, np.zeros(len(Q), dtype=int))
+        on &= np.maximum(e_pos, e_rot) <= tolerances.START_ON_PATH
+    Q = Q[on]
+    L = batch.values(Q) if len(Q) else np.zeros(0)
+    if len(Q) and solver.form.z_size > solver.form.n:  # a free direction: descend along it
+        Q, L = _descend(batch, Q)
+    candidates = _distinct(Q, L)
+    if not candidates:  # no start reached the path: Ipopt, from the first few starts
+        candidates = list(X0[:POLISHED])
+    best, best_val, by_ipopt = None, np.inf, 0
+    for q0 in candidates:
+        q, ipopt = _polish(solver, q0, p0)
+        by_ipopt += ipopt
+        if q is None:
             continue
         val = solver.optimiser.objective(q, p0)
         if val < best_val - 1e-12:
@@ -36,4 +226,67 @@ def initial_optimum(solver: SampleSolver, *, starts: int, seed: int = 0) -> np.n
     if best is None:
         raise PlanningError("no configuration reaches the path's first point within the joint limits",
                             sample=0, time=float(problem.samples.t[0]))
-    return best
+    return StartSearch(best, best_val, starts, int(on.sum()), by_ipopt)
+
+
+def _distinct(Q: np.ndarray, L: np.ndarray) -> list[np.ndarray]:
+    """The best `POLISHED` rows of Q of distinct objective values (equal values: the same optimum,
+    or one as good; a flat direction of L gives many configurations of one value)."""
+    out: list[np.ndarray] = []
+    kept: list[float] = []
+    for i in np.argsort(L, kind="stable"):
+        if all(abs(L[i] - v) > tolerances.SAME_OPTIMUM_RTOL * max(1.0, abs(v)) for v in kept):
+            out.append(Q[i])
+            kept.append(float(L[i]))
+        if len(out) == POLISHED:
+            break
+    return out
+
+
+def _polish(solver: SampleSolver, q0: np.ndarray, p0: np.ndarray) -> tuple[np.ndarray | None, bool]:
+    """q0 taken to a local optimum: (the optimum or None, whether Ipopt was needed). Newton on the
+    KKT system where it ends at a minimum within the limits; Ipopt where a bound is near (the
+    optimum may be held by it) or Newton fails."""
+    problem = solver.form.problem
+    robot = problem.robot
+    if not robot.bounds.side(q0, NEAR_BOUND).any():
+        kkt = solver.kkt
+        z, ok = kkt.newton(kkt.multipliers(q0, p0), p0, q0)
+        q = z[: robot.n]
+        if ok and bool(robot.bounds.contains(q)) and np.abs(q - q0).max() < MAX_STEP and kkt.is_minimum(z, p0):
+            return _on_path(problem, robot.wrap(q)), False
+    q, ok = solver.optimiser.optimise(q0, p0, q0, 0.0)
+    return (_on_path(problem, robot.wrap(q)) if ok else None), True
+
+
+def _on_path(problem, q: np.ndarray) -> np.ndarray | None:
+    e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
+    return q if max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH else None
+
+
+def initial_optimum(solver: SampleSolver, *, starts: int, seed: int = 0) -> np.ndarray:
+    """The optimal start (model coordinates): `initial_search(...).q`."""
+    return initial_search(solver, starts=starts, seed=seed).q
+
+
+def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 0) -> StartSearch:
+    """The reference search: every start taken to a local optimum by Ipopt, the lowest wins."""
+    problem = solver.form.problem
+    robot = problem.robot
+    lo, hi = robot.bounds.start_box()
+    rng = np.random.default_rng(seed)
+    p0 = problem.params[0]
+    best, best_val, on = None, np.inf, 0
+    for x0 in rng.uniform(lo, hi, size=(starts, robot.n)):
+        q_opt, ok = solver.optimiser.optimise(x0, p0, x0, 0.0)
+        q = _on_path(problem, robot.wrap(q_opt)) if ok else None  # wrapped: the same configuration, a sane number
+        if q is None:
+            continue
+        on += 1
+        val = solver.optimiser.objective(q, p0)
+        if val < best_val - 1e-12:
+            best, best_val = q, val
+    if best is None:
+        raise PlanningError("no configuration reaches the path's first point within the joint limits",
+                            sample=0, time=float(problem.samples.t[0]))
+    return StartSearch(best, best_val, starts, on, starts)

@@ -187,7 +187,7 @@ class Problem:
     def angle_scale(self) -> float:
         return np.pi / 180 if self.task.angle_unit == "deg" else 1.0
 
-    def task_errors(self, Q: np.ndarray, rows: slice | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def task_errors(self, Q: np.ndarray, rows: slice | np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Position [m] and orientation [rad] errors of Q against the samples `rows` (default all)."""
         s = self.samples
         rows = rows if rows is not None else slice(None)

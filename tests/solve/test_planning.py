@@ -219,11 +219,23 @@ def _failing_windows(monkeypatch, first: int | None = None) -> list[int]:
     return sizes
 
 
+def _from_reference_start(pr):
+    """`pr` planned from the reference search's optimal start (one Ipopt solve per start): the
+    branch these tests were written for (the batched search finds an optimum 4e-5 lower)."""
+    import dataclasses
+
+    from planner.planning import planner_for
+    from planner.solve.initial import initial_optimum_reference
+
+    q = initial_optimum_reference(planner_for(pr).solver, starts=pr.options.starts).q
+    return dataclasses.replace(pr.rebound(q), q_start=q)
+
+
 def test_windows_within_reach_spread_the_xarm7_jumps_at_once():
     """xarm7 circle scored under gravity: the branch ends in folds with jumps of up to 46 deg.
     Windows grown until their held ends are within reach at max_step spread them at the first
     solve, and every joint step of the plan is within max_step."""
-    pr = _xarm7_circle_under_gravity()
+    pr = _from_reference_start(_xarm7_circle_under_gravity())
     r = plan(pr)
     assert not r.notes_of(NoteKind.WINDOW_RETRY)
     assert r.solver_status == "Solve_Succeeded" and r.status == "fallback"

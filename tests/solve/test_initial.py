@@ -1,0 +1,57 @@
+"""The batched optimal-start search against the reference search (one Ipopt solve per start)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.api import load_problem
+from planner.planning import planner_for
+from planner.solve.initial import _Batch, initial_optimum_reference, initial_search
+from tests.helpers import ROOT
+
+# a planar arm; a full pose (reversed rotations also meet the residual); a tool axis (reversed
+# axes too); a joint limit holding the optimum with a flat wrist roll (z1)
+PROBLEMS = ["patent/case_3_6_impact.yaml", "robots/panda_pose_line_gravity.yaml",
+            "robots/panda_drill_axis.yaml", "robots/z1_ee_mass.yaml"]
+
+
+@pytest.mark.parametrize("name", PROBLEMS)
+def test_the_batched_search_is_at_least_as_good_as_one_ipopt_solve_per_start(name):
+    pr = load_problem(ROOT / "problems" / name, samples=5)
+    solver = planner_for(pr).solver
+    fast = initial_search(solver, starts=pr.options.starts)
+    ref = initial_optimum_reference(solver, starts=pr.options.starts)
+    assert fast.value <= ref.value + 1e-9 * max(1.0, abs(ref.value))
+    assert fast.polished_by_ipopt <= 4 < ref.polished_by_ipopt  # Ipopt only polishes
+    e_pos, e_rot = pr.task_errors(fast.q[None], slice(0, 1))
+    assert max(e_pos[0], e_rot[0]) < 1e-9
+    assert pr.robot.bounds.contains(fast.q)
+
+
+def test_a_dense_search_finds_nothing_better():
+    """Eight times the starts: the 48-start optimum of the Panda pose line is the global one."""
+    pr = load_problem(ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml", samples=5)
+    solver = planner_for(pr).solver
+    fast = initial_search(solver, starts=48)
+    dense = initial_search(solver, starts=384, seed=1)
+    assert fast.value <= dense.value + 1e-9 * max(1.0, abs(dense.value))
+
+
+def test_starts_reach_the_pose_itself_not_its_reversal_and_stay_within_the_limits():
+    """The rotation residual vee(skew(R_d^T R)) is also zero at rotations by pi from R_d; the
+    projection's first phase (R - R_d) reaches only R_d, every iterate within the limits."""
+    pr = load_problem(ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml", samples=5)
+    solver = planner_for(pr).solver
+    batch = _Batch(solver, pr.params[0])
+    lo, hi = pr.robot.bounds.start_box()
+    X = np.random.default_rng(3).uniform(lo, hi, size=(64, pr.n))
+    Q, res = batch.onto_path(X.copy())
+    on = res < 1e-12
+    assert on.sum() >= 8
+    assert pr.robot.bounds.contains(Q).all()
+    e_pos, e_rot = pr.task_errors(Q[on], np.zeros(int(on.sum()), dtype=int))
+    assert np.maximum(e_pos, e_rot).max() < 1e-9
+    Qc, resc = batch._least_squares(batch._c, X.copy(), 40, 1e-12)  # the residual alone
+    e_pos, e_rot = pr.task_errors(Qc[resc < 1e-12], np.zeros(int((resc < 1e-12).sum()), dtype=int))
+    assert np.isclose(e_rot, np.pi).any()  # ... reaches reversed rotations too
