@@ -52,11 +52,12 @@ from planner.errors import (
     SolverError,
     StepBoundError,
     UnknownNameError,
+    UnreachablePathError,
 )
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.globalsearch import dynamic_programming, global_continuation, sweep_manifold
-from planner.solve.initial import initial_optimum
+from planner.solve.initial import START_SEARCHES, StartSearch
 from planner.solve.newton import NewtonSweep
 from planner.solve.sample import SampleSolver
 from planner.solve.transcription import NLPSolution, WholePathNLP, WindowNLP, build_nlp, build_window_nlp
@@ -143,8 +144,14 @@ class Planner:
                      sweeps: bool = True) -> ContinuationResult:
         return continuation(self.solver, self.sweep, q_first, progress=progress, sweeps=sweeps)
 
+    def initial_search(self, *, starts: int | None = None, seed: int = 0) -> StartSearch:
+        """`initial: optimal`'s multi-start search at s_0 (`planner.solve.initial`)."""
+        search = START_SEARCHES[self.problem.options.start_search]
+        return search(self.solver, starts=starts or self.problem.options.starts, seed=seed)
+
     def initial_optimum(self, *, starts: int | None = None, seed: int = 0) -> np.ndarray:
-        return initial_optimum(self.solver, starts=starts or self.problem.options.starts, seed=seed)
+        """The top criterion's best optimum at s_0 (model coordinates)."""
+        return self.initial_search(starts=starts, seed=seed).q
 
     def rebound(self, q0: np.ndarray) -> Planner:
         """The planner of this problem with scales and targets referred to q0 (kept for the next
@@ -164,16 +171,36 @@ class Planner:
         if self.problem.options.repeat > 1:
             return self._plan_repeated(settings, progress)
         times = StageTimes()
+        if self.problem.q_start is not None:
+            return checked_clearance(self._plan_from(self.problem.q_start, settings, times, [], progress))
         t0 = time.perf_counter()
-        if self.problem.q_start is None:
-            q_first = self.initial_optimum()
-            planner = self.rebound(q_first)  # scales and targets refer to the initial configuration
-            notes = [Note(NoteKind.INITIAL_OPTIMAL,
-                          "initial configuration: global optimum at s_0 over the self-motion manifold")]
-        else:
-            q_first, planner, notes = self.problem.q_start, self, []
+        search = self.initial_search()
         times.initial = time.perf_counter() - t0
-        return checked_clearance(planner._plan_from(q_first, settings, times, notes, progress))
+        return checked_clearance(self._plan_from_optimum(search, settings, times, progress))
+
+    def _plan_from_optimum(self, search: StartSearch, settings: PlanSettings, times: StageTimes,
+                           progress: Progress | None) -> PlanResult:
+        """The plan from the best optimum at s_0 whose branch reaches the path's end: where the
+        branch of the global optimum at s_0 runs out of the reachable set (within the limits),
+        the next best optimum found is planned from, and a note says so."""
+        best = search.candidates[0]
+        first_error: UnreachablePathError | None = None
+        for cand in search.candidates:
+            text = "initial configuration: global optimum at s_0 over the self-motion manifold"
+            if first_error is not None:
+                text = (f"initial configuration: the best optimum at s_0 whose branch reaches the path's end "
+                        f"(objective {cand.value:.6g}); the branch of the global optimum ({best.value:.6g}) "
+                        f"leaves the reachable set at sample {first_error.sample} (t = {first_error.time or 0:.6g} s)")
+            notes = [Note(NoteKind.INITIAL_OPTIMAL, text, (), {"value": cand.value, "global_value": best.value})]
+            t0 = time.perf_counter()
+            try:
+                # scales and targets refer to the initial configuration
+                return self.rebound(cand.q)._plan_from(cand.q, settings, times, notes, progress)
+            except UnreachablePathError as exc:
+                first_error = first_error or exc
+                times.initial += time.perf_counter() - t0  # choosing the start
+        assert first_error is not None
+        raise first_error
 
     def _plan_repeated(self, settings: PlanSettings, progress: Progress | None) -> PlanResult:
         """`path.repeat: k`: the first run planned, then run k times; it must end where it starts."""

@@ -131,6 +131,18 @@ class Robot:
         return np.array([j.kind != "prismatic" and not np.isfinite(self.lower[j.idx_v])
                          and not np.isfinite(self.upper[j.idx_v]) for j in self.joints], dtype=bool)
 
+    def centred(self, q: np.ndarray) -> np.ndarray:
+        """The same configuration with every revolute joint whose limits span more than a turn
+        moved by whole turns to nearest the middle of its range (the most room either way)."""
+        q = np.array(q, dtype=float)
+        for j in self.joints:
+            i = j.idx_v
+            lo, hi = self.lower[i], self.upper[i]
+            if j.kind != "prismatic" and np.isfinite(lo) and np.isfinite(hi) and hi - lo > 2 * np.pi:
+                moved = q[..., i] - 2 * np.pi * np.round((q[..., i] - 0.5 * (lo + hi)) / (2 * np.pi))
+                q[..., i] = np.where((moved >= lo) & (moved <= hi), moved, q[..., i])
+        return q
+
     def wrap(self, q: np.ndarray, ref: np.ndarray | None = None) -> np.ndarray:
         """q (n or N x n) with every periodic joint in (-pi, pi], or on the turn nearest `ref`."""
         q = np.array(q, dtype=float)

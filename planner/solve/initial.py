@@ -49,14 +49,28 @@ class BuiltKey(NamedTuple):
     name: str
 
 
-class StartSearch(NamedTuple):
-    """The optimal start and how it was found."""
+class Candidate(NamedTuple):
+    """A local optimum at s_0."""
 
     q: np.ndarray  # model coordinates
     value: float  # the top level's objective (with squared tracking residuals) at q
+
+
+class StartSearch(NamedTuple):
+    """The optimal start, the other local optima found (best first), and how."""
+
+    candidates: tuple[Candidate, ...]  # distinct polished optima, best first; never empty
     starts: int  # random starts drawn
     on_path: int  # starts moved onto the path's first point within the joint limits
     polished_by_ipopt: int  # polished candidates Newton could not finish (a bound holds them)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.candidates[0].q
+
+    @property
+    def value(self) -> float:
+        return self.candidates[0].value
 
 
 class _Batch:
@@ -214,19 +228,31 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     candidates = _distinct(Q, L)
     if not candidates:  # no start reached the path: Ipopt, from the first few starts
         candidates = list(X0[:POLISHED])
-    best, best_val, by_ipopt = None, np.inf, 0
+    found: list[Candidate] = []
+    by_ipopt = 0
     for q0 in candidates:
         q, ipopt = _polish(solver, q0, p0)
         by_ipopt += ipopt
-        if q is None:
-            continue
-        val = solver.optimiser.objective(q, p0)
-        if val < best_val - 1e-12:
-            best, best_val = q, val
-    if best is None:
+        if q is not None:
+            found.append(_centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0))
+    if not found:
         raise PlanningError("no configuration reaches the path's first point within the joint limits",
                             sample=0, time=float(problem.samples.t[0]))
-    return StartSearch(best, best_val, starts, int(on.sum()), by_ipopt)
+    found.sort(key=lambda c: c.value)
+    kept = [c for i, c in enumerate(found) if i == 0 or c.value > found[i - 1].value + 1e-12]
+    return StartSearch(tuple(kept), starts, int(on.sum()), by_ipopt)
+
+
+def _centred(solver: SampleSolver, cand: Candidate, p0: np.ndarray) -> Candidate:
+    """The candidate turned to the middle of joint ranges wider than a turn (`Robot.centred`)
+    where that leaves its objective unchanged (a criterion of the pose, not of the angles):
+    the same optimum, with the most room for the branch that starts there."""
+    q = solver.form.problem.robot.centred(cand.q)
+    if np.array_equal(q, cand.q):
+        return cand
+    value = solver.optimiser.objective(q, p0)
+    same = abs(value - cand.value) <= tolerances.SAME_OPTIMUM_RTOL * max(1.0, abs(cand.value))
+    return Candidate(q, value) if same else cand
 
 
 def _distinct(Q: np.ndarray, L: np.ndarray) -> list[np.ndarray]:
@@ -264,11 +290,6 @@ def _on_path(problem, q: np.ndarray) -> np.ndarray | None:
     return q if max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH else None
 
 
-def initial_optimum(solver: SampleSolver, *, starts: int, seed: int = 0) -> np.ndarray:
-    """The optimal start (model coordinates): `initial_search(...).q`."""
-    return initial_search(solver, starts=starts, seed=seed).q
-
-
 def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 0) -> StartSearch:
     """The reference search: every start taken to a local optimum by Ipopt, the lowest wins."""
     problem = solver.form.problem
@@ -276,17 +297,18 @@ def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 
     lo, hi = robot.bounds.start_box()
     rng = np.random.default_rng(seed)
     p0 = problem.params[0]
-    best, best_val, on = None, np.inf, 0
+    found: list[Candidate] = []
     for x0 in rng.uniform(lo, hi, size=(starts, robot.n)):
         q_opt, ok = solver.optimiser.optimise(x0, p0, x0, 0.0)
         q = _on_path(problem, robot.wrap(q_opt)) if ok else None  # wrapped: the same configuration, a sane number
-        if q is None:
-            continue
-        on += 1
-        val = solver.optimiser.objective(q, p0)
-        if val < best_val - 1e-12:
-            best, best_val = q, val
-    if best is None:
+        if q is not None:
+            found.append(Candidate(q, solver.optimiser.objective(q, p0)))
+    if not found:
         raise PlanningError("no configuration reaches the path's first point within the joint limits",
                             sample=0, time=float(problem.samples.t[0]))
-    return StartSearch(best, best_val, starts, on, starts)
+    found.sort(key=lambda c: c.value)
+    return StartSearch(tuple(found), starts, len(found), starts)
+
+
+# `initial.search`: the task-file names of the searches (the schema validates the name)
+START_SEARCHES = {"batched": initial_search, "per-start": initial_optimum_reference}

@@ -7,7 +7,13 @@
   compile cache and with an empty one, against a bare
   `python -c "import casadi, pinocchio"`;
 - a Panda pose line at 1000 and 5000 samples (whole plan, start search
-  included, in-process).
+  included, in-process);
+- the optimal start of every problem with `initial: optimal`: the batched search
+  against the per-start Ipopt search it replaced and against a dense reference (the
+  batched search from 10x the starts, another seed);
+- `redplan batch problems/robots --criteria gravity,manipulability,joint_limits`,
+  with the per-start search (`initial.search: per-start`, the search of the issue's
+  "today") and with the batched one, side by side.
 
 The targets are stated next to the measured figures; nothing here asserts them.
 """
@@ -24,8 +30,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from planner.io.hdf5 import write_plan
-from planner.planning import plan
+from planner.planning import plan, planner_for
+from planner.solve.initial import initial_optimum_reference, initial_search
 from planner.task.load import load_problem
 from planner.timing import time_plan
 
@@ -59,8 +68,46 @@ def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 
     return statistics.median(times)
 
 
+DENSE = 10  # the dense reference draws this many times a problem's starts
+BATCH_CRITERIA = "gravity,manipulability,joint_limits"
+
+
+def _start_search(task: Path) -> dict[str, float] | None:
+    """The batched start search against the per-start one and a dense reference (None: the task
+    gives its start)."""
+    problem = load_problem(task, samples=5)
+    if problem.q_start is not None:
+        return None
+    solver = planner_for(problem).solver
+    starts = problem.options.starts
+    initial_search(solver, starts=starts)  # builds the mapped functions
+    t0 = time.perf_counter()
+    fast = initial_search(solver, starts=starts)
+    t_fast = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ref = initial_optimum_reference(solver, starts=starts)
+    t_ref = time.perf_counter() - t0
+    dense = initial_search(solver, starts=DENSE * starts, seed=1)
+    return {"batched": fast.value, "batched_time": t_fast, "per_start": ref.value, "per_start_time": t_ref,
+            "dense": dense.value, "starts": starts}
+
+
+def _batch(folder: Path, search: str, out: Path) -> float:
+    """Wall time of `redplan batch` over copies of the tasks in `folder` with `initial.search`."""
+    tasks = out / f"tasks-{search}"
+    tasks.mkdir(parents=True)
+    for task in sorted(folder.glob("*.yaml")):
+        data = yaml.safe_load(task.read_text())
+        if data.get("initial") in ("optimal", {"optimal": True}):
+            data["initial"] = {"optimal": True, "search": search}
+        data.pop("output", None)
+        (tasks / task.name).write_text(yaml.safe_dump(data, sort_keys=False))
+    return _process([sys.executable, "-m", "cli.main", "-q", "batch", str(tasks), "--criteria", BATCH_CRITERIA,
+                     "-o", str(out / f"batch-{search}")], repeats=1)
+
+
 def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    out: dict[str, Any] = {"problems": {}, "process": {}, "panda": {}}
+    out: dict[str, Any] = {"problems": {}, "process": {}, "panda": {}, "starts": {}, "batch": {}}
     tasks = [t for group in ("robots", "obstacles") for t in sorted((ROOT / "problems" / group).glob("*.yaml"))]
     for task in tasks:
         if progress:
@@ -91,7 +138,23 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         t0 = time.perf_counter()
         r = plan(problem)
         out["panda"][N] = {"total": time.perf_counter() - t0, "initial": r.times.initial}
+    for task in sorted((ROOT / "problems").glob("*/*.yaml")):
+        if progress:
+            progress(f"start search: {task.stem}")
+        found = _start_search(task)
+        if found is not None:
+            out["starts"][task.stem] = found
+    for search in ("per-start", "batched"):
+        if progress:
+            progress(f"batch problems/robots, initial.search: {search}")
+        with tempfile.TemporaryDirectory() as d:
+            out["batch"][search] = _batch(ROOT / "problems" / "robots", search, Path(d))
     return out
+
+
+def _no_worse(a: float, b: float) -> bool:
+    """a at most b, within the tolerance that makes two optima the same."""
+    return a <= b + 1e-6 * max(1.0, abs(b))
 
 
 def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
@@ -110,6 +173,18 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
     cold, warm = proc["redplan plan 3.2 (empty cache)"], proc["redplan plan 3.2 (warm cache)"]
     rows.append(("a first plan on an empty cache at most 2x the warm whole process (case 3.2)",
                  f"{cold:.2f} s / {warm:.2f} s = {cold / warm:.1f}x", cold <= 2 * warm))
+    starts = e2e.get("starts", {})
+    if starts:
+        for key, against in (("per_start", "the 48-start per-start Ipopt search"),
+                             ("dense", f"the dense reference ({DENSE}x the starts)")):
+            worse = [name for name, s in starts.items() if not _no_worse(s["batched"], s[key])]
+            rows.append((f"the batched start search at least as good as {against} on every problem",
+                         f"{len(starts) - len(worse)} of {len(starts)}" + (f" (worse: {', '.join(worse)})"
+                                                                           if worse else ""), not worse))
+    if e2e.get("batch"):
+        old, new = e2e["batch"]["per-start"], e2e["batch"]["batched"]
+        rows.append((f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` at least 3x faster than with "
+                     "the per-start search", f"{old:.1f} s / {new:.1f} s = {old / new:.1f}x", old >= 3 * new))
     p1, p5 = e2e["panda"][1000]["total"], e2e["panda"][5000]["total"]
     rows.append(("Panda pose line at 1000 samples, whole plan under 0.5 s", f"{p1:.2f} s", p1 < 0.5))
     rows.append(("planning time at most linear from 1000 to 5000 samples", f"{p5 / p1:.1f}x for 5x the samples",
@@ -131,6 +206,17 @@ def markdown(e2e: dict[str, Any]) -> str:
     lines += ["", "Panda pose line, whole plan in-process (start search included) [s]:", "",
               "| samples | total | of which the initial optimum |", "|---|---|---|"]
     lines += [f"| {N} | {v['total']:.3f} | {v['initial']:.3f} |" for N, v in e2e["panda"].items()]
+    if e2e.get("starts"):
+        lines += ["", "Optimal start (`initial: optimal`), the top level's objective at s_0 and the search's time "
+                  "(in-process, functions built) [s]:", "",
+                  "| problem | starts | batched | time | per-start Ipopt | time | dense reference |",
+                  "|---|---|---|---|---|---|---|"]
+        lines += [f"| {name} | {s['starts']} | {s['batched']:.10g} | {s['batched_time']:.3f} | {s['per_start']:.10g} | "
+                  f"{s['per_start_time']:.3f} | {s['dense']:.10g} |" for name, s in e2e["starts"].items()]
+    if e2e.get("batch"):
+        lines += ["", f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` (whole process, 2 workers) [s]:",
+                  "", "| initial.search | wall time |", "|---|---|"]
+        lines += [f"| {k} | {v:.1f} |" for k, v in e2e["batch"].items()]
     lines += ["", "Targets (issue 18):", "", "| target | measured | met |", "|---|---|---|"]
     lines += [f"| {t} | {m} | {'yes' if ok else 'no'} |" for t, m, ok in targets(e2e)]
     return "\n".join(lines) + "\n"

@@ -41,6 +41,7 @@ class PlanOptions:
     smoothness: float = 1e-3
     max_step: float = np.radians(5.0)  # rad per sample (auto: 995 deg over the path's N - 1 steps)
     starts: int = 48
+    start_search: str = "batched"  # `initial.search`: batched | per-start
     cyclic: bool = False  # a closed path's plan ends where it starts
     repeat: int = 1  # the path runs this many times; each cycle has `cycle_samples` samples
     cycle_samples: int = 0
@@ -330,6 +331,7 @@ def _options(task: TaskFile, N: int, a: float, r: int, levels: list[Level]) -> P
     options = PlanOptions(
         method=red.method, form=red.form, search=red.search, slack=red.slack, smoothness=red.smoothness,
         max_step=red.max_step * a if red.max_step is not None else auto_max_step(N), starts=task.initial.starts,
+        start_search=task.initial.search,
         cyclic=red.cyclic, repeat=task.path.repeat, cycle_samples=N)
     if options.search == "global" and r != 1:
         raise InputError(f"search: global needs r = 1 (this task has r = {r})", field="redundancy.search")

@@ -131,6 +131,7 @@ class Initial(Strict):
     optimal: bool = False
     tolerance: Num = Field(1e-6, gt=0)
     starts: Int = Field(48, ge=1, le=MAX_STARTS)
+    search: Literal["batched", "per-start"] = "batched"  # per-start: one Ipopt solve per start (reference)
 
     @model_validator(mode="after")
     def _one(self) -> Initial:
