@@ -17,7 +17,8 @@ of them and numpy linear algebra over the stack.
    its trial points, all fractions in one call.
 3. The best end points of distinct objective values are polished: Newton on the
    KKT system where it ends at an interior minimum, the per-sample optimiser
-   (Ipopt) near a joint limit or where Newton fails.
+   (Ipopt) near a joint limit or where Newton fails; Ipopt confirms the best
+   (Newton's tolerance is absolute: a criterion whose minimum is 0 needs more).
 
 `initial_optimum_reference` is the search this replaces, one Ipopt solve per
 start: the reference the tests and the benchmark compare against.
@@ -62,7 +63,7 @@ class StartSearch(NamedTuple):
     candidates: tuple[Candidate, ...]  # distinct polished optima, best first; never empty
     starts: int  # random starts drawn
     on_path: int  # starts moved onto the path's first point within the joint limits
-    polished_by_ipopt: int  # polished candidates Newton could not finish (a bound holds them)
+    polished_by_ipopt: int  # Ipopt solves: candidates Newton could not finish, or the best's confirmation
 
     @property
     def q(self) -> np.ndarray:
@@ -228,17 +229,25 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     candidates = _distinct(Q, L)
     if not candidates:  # no start reached the path: Ipopt, from the first few starts
         candidates = list(X0[:POLISHED])
-    found: list[Candidate] = []
-    by_ipopt = 0
+    polished: list[tuple[Candidate, bool]] = []
     for q0 in candidates:
         q, ipopt = _polish(solver, q0, p0)
-        by_ipopt += ipopt
         if q is not None:
-            found.append(_centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0))
-    if not found:
+            polished.append((_centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0), ipopt))
+        elif ipopt:
+            polished.append((Candidate(q0, np.inf), True))  # counted, not kept
+    by_ipopt = sum(ipopt for _, ipopt in polished)
+    polished = sorted((p for p in polished if np.isfinite(p[0].value)), key=lambda p: p[0].value)
+    if not polished:
         raise PlanningError("no configuration reaches the path's first point within the joint limits",
                             sample=0, time=float(problem.samples.t[0]))
-    found.sort(key=lambda c: c.value)
+    found = [c for c, _ in polished]
+    if not polished[0][1]:  # Newton's tolerance is absolute: Ipopt confirms the best to its own
+        by_ipopt += 1
+        q_opt, ok = solver.optimiser.optimise(found[0].q, p0, found[0].q, 0.0)
+        q = _on_path(problem, robot.wrap(q_opt)) if ok else None
+        if q is not None and solver.optimiser.objective(q, p0) < found[0].value:
+            found[0] = _centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0)
     kept = [c for i, c in enumerate(found) if i == 0 or c.value > found[i - 1].value + 1e-12]
     return StartSearch(tuple(kept), starts, int(on.sum()), by_ipopt)
 
