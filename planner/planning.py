@@ -27,7 +27,7 @@ import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -47,6 +47,7 @@ from planner.diagnostics import (
     sample_ranges,
 )
 from planner.errors import (
+    ClearanceError,
     InputError,
     PlanningError,
     SolverError,
@@ -54,10 +55,11 @@ from planner.errors import (
     UnknownNameError,
     UnreachablePathError,
 )
+from planner.model.collision import CoverRows
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.globalsearch import dynamic_programming, global_continuation, sweep_manifold
-from planner.solve.initial import START_SEARCHES, StartSearch
+from planner.solve.initial import START_SEARCHES, Candidate, StartSearch
 from planner.solve.newton import NewtonSweep
 from planner.solve.sample import SampleSolver
 from planner.solve.transcription import NLPSolution, WholePathNLP, WindowNLP, build_nlp, build_window_nlp
@@ -175,6 +177,8 @@ class Planner:
             return checked_clearance(self._plan_from(self.problem.q_start, settings, times, [], progress))
         t0 = time.perf_counter()
         search = self.initial_search()
+        if self.problem.scene is not None:
+            search = ObstacleAvoider(self).clear_search(search)
         times.initial = time.perf_counter() - t0
         return checked_clearance(self._plan_from_optimum(search, settings, times, progress))
 
@@ -405,18 +409,88 @@ class Planner:
 class ClearanceKey(NamedTuple):
     samples: int
     verbose: bool
+    rows: Any = None  # the cover rows of a URDF robot's clearance function (`CoverRows`)
+
+
+class ClearanceFunctionKey(NamedTuple):
+    rows: Any  # None for a planar arm's capsules, else the `CoverRows`
 
 
 class ObstacleAvoider:
-    """Clearance constraints for the samples a plan brings too close to an obstacle (design.md
-    §13): they are solved again, with their neighbours, in the window NLP with every link-obstacle
-    distance at least the margin; the stationarity there holds with respect to the obstacle. Built
-    for the planar arms among spheres, capsules and cylinders; elsewhere the plan is verified only."""
+    """Clearance constraints for the samples a plan brings too close to an obstacle or to the
+    robot itself (design.md §13): they are solved again, with their neighbours, in the window NLP
+    with every distance at least the margin; the stationarity there holds with respect to the
+    obstacle. The rows: a planar arm's link capsules against sphere, capsule and cylinder
+    obstacles (exact); a URDF robot's conservative sphere cover (`planner.model.spheres`)
+    against every obstacle shape and between its own links, for the pairs that come near
+    along the plan. The exact clearance is checked afterwards (`checked_clearance`)."""
 
     GROW = 10  # samples added on both sides of every run of too-close samples
 
     def __init__(self, planner: Planner) -> None:
         self.planner = planner
+
+    def clear_search(self, search: StartSearch) -> StartSearch:
+        """`initial: optimal` among obstacles: the optima at s_0 that keep the margin, and for
+        those that do not, the constrained optimum from them (the clearance rows >= 0, Ipopt),
+        best first. ClearanceError (sample 0) where none keeps it."""
+        pr = self.planner.problem
+        scene = pr.scene
+        assert scene is not None
+        out: list[Candidate] = []
+        for cand in search.candidates:
+            if scene.clearance(cand.q[None]).distance[0] >= pr.margin and self._cover_clear(cand.q):
+                out.append(cand)
+                continue
+            q = self._constrained_start(cand.q)
+            if q is not None and scene.clearance(q[None]).distance[0] >= pr.margin - tolerances.TASK:
+                out.append(Candidate(q, self.planner.solver.optimiser.objective(q, pr.params[0])))
+        if not out:
+            c = scene.clearance(search.q[None])
+            link, other = c.pair[0].split("|")
+            raise ClearanceError(f"no configuration at the path's first point keeps environment.margin "
+                                 f"({pr.margin:g} m)"
+                                 f" from {other}: the best optimum there brings {link} within {c.distance[0]:.3g} m",
+                                 pair=c.pair[0], distance=float(c.distance[0]), sample=0, time=float(pr.samples.t[0]))
+        return search._replace(candidates=tuple(sorted(out, key=lambda c: c.value)))
+
+    def _cover_clear(self, q: np.ndarray) -> bool:
+        """A URDF robot's sphere cover keeps the margin at q (the avoidance rows hold there: a
+        sample held at q in a window NLP leaves it feasible); always true for a planar arm."""
+        pr = self.planner.problem
+        assert pr.scene is not None
+        if pr.robot.source is None:
+            return True
+        rows = pr.scene.cover_rows(q[None], pr.margin)
+        function = self.planner.formulation.built(ClearanceFunctionKey(rows), lambda: self._function(rows))
+        return function is None or float(np.asarray(function(q)).min(initial=np.inf)) >= 0.0
+
+    def _constrained_start(self, q0: np.ndarray) -> np.ndarray | None:
+        """The top level's optimum at s_0 with the clearance rows >= 0, from q0 (None: Ipopt failed)."""
+        planner = self.planner
+        pr, form = planner.problem, planner.formulation
+        assert pr.scene is not None
+        rows = pr.scene.cover_rows(q0[None], pr.margin) if pr.robot.source is not None else None
+        function = form.built(ClearanceFunctionKey(rows), lambda: self._function(rows))
+        if function is None:
+            return None
+        q = form.q
+        p0 = ca.DM(pr.params[0])
+        hd = ca.DM(pr.levels[0].h_target)
+        c = ca.Function("c", [form.q, form.p, form.hd], [form.constraints])(q, p0, hd)
+        clear = function(q)
+        lo, hi = pr.robot.bounds.nlp_box()
+        solver = ca.nlpsol("clear_start", "ipopt", {"x": q, "f": form.top_cost(q, p0), "g": ca.vertcat(c, clear)},
+                           {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+                            "ipopt.max_iter": 300})
+        nc = int(c.shape[0])
+        sol = solver(x0=q0, lbx=lo, ubx=hi, lbg=np.zeros(nc + clear.shape[0]),
+                     ubg=np.concatenate([np.zeros(nc), np.full(clear.shape[0], np.inf)]))
+        if not solver.stats()["success"]:
+            return None
+        out = np.array(sol["x"]).ravel()
+        e_pos, e_rot = pr.task_errors(out[None], slice(0, 1))
+        return out if max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH else None
 
     def avoid(self, branch: _Branch, sol: NLPSolution, settings: PlanSettings, times: StageTimes) -> NLPSolution:
         planner = self.planner
@@ -427,21 +501,25 @@ class ObstacleAvoider:
         close = np.flatnonzero(scene.clearance(sol.Q).distance < pr.margin)
         if not close.size:
             return sol
-        function = form.built(ClearanceKey(0, False), lambda: self._function())
+        N = len(sol.Q)
+        rows = scene.cover_rows(sol.Q, pr.margin) if pr.robot.source is not None else None
+        function = form.built(ClearanceFunctionKey(rows), lambda: self._function(rows))
         if function is None:
             return sol
-        N = len(sol.Q)
+        if rows is not None:  # the cover is larger than the links: its rows decide what to solve again
+            cover = np.asarray(function.map(N)(sol.Q.T)).min(axis=0, initial=np.inf)
+            close = np.union1d(close, np.flatnonzero(cover < 0))
         free = set(branch.free.tolist())
         for k in close.tolist():
             free.update(range(max(1, k - self.GROW), min(N, k + self.GROW + 1)))
         idx = np.array(sorted(free), dtype=int)
         t0 = time.perf_counter()
         try:
-            start = self._clear_start(sol.Q, idx, close) if pr.r == 1 else sol.Q
+            start = self._clear_start(sol.Q, idx, close, function) if pr.r == 1 and pr.robot.source is None else sol.Q
         except PlanningError as exc:
             log.debug("no collision-free start near the plan: %s", exc)
             return sol  # the verification that follows reports the obstacle
-        nlp = form.built(ClearanceKey(len(idx), settings.verbose),
+        nlp = form.built(ClearanceKey(len(idx), settings.verbose, rows),
                          lambda: build_window_nlp(form, len(idx), verbose=settings.verbose, clearance=function))
         nlp = nlp if nlp.form is form else dataclasses.replace(nlp, form=form)
         held = nlp.solve(start, idx, branch.cont.sides)
@@ -458,31 +536,29 @@ class ObstacleAvoider:
         branch.notes.append(Note(NoteKind.OBSTACLE_HELD, text, tuple(branch.held_by_obstacle)))
         return dataclasses.replace(held, integrals=planner._integrals(held.Q))
 
-    def _clear_start(self, Q: np.ndarray, idx: np.ndarray, close: np.ndarray) -> np.ndarray:
+    def _clear_start(self, Q: np.ndarray, idx: np.ndarray, close: np.ndarray, function: ca.Function) -> np.ndarray:
         """A collision-free start for the window NLP (one free direction): at every run of
         consecutive samples with a too-close one, the self-motion manifold swept and the
         cheapest continuous collision-free branch joining the held neighbours chosen by
         dynamic programming (design.md §6's global search, with clearance). `close`: the
-        too-close samples. PlanningError where a run's held neighbours cannot be joined without
-        collision."""
+        too-close samples; `function`: the clearance rows (>= 0: clear). PlanningError where a
+        run's held neighbours cannot be joined without collision."""
         out = Q.copy()
         for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
             if np.isin(run, close).any():
-                out[run] = self._run_start(Q, run)
+                out[run] = self._run_start(Q, run, function)
         return out
 
-    def _run_start(self, Q: np.ndarray, run: np.ndarray) -> np.ndarray:
+    def _run_start(self, Q: np.ndarray, run: np.ndarray, function: ca.Function) -> np.ndarray:
         planner = self.planner
         pr, form = planner.problem, planner.formulation
-        scene = pr.scene
-        assert scene is not None
         sub = dataclasses.replace(pr, samples=pr.samples.take(run))
         nodes = sweep_manifold(Planner(sub, form).formulation, grid=90, seeds=4)
         step = 2 * pr.options.max_step
         costs = []
         for k, K in enumerate(nodes):
             cost = np.asarray(form.mapped(form.top_cost, len(K))(K.T, np.tile(sub.params[k], (len(K), 1)).T)[0]).ravel()
-            cost[scene.clearance(K).distance < pr.margin + 1e-3] = np.inf
+            cost[np.asarray(function.map(len(K))(K.T)).min(axis=0, initial=np.inf) < 1e-3] = np.inf
             costs.append(cost)
         # the held neighbours as fixed first and last nodes
         if run[0] > 0:
@@ -495,13 +571,16 @@ class ObstacleAvoider:
         chosen = np.array([nodes[k][i] for k, i in enumerate(choice)])
         return chosen[int(run[0] > 0): len(chosen) - int(run[-1] + 1 < len(Q))]
 
-    def _function(self) -> ca.Function | None:
+    def _function(self, rows: CoverRows | None) -> ca.Function | None:
+        """q -> clearance rows (>= 0: the margin kept, plus 0.1 mm): a planar arm's link capsules
+        (rows None), or a URDF robot's cover `rows`."""
         pr = self.planner.problem
-        if pr.scene is None or pr.robot.source is not None:
-            return None
-        sym = pr.sym
+        scene, sym = pr.scene, pr.sym
+        assert scene is not None
+        if rows is not None:
+            return scene.cover_function(sym.joint_poses, sym.q, rows, pr.margin + 1e-4)
         ends = [sym.frame_pose(f"link{j}").p for j in range(1, pr.robot.n + 1)]
-        return pr.scene.symbolic(sym.q, [ca.SX.zeros(3), *ends], pr.margin + 1e-4)
+        return scene.symbolic(sym.q, [ca.SX.zeros(3), *ends], pr.margin + 1e-4)
 
 
 class CycleCloser:

@@ -14,6 +14,7 @@ at every row of Q, measured on the collision geometry itself, with the pair.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,9 @@ import pinocchio as pin
 
 from planner.errors import InputError, MissingExtraError
 from planner.model.robots import Robot
+from planner.model.spheres import RobotSpheres, point_box, point_segment, shape_spheres
+
+INFLUENCE = 0.1  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,30 @@ class ObstacleSpec:
         axis = self.placement.rotation[:, 2]
         c = self.placement.translation
         return [(c + s * axis, self.radius) for s in np.linspace(-self.length / 2, self.length / 2, count)]
+
+
+    def distance_from(self, c: ca.SX) -> ca.SX:
+        """Distance [m] from the point c to this obstacle, never more than to the shape itself
+        (a cylinder as the capsule around it, a mesh as its covering spheres)."""
+        if self.kind == "sphere":
+            return ca.sqrt(ca.sumsqr(c - ca.DM(self.placement.translation)) + 1e-12) - self.radius
+        if self.kind in ("capsule", "cylinder"):
+            z = self.placement.rotation[:, 2] * self.length / 2
+            p = self.placement.translation
+            return point_segment(c, ca.DM(p - z), ca.DM(p + z)) - self.radius
+        if self.kind == "box":
+            return point_box(c, self.placement, np.asarray(self.shape.halfSide))
+        cover = shape_spheres(self.shape, self.placement)
+        return ca.mmin(ca.vertcat(*[ca.sqrt(ca.sumsqr(c - ca.DM(x)) + 1e-12) - r
+                                    for x, r in zip(cover.centres, cover.radii, strict=True)]))
+
+
+@dataclass(frozen=True)
+class CoverRows:
+    """Which avoidance rows a clearance function has: (sphere, obstacle) and (sphere, sphere)."""
+
+    obstacle: tuple[tuple[int, int], ...]
+    self_pairs: tuple[tuple[int, int], ...]
 
 
 @dataclass(frozen=True)
@@ -99,6 +127,67 @@ class CollisionScene:
                         rows.append(_point_segment(ca.DM(c), a, b) - (self.link_radius + r + margin))
             return ca.Function("clearance", [q], [ca.vertcat(*rows)]) if rows else None
         return None
+
+    # ---- the sphere cover of a URDF robot (planner.model.spheres) ------------------------
+    @cached_property
+    def spheres(self) -> RobotSpheres:
+        return RobotSpheres.of(self.geom, self.link_count)
+
+    @cached_property
+    def _sphere_pairs(self) -> np.ndarray:
+        """Sphere index pairs (P x 2) of the link pairs checked for self-collision."""
+        g = self.spheres.geometry
+        out = [(a, b) for i, j in self.pairs if j < self.link_count
+               for a in np.flatnonzero(g == i) for b in np.flatnonzero(g == j)]
+        return np.array(out, dtype=int).reshape(-1, 2)
+
+    def sphere_centres(self, Q: np.ndarray) -> np.ndarray:
+        """World centres of the cover's spheres at every row of Q (N x K x 3, m)."""
+        sp = self.spheres
+        out = np.empty((len(Q), len(sp.radii), 3))
+        for k, q in enumerate(np.atleast_2d(Q)):
+            pin.forwardKinematics(self.robot.model, self.data, self.robot.pin_q(q))
+            R = np.array([self.data.oMi[int(j)].rotation for j in sp.joint])
+            p = np.array([self.data.oMi[int(j)].translation for j in sp.joint])
+            out[k] = p + np.einsum("kij,kj->ki", R, sp.local)
+        return out
+
+    @cached_property
+    def _obstacle_distance(self) -> list[ca.Function]:
+        c = ca.SX.sym("c", 3)
+        return [ca.Function(f"distance_{i}", [c], [ob.distance_from(c)]) for i, ob in enumerate(self.specs)]
+
+    def cover_distances(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cover distances [m] at every row of Q: spheres to obstacles (N x K x O) and the
+        self-collision sphere pairs (N x P)."""
+        C = self.sphere_centres(Q)
+        N, K, _ = C.shape
+        r = self.spheres.radii
+        obst = np.stack([np.asarray(f.map(N * K)(C.reshape(-1, 3).T)).reshape(N, K) - r
+                         for f in self._obstacle_distance], axis=2) if self.specs else np.zeros((N, K, 0))
+        a, b = self._sphere_pairs.T
+        pairs = np.linalg.norm(C[:, a] - C[:, b], axis=2) - r[a] - r[b]
+        return obst, pairs
+
+    def cover_rows(self, Q: np.ndarray, margin: float) -> CoverRows:
+        """The rows worth a constraint along the configurations Q: pairs that come within
+        margin + INFLUENCE of each other on the cover there."""
+        obst, pairs = self.cover_distances(Q)
+        near_o = np.argwhere(obst.min(axis=0) < margin + INFLUENCE)
+        near_s = np.flatnonzero(pairs.min(axis=0) < margin + INFLUENCE) if pairs.size else np.zeros(0, dtype=int)
+        return CoverRows(tuple((int(k), int(o)) for k, o in near_o),
+                         tuple((int(a), int(b)) for a, b in self._sphere_pairs[near_s]))
+
+    def cover_function(self, joint_poses: list, q: ca.SX, rows: CoverRows, margin: float) -> ca.Function | None:
+        """q -> cover distance - margin for the given rows (None: no rows)."""
+        sp = self.spheres
+        used = sorted({k for k, _ in rows.obstacle} | {k for pair in rows.self_pairs for k in pair})
+        world = dict(zip(used, RobotSpheres(sp.geometry[used], sp.joint[used], sp.local[used],
+                                            sp.radii[used]).world(joint_poses), strict=True))
+        out = [self.specs[o].distance_from(world[k]) - (sp.radii[k] + margin) for k, o in rows.obstacle]
+        out += [ca.sqrt(ca.sumsqr(world[a] - world[b]) + 1e-12) - (sp.radii[a] + sp.radii[b] + margin)
+                for a, b in rows.self_pairs]
+        return ca.Function("clearance", [q], [ca.vertcat(*out)]) if out else None
 
     def clearance(self, Q: np.ndarray) -> Clearance:
         """The smallest pair distance [m] at every row of Q (model coordinates), and its pair."""

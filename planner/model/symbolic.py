@@ -77,6 +77,11 @@ class SymbolicModel:
             self._oMi.append(Pose(R, p))
 
     # ---- kinematics --------------------------------------------------------
+    @property
+    def joint_poses(self) -> list[Pose]:
+        """World pose of every joint frame of the robot's Pinocchio model (index 0: the world)."""
+        return self._oMi
+
     def frame_pose(self, frame: str | None = None) -> Pose:
         f = self.robot.model.frames[self.robot.frame_id(frame)]
         base = self._oMi[f.parentJoint]

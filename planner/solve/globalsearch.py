@@ -53,8 +53,11 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
     per_joint = [_sweep_joint(form, j, grid=grid, seeds=seeds, rng_seed=rng_seed + j,
                               progress=progress) for j in range(form.problem.robot.n)]
     nodes = []
-    for parts in zip(*per_joint, strict=True):
+    for k, parts in enumerate(zip(*per_joint, strict=True)):
         X = np.vstack(parts)
+        if not len(X):
+            raise PlanningError("global search: no configuration reaches the path here",
+                                sample=k, time=float(form.problem.samples.t[k]))
         Xr = form.problem.robot.wrap(X)
         _, keep = np.unique(np.round(Xr * 1e6).astype(np.int64), axis=0, return_index=True)
         nodes.append(X[np.sort(keep)])
@@ -132,10 +135,7 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
         _, keep = np.unique(np.round(X * 1e6).astype(np.int64), axis=0, return_index=True)
         keep = np.sort(keep)
         branch_q, branch_v = X[keep], V[keep]
-        if not len(keep):
-            raise PlanningError("global search: no configuration reaches the path here",
-                                sample=k, time=float(pr.samples.t[k]))
-        nodes.append(branch_q.copy())
+        nodes.append(branch_q.copy())  # may be empty: a joint held at none of its values reaches the path
         if progress:
             progress(f"global search (joint {jsw + 1})", k + 1, N)
     return nodes

@@ -1,0 +1,30 @@
+# The Panda pose line of panda_pose_line_gravity.yaml (gravity torque, tool pointing down)
+# with a post beside the robot, where the gravity optimum puts the elbow: planned without
+# the post, link 4 passes 3.8 cm into it at 157 of 200 samples. With it, the elbow swings
+# out around the post on the self-motion manifold, and the post holds the optimum where
+# the criterion would pull the elbow back into it (design.md §13).
+name: panda-pose-line-post
+robot:
+  model: panda
+path:
+  coordinates: [x, y, z]
+  orientation: full
+  rpy: [180, 0, 0]          # tool z axis pointing down
+  time: [0, 4]
+  samples: 200
+  line:
+    start: [0.45, -0.25, 0.45]
+    end: [0.45, 0.25, 0.35]
+initial: optimal
+redundancy:
+  tasks:
+    - criterion: gravity
+timing:
+  method: toppra
+  acceleration_limit: [10, 10, 10, 10, 10, 10, 10]
+output: ../../results/robots/panda_pose_line_post.h5
+environment:
+  margin: 0.02
+  self_collision: true
+  obstacles:
+    - {name: post, shape: cylinder, start: [0.0, -0.25, 0.0], end: [0.0, -0.25, 1.0], radius: 0.04}
