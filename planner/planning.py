@@ -454,6 +454,18 @@ class ObstacleAvoider:
                                  pair=c.pair[0], distance=float(c.distance[0]), sample=0, time=float(pr.samples.t[0]))
         return search._replace(candidates=tuple(sorted(out, key=lambda c: c.value)))
 
+    @staticmethod
+    def _held(function: ca.Function, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """The samples of idx a clearance row holds: active at the sample itself, or at the
+        midpoint of a step to or from it (the rows the window NLP has)."""
+        N = len(Q)
+        at = np.asarray(function.map(N)(Q.T)).min(axis=0, initial=np.inf) < 1e-6
+        mid = np.asarray(function.map(N - 1)((0.5 * (Q[1:] + Q[:-1])).T)).min(axis=0, initial=np.inf) < 1e-6
+        held = at.copy()
+        held[:-1] |= mid
+        held[1:] |= mid
+        return idx[held[idx]]
+
     def _cover_clear(self, q: np.ndarray) -> bool:
         """A URDF robot's sphere cover keeps the margin at q (the avoidance rows hold there: a
         sample held at q in a window NLP leaves it feasible); always true for a planar arm."""
@@ -526,7 +538,7 @@ class ObstacleAvoider:
         times.solve += time.perf_counter() - t0
         if not held.success or planner._task_error(held.Q).max() > tolerances.TASK:
             return sol  # the verification that follows reports the obstacle
-        active = idx[function.map(len(idx))(held.Q[idx].T).full().min(axis=0) < 1e-6]
+        active = self._held(function, held.Q, idx)
         branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(active.tolist()))
         again = sample_ranges(idx.tolist())
         names = sorted({pair.split("|")[1] for pair in scene.clearance(held.Q[active]).pair})

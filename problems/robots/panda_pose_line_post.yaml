@@ -24,7 +24,7 @@ timing:
   acceleration_limit: [10, 10, 10, 10, 10, 10, 10]
 output: ../../results/robots/panda_pose_line_post.h5
 environment:
-  margin: 0.02
+  margin: 0.01
   self_collision: true
   obstacles:
-    - {name: post, shape: cylinder, start: [0.0, -0.25, 0.0], end: [0.0, -0.25, 1.0], radius: 0.04}
+    - {name: post, shape: cylinder, start: [-0.05, -0.27, 0.0], end: [-0.05, -0.27, 1.0], radius: 0.03}
