@@ -26,7 +26,10 @@ All limits refer to the model joints q (the actuators), in SI units.
 from __future__ import annotations
 
 import functools
+import importlib
+import importlib.machinery
 import logging
+import sys
 import types
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -104,10 +107,27 @@ class Dynamics:
         return np.array([self.rnea(a, b, c) + self.V * b for a, b, c in zip(q, qd, qdd, strict=True)])
 
 
+class _PyplotOnFirstUse(types.ModuleType):
+    """Stands in for `matplotlib.pyplot` while TOPP-RA is imported: toppra imports pyplot at
+    module level for its plotting helpers, which redplan never calls, and pyplot costs about a
+    quarter of a second. The first attribute read imports the real module in its place."""
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__"):
+            raise AttributeError(name)
+        if sys.modules.get("matplotlib.pyplot") is self:
+            del sys.modules["matplotlib.pyplot"]
+        return getattr(importlib.import_module("matplotlib.pyplot"), name)
+
+
 @functools.cache
 def _toppra() -> Any:
     """TOPP-RA and the torque constraint class, imported on first timing (the import costs
     about a third of a second, which `redplan check` need not pay)."""
+    if "matplotlib.pyplot" not in sys.modules:
+        stand_in = _PyplotOnFirstUse("matplotlib.pyplot")
+        stand_in.__spec__ = importlib.machinery.ModuleSpec("matplotlib.pyplot", None)
+        sys.modules["matplotlib.pyplot"] = stand_in
     import toppra as ta
     import toppra.algorithm as ta_algo
     import toppra.constraint as ta_con

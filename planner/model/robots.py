@@ -246,15 +246,14 @@ def _is_planar_chain(model: pin.Model, joints: Sequence[Joint]) -> bool:
         if model.parents[j.pin_id] != (joints[k - 1].pin_id if k else 0):
             return False
     data = model.createData()
-    rng = np.random.default_rng(0)
-    for _ in range(3):
+    for trial in range(3):
         qq = pin.randomConfiguration(model) if np.all(np.isfinite(model.upperPositionLimit)) else (
             pin.neutral(model)
         )
         if not np.all(np.isfinite(model.upperPositionLimit)):
-            for j in joints:
+            for k, j in enumerate(joints):
                 if j.kind != "continuous":
-                    qq[j.idx_q] = rng.uniform(-3, 3)
+                    qq[j.idx_q] = 3.0 * np.sin(1.7 * trial + 2.3 * k + 0.4)  # spread over (-3, 3)
         pin.forwardKinematics(model, data, qq)
         axes = [data.oMi[j.pin_id].rotation @ j.axis for j in joints]
         if any(abs(abs(float(a @ axes[0])) - 1.0) > 1e-9 for a in axes):

@@ -15,7 +15,6 @@ import logging
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +144,8 @@ def planar_arm(
 
 def erd_root() -> Path:
     """Folder of example-robot-data's robots, or a MissingExtraError."""
+    from importlib import metadata  # on first use: `redplan check` of a planar task need not import it
+
     try:
         dist = metadata.distribution("example-robot-data")
     except metadata.PackageNotFoundError as exc:
