@@ -87,7 +87,7 @@ def test_missing_extra_says_how_to_install(monkeypatch):
     def missing(name):
         raise metadata.PackageNotFoundError(name)
 
-    monkeypatch.setattr(robots.metadata, "distribution", missing)
+    monkeypatch.setattr(metadata, "distribution", missing)  # erd_root imports it on first use
     with pytest.raises(MissingExtraError, match=r"redplan\[robots\]"):
         load_robot("panda")
 
