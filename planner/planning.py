@@ -439,7 +439,7 @@ class ObstacleAvoider:
         assert scene is not None
         out: list[Candidate] = []
         for cand in search.candidates:
-            if scene.clearance(cand.q[None]).distance[0] >= pr.margin and self._cover_clear(cand.q):
+            if scene.clearance(cand.q[None]).distance[0] >= pr.margin:
                 out.append(cand)
                 continue
             q = self._constrained_start(cand.q)
@@ -466,33 +466,40 @@ class ObstacleAvoider:
         held[1:] |= mid
         return idx[held[idx]]
 
-    def _cover_clear(self, q: np.ndarray) -> bool:
-        """A URDF robot's sphere cover keeps the margin at q (the avoidance rows hold there: a
-        sample held at q in a window NLP leaves it feasible); always true for a planar arm."""
-        pr = self.planner.problem
-        assert pr.scene is not None
-        if pr.robot.source is None:
-            return True
-        rows = pr.scene.cover_rows(q[None], pr.margin)
-        function = self.planner.formulation.built(ClearanceFunctionKey(rows), lambda: self._function(rows))
-        return function is None or float(np.asarray(function(q)).min(initial=np.inf)) >= 0.0
+    def _relaxed(self, rows: CoverRows, held: np.ndarray) -> CoverRows:
+        """`rows` relaxed to their values at the held configurations (rows of `held`) where those
+        are negative: a held sample keeps its cover values, so the NLP stays feasible there."""
+        if not len(rows) or not len(held):
+            return rows
+        f = self._function(rows)
+        assert f is not None
+        return rows.relax(np.asarray(f.map(len(held))(held.T)).min(axis=1) + 1e-4)
 
     def _constrained_start(self, q0: np.ndarray) -> np.ndarray | None:
         """The top level's optimum at s_0 with the clearance rows >= 0, from q0 (None: Ipopt failed)."""
         planner = self.planner
         pr, form = planner.problem, planner.formulation
         assert pr.scene is not None
-        rows = pr.scene.cover_rows(q0[None], pr.margin) if pr.robot.source is not None else None
+        rows = None
+        if pr.robot.source is not None:
+            # rows of pairs that keep the margin at q0 relaxed to their cover values there: only the
+            # colliding pairs must move
+            rows = pr.scene.cover_rows(q0[None], pr.margin)
+            if len(rows):
+                exact = pr.scene.pair_distances(q0)
+                values = np.asarray(self._function(rows)(q0)).ravel() + 1e-4  # type: ignore[misc]
+                kept = np.array([exact[p] >= pr.margin for p in pr.scene.row_pairs(rows)])
+                rows = rows.relax(np.where(kept, values, 0.0))
         function = form.built(ClearanceFunctionKey(rows), lambda: self._function(rows))
         if function is None:
             return None
-        q = form.q
+        x = form.q
         p0 = ca.DM(pr.params[0])
         hd = ca.DM(pr.levels[0].h_target)
-        c = ca.Function("c", [form.q, form.p, form.hd], [form.constraints])(q, p0, hd)
-        clear = function(q)
+        c = ca.Function("c", [form.q, form.p, form.hd], [form.constraints])(x, p0, hd)
+        clear = function(x)
         lo, hi = pr.robot.bounds.nlp_box()
-        solver = ca.nlpsol("clear_start", "ipopt", {"x": q, "f": form.top_cost(q, p0), "g": ca.vertcat(c, clear)},
+        solver = ca.nlpsol("clear_start", "ipopt", {"x": x, "f": form.top_cost(x, p0), "g": ca.vertcat(c, clear)},
                            {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                             "ipopt.max_iter": 300})
         nc = int(c.shape[0])
@@ -514,7 +521,10 @@ class ObstacleAvoider:
         if not close.size:
             return sol
         N = len(sol.Q)
-        rows = scene.cover_rows(sol.Q, pr.margin) if pr.robot.source is not None else None
+        rows = None
+        if pr.robot.source is not None:
+            # the start is held: cover rows negative there are relaxed to their value at it
+            rows = self._relaxed(scene.cover_rows(sol.Q, pr.margin), sol.Q[:1])
         function = form.built(ClearanceFunctionKey(rows), lambda: self._function(rows))
         if function is None:
             return sol

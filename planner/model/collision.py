@@ -69,10 +69,24 @@ class ObstacleSpec:
 
 @dataclass(frozen=True)
 class CoverRows:
-    """Which avoidance rows a clearance function has: (sphere, obstacle) and (sphere, sphere)."""
+    """Which avoidance rows a clearance function has: (sphere, obstacle) and (sphere, sphere),
+    and how far below 0 each may go (`relaxed`, m, <= 0; empty: none may). A cover row that is
+    negative where the plan is held (or where the exact pair keeps the margin) is relaxed to that
+    value: the cover is larger than the link, and the exact clearance decides."""
 
     obstacle: tuple[tuple[int, int], ...]
     self_pairs: tuple[tuple[int, int], ...]
+    relaxed: tuple[float, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.obstacle) + len(self.self_pairs)
+
+    def relax(self, values: np.ndarray) -> CoverRows:
+        """These rows allowed down to min(0, values) per row, less 1 mm (a midpoint of a step
+        from a held sample may dip below both ends)."""
+        low = np.minimum(0.0, np.asarray(values, dtype=float))
+        low = np.where(low < 0.0, low - 1e-3, 0.0)
+        return CoverRows(self.obstacle, self.self_pairs, tuple(float(v) for v in np.round(low, 6)))
 
 
 @dataclass(frozen=True)
@@ -187,7 +201,21 @@ class CollisionScene:
         out = [self.specs[o].distance_from(world[k]) - (sp.radii[k] + margin) for k, o in rows.obstacle]
         out += [ca.sqrt(ca.sumsqr(world[a] - world[b]) + 1e-12) - (sp.radii[a] + sp.radii[b] + margin)
                 for a, b in rows.self_pairs]
-        return ca.Function("clearance", [q], [ca.vertcat(*out)]) if out else None
+        if not out:
+            return None
+        low = ca.DM(list(rows.relaxed)) if rows.relaxed else ca.DM.zeros(len(out))
+        return ca.Function("clearance", [q], [ca.vertcat(*out) - low])
+
+    def pair_distances(self, q: np.ndarray) -> dict[tuple[int, int], float]:
+        """Exact distance [m] of every checked geometry pair at q."""
+        pin.computeDistances(self.robot.model, self.data, self.geom, self.gdata, self.robot.pin_q(q))
+        return {pair: r.min_distance for pair, r in zip(self.pairs, self.gdata.distanceResults, strict=True)}
+
+    def row_pairs(self, rows: CoverRows) -> list[tuple[int, int]]:
+        """The geometry pair (link, obstacle or link) of every cover row."""
+        g = self.spheres.geometry
+        return ([(int(g[k]), self.link_count + o) for k, o in rows.obstacle]
+                + [tuple(sorted((int(g[a]), int(g[b])))) for a, b in rows.self_pairs])  # type: ignore[misc]
 
     def clearance(self, Q: np.ndarray) -> Clearance:
         """The smallest pair distance [m] at every row of Q (model coordinates), and its pair."""

@@ -76,7 +76,7 @@ def cover_points(points: np.ndarray) -> Spheres:
 
 def mesh_surface(shape: object) -> np.ndarray:
     """The vertices of a coal mesh and points on its triangles at most `SURFACE_STEP` apart."""
-    V = np.asarray(shape.vertices(), dtype=float)  # type: ignore[attr-defined]
+    V: np.ndarray = np.array(shape.vertices(), dtype=float)  # type: ignore[attr-defined]
     pts = [V]
     for i in range(int(shape.num_tris)):  # type: ignore[attr-defined]
         t = shape.tri_indices(i)  # type: ignore[attr-defined]
@@ -84,9 +84,9 @@ def mesh_surface(shape: object) -> np.ndarray:
         steps = int(np.ceil(max(np.linalg.norm(b - a), np.linalg.norm(c - a), np.linalg.norm(c - b)) / SURFACE_STEP))
         if steps <= 1:
             continue
-        u, v = np.meshgrid(np.arange(steps + 1), np.arange(steps + 1))
-        keep = u + v <= steps
-        u, v = u[keep] / steps, v[keep] / steps
+        iu, iv = np.meshgrid(np.arange(steps + 1), np.arange(steps + 1))
+        keep = iu + iv <= steps
+        u, v = iu[keep] / steps, iv[keep] / steps
         pts.append(a + u[:, None] * (b - a) + v[:, None] * (c - a))
     return np.vstack(pts)
 
