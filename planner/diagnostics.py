@@ -287,9 +287,9 @@ def check_start_clearance(problem: Problem) -> None:
 
 def checked_clearance(result: PlanResult) -> PlanResult:
     """The plan's clearance along the path, measured on the collision geometry; a plan that
-    comes closer than the margin is not returned. Avoidance (`planning.ObstacleAvoider`) covers
-    the planar arms among spheres, capsules and cylinders; this check keeps any unsafe plan,
-    planar or not, from leaving redplan."""
+    comes closer than the margin is not returned. Avoidance (`planning.ObstacleAvoider`) plans on
+    a cover of the links; this check, on the collision geometry itself, keeps any unsafe plan
+    from leaving redplan."""
     pr = result.problem
     if pr.scene is None:
         return result
@@ -302,7 +302,8 @@ def checked_clearance(result: PlanResult) -> PlanResult:
         raise ClearanceError(
             f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
             f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); no collision-free "
-            "continuous branch was found near the plan (avoidance is planned for the planar arms among spheres, "
-            "capsules and cylinders; other robots and shapes are verified only)",
+            "continuous branch was found near the plan (avoidance keeps a cover of the links clear: exact capsules "
+            "for the planar arms, spheres around a URDF robot's collision meshes, larger than the links, so a gap "
+            "narrower than the cover is refused)",
             pair=c.pair[k], distance=float(c.distance[k]), sample=k, time=float(pr.samples.t[k]))
     return result

@@ -537,7 +537,7 @@ class ObstacleAvoider:
         idx = np.array(sorted(free), dtype=int)
         t0 = time.perf_counter()
         try:
-            start = self._clear_start(sol.Q, idx, close, function) if pr.r == 1 and pr.robot.source is None else sol.Q
+            start = self._clear_start(sol.Q, idx, close) if pr.r == 1 and pr.robot.source is None else sol.Q
         except PlanningError as exc:
             log.debug("no collision-free start near the plan: %s", exc)
             return sol  # the verification that follows reports the obstacle
@@ -558,29 +558,31 @@ class ObstacleAvoider:
         branch.notes.append(Note(NoteKind.OBSTACLE_HELD, text, tuple(branch.held_by_obstacle)))
         return dataclasses.replace(held, integrals=planner._integrals(held.Q))
 
-    def _clear_start(self, Q: np.ndarray, idx: np.ndarray, close: np.ndarray, function: ca.Function) -> np.ndarray:
+    def _clear_start(self, Q: np.ndarray, idx: np.ndarray, close: np.ndarray) -> np.ndarray:
         """A collision-free start for the window NLP (one free direction): at every run of
         consecutive samples with a too-close one, the self-motion manifold swept and the
         cheapest continuous collision-free branch joining the held neighbours chosen by
         dynamic programming (design.md §6's global search, with clearance). `close`: the
-        too-close samples; `function`: the clearance rows (>= 0: clear). PlanningError where a
-        run's held neighbours cannot be joined without collision."""
+        too-close samples. PlanningError where a run's held neighbours cannot be joined without
+        collision."""
         out = Q.copy()
         for run in np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1):
             if np.isin(run, close).any():
-                out[run] = self._run_start(Q, run, function)
+                out[run] = self._run_start(Q, run)
         return out
 
-    def _run_start(self, Q: np.ndarray, run: np.ndarray, function: ca.Function) -> np.ndarray:
+    def _run_start(self, Q: np.ndarray, run: np.ndarray) -> np.ndarray:
         planner = self.planner
         pr, form = planner.problem, planner.formulation
+        scene = pr.scene
+        assert scene is not None
         sub = dataclasses.replace(pr, samples=pr.samples.take(run))
         nodes = sweep_manifold(Planner(sub, form).formulation, grid=90, seeds=4)
         step = 2 * pr.options.max_step
         costs = []
         for k, K in enumerate(nodes):
             cost = np.asarray(form.mapped(form.top_cost, len(K))(K.T, np.tile(sub.params[k], (len(K), 1)).T)[0]).ravel()
-            cost[np.asarray(function.map(len(K))(K.T)).min(axis=0, initial=np.inf) < 1e-3] = np.inf
+            cost[scene.clearance(K).distance < pr.margin + 1e-3] = np.inf  # exact: self-collision too
             costs.append(cost)
         # the held neighbours as fixed first and last nodes
         if run[0] > 0:

@@ -26,7 +26,7 @@ from planner.errors import InputError, MissingExtraError
 from planner.model.robots import Robot
 from planner.model.spheres import RobotSpheres, point_box, point_segment, shape_spheres
 
-INFLUENCE = 0.1  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
+INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
 
 
 @dataclass(frozen=True)
@@ -148,7 +148,7 @@ class CollisionScene:
         return RobotSpheres.of(self.geom, self.link_count)
 
     @cached_property
-    def _sphere_pairs(self) -> np.ndarray:
+    def sphere_pairs(self) -> np.ndarray:
         """Sphere index pairs (P x 2) of the link pairs checked for self-collision."""
         g = self.spheres.geometry
         out = [(a, b) for i, j in self.pairs if j < self.link_count
@@ -179,7 +179,7 @@ class CollisionScene:
         r = self.spheres.radii
         obst = np.stack([np.asarray(f.map(N * K)(C.reshape(-1, 3).T)).reshape(N, K) - r
                          for f in self._obstacle_distance], axis=2) if self.specs else np.zeros((N, K, 0))
-        a, b = self._sphere_pairs.T
+        a, b = self.sphere_pairs.T
         pairs = np.linalg.norm(C[:, a] - C[:, b], axis=2) - r[a] - r[b]
         return obst, pairs
 
@@ -190,7 +190,7 @@ class CollisionScene:
         near_o = np.argwhere(obst.min(axis=0) < margin + INFLUENCE)
         near_s = np.flatnonzero(pairs.min(axis=0) < margin + INFLUENCE) if pairs.size else np.zeros(0, dtype=int)
         return CoverRows(tuple((int(k), int(o)) for k, o in near_o),
-                         tuple((int(a), int(b)) for a, b in self._sphere_pairs[near_s]))
+                         tuple((int(a), int(b)) for a, b in self.sphere_pairs[near_s]))
 
     def cover_function(self, joint_poses: list, q: ca.SX, rows: CoverRows, margin: float) -> ca.Function | None:
         """q -> cover distance - margin for the given rows (None: no rows)."""
@@ -218,10 +218,52 @@ class CollisionScene:
                 + [tuple(sorted((int(g[a]), int(g[b])))) for a, b in rows.self_pairs])  # type: ignore[misc]
 
     def clearance(self, Q: np.ndarray) -> Clearance:
-        """The smallest pair distance [m] at every row of Q (model coordinates), and its pair."""
+        """The smallest pair distance [m] at every row of Q (model coordinates), and its pair,
+        measured by coal on the collision geometry. For a URDF robot the pairs are measured in
+        the order of their cover distance, a lower bound, until the next bound exceeds the
+        smallest distance found (1 mm to spare: coal's penetration depths are estimates)."""
+        Q = np.atleast_2d(Q)
+        if self.robot.source is None or not self.pairs:
+            return self._clearance_all(Q)
+        lower = self._pair_lower_bounds(Q)
         dist = np.full(len(Q), np.inf)
         which: list[str] = []
-        for k, q in enumerate(np.atleast_2d(Q)):
+        for k, q in enumerate(Q):
+            pin.updateGeometryPlacements(self.robot.model, self.data, self.geom, self.gdata, self.robot.pin_q(q))
+            best, arg = np.inf, -1
+            for m in np.argsort(lower[k], kind="stable"):
+                if lower[k, m] >= best + 1e-3:
+                    break
+                d = pin.computeDistance(self.geom, self.gdata, int(m)).min_distance
+                if d < best:
+                    best, arg = d, int(m)
+            i, j = self.pairs[arg]
+            dist[k] = best
+            which.append(f"{self.names[i]}|{self.names[j]}")
+        return Clearance(dist, which)
+
+    @cached_property
+    def _pair_rows(self) -> list[tuple[bool, np.ndarray]]:
+        """Per checked pair: whether it is link-obstacle, and the cover columns that bound it
+        (the link's spheres, or the self-collision sphere pairs between the two links)."""
+        g = self.spheres.geometry
+        a, b = (self.sphere_pairs.T if self.sphere_pairs.size else (np.zeros(0, int), np.zeros(0, int)))
+        return [(True, np.flatnonzero(g == i)) if j >= self.link_count else
+                (False, np.flatnonzero((g[a] == i) & (g[b] == j))) for i, j in self.pairs]
+
+    def _pair_lower_bounds(self, Q: np.ndarray) -> np.ndarray:
+        """Cover distances of every checked pair at every row of Q (N x pairs), at most coal's."""
+        obst, pairs = self.cover_distances(Q)
+        out = np.empty((len(Q), len(self.pairs)))
+        for m, ((_, j), (to_obstacle, cols)) in enumerate(zip(self.pairs, self._pair_rows, strict=True)):
+            values = obst[:, cols, j - self.link_count] if to_obstacle else pairs[:, cols]
+            out[:, m] = values.min(axis=1) if values.shape[1] else -np.inf
+        return out
+
+    def _clearance_all(self, Q: np.ndarray) -> Clearance:
+        dist = np.full(len(Q), np.inf)
+        which: list[str] = []
+        for k, q in enumerate(Q):
             pin.computeDistances(self.robot.model, self.data, self.geom, self.gdata, self.robot.pin_q(q))
             values = [r.min_distance for r in self.gdata.distanceResults]
             if not values:

@@ -11,6 +11,9 @@
 - the optimal start of every problem with `initial: optimal`: the batched search
   against the per-start Ipopt search it replaced and against a dense reference (the
   batched search from 10x the starts, another seed);
+- collision cases: each obstacle task against the same task without its environment
+  (plan time, in-process, functions built), and the exact clearance check (coal on
+  the collision meshes) per sample;
 - `redplan batch problems/robots --criteria gravity,manipulability,joint_limits`,
   with the per-start search (`initial.search: per-start`, the search of the issue's
   "today") and with the batched one, side by side.
@@ -69,6 +72,35 @@ def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 
 
 
 DENSE = 10  # the dense reference draws this many times a problem's starts
+# obstacle tasks and the same task without its environment
+COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml"),
+                   ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml"))
+
+
+def _plan_time(task: Path) -> tuple[float, Any]:
+    """Median plan time of two runs after a first (functions built), and the last result."""
+    problem = load_problem(task)
+    plan(problem)
+    times, result = [], None
+    for _ in range(2):
+        t0 = time.perf_counter()
+        result = plan(problem)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), result
+
+
+def _collision_case(with_env: Path, without: Path) -> dict[str, float]:
+    t_with, result = _plan_time(with_env)
+    t_without, free = _plan_time(without)
+    scene = result.problem.scene
+    t0 = time.perf_counter()
+    scene.clearance(result.Q)
+    per_sample = (time.perf_counter() - t0) / len(result.Q)
+    return {"with": t_with, "without": t_without, "check_per_sample": per_sample,
+            "clearance": float(result.clearance.min()), "margin": result.problem.margin,
+            "free_clearance": float(scene.clearance(free.Q).distance.min()),
+            "integral": float(result.level_integrals[0]), "free_integral": float(free.level_integrals[0]),
+            "samples": len(result.Q)}
 BATCH_CRITERIA = "gravity,manipulability,joint_limits"
 
 
@@ -144,6 +176,12 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         found = _start_search(task)
         if found is not None:
             out["starts"][task.stem] = found
+    out["collision"] = {}
+    for with_env, without in COLLISION_CASES:
+        if progress:
+            progress(f"collision case: {with_env}")
+        out["collision"][Path(with_env).stem] = _collision_case(ROOT / "problems" / with_env,
+                                                               ROOT / "problems" / without)
     for search in ("per-start", "batched"):
         if progress:
             progress(f"batch problems/robots, initial.search: {search}")
@@ -185,6 +223,11 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
         old, new = e2e["batch"]["per-start"], e2e["batch"]["batched"]
         rows.append((f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` at least 3x faster than with "
                      "the per-start search", f"{old:.1f} s / {new:.1f} s = {old / new:.1f}x", old >= 3 * new))
+    for name, c in e2e.get("collision", {}).items():
+        if name.startswith("panda"):
+            rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
+                         f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "
+                         f"({c['samples']} samples)", c["with"] <= 5 * c["without"]))
     p1, p5 = e2e["panda"][1000]["total"], e2e["panda"][5000]["total"]
     rows.append(("Panda pose line at 1000 samples, whole plan under 0.5 s", f"{p1:.2f} s", p1 < 0.5))
     rows.append(("planning time at most linear from 1000 to 5000 samples", f"{p5 / p1:.1f}x for 5x the samples",
@@ -213,6 +256,18 @@ def markdown(e2e: dict[str, Any]) -> str:
                   "|---|---|---|---|---|---|---|"]
         lines += [f"| {name} | {s['starts']} | {s['batched']:.10g} | {s['batched_time']:.3f} | {s['per_start']:.10g} | "
                   f"{s['per_start_time']:.3f} | {s['dense']:.10g} |" for name, s in e2e["starts"].items()]
+    if e2e.get("collision"):
+        lines += ["", "Collision cases: the obstacle task and the same task without its environment, plan time "
+                  "in-process (functions built, median of two) [s]; the exact clearance check per sample; the "
+                  "obstacle-free plan's clearance (negative: penetration) next to the avoiding plan's:", "",
+                  "| task | samples | with obstacles | without | ratio | clearance check per sample [ms] | "
+                  "clearance without / with [m] (margin) | integrated criterion with / without |",
+                  "|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {name} | {c['samples']} | {c['with']:.3f} | {c['without']:.3f} | "
+                  f"{c['with'] / c['without']:.1f} | {1e3 * c['check_per_sample']:.3f} | "
+                  f"{c['free_clearance']:.4f} / {c['clearance']:.4f} ({c['margin']:g}) | "
+                  f"{c['integral'] / c['free_integral']:.4f} |"
+                  for name, c in e2e["collision"].items()]
     if e2e.get("batch"):
         lines += ["", f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` (whole process, 2 workers) [s]:",
                   "", "| initial.search | wall time |", "|---|---|"]

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from planner.errors import InputError, MissingExtraError, UnknownNameError
-from planner.model import sources as robots
 from planner.model.sources import ERD_ROBOTS, erd_root, load_robot, planar_arm
 
 

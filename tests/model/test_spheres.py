@@ -1,0 +1,125 @@
+"""The sphere cover of a URDF robot's collision geometry (planner.model.spheres): never farther
+from an obstacle than the geometry itself (coal), rows whose gradient is the finite-difference
+one, and a Panda planned around a post on them, the post holding the optimum."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from planner.api import load_problem
+from planner.model.collision import CollisionScene, CoverRows, obstacle
+from tests.helpers import ROOT
+
+POSE_LINE = ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"
+POST = ROOT / "problems" / "robots" / "panda_pose_line_post.yaml"
+
+
+def _stl(path, points: np.ndarray) -> None:
+    """An ASCII STL of the tetrahedron on four points."""
+    faces = [(0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)]
+    lines = ["solid t"]
+    for f in faces:
+        lines += ["facet normal 0 0 0", "outer loop", *[f"vertex {x} {y} {z}" for x, y, z in points[list(f)]],
+                  "endloop", "endfacet"]
+    path.write_text("\n".join([*lines, "endsolid t"]) + "\n")
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_problem(POSE_LINE, samples=5).robot
+
+
+def test_the_cover_is_never_farther_from_an_obstacle_than_the_links(panda, tmp_path_factory):
+    """At random configurations, for every link and every shape (mesh included), the cover's
+    distance is at most coal's on the collision meshes (where they do not penetrate)."""
+    tmp = tmp_path_factory.mktemp("mesh")
+    _stl(tmp / "part.stl", np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]]))
+    specs = [{"name": "ball", "shape": "sphere", "center": [0.4, 0.2, 0.5], "radius": 0.08},
+             {"name": "crate", "shape": "box", "center": [0.3, -0.3, 0.3], "size": [0.2, 0.3, 0.1], "rpy": [0, 0, 30]},
+             {"name": "rod", "shape": "capsule", "start": [-0.3, 0.3, 0.0], "end": [-0.3, 0.3, 1.0], "radius": 0.03},
+             {"name": "post", "shape": "cylinder", "start": [0.0, -0.3, 0.0], "end": [0.1, -0.3, 0.9], "radius": 0.04},
+             {"name": "part", "shape": "mesh", "file": "part.stl", "position": [0.2, 0.3, 0.6]}]
+    obstacles = [obstacle(s, np.pi / 180, tmp, f"environment.obstacles[{i}]") for i, s in enumerate(specs)]
+    scene = CollisionScene(panda, obstacles, self_collision=True)
+    sp = scene.spheres
+    rng = np.random.default_rng(0)
+    lo, hi = panda.bounds.start_box()
+    checked = 0
+    for q in rng.uniform(lo, hi, size=(40, panda.n)):
+        obst, pairs = scene.cover_distances(q[None])
+        for (i, j), exact in scene.pair_distances(q).items():
+            if exact <= 0:
+                continue  # penetration depths are coal's estimates
+            if j >= scene.link_count:
+                cover = obst[0, sp.geometry == i, j - scene.link_count].min()
+            else:
+                a, b = scene.sphere_pairs.T
+                cover = pairs[0, (sp.geometry[a] == i) & (sp.geometry[b] == j)].min()
+            assert cover <= exact + 1e-9, (scene.names[i], scene.names[j], cover, exact)
+            checked += 1
+    assert checked > 1000
+
+
+def test_the_cover_rows_gradient_is_the_finite_difference_one(panda):
+    specs = [{"name": "ball", "shape": "sphere", "center": [0.4, 0.2, 0.5], "radius": 0.08},
+             {"name": "crate", "shape": "box", "center": [0.3, -0.3, 0.3], "size": [0.2, 0.3, 0.1]},
+             {"name": "post", "shape": "cylinder", "start": [0.0, -0.3, 0.0], "end": [0.0, -0.3, 1.0], "radius": 0.04}]
+    obstacles = [obstacle(s, 1.0, ROOT, f"environment.obstacles[{i}]") for i, s in enumerate(specs)]
+    scene = CollisionScene(panda, obstacles, self_collision=True)
+    K = len(scene.spheres.radii)
+    rows = CoverRows(tuple((k, o) for k in range(K) for o in range(3)), tuple(map(tuple, scene.sphere_pairs[:200])))
+    from planner.model.symbolic import SymbolicModel
+
+    sym = SymbolicModel(panda)
+    f = scene.cover_function(sym.joint_poses, sym.q, rows, 0.01)
+    J = ca.Function("J", [sym.q], [ca.jacobian(f(sym.q), sym.q)])
+    rng = np.random.default_rng(1)
+    lo, hi = panda.bounds.start_box()
+    h = 1e-6
+    for q in rng.uniform(lo, hi, size=(5, panda.n)):
+        fd = np.column_stack([(np.asarray(f(q + h * e)) - np.asarray(f(q - h * e))).ravel() / (2 * h)
+                              for e in np.eye(panda.n)])
+        # rows with a unique nearest point (box edges and segment ends are kinks): most of them
+        ok = np.isclose(np.asarray(J(q)), fd, rtol=1e-5, atol=1e-6).all(axis=1)
+        assert ok.mean() > 0.98
+        # the rows' values are the cover distances less the margin
+        obst, pairs = scene.cover_distances(q[None])
+        want = np.concatenate([obst[0][tuple(np.array(rows.obstacle).T)], pairs[0, :200]]) - 0.01
+        np.testing.assert_allclose(np.asarray(f(q)).ravel(), want, atol=2e-6)
+
+
+def test_the_panda_goes_around_the_post_and_the_post_holds_its_optimum():
+    """Planned without it, link 4 passes into the post; with it, every sample keeps the margin
+    on the collision meshes, the timed trajectory within 5 mm of it, and where the post holds the
+    optimum the criterion would fall only by moving towards it (KKT: mu > 0)."""
+    from planner.planning import plan
+    from planner.timing import time_plan
+
+    pr = load_problem(POST)
+    free = load_problem(POSE_LINE)
+    assert pr.scene is not None
+    before = pr.scene.clearance(plan(free).Q).distance.min()
+    assert before < pr.margin
+    r = plan(pr)
+    assert r.clearance.min() >= pr.margin - 1e-9
+    assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
+    timed = time_plan(r)
+    assert pr.scene.clearance(timed.q).distance.min() >= pr.margin - 0.005
+    held = np.asarray(r.held_by_obstacle)
+    assert held.size >= 10
+    from planner.planning import planner_for
+
+    form = planner_for(pr).formulation
+    kkt = planner_for(pr).solver.kkt
+    agree = 0
+    for k in held:
+        z = kkt.multipliers(r.Q[k], pr.params[k])
+        F, Jz = kkt.at(pr.params[k], r.Q[k])(z)
+        t = np.linalg.svd(Jz[pr.n:, :pr.n])[2][-1]  # the self-motion direction (r = 1)
+        qa, qb = r.Q[k] + 1e-5 * t, r.Q[k] - 1e-5 * t
+        dL = float(form.top_cost(qa, pr.params[k])) - float(form.top_cost(qb, pr.params[k]))
+        dd = pr.scene.clearance(np.array([qa, qb])).distance @ [1.0, -1.0]
+        agree += dL * dd > 0
+    assert agree >= 0.8 * held.size, (agree, held.size)
