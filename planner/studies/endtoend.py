@@ -33,10 +33,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from planner.io.hdf5 import write_plan
 from planner.planning import plan, planner_for
+from planner.solve.globalsearch import sweep_manifold
 from planner.solve.initial import initial_optimum_reference, initial_search
 from planner.task.load import load_problem
 from planner.timing import time_plan
@@ -74,6 +76,7 @@ def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 
 DENSE = 10  # the dense reference draws this many times a problem's starts
 # obstacle tasks and the same task without its environment
 COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml"),
+                   ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml"),
                    ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml"))
 
 
@@ -89,6 +92,32 @@ def _plan_time(task: Path) -> tuple[float, Any]:
     return statistics.median(times), result
 
 
+def _summed_cost(result: Any) -> float:
+    """sum_k of the top level's objective at the plan's samples (the units of `_constrained_reference`)."""
+    pr = result.problem
+    form = planner_for(pr).formulation
+    return float(np.sum(form.mapped(form.top_cost, len(result.Q))(result.Q.T, pr.params.T)[0]))
+
+
+def _constrained_reference(result: Any) -> tuple[float, float]:
+    """The per-sample references of issue 16 (r = 1): at every sample the smallest top-level objective
+    over a dense sweep of the self-motion manifold, among the configurations that keep the margin
+    (exact clearance) and among all, summed; no continuity between samples, so no plan can be below
+    them (up to the sweep's resolution), and a plan that must switch branches is well above them."""
+    pr = result.problem
+    form = planner_for(pr).formulation
+    nodes = sweep_manifold(form, grid=90, seeds=4)
+    clear_total, total = 0.0, 0.0
+    for k, K in enumerate(nodes):
+        cost = np.asarray(form.mapped(form.top_cost, len(K))(K.T, np.tile(pr.params[k], (len(K), 1)).T)[0]).ravel()
+        ok = pr.scene.clearance(K).distance >= pr.margin
+        if not ok.any():
+            return float("nan"), float("nan")
+        clear_total += float(cost[ok].min())
+        total += float(cost.min())
+    return clear_total, total
+
+
 def _collision_case(with_env: Path, without: Path) -> dict[str, float]:
     t_with, result = _plan_time(with_env)
     t_without, free = _plan_time(without)
@@ -96,7 +125,10 @@ def _collision_case(with_env: Path, without: Path) -> dict[str, float]:
     t0 = time.perf_counter()
     scene.clearance(result.Q)
     per_sample = (time.perf_counter() - t0) / len(result.Q)
-    return {"with": t_with, "without": t_without, "check_per_sample": per_sample,
+    reference, free_reference = (_constrained_reference(result) if result.problem.r == 1
+                                 else (float("nan"), float("nan")))
+    return {"with": t_with, "without": t_without, "check_per_sample": per_sample, "reference": reference,
+            "summed": _summed_cost(result), "free_reference": free_reference, "free_summed": _summed_cost(free),
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
             "integral": float(result.level_integrals[0]), "free_integral": float(free.level_integrals[0]),
@@ -224,6 +256,10 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
         rows.append((f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` at least 3x faster than with "
                      "the per-start search", f"{old:.1f} s / {new:.1f} s = {old / new:.1f}x", old >= 3 * new))
     for name, c in e2e.get("collision", {}).items():
+        if np.isfinite(c.get("reference", np.nan)):
+            ratio = c["summed"] / c["reference"]
+            rows.append((f"(issue 16) {name}: integrated criterion within 1 % of the per-sample constrained reference",
+                         f"{ratio:.4f}", ratio <= 1.01))
         if name.startswith("panda"):
             rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
                          f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "
@@ -261,12 +297,14 @@ def markdown(e2e: dict[str, Any]) -> str:
                   "in-process (functions built, median of two) [s]; the exact clearance check per sample; the "
                   "obstacle-free plan's clearance (negative: penetration) next to the avoiding plan's:", "",
                   "| task | samples | with obstacles | without | ratio | clearance check per sample [ms] | "
-                  "clearance without / with [m] (margin) | integrated criterion with / without |",
-                  "|---|---|---|---|---|---|---|---|"]
+                  "clearance without / with [m] (margin) | integrated criterion with / without | "
+                  "with / per-sample constrained reference | without / per-sample reference |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {name} | {c['samples']} | {c['with']:.3f} | {c['without']:.3f} | "
                   f"{c['with'] / c['without']:.1f} | {1e3 * c['check_per_sample']:.3f} | "
                   f"{c['free_clearance']:.4f} / {c['clearance']:.4f} ({c['margin']:g}) | "
-                  f"{c['integral'] / c['free_integral']:.4f} |"
+                  f"{c['integral'] / c['free_integral']:.4f} | {c['summed'] / c['reference']:.4f} | "
+                  f"{c['free_summed'] / c['free_reference']:.4f} |"
                   for name, c in e2e["collision"].items()]
     if e2e.get("batch"):
         lines += ["", f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` (whole process, 2 workers) [s]:",

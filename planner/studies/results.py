@@ -13,13 +13,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from planner.api import run
 from planner.batch.run import run_batch
-from planner.diagnostics import NoteKind, sample_ranges
+from planner.diagnostics import NoteKind, PlanResult, sample_ranges
 from planner.errors import PlannerError
 from planner.io.viewer import view_plan
+from planner.planning import plan
 from planner.studies.patent import markdown as patent_markdown
 from planner.studies.patent import patent_rows
+from planner.task.load import load_problem
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +58,7 @@ class ProblemRow:
     page_bytes: int = 0
     cyclic: str = "-"  # |q_N - q_0| of a closed path [rad]
     integral: float = float("nan")  # the top criterion summed over the samples
+    obstacles: str = ""  # with an environment: the obstacle-free plan's clearance next to this plan's
 
     def cells(self) -> list[str]:
         return [f"`{self.group}/{self.name}`", self.robot, self.criteria, self.status, self.task_error,
@@ -95,6 +100,7 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
     vals = top.values(r.Q)
     crit = "; ".join(f"{lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
     notes = [str(n) for n in r.notes if n.kind in RESULT_NOTES]
+    obstacles = _against_obstacle_free(task, r) if pr.scene is not None else ""
     return ProblemRow(
         group=group, name=task.stem, robot=pr.robot.name, criteria=crit, status=r.status,
         task_error=bound(r.worst_task_error), residual=bound(r.worst_residual),
@@ -104,7 +110,23 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
         figure=f"{group}/{fig.name}", page=f"{group}/{page.name}", page_bytes=page.stat().st_size,
         cyclic="-" if r.cyclic_error is None else bound(r.cyclic_error),
         integral=float(vals.sum()),
+        obstacles=obstacles,
     )
+
+
+def _against_obstacle_free(task: Path, r: PlanResult) -> str:
+    """The same task planned without its environment, measured among its obstacles: its
+    smallest clearance (negative: penetration) and summed criterion, next to this plan's."""
+    pr = r.problem
+    assert pr.scene is not None
+    free = plan(load_problem(task, overrides=lambda t: t.model_copy(update={"environment": None})))
+    c = pr.scene.clearance(free.Q)
+    k = int(c.distance.argmin())
+    top, mine = float(free.level_integrals[0]), float(r.level_integrals[0])
+    kept = float(np.min(r.clearance)) if r.clearance is not None else float("nan")
+    return (f"without its environment the plan comes to {c.distance[k]:.4g} m ({c.pair[k]}, sample {k}); with it "
+            f"{kept:.4g} m for a margin of {pr.margin:g} m; summed top-level objective {sig(mine)} against "
+            f"{sig(top)} ({100 * (mine / top - 1):+.2g} %)")
 
 
 def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
@@ -180,6 +202,12 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
             parts.append(f"- **{r.group}/{r.name}**: " + "; ".join(r.notes) + ".")
     if not any_note:
         parts.append("Every plan holds its kinematic function on every sample.")
+    with_env = [r for r in rows if r.obstacles]
+    if with_env:
+        parts += ["", "## Obstacles: the plan without its environment, and with it", "",
+                  "Clearances measured with coal on the robot's collision geometry (URDF meshes; planar arms: "
+                  "capsules), among the task's obstacles and between the robot's own links.", ""]
+        parts += [f"- **{r.group}/{r.name}**: {r.obstacles}." for r in with_env]
     parts += [""] + _patent_section(rows, out) + [
         "",
         "In the patent's case 3.2 the arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); "

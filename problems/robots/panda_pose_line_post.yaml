@@ -1,8 +1,9 @@
 # The Panda pose line of panda_pose_line_gravity.yaml (gravity torque, tool pointing down)
-# with a post beside the robot, where the gravity optimum puts the elbow: planned without
-# the post, link 4 passes 3.8 cm into it at 157 of 200 samples. With it, the elbow swings
-# out around the post on the self-motion manifold, and the post holds the optimum where
-# the criterion would pull the elbow back into it (design.md §13).
+# with a post beside the robot where the gravity optimum puts the elbow: planned without the
+# post, link 4 passes into it. With it (margin 0.01 m), the samples near the post are solved
+# again under clearance constraints on a sphere cover of the links, the elbow swings out
+# around the post on the self-motion manifold, and the post holds the optimum where the
+# criterion would pull the elbow back into it (design.md §13; numbers in results/README.md).
 name: panda-pose-line-post
 robot:
   model: panda
