@@ -18,13 +18,14 @@ import casadi as ca
 import numpy as np
 
 from planner.errors import CriterionParameterError, UnknownNameError, shown
+from planner.model.collision import CollisionScene
 from planner.model.robots import Robot
 from planner.model.symbolic import SymbolicModel, UserQuantities
 from planner.model.taskspace import TaskSpace
 from planner.numerics.cache import FunctionCache
 
 Sense = Literal["min", "max", "track"]
-Length = Literal["n", "m", "scalar", "entry", "joint", "choice"]
+Length = Literal["n", "m", "scalar", "entry", "joint", "choice", "names"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,7 @@ class Context:
     user: UserQuantities
     task: TaskSpace
     q0: np.ndarray  # initial configuration, model coordinates
+    scene: CollisionScene | None = None  # the task's environment (obstacles), if it has one
 
     @property
     def n(self) -> int:
@@ -125,7 +127,7 @@ class Criterion(ABC):
 
     def _check_sign(self, p: Param) -> None:
         v = self.values[p.name]
-        if v is None or p.length in ("choice", "joint", "entry"):
+        if v is None or p.length in ("choice", "joint", "entry", "names"):
             if p.choices and v is not None and v not in p.choices:
                 raise CriterionParameterError(self.name, p.name, f"must be one of {list(p.choices)}, got {v!r}")
             return
@@ -256,8 +258,11 @@ def as_mapping(values: Mapping[str, Any] | None) -> dict[str, Any]:
 
 
 def make_context(robot: Robot, spec, q0: np.ndarray, frame: str | None = None,
-                 sym: SymbolicModel | None = None, axis_reference: np.ndarray | None = None) -> Context:
-    """Context for `robot` with task rows `spec` (a TaskSpaceSpec) at initial q0."""
+                 sym: SymbolicModel | None = None, axis_reference: np.ndarray | None = None,
+                 scene: CollisionScene | None = None) -> Context:
+    """Context for `robot` with task rows `spec` (a TaskSpaceSpec) at initial q0, among `scene`'s
+    obstacles."""
     sym = sym or SymbolicModel(robot)
     task = TaskSpace(sym, spec, frame, axis_reference=axis_reference)
-    return Context(robot=robot, sym=sym, user=sym.user(frame), task=task, q0=np.asarray(q0, dtype=float))
+    return Context(robot=robot, sym=sym, user=sym.user(frame), task=task, q0=np.asarray(q0, dtype=float),
+                   scene=scene)

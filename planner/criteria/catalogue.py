@@ -378,6 +378,45 @@ class Posture(Criterion):
         return d.T @ W @ d
 
 
+class Clearance(Criterion):
+    """The seed's collision-avoidance additional task (design.md §13): a smooth minimum of the
+    distances between the links and the obstacles,
+
+        L = -s log sum_i exp(-min(d_i, influence) / s)    [m], sense max,
+
+    d_i the distance from each sphere covering a link (a planar arm's capsules, a URDF robot's
+    sphere cover: never farther than the link itself) to each chosen obstacle. L is at most the
+    smallest d_i and within s log(count) of it; pairs farther apart than `influence` count as
+    `influence` (no gradient). Self-collision pairs are not in it (the environment's margin
+    keeps them).
+    """
+
+    name = "clearance"
+    summary = "smooth minimum of the link-obstacle distances (maximise)"
+    formula = "-s log sum exp(-min(d_i, influence)/s)"
+    unit = "m"
+    default_sense = "max"
+    senses = ("max",)
+    params = (
+        Param("obstacles", "names", "-", "obstacle names (default: all)"),
+        Param("influence", "scalar", "m", "pairs farther apart do not count", default=0.2, positive=True),
+        Param("softness", "scalar", "m", "s: how smooth the minimum is", default=0.01, positive=True),
+    )
+
+    def expression(self, ctx: Context) -> ca.SX:
+        scene = ctx.scene
+        if scene is None or not scene.specs:
+            raise NotApplicableError(self.name, "obstacles", "the task has no environment.obstacles")
+        names = self.values["obstacles"]
+        if names is not None and (not isinstance(names, (list, tuple)) or not all(isinstance(n, str) for n in names)):
+            raise CriterionParameterError(self.name, "obstacles", f"expected a list of obstacle names, got {names!r}")
+        chosen = scene.obstacle_index(list(names) if names is not None else None, "obstacles")
+        s, reach = self.scalar("softness"), self.scalar("influence")
+        d = ca.vertcat(*[scene.specs[o].distance_from(c) - r for c, r in scene.link_spheres(ctx.sym)
+                         for o in chosen])
+        return reach - s * ca.log(ca.sum1(ca.exp((reach - ca.fmin(d, reach)) / s)))
+
+
 CATALOGUE: dict[str, type[Criterion]] = {
     c.name: c
     for c in (
@@ -394,5 +433,6 @@ CATALOGUE: dict[str, type[Criterion]] = {
         Manipulability,
         JointLimits,
         Posture,
+        Clearance,
     )
 }

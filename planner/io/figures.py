@@ -72,6 +72,8 @@ def _snapshots(fig: Any, cell: Any, plan: PlanFile, snapshots: int, plt: Any) ->
             p = np.vstack([np.zeros((1, 3)), pts[k]])
             ax.plot(p[:, 0], p[:, 1], p[:, 2], "-o", color=c, ms=2, lw=1.2)
         ax.plot(pts[:, -1, 0], pts[:, -1, 1], pts[:, -1, 2], "k:", lw=1)
+        if draw_obstacles_3d(ax, plan):
+            ax.legend(fontsize=6, loc="upper left")
         ax.set_zlabel("z [m]")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -80,25 +82,56 @@ def _snapshots(fig: Any, cell: Any, plan: PlanFile, snapshots: int, plt: Any) ->
         ax.legend(fontsize=6, loc="best")
 
 
-def draw_obstacles(ax: Any, plan: PlanFile, plt: Any) -> int:
-    """The task's spheres (circles), capsules and cylinders (outlines of their diameter) and
-    boxes (footprints) in the x-y plane; the number drawn. Meshes are named in the legend only."""
-    from scipy.spatial import ConvexHull
-
+def _plan_obstacles(plan: PlanFile) -> tuple[list[Any], list[str], float]:
+    """The plan's task obstacles (meshes left out), the names of its mesh obstacles, its margin [m]."""
     from planner.task.problem import task_obstacles
     from planner.task.schema import parse_task
     from planner.task.yamlsafe import load_yaml
 
     text = plan.attrs.get("task", "")
     if not text:
-        return 0
+        return [], [], 0.0
     task = parse_task(load_yaml(text, source="the plan's task"), source="the plan's task")
     if task.environment is None:
-        return 0
-    for ob in task.environment.obstacles:
-        if ob.shape == "mesh":
-            ax.plot([], [], color="tab:red", label=f"obstacle {ob.name} (mesh)")
+        return [], [], 0.0
+    meshes = [ob.name for ob in task.environment.obstacles if ob.shape == "mesh"]
     specs = task_obstacles(task, np.pi / 180 if task.angle_unit == "deg" else 1.0, Path("."), meshes=False)
+    return specs, meshes, float(task.environment.margin)
+
+
+def draw_obstacles_3d(ax: Any, plan: PlanFile) -> int:
+    """The task's obstacles in a 3-D axes: sphere centres, capsule and cylinder axes, box
+    edges (radii in the legend); the number drawn."""
+    specs, meshes, _ = _plan_obstacles(plan)
+    for name in meshes:
+        ax.plot([], [], [], color="tab:red", label=f"obstacle {name} (mesh)")
+    for spec in specs:
+        c, R = spec.placement.translation, spec.placement.rotation
+        label = f"obstacle {spec.name}" + (f" (r = {spec.radius:g} m)" if spec.radius else "")
+        if spec.kind == "sphere":
+            ax.scatter(*c, color="tab:red", s=60, alpha=0.5, label=label)
+        elif spec.kind in ("capsule", "cylinder"):
+            ends = np.array([c - 0.5 * spec.length * R[:, 2], c + 0.5 * spec.length * R[:, 2]])
+            ax.plot(ends[:, 0], ends[:, 1], ends[:, 2], color="tab:red", lw=4, alpha=0.5, label=label)
+        else:
+            h = np.asarray(spec.shape.halfSide)
+            corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * h @ R.T + c
+            for i in range(8):
+                for j in range(i + 1, 8):
+                    if bin(i ^ j).count("1") == 1:  # corners differing in one coordinate: an edge
+                        ax.plot(*corners[[i, j]].T, color="tab:red", lw=1, alpha=0.6)
+            ax.plot([], [], [], color="tab:red", label=label)
+    return len(specs)
+
+
+def draw_obstacles(ax: Any, plan: PlanFile, plt: Any) -> int:
+    """The task's spheres (circles), capsules and cylinders (outlines of their diameter) and
+    boxes (footprints) in the x-y plane; the number drawn. Meshes are named in the legend only."""
+    from scipy.spatial import ConvexHull
+
+    specs, meshes, _ = _plan_obstacles(plan)
+    for name in meshes:
+        ax.plot([], [], color="tab:red", label=f"obstacle {name} (mesh)")
     for spec in specs:
         style = {"color": "tab:red", "alpha": 0.35, "label": f"obstacle {spec.name}"}
         c, R = spec.placement.translation, spec.placement.rotation
@@ -147,7 +180,17 @@ def _kinematic_function(ax: Any, plan: PlanFile) -> None:
         ax.plot(t[fb], np.zeros(len(fb)), "rx", ms=4, label="fallback samples")
     ax.set_title("kinematic function along the path")
     ax.set_xlabel("t [s]")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left")
+    if "path/clearance" in d:  # the smallest clearance along the path, on its own axis
+        cl = ax.twinx()
+        cl.plot(t, d["path/clearance"], color="tab:red", lw=1.2, label="smallest clearance")
+        margin = _plan_obstacles(plan)[2]
+        cl.axhline(margin, color="tab:red", ls="--", lw=0.8, label=f"margin {margin:g} m")
+        held = np.flatnonzero(d.get("path/held_by_obstacle", np.zeros(0)))
+        if len(held):
+            cl.plot(t[held], d["path/clearance"][held], "r.", ms=3, label="held by an obstacle")
+        cl.set_ylabel("clearance [m]", color="tab:red")
+        cl.legend(fontsize=7, loc="upper right")
 
 
 def _joints(ax: Any, plan: PlanFile) -> None:

@@ -22,10 +22,11 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from planner.errors import InputError, MissingExtraError
+from planner.errors import InputError, MissingExtraError, UnknownNameError
 from planner.model.robots import Robot
-from planner.model.spheres import RobotSpheres, point_box, point_segment, shape_spheres
+from planner.model.spheres import COVER, SPACING, RobotSpheres, point_box, point_segment, shape_spheres
 
+_COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a cover takes a fraction of a second
 INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
 
 
@@ -142,10 +143,39 @@ class CollisionScene:
             return ca.Function("clearance", [q], [ca.vertcat(*rows)]) if rows else None
         return None
 
+    def link_spheres(self, sym: Any) -> list[tuple[ca.SX, float]]:
+        """The links as spheres (symbolic world centre, radius [m]) that cover them: a planar
+        arm's capsules as spheres along each link, a URDF robot's sphere cover."""
+        if self.robot.source is not None:
+            return list(zip(self.spheres.world(sym.joint_poses), self.spheres.radii.tolist(), strict=True))
+        ends = [ca.SX.zeros(3)] + [sym.frame_pose(f"link{j}").p for j in range(1, self.robot.n + 1)]
+        out = []
+        for jid, (a, b) in enumerate(zip(ends[:-1], ends[1:], strict=True), start=1):
+            length = float(np.linalg.norm(self.robot.model.jointPlacements[jid + 1].translation)
+                           if jid + 1 < self.robot.model.njoints else
+                           np.linalg.norm(self.robot.model.frames[self.robot.frame_id()].placement.translation))
+            count = max(2, int(np.ceil(length / (SPACING * self.link_radius))) + 1)
+            out += [(a + t * (b - a), self.link_radius * COVER) for t in np.linspace(0.0, 1.0, count)]
+        return out
+
+    def obstacle_index(self, names: list[str] | None, field: str) -> list[int]:
+        """Indices of the obstacles `names` (None: all); UnknownNameError lists those that exist."""
+        if names is None:
+            return list(range(len(self.specs)))
+        have = [o.name for o in self.specs]
+        for name in names:
+            if name not in have:
+                raise UnknownNameError("obstacle", name, have, field=field)
+        return [have.index(n) for n in names]
+
     # ---- the sphere cover of a URDF robot (planner.model.spheres) ------------------------
     @cached_property
     def spheres(self) -> RobotSpheres:
-        return RobotSpheres.of(self.geom, self.link_count)
+        """The sphere cover of the robot's links (built once per robot model and process)."""
+        key = (str(self.robot.source), tuple(sorted(self.robot.locked.items())))
+        if key not in _COVERS:
+            _COVERS[key] = RobotSpheres.of(self.geom, self.link_count)
+        return _COVERS[key]
 
     @cached_property
     def sphere_pairs(self) -> np.ndarray:

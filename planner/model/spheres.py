@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 SPACING = 0.5  # sphere centres this many radii apart along a capsule's segment
-SURFACE_STEP = 0.005  # m: points on every mesh triangle at most this far apart
+SURFACE_STEP = 0.01  # m: points on every mesh triangle at most this far apart
 PARTS = 4  # a mesh is split into at most this many capsules
 COVER = float(np.sqrt(1.0 + (SPACING / 2) ** 2))  # radius factor that covers the capsule between them
 
@@ -91,17 +91,32 @@ def mesh_surface(shape: object) -> np.ndarray:
     return np.vstack(pts)
 
 
+def kmeans(points: np.ndarray, k: int, iterations: int = 20, fit: int = 1500) -> np.ndarray:
+    """Cluster labels of the points: Lloyd's k-means from farthest-point seeds on at most `fit`
+    of them (evenly strided; deterministic), every point then labelled by its nearest centre."""
+    sub = points[:: max(1, len(points) // fit)]
+    seeds = [int(np.argmax(np.linalg.norm(sub - sub.mean(axis=0), axis=1)))]
+    for _ in range(1, k):
+        seeds.append(int(np.argmax(np.min(np.linalg.norm(sub[:, None, :] - sub[seeds][None], axis=2), axis=1))))
+    centres = sub[seeds].copy()
+    for _ in range(iterations):
+        label = np.argmin(np.linalg.norm(sub[:, None, :] - centres[None], axis=2), axis=1)
+        moved = np.array([sub[label == i].mean(axis=0) if (label == i).any() else centres[i] for i in range(k)])
+        if np.allclose(moved, centres, atol=1e-6):
+            break
+        centres = moved
+    return np.argmin(np.linalg.norm(points[:, None, :] - centres[None], axis=2), axis=1)
+
+
 def cluster_spheres(points: np.ndarray) -> Spheres:
     """Spheres containing every point: the points split by k-means into `PARTS` clusters, each
     enclosed in its smallest capsule (`cover_points`), the union of the fewest spheres kept
     (a thick link, an elbow housing on an arm, is two or three capsules rather than one fat one)."""
-    from scipy.cluster.vq import kmeans2
-
     best = cover_points(points)
     for k in range(2, PARTS + 1):
         if len(points) <= k:
             break
-        _, label = kmeans2(points, k, seed=1, minit="++")
+        label = kmeans(points, k)
         parts = [cover_points(points[label == i]) for i in np.unique(label)]
         if max(s.radii.max() for s in parts) < 0.85 * best.radii.max():  # worth more spheres
             best = Spheres(np.vstack([s.centres for s in parts]), np.concatenate([s.radii for s in parts]))

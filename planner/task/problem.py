@@ -225,7 +225,8 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
                          field="path.repeat")
     samples = cycle.cycles(task.path.repeat)
     axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
-    ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref)
+    scene = _scene(task, robot, a, base_dir)
+    ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref, scene=scene)
     levels = _build_levels(task, ctx, a, robot.n - spec.m)
     options = _options(task, cycle.N, a, robot.n - spec.m, levels)
     output = None
@@ -233,7 +234,6 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
         output = Path(task.output)
         if not output.is_absolute():
             output = base_dir / output
-    scene = _scene(task, robot, a, base_dir)
     problem = Problem(name=task.name or "task", task=task, text=text, robot=robot, sym=sym, ctx=ctx, samples=samples,
                       levels=levels, options=options, q_start=q_start, initial_tolerance=task.initial.tolerance,
                       output=output, base_dir=base_dir, scene=scene,

@@ -84,7 +84,8 @@ def _all_bound(ctx):
         try:
             out.append(cls().bind(ctx))
         except CriterionParameterError:
-            assert name == "joint_limits"  # planar arms have no finite limits
+            # planar arms have no finite limits; no environment, no clearance (tests/model/test_spheres.py)
+            assert name in ("joint_limits", "clearance")
     return out
 
 
@@ -95,7 +96,7 @@ def test_gradients_match_finite_differences(which, planar3r_abs, panda):
     rng = np.random.default_rng(11)
     ctx = make_context(robot, spec, random_q(robot, rng)[0])
     bound = _all_bound(ctx)
-    assert len(bound) >= len(CATALOGUE) - 1
+    assert len(bound) >= len(CATALOGUE) - 2
     for b in bound:
         for q in random_q(robot, rng, 5):
             g = b.gradient(q)

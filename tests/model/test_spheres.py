@@ -123,3 +123,63 @@ def test_the_panda_goes_around_the_post_and_the_post_holds_its_optimum():
         dd = pr.scene.clearance(np.array([qa, qb])).distance @ [1.0, -1.0]
         agree += dL * dd > 0
     assert agree >= 0.8 * held.size, (agree, held.size)
+
+
+def test_the_clearance_criterion_is_a_smooth_minimum_of_the_cover_distances():
+    """L = -s log sum exp(-min(d_i, influence)/s): at most the smallest cover distance and within
+    s log(count) of it; its gradient is the finite-difference one; without obstacles it does not
+    apply; an unknown obstacle name lists the ones that exist."""
+    from planner.criteria import make_criterion
+    from planner.errors import NotApplicableError, UnknownNameError
+
+    pr = load_problem(POST, samples=5)
+    crit = make_criterion("clearance", {"influence": 0.5})
+    b = crit.bind(pr.ctx)
+    sp = pr.scene.spheres
+    rng = np.random.default_rng(2)
+    lo, hi = pr.robot.bounds.start_box()
+    for q in rng.uniform(lo, hi, size=(5, pr.n)):
+        d = pr.scene.cover_distances(q[None])[0][0, :, 0]
+        value = float(b.values(q[None])[0])
+        assert value <= min(d.min(), 0.5) + 1e-12
+        assert value >= min(d.min(), 0.5) - 0.01 * np.log(len(sp.radii)) - 1e-12
+        g = b.gradient(q)
+        h = 1e-6
+        fd = [(float(b.values((q + h * e)[None])[0]) - float(b.values((q - h * e)[None])[0])) / (2 * h)
+              for e in np.eye(pr.n)]
+        np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-7)
+    with pytest.raises(NotApplicableError):
+        make_criterion("clearance").bind(load_problem(POSE_LINE, samples=5).ctx)
+    with pytest.raises(UnknownNameError, match="post"):
+        make_criterion("clearance", {"obstacles": ["pillar"]}).bind(pr.ctx)
+
+
+def test_a_plan_among_obstacles_records_its_clearance_criterion(tmp_path):
+    from planner.api import run
+    from planner.io.planfile import read_plan
+
+    out = run(POST, output=tmp_path / "p.h5")
+    p = read_plan(tmp_path / "p.h5")
+    series = np.asarray(p["path/criteria/clearance"])
+    assert series.shape == (len(out.result.Q),)
+    pr = out.result.problem
+    to_post = CollisionScene(pr.robot, pr.scene.specs, self_collision=False).clearance(out.result.Q).distance
+    assert np.all(series <= to_post + 1e-9)  # the cover is never farther than the links
+
+
+def test_the_figure_draws_a_spatial_arms_obstacles_and_a_clearance_panel(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planner.api import run
+    from planner.io.figures import draw_obstacles_3d
+    from planner.io.planfile import read_plan
+
+    run(POST, output=tmp_path / "p.h5", plot=tmp_path / "p.png")
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+    fig = plt.figure()
+    ax = fig.add_subplot(projection="3d")
+    assert draw_obstacles_3d(ax, read_plan(tmp_path / "p.h5")) == 1
+    plt.close(fig)
