@@ -312,7 +312,7 @@ def criteria() -> None:
         lines.append(f"    {cls.summary}: {cls.formula}")
         for p in cls.params:
             ln = {"n": "per joint", "m": "per task row", "scalar": "number", "entry": "[i, j]",
-                  "joint": "name or index", "choice": "|".join(p.choices)}[p.length]
+                  "joint": "name or index", "choice": "|".join(p.choices), "names": "list of names"}[p.length]
             dflt = "" if p.default is None else f", default {p.default}"
             lines.append(f"    - {p.name} ({ln}, {p.unit}{dflt}): {p.doc}")
     _echo("\n".join(lines))
