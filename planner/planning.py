@@ -454,30 +454,6 @@ class ObstacleAvoider:
                                  pair=c.pair[0], distance=float(c.distance[0]), sample=0, time=float(pr.samples.t[0]))
         return search._replace(candidates=tuple(sorted(out, key=lambda c: c.value)))
 
-    def _polished(self, Q: np.ndarray, free: np.ndarray, function: ca.Function) -> np.ndarray:
-        """The re-solved samples no clearance row holds, taken by Newton to the stationary point
-        next to them: the window NLP's smoothness term leaves them a little off it. A polished
-        sample is kept where it is a minimum within the limits, keeps every clearance row at it
-        and at the midpoints of its steps, and its steps stay within max_step."""
-        solver = self.planner.solver
-        pr = self.planner.problem
-        kkt, bounds, step = solver.kkt, pr.robot.bounds, pr.options.max_step * (1 + tolerances.STEP_RTOL)
-        out = Q.copy()
-        for k in free.tolist():
-            p = pr.params[k]
-            z, ok = kkt.newton(kkt.multipliers(out[k], p), p, out[k])
-            q = z[: pr.n]
-            if not ok or np.abs(q - out[k]).max() > step or not bool(bounds.contains(q)) or not kkt.is_minimum(z, p):
-                continue
-            near = [out[j] for j in (k - 1, k + 1) if 0 <= j < len(out)]
-            if any(np.abs(q - nb).max() > step for nb in near):
-                continue
-            points = np.array([q, *[(q + nb) / 2 for nb in near]])
-            if float(np.asarray(function.map(len(points))(points.T)).min(initial=np.inf)) < 0:
-                continue
-            out[k] = q
-        return out
-
     @staticmethod
     def _held(function: ca.Function, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """The samples of idx a clearance row holds: active at the sample itself, or at the
@@ -573,7 +549,6 @@ class ObstacleAvoider:
         if not held.success or planner._task_error(held.Q).max() > tolerances.TASK:
             return sol  # the verification that follows reports the obstacle
         active = self._held(function, held.Q, idx)
-        held = dataclasses.replace(held, Q=self._polished(held.Q, np.setdiff1d(idx, active), function))
         branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(active.tolist()))
         again = sample_ranges(idx.tolist())
         names = sorted({pair.split("|")[1] for pair in scene.clearance(held.Q[active]).pair})
