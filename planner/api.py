@@ -6,19 +6,22 @@ functions a script can call.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from planner.diagnostics import PlanResult
+from planner import tolerances
+from planner.diagnostics import Note, NoteKind, PlanResult
+from planner.errors import ClearanceError
 from planner.io.destination import check_destination
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import read_plan
 from planner.planning import plan
 from planner.task.load import load_problem
 from planner.task.problem import Problem
-from planner.timing import TimedTrajectory, time_plan
+from planner.timing import TimedTrajectory, time_plan, trajectory_dip
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +38,41 @@ def default_output(problem: Problem, task_path: Path) -> Path:
     return problem.output or task_path.with_suffix(".h5")
 
 
+REFINEMENTS = 2  # at most this many times the samples are doubled for the trajectory's clearance
+
+
+def plan_and_time(problem: Problem, reload: Callable[[int], Problem], *,
+                  progress: Callable[[str, int, int], None] | None = None,
+                  verbose: bool = False) -> tuple[PlanResult, TimedTrajectory | None]:
+    """The plan and its timed trajectory. Among obstacles, where the trajectory passes more than
+    `tolerances.TRAJECTORY_CLEARANCE` inside the margin between two path samples, the path is
+    planned again with twice the samples (`reload(N)`: the same task with N samples; at most
+    `REFINEMENTS` times; a note says so), and a trajectory that still does is a ClearanceError:
+    the samples alone are not the plan's safety."""
+    result = plan(problem, progress=progress, verbose=verbose)
+    timed = time_plan(result)
+    for _ in range(REFINEMENTS):
+        dip = trajectory_dip(result, timed)
+        if dip is None:
+            return result, timed
+        N = 2 * problem.samples.N - 1
+        log.info("the timed trajectory comes to %.4g m at t = %.4g s; planning again with %d samples", *dip, N)
+        problem = reload(N)
+        result = plan(problem, progress=progress, verbose=verbose)
+        note = Note(NoteKind.REFINED, f"planned with {N} samples: with half as many the timed trajectory came to "
+                    f"{dip[0]:.4g} m at t = {dip[1]:.4g} s, more than {tolerances.TRAJECTORY_CLEARANCE:g} m inside "
+                    f"environment.margin between samples", (), {"clearance": dip[0], "time": dip[1], "samples": N})
+        result = dataclasses.replace(result, notes=[*result.notes, note])
+        timed = time_plan(result)
+    dip = trajectory_dip(result, timed)
+    if dip is not None:
+        raise ClearanceError(f"the timed trajectory comes to {dip[0]:.4g} m between path samples, more than "
+                             f"{tolerances.TRAJECTORY_CLEARANCE:g} m inside environment.margin "
+                             f"({problem.margin:g} m), also with {problem.samples.N} samples",
+                             pair="", distance=dip[0], time=dip[1])
+    return result, timed
+
+
 def run(task_path: str | Path, *, output: str | Path | None = None, samples: int | None = None,
         plot: str | Path | None = None, progress: Callable[[str, int, int], None] | None = None,
         verbose: bool = False, problem: Problem | None = None, force: bool = False) -> Outcome:
@@ -49,8 +87,8 @@ def run(task_path: str | Path, *, output: str | Path | None = None, samples: int
                       field="--output" if output is not None else "output")
     if plot is not None:
         check_destination(plot, kind="figure", protect=[task_path, out], field="--plot")
-    result = plan(problem, progress=progress, verbose=verbose)
-    timed = time_plan(result)
+    result, timed = plan_and_time(problem, lambda N: load_problem(task_path, samples=N), progress=progress,
+                                  verbose=verbose)
     write_plan(out, result, timed, force=force)
     fig = None
     if plot is not None:

@@ -51,6 +51,7 @@ class NoteKind(str, Enum):
     CYCLIC = "cyclic"  # samples re-solved so that a closed path's plan ends where it starts
     OBSTACLE_HELD = "obstacle_held"  # a clearance constraint holds the optimum at these samples
     REPEATED = "repeated"  # the plan of one run of a repeated path, run every cycle
+    REFINED = "refined"  # planned again with more samples: the timed trajectory cut into the margin
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from planner import tolerances
 from planner.diagnostics import Note, NoteKind, PlanResult
 from planner.errors import InputError, TimingError
 from planner.model.robots import Robot
@@ -69,6 +70,7 @@ class TimedTrajectory:
     grid_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
     grid_sd: np.ndarray = field(default_factory=lambda: np.zeros(0))
     notes: list[Note] = field(default_factory=list)
+    clearance: np.ndarray | None = None  # m, at every sample of t, where the task has obstacles
 
     @property
     def messages(self) -> list[str]:
@@ -327,7 +329,27 @@ def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingL
 
 
 def time_plan(result: PlanResult) -> TimedTrajectory | None:
-    """Time-parameterise a `PlanResult` as its task file's `timing` section says."""
+    """Time-parameterise a `PlanResult` as its task file's `timing` section says; among obstacles
+    with the trajectory's clearance at every time sample (measured on the collision geometry)."""
+    timed = _time_plan(result)
+    scene = result.problem.scene
+    if timed is not None and scene is not None:
+        timed.clearance = scene.clearance(timed.q).distance
+    return timed
+
+
+def trajectory_dip(result: PlanResult, timed: TimedTrajectory | None) -> tuple[float, float] | None:
+    """Where the timed trajectory passes more than `tolerances.TRAJECTORY_CLEARANCE` inside the
+    margin between path samples: (its smallest clearance [m], its time [s]); None where it does not."""
+    if timed is None or timed.clearance is None or not len(timed.clearance):
+        return None
+    k = int(np.argmin(timed.clearance))
+    if timed.clearance[k] >= result.problem.margin - tolerances.TRAJECTORY_CLEARANCE:
+        return None
+    return float(timed.clearance[k]), float(timed.t[k])
+
+
+def _time_plan(result: PlanResult) -> TimedTrajectory | None:
     pr = result.problem
     tm = pr.task.timing
     if tm.method == "none" or pr.samples.N < 2:

@@ -17,6 +17,9 @@ IN_LIMITS = 1e-9  # rad|m: q within [lower - tol, upper + tol] is within the lim
 AT_LIMIT = 1e-7  # rad|m: q this close to a bound is held by it (active set, reports)
 MULTIPLIER_SIGN = 1e-10  # a bound multiplier of the wrong sign beyond this releases the bound
 
+# ---- obstacles -----------------------------------------------------------------------
+TRAJECTORY_CLEARANCE = 5e-3  # m: the timed trajectory may pass this much inside the margin between samples
+
 # ---- optimality ------------------------------------------------------------------------
 NEWTON = 1e-11  # max-norm of the KKT residual that ends Newton's method
 NEWTON_ACCEPT = 10 * NEWTON  # a sweep sample is converged below this

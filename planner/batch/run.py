@@ -40,17 +40,15 @@ import h5py
 import numpy as np
 from scipy.integrate import trapezoid
 
-from planner.api import load_problem
+from planner.api import load_problem, plan_and_time
 from planner.criteria import CATALOGUE, make_criterion
 from planner.errors import InputError, MissingExtraError, NotApplicableError, PlannerError, UnknownNameError, shown
 from planner.io.destination import check_destination
 from planner.io.exporters import EXPORTERS, export_plan
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import redplan_version
-from planner.planning import plan
 from planner.task.schema import TaskEntry, read_task_text
 from planner.task.yamlsafe import load_yaml
-from planner.timing import time_plan
 
 log = logging.getLogger(__name__)
 
@@ -203,8 +201,7 @@ def run_job(job: Job) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         problem = load_problem(job.task, overrides=_override(job))
-        result = plan(problem)
-        timed = time_plan(result)
+        result, timed = plan_and_time(problem, lambda N: load_problem(job.task, samples=N, overrides=_override(job)))
         row = {
             **base, "status": result.status.value, "error": "", "samples": len(result.Q),
             "duration_s": timed.duration if timed else 0.0,

@@ -135,7 +135,8 @@ def _write_trajectory(f: h5py.File, result: PlanResult, tr: TimedTrajectory | No
     _ds(tg, "tau", tr.tau if tr else empty, "N m")
     scene = result.problem.scene
     if scene is not None and tr is not None:
-        _ds(tg, "clearance", scene.clearance(tr.q).distance, "m")
+        clearance = tr.clearance if tr.clearance is not None else scene.clearance(tr.q).distance
+        _ds(tg, "clearance", clearance, "m")
     tg.attrs["method"] = tr.method if tr else "none"
     tg.attrs["duration"] = tr.duration if tr else 0.0
     if tr:

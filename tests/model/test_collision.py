@@ -185,3 +185,33 @@ def test_the_figure_draws_a_planar_arms_obstacles_and_its_clearance(tmp_path):
     assert np.ptp(crate[:, 0]) == pytest.approx(0.4) and np.ptp(crate[:, 1]) == pytest.approx(0.2)
     plt.close(fig)
     assert (tmp_path / "p.png").stat().st_size > 10_000
+
+
+def test_a_trajectory_that_cuts_into_the_margin_between_samples_is_planned_again_with_more_samples(tmp_path,
+                                                                                                   monkeypatch):
+    """The timed trajectory's clearance is checked too: where it passes more than 5 mm inside the
+    margin, the path is planned again with twice the samples (a note says so); where it still
+    does after two refinements, nothing is written and the command exits 1."""
+    import planner.api as api
+    from planner.diagnostics import NoteKind
+    from planner.timing import trajectory_dip
+
+    post = {"name": "post", "shape": "sphere", "center": [-0.2, -0.4], "radius": 0.1}
+    task = tmp_path / "t.yaml"
+    task.write_text(yaml.safe_dump(_task([post])))
+    calls = []
+
+    def first_dips(result, timed):  # the first trajectory "dips"; the refined one is measured
+        calls.append(len(result.Q))
+        return (0.001, 1.0) if len(calls) == 1 else trajectory_dip(result, timed)
+
+    monkeypatch.setattr(api, "trajectory_dip", first_dips)
+    out = api.run(task, output=tmp_path / "p.h5")
+    assert calls[:2] == [60, 119] and len(out.result.Q) == 119
+    (note,) = out.result.notes_of(NoteKind.REFINED)
+    assert note.data["samples"] == 119 and "0.001 m" in note.text
+    assert out.timed.clearance.min() >= 0.02 - 0.005
+
+    monkeypatch.setattr(api, "trajectory_dip", lambda result, timed: (0.001, 1.0))
+    code, text = invoke(tmp_path, _task([post]), "--force")
+    assert code == 1 and "between path samples" in text and "237 samples" in text
