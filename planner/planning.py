@@ -551,7 +551,9 @@ class ObstacleAvoider:
         active = self._held(function, held.Q, idx)
         branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(active.tolist()))
         again = sample_ranges(idx.tolist())
-        names = sorted({pair.split("|")[1] for pair in scene.clearance(held.Q[active]).pair})
+        obstacle_names = {o.name for o in scene.specs}
+        names = sorted({b if b in obstacle_names else f"{a} against {b}"
+                        for a, b in (pair.split("|") for pair in scene.clearance(held.Q[active]).pair)})
         text = (f"{', '.join(names)} holds the optimum at samples {sample_ranges(branch.held_by_obstacle)} (clearance "
                 f"constraints active; samples {again} solved again)" if branch.held_by_obstacle else
                 f"samples {again} solved again to clear the obstacles; no clearance constraint is active there")

@@ -77,6 +77,7 @@ DENSE = 10  # the dense reference draws this many times a problem's starts
 # obstacle tasks and the same task without its environment
 COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml"),
                    ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml"),
+                   ("robots/panda_self_collision.yaml", "robots/panda_joint_inertia.yaml"),
                    ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml"))
 
 

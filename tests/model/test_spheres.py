@@ -183,3 +183,18 @@ def test_the_figure_draws_a_spatial_arms_obstacles_and_a_clearance_panel(tmp_pat
     ax = fig.add_subplot(projection="3d")
     assert draw_obstacles_3d(ax, read_plan(tmp_path / "p.h5")) == 1
     plt.close(fig)
+
+
+def test_the_panda_keeps_its_own_links_apart():
+    """Self-collision: without the environment link 5 comes to 4.2 cm of link 1; with a 4.5 cm
+    margin every sample keeps it on the collision meshes, the two links holding the optimum."""
+    from planner.diagnostics import NoteKind
+    from planner.planning import plan
+
+    pr = load_problem(ROOT / "problems" / "robots" / "panda_self_collision.yaml")
+    r = plan(pr)
+    assert r.clearance.min() >= pr.margin - 1e-9 and r.worst_task_error < 1e-9
+    (note,) = r.notes_of(NoteKind.OBSTACLE_HELD)
+    assert "panda_link1_0 against panda_link5_0 holds the optimum" in note.text
+    free = plan(load_problem(ROOT / "problems" / "robots" / "panda_joint_inertia.yaml"))
+    assert pr.scene.clearance(free.Q).distance.min() < pr.margin
