@@ -93,6 +93,12 @@ def _plan_time(task: Path) -> tuple[float, Any]:
     return statistics.median(times), result
 
 
+def _criterion_sum(result: Any) -> float:
+    """The top criterion summed over the plan's samples (a tracked one too: its values)."""
+    lv = result.problem.levels[0]
+    return float((lv.objectives + lv.directs)[0].bound.values(result.Q).sum())
+
+
 def _summed_cost(result: Any) -> float:
     """sum_k of the top level's objective at the plan's samples (the units of `_constrained_reference`)."""
     pr = result.problem
@@ -132,7 +138,7 @@ def _collision_case(with_env: Path, without: Path) -> dict[str, float]:
             "summed": _summed_cost(result), "free_reference": free_reference, "free_summed": _summed_cost(free),
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
-            "integral": float(result.level_integrals[0]), "free_integral": float(free.level_integrals[0]),
+            "integral": _criterion_sum(result), "free_integral": _criterion_sum(free),
             "samples": len(result.Q)}
 BATCH_CRITERIA = "gravity,manipulability,joint_limits"
 

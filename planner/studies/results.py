@@ -122,11 +122,13 @@ def _against_obstacle_free(task: Path, r: PlanResult) -> str:
     free = plan(load_problem(task, overrides=lambda t: t.model_copy(update={"environment": None})))
     c = pr.scene.clearance(free.Q)
     k = int(c.distance.argmin())
-    top, mine = float(free.level_integrals[0]), float(r.level_integrals[0])
+    crit = (pr.levels[0].objectives + pr.levels[0].directs)[0].bound
+    mine, top = float(crit.values(r.Q).sum()), float(crit.values(free.Q).sum())
+    change = f" ({100 * (mine / top - 1):+.2g} %)" if top else ""
     kept = float(np.min(r.clearance)) if r.clearance is not None else float("nan")
     return (f"without its environment the plan comes to {c.distance[k]:.4g} m ({c.pair[k]}, sample {k}); with it "
-            f"{kept:.4g} m for a margin of {pr.margin:g} m; summed top-level objective {sig(mine)} against "
-            f"{sig(top)} ({100 * (mine / top - 1):+.2g} %)")
+            f"{kept:.4g} m for a margin of {pr.margin:g} m; {crit.name} summed over the samples {sig(mine)} "
+            f"against {sig(top)}{change}")
 
 
 def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
