@@ -606,7 +606,7 @@ class ObstacleAvoider:
         if rows is not None:
             return scene.cover_function(sym.joint_poses, sym.q, rows, pr.margin + 1e-4)
         ends = [sym.frame_pose(f"link{j}").p for j in range(1, pr.robot.n + 1)]
-        return scene.symbolic(sym.q, [ca.SX.zeros(3), *ends], pr.margin + 1e-4)
+        return scene.symbolic(sym.q, [ca.SX.zeros(3), *ends], pr.margin + 1e-4, sym)
 
 
 class CycleCloser:

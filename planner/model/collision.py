@@ -129,19 +129,23 @@ class CollisionScene:
         parents = self.robot.model.parents
         return a != b and parents[a] != b and parents[b] != a
 
-    def symbolic(self, q: ca.SX, positions: list[ca.SX], margin: float) -> ca.Function | None:
-        """q -> distance - (margin + radii) for every link capsule of a planar arm against every
-        sphere, capsule or cylinder obstacle (capsule axes as spheres of its radius at most a
-        quarter radius apart); None where the scene has other shapes or a URDF robot. `positions`
-        are the link end points from the base (symbolic)."""
-        if self.robot.source is None and all(o.kind in ("sphere", "capsule", "cylinder") for o in self.specs):
-            rows = []
-            for a, b in zip(positions[:-1], positions[1:], strict=True):
-                for ob in self.specs:
+    def symbolic(self, q: ca.SX, positions: list[ca.SX], margin: float, sym: Any = None) -> ca.Function | None:
+        """q -> distance - (margin + radii) for a planar arm's links against every obstacle: a link
+        capsule against a sphere, capsule or cylinder obstacle exactly (capsule axes as spheres of
+        its radius at most a quarter radius apart), against a box or mesh through the spheres that
+        cover the capsule (`link_spheres`, needs `sym`). `positions` are the link end points from the
+        base (symbolic). None for a URDF robot (`cover_function`) or without obstacles."""
+        if self.robot.source is not None:
+            return None
+        rows = []
+        for ob in self.specs:
+            if ob.kind in ("sphere", "capsule", "cylinder"):
+                for a, b in zip(positions[:-1], positions[1:], strict=True):
                     for c, r in ob.spheres():
                         rows.append(_point_segment(ca.DM(c), a, b) - (self.link_radius + r + margin))
-            return ca.Function("clearance", [q], [ca.vertcat(*rows)]) if rows else None
-        return None
+            elif sym is not None:
+                rows += [ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)]
+        return ca.Function("clearance", [q], [ca.vertcat(*rows)]) if rows else None
 
     def link_spheres(self, sym: Any) -> list[tuple[ca.SX, float]]:
         """The links as spheres (symbolic world centre, radius [m]) that cover them: a planar

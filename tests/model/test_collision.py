@@ -215,3 +215,16 @@ def test_a_trajectory_that_cuts_into_the_margin_between_samples_is_planned_again
     monkeypatch.setattr(api, "trajectory_dip", lambda result, timed: (0.001, 1.0))
     code, text = invoke(tmp_path, _task([post]), "--force")
     assert code == 1 and "between path samples" in text and "237 samples" in text
+
+
+def test_a_planar_plan_goes_around_a_box(tmp_path):
+    """Boxes and meshes: the rows are the spheres covering the link capsules against the shape."""
+    crate = {"name": "crate", "shape": "box", "center": [-0.2, -0.4], "size": [0.2, 0.2, 0.2], "rpy": [0, 0, 20]}
+    code, text = invoke(tmp_path, _task([crate]))
+    assert code == 0, text
+    from planner.io.planfile import read_plan as read
+
+    p = read(tmp_path / "p.h5")
+    assert p["path/clearance"].min() >= 0.02 - 1e-9
+    assert p["trajectory/clearance"].min() >= 0.02 - 0.005
+    assert "crate holds the optimum" in text
