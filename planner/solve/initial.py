@@ -74,7 +74,7 @@ class StartSearch(NamedTuple):
         return self.candidates[0].value
 
 
-class _Batch:
+class StartBatch:
     """Evaluations at many configurations of sample 0, one mapped, compiled call each."""
 
     def __init__(self, solver: SampleSolver, p0: np.ndarray) -> None:
@@ -86,8 +86,8 @@ class _Batch:
             return form.built(BuiltKey(name), lambda: numpy_function(
                 ca.Function(name, [form.q, form.p, form.hd], [c, ca.jacobian(c, form.q)])))
 
-        self._c = rows("constraints", form.constraints)
-        self._reach = rows("reach_constraints", form.reach_constraints)
+        self.constraint_rows = rows("constraints", form.constraints)
+        self.reach_rows = rows("reach_constraints", form.reach_constraints)
         self._L = solver.optimiser.top_level
         self._kkt = form.direct("kkt")
 
@@ -117,12 +117,12 @@ class _Batch:
         each ended: Levenberg-Marquardt on the constraints, from points `far` from them on the
         reach rows first (the constraints alone also reach reversed orientations)."""
         if not far:
-            return self._least_squares(self._c, Q, iterations, tolerances.PROJECTION)
-        Q, near = self._least_squares(self._reach, Q, iterations, REACHED)
-        Q, r = self._least_squares(self._c, Q, iterations, tolerances.PROJECTION)
+            return self.least_squares(self.constraint_rows, Q, iterations, tolerances.PROJECTION)
+        Q, near = self.least_squares(self.reach_rows, Q, iterations, REACHED)
+        Q, r = self.least_squares(self.constraint_rows, Q, iterations, tolerances.PROJECTION)
         return Q, np.where(near < REACHED, r, np.inf)  # stalled far away: the rest may reach a reversal
 
-    def _least_squares(self, f: NumpyFunction, Q: np.ndarray, iterations: int,
+    def least_squares(self, f: NumpyFunction, Q: np.ndarray, iterations: int,
                        tol: float) -> tuple[np.ndarray, np.ndarray]:
         """Levenberg-Marquardt on f's rows in u, q = mid + half sin(u) on joints with two limits
         (no iterate leaves them; unbounded joints: q = u)."""
@@ -156,12 +156,12 @@ class _Batch:
         return Qu, r
 
 
-def _descend(batch: _Batch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Batched reduced-Newton descent of the rows of Q (on the constraints): end points and objectives."""
     n, S = batch.n, len(Q)
     fr = np.asarray(STEP_FRACTIONS)
     L = batch.values(Q)
-    r = batch.rows(batch._c, Q[:1])[0].shape[1]
+    r = batch.rows(batch.constraint_rows, Q[:1])[0].shape[1]
     mu = np.zeros((S, r))
     lo, hi = batch.bounds.lower, batch.bounds.upper
     active = np.ones(S, dtype=bool)
@@ -216,7 +216,7 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     lo, hi = robot.bounds.start_box()
     X0 = np.random.default_rng(seed).uniform(lo, hi, size=(starts, robot.n))
     p0 = problem.params[0]
-    batch = _Batch(solver, p0)
+    batch = StartBatch(solver, p0)
     Q, res = batch.onto_path(X0.copy())
     on = res < tolerances.PROJECTION
     if on.any():  # c = 0 also where a direction row is met by the opposite direction

@@ -7,7 +7,7 @@ import pytest
 
 from planner.api import load_problem
 from planner.planning import planner_for
-from planner.solve.initial import _Batch, initial_optimum_reference, initial_search
+from planner.solve.initial import StartBatch, initial_optimum_reference, initial_search
 from tests.helpers import ROOT
 
 # a planar arm; a full pose (reversed rotations also meet the residual); a tool axis (reversed
@@ -43,7 +43,7 @@ def test_starts_reach_the_pose_itself_not_its_reversal_and_stay_within_the_limit
     projection's first phase (R - R_d) reaches only R_d, every iterate within the limits."""
     pr = load_problem(ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml", samples=5)
     solver = planner_for(pr).solver
-    batch = _Batch(solver, pr.params[0])
+    batch = StartBatch(solver, pr.params[0])
     lo, hi = pr.robot.bounds.start_box()
     X = np.random.default_rng(3).uniform(lo, hi, size=(64, pr.n))
     Q, res = batch.onto_path(X.copy())
@@ -52,6 +52,6 @@ def test_starts_reach_the_pose_itself_not_its_reversal_and_stay_within_the_limit
     assert pr.robot.bounds.contains(Q).all()
     e_pos, e_rot = pr.task_errors(Q[on], np.zeros(int(on.sum()), dtype=int))
     assert np.maximum(e_pos, e_rot).max() < 1e-9
-    Qc, resc = batch._least_squares(batch._c, X.copy(), 40, 1e-12)  # the residual alone
+    Qc, resc = batch.least_squares(batch.constraint_rows, X.copy(), 40, 1e-12)  # the residual alone
     e_pos, e_rot = pr.task_errors(Qc[resc < 1e-12], np.zeros(int((resc < 1e-12).sum()), dtype=int))
     assert np.isclose(e_rot, np.pi).any()  # ... reaches reversed rotations too
