@@ -583,7 +583,7 @@ class ObstacleAvoider:
         step = 2 * pr.options.max_step
         costs = []
         for k, K in enumerate(nodes):
-            cost = np.asarray(form.mapped(form.top_cost, len(K))(K.T, np.tile(sub.params[k], (len(K), 1)).T)[0]).ravel()
+            cost = form.top_costs(K, sub.params[k])
             cost[scene.clearance(K).distance < pr.margin + 1e-3] = np.inf  # exact: self-collision too
             costs.append(cost)
         # the held neighbours as fixed first and last nodes
@@ -605,8 +605,7 @@ class ObstacleAvoider:
         assert scene is not None
         if rows is not None:
             return scene.cover_function(sym.joint_poses, sym.q, rows, pr.margin + 1e-4)
-        ends = [sym.frame_pose(f"link{j}").p for j in range(1, pr.robot.n + 1)]
-        return scene.symbolic(sym.q, [ca.SX.zeros(3), *ends], pr.margin + 1e-4, sym)
+        return scene.symbolic(sym, pr.margin + 1e-4)
 
 
 class CycleCloser:

@@ -24,7 +24,7 @@ import pinocchio as pin
 
 from planner.errors import InputError, MissingExtraError, UnknownNameError
 from planner.model.robots import Robot
-from planner.model.spheres import COVER, SPACING, RobotSpheres, point_box, point_segment, shape_spheres
+from planner.model.spheres import RobotSpheres, capsule_spheres, point_box, point_segment, shape_spheres
 
 _COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a cover takes a fraction of a second
 INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
@@ -50,7 +50,6 @@ class ObstacleSpec:
         axis = self.placement.rotation[:, 2]
         c = self.placement.translation
         return [(c + s * axis, self.radius) for s in np.linspace(-self.length / 2, self.length / 2, count)]
-
 
     def distance_from(self, c: ca.SX) -> ca.SX:
         """Distance [m] from the point c to this obstacle, never more than to the shape itself
@@ -122,6 +121,7 @@ class CollisionScene:
         self.geom = geom
         self.data = robot.model.createData()
         self.gdata = geom.createData()
+        self._last: tuple[tuple, Clearance] | None = None  # the last configurations measured, and what
 
     def _may_touch(self, geom: pin.GeometryModel, i: int, j: int) -> bool:
         """Not the same or adjacent bodies (their geometries meet at the joint by design)."""
@@ -129,37 +129,40 @@ class CollisionScene:
         parents = self.robot.model.parents
         return a != b and parents[a] != b and parents[b] != a
 
-    def symbolic(self, q: ca.SX, positions: list[ca.SX], margin: float, sym: Any = None) -> ca.Function | None:
-        """q -> distance - (margin + radii) for a planar arm's links against every obstacle: a link
-        capsule against a sphere, capsule or cylinder obstacle exactly (capsule axes as spheres of
-        its radius at most a quarter radius apart), against a box or mesh through the spheres that
-        cover the capsule (`link_spheres`, needs `sym`). `positions` are the link end points from the
-        base (symbolic). None for a URDF robot (`cover_function`) or without obstacles."""
+    def symbolic(self, sym: Any, margin: float) -> ca.Function | None:
+        """q -> distance - (margin + radii) for a planar arm's links against every obstacle (`sym`
+        its SymbolicModel): a link capsule against a sphere, capsule or cylinder obstacle exactly
+        (capsule axes as spheres of its radius at most a quarter radius apart), against a box or
+        mesh through the spheres that cover the capsule (`link_spheres`). None for a URDF robot
+        (`cover_function`) or without obstacles."""
         if self.robot.source is not None:
             return None
+        ends = self._planar_ends(sym)
         rows = []
         for ob in self.specs:
             if ob.kind in ("sphere", "capsule", "cylinder"):
-                for a, b in zip(positions[:-1], positions[1:], strict=True):
+                for a, b in zip(ends[:-1], ends[1:], strict=True):
                     for c, r in ob.spheres():
-                        rows.append(_point_segment(ca.DM(c), a, b) - (self.link_radius + r + margin))
-            elif sym is not None:
+                        rows.append(point_segment(ca.DM(c), a, b) - (self.link_radius + r + margin))
+            else:
                 rows += [ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)]
-        return ca.Function("clearance", [q], [ca.vertcat(*rows)]) if rows else None
+        return ca.Function("clearance", [sym.q], [ca.vertcat(*rows)]) if rows else None
+
+    def _planar_ends(self, sym: Any) -> list[ca.SX]:
+        """A planar arm's link end points from the base (symbolic)."""
+        return [ca.SX.zeros(3)] + [sym.frame_pose(f"link{j}").p for j in range(1, self.robot.n + 1)]
 
     def link_spheres(self, sym: Any) -> list[tuple[ca.SX, float]]:
         """The links as spheres (symbolic world centre, radius [m]) that cover them: a planar
         arm's capsules as spheres along each link, a URDF robot's sphere cover."""
         if self.robot.source is not None:
             return list(zip(self.spheres.world(sym.joint_poses), self.spheres.radii.tolist(), strict=True))
-        ends = [ca.SX.zeros(3)] + [sym.frame_pose(f"link{j}").p for j in range(1, self.robot.n + 1)]
+        ends = self._planar_ends(sym)
         out = []
-        for jid, (a, b) in enumerate(zip(ends[:-1], ends[1:], strict=True), start=1):
-            length = float(np.linalg.norm(self.robot.model.jointPlacements[jid + 1].translation)
-                           if jid + 1 < self.robot.model.njoints else
-                           np.linalg.norm(self.robot.model.frames[self.robot.frame_id()].placement.translation))
-            count = max(2, int(np.ceil(length / (SPACING * self.link_radius))) + 1)
-            out += [(a + t * (b - a), self.link_radius * COVER) for t in np.linspace(0.0, 1.0, count)]
+        for obj, a, b in zip(self.geom.geometryObjects[: self.link_count], ends[:-1], ends[1:], strict=True):
+            cover = capsule_spheres(np.zeros(3), np.array([2 * obj.geometry.halfLength, 0.0, 0.0]), self.link_radius)
+            out += [(a + t * (b - a), float(r)) for t, r in zip(np.linspace(0.0, 1.0, len(cover.radii)),
+                                                               cover.radii, strict=True)]
         return out
 
     def obstacle_index(self, names: list[str] | None, field: str) -> list[int]:
@@ -256,9 +259,14 @@ class CollisionScene:
         measured by coal on the collision geometry. For a URDF robot the pairs are measured in
         the order of their cover distance, a lower bound, until the next bound exceeds the
         smallest distance found (1 mm to spare: coal's penetration depths are estimates)."""
-        Q = np.atleast_2d(Q)
-        if self.robot.source is None or not self.pairs:
-            return self._clearance_all(Q)
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        key = (Q.shape, Q.tobytes())
+        if self._last is None or self._last[0] != key:  # the avoidance and the final check measure one plan
+            self._last = (key, self._clearance_all(Q) if self.robot.source is None or not self.pairs
+                          else self._clearance_ordered(Q))
+        return self._last[1]
+
+    def _clearance_ordered(self, Q: np.ndarray) -> Clearance:
         lower = self._pair_lower_bounds(Q)
         dist = np.full(len(Q), np.inf)
         which: list[str] = []
@@ -271,10 +279,14 @@ class CollisionScene:
                 d = pin.computeDistance(self.geom, self.gdata, int(m)).min_distance
                 if d < best:
                     best, arg = d, int(m)
-            i, j = self.pairs[arg]
             dist[k] = best
-            which.append(f"{self.names[i]}|{self.names[j]}")
+            which.append(self._pair_name(arg))
         return Clearance(dist, which)
+
+    def _pair_name(self, m: int) -> str:
+        """'link|obstacle' or 'link|link' of checked pair m."""
+        i, j = self.pairs[m]
+        return f"{self.names[i]}|{self.names[j]}"
 
     @cached_property
     def _pair_rows(self) -> list[tuple[bool, np.ndarray]]:
@@ -304,18 +316,9 @@ class CollisionScene:
                 which.append("")
                 continue
             m = int(np.argmin(values))
-            i, j = self.pairs[m]
             dist[k] = values[m]
-            which.append(f"{self.names[i]}|{self.names[j]}")
+            which.append(self._pair_name(m))
         return Clearance(dist, which)
-
-
-def _point_segment(c: ca.DM, a: ca.SX, b: ca.SX) -> ca.SX:
-    """Distance from point c to the segment a-b (smooth where the nearest point is inside)."""
-    ab = b - a
-    t = ca.fmin(ca.fmax(ca.dot(c - a, ab) / (ca.dot(ab, ab) + 1e-12), 0.0), 1.0)
-    d = c - (a + t * ab)
-    return ca.sqrt(ca.dot(d, d) + 1e-12)
 
 
 def _srdf(robot: Robot) -> Path | None:

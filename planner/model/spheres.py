@@ -188,10 +188,10 @@ class RobotSpheres:
         return out
 
 
-def point_segment(c: ca.SX, a: ca.DM, b: ca.DM) -> ca.SX:
-    """Distance [m] from point c to the segment a-b."""
+def point_segment(c: ca.SX | ca.DM, a: ca.SX | ca.DM, b: ca.SX | ca.DM) -> ca.SX:
+    """Distance [m] from point c to the segment a-b (smooth where the nearest point is inside)."""
     ab = b - a
-    t = ca.fmin(ca.fmax(ca.dot(c - a, ab) / ca.dot(ab, ab), 0.0), 1.0)
+    t = ca.fmin(ca.fmax(ca.dot(c - a, ab) / (ca.dot(ab, ab) + 1e-12), 0.0), 1.0)
     d = c - (a + t * ab)
     return ca.sqrt(ca.dot(d, d) + 1e-12)
 

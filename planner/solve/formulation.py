@@ -17,6 +17,7 @@ from functools import cached_property
 from typing import NamedTuple, TypeVar
 
 import casadi as ca
+import numpy as np
 
 from planner.errors import InputError
 from planner.numerics.cache import FunctionCache
@@ -218,3 +219,9 @@ class Formulation:
         """(q, p) -> the top level's objective plus its squared weighted tracking residuals."""
         L, h = self.level_functions[0](self.q, self.p)
         return ca.Function("top_cost", [self.q, self.p], [L + ca.sumsqr(h)])
+
+    def top_costs(self, Q: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """`top_cost` at every row of Q, with the parameter rows P (or one row for all), in one
+        mapped call."""
+        P = np.broadcast_to(P, (len(Q), P.shape[-1]))
+        return np.asarray(self.mapped(self.top_cost, len(Q))(Q.T, P.T)[0]).ravel()

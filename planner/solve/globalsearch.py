@@ -171,7 +171,7 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
     nodes = sweep_manifold(form, grid=grid, progress=progress)
     allq = np.vstack(nodes)
     allp = np.repeat(pr.params, [len(K) for K in nodes], axis=0)
-    cost_all = form.mapped(form.top_cost, len(allq))(allq.T, allp.T)[0].ravel()
+    cost_all = form.top_costs(allq, allp)
     costs = np.split(cost_all, np.cumsum([len(K) for K in nodes])[:-1])
     wrap = robot.periodic
     choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)

@@ -128,8 +128,8 @@ class StartBatch:
         (no iterate leaves them; unbounded joints: q = u)."""
         lo, hi = self.bounds.lower, self.bounds.upper
         two = np.isfinite(lo) & np.isfinite(hi)
-        mid = np.where(two, 0.5 * (np.where(two, lo, 0.0) + np.where(two, hi, 0.0)), 0.0)
-        half = np.where(two, 0.5 * (np.where(two, hi, 1.0) - np.where(two, lo, -1.0)), 1.0)
+        lo, hi = np.where(two, lo, -1.0), np.where(two, hi, 1.0)  # unbounded joints: mid 0, half 1
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
 
         def at(U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
             Qu = np.where(two, mid + half * np.sin(U), U)
@@ -161,7 +161,7 @@ def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n, S = batch.n, len(Q)
     fr = np.asarray(STEP_FRACTIONS)
     L = batch.values(Q)
-    r = batch.rows(batch.constraint_rows, Q[:1])[0].shape[1]
+    r = batch.form.z_size - n  # constraint rows, one multiplier each
     mu = np.zeros((S, r))
     lo, hi = batch.bounds.lower, batch.bounds.upper
     active = np.ones(S, dtype=bool)
@@ -229,23 +229,20 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     candidates = _distinct(Q, L)
     if not candidates:  # no start reached the path: Ipopt, from the first few starts
         candidates = list(X0[:POLISHED])
-    polished: list[tuple[Candidate, bool]] = []
+    polished: list[tuple[Candidate, bool]] = []  # and whether Ipopt polished it
+    by_ipopt = 0
     for q0 in candidates:
         q, ipopt = _polish(solver, q0, p0)
+        by_ipopt += ipopt
         if q is not None:
             polished.append((_centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0), ipopt))
-        elif ipopt:
-            polished.append((Candidate(q0, np.inf), True))  # counted, not kept
-    by_ipopt = sum(ipopt for _, ipopt in polished)
-    polished = sorted((p for p in polished if np.isfinite(p[0].value)), key=lambda p: p[0].value)
     if not polished:
-        raise PlanningError("no configuration reaches the path's first point within the joint limits",
-                            sample=0, time=float(problem.samples.t[0]))
+        raise _no_start(problem)
+    polished.sort(key=lambda p: p[0].value)
     found = [c for c, _ in polished]
     if not polished[0][1]:  # Newton's tolerance is absolute: Ipopt confirms the best to its own
         by_ipopt += 1
-        q_opt, ok = solver.optimiser.optimise(found[0].q, p0, found[0].q, 0.0)
-        q = _on_path(problem, robot.wrap(q_opt)) if ok else None
+        q = _ipopt_optimum(solver, found[0].q, p0)
         if q is not None and solver.optimiser.objective(q, p0) < found[0].value:
             found[0] = _centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0)
     kept = [c for i, c in enumerate(found) if i == 0 or c.value > found[i - 1].value + 1e-12]
@@ -290,13 +287,24 @@ def _polish(solver: SampleSolver, q0: np.ndarray, p0: np.ndarray) -> tuple[np.nd
         q = z[: robot.n]
         if ok and bool(robot.bounds.contains(q)) and np.abs(q - q0).max() < MAX_STEP and kkt.is_minimum(z, p0):
             return _on_path(problem, robot.wrap(q)), False
+    return _ipopt_optimum(solver, q0, p0), True
+
+
+def _ipopt_optimum(solver: SampleSolver, q0: np.ndarray, p0: np.ndarray) -> np.ndarray | None:
+    """The per-sample optimiser's local optimum at sample 0 from q0, wrapped (the same
+    configuration, a sane number); None where it fails or is off the path."""
     q, ok = solver.optimiser.optimise(q0, p0, q0, 0.0)
-    return (_on_path(problem, robot.wrap(q)) if ok else None), True
+    return _on_path(solver.form.problem, solver.form.problem.robot.wrap(q)) if ok else None
 
 
 def _on_path(problem, q: np.ndarray) -> np.ndarray | None:
     e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
     return q if max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH else None
+
+
+def _no_start(problem) -> PlanningError:
+    return PlanningError("no configuration reaches the path's first point within the joint limits",
+                         sample=0, time=float(problem.samples.t[0]))
 
 
 def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 0) -> StartSearch:
@@ -308,13 +316,11 @@ def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 
     p0 = problem.params[0]
     found: list[Candidate] = []
     for x0 in rng.uniform(lo, hi, size=(starts, robot.n)):
-        q_opt, ok = solver.optimiser.optimise(x0, p0, x0, 0.0)
-        q = _on_path(problem, robot.wrap(q_opt)) if ok else None  # wrapped: the same configuration, a sane number
+        q = _ipopt_optimum(solver, x0, p0)
         if q is not None:
             found.append(Candidate(q, solver.optimiser.objective(q, p0)))
     if not found:
-        raise PlanningError("no configuration reaches the path's first point within the joint limits",
-                            sample=0, time=float(problem.samples.t[0]))
+        raise _no_start(problem)
     found.sort(key=lambda c: c.value)
     return StartSearch(tuple(found), starts, len(found), starts)
 

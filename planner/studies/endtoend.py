@@ -74,6 +74,7 @@ def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 
 
 
 DENSE = 10  # the dense reference draws this many times a problem's starts
+BATCH_CRITERIA = "gravity,manipulability,joint_limits"
 # obstacle tasks and the same task without its environment
 COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml"),
                    ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml"),
@@ -95,15 +96,14 @@ def _plan_time(task: Path) -> tuple[float, Any]:
 
 def _criterion_sum(result: Any) -> float:
     """The top criterion summed over the plan's samples (a tracked one too: its values)."""
-    lv = result.problem.levels[0]
-    return float((lv.objectives + lv.directs)[0].bound.values(result.Q).sum())
+    return float(result.problem.levels[0].first.values(result.Q).sum())
 
 
 def _summed_cost(result: Any) -> float:
     """sum_k of the top level's objective at the plan's samples (the units of `_constrained_reference`)."""
     pr = result.problem
     form = planner_for(pr).formulation
-    return float(np.sum(form.mapped(form.top_cost, len(result.Q))(result.Q.T, pr.params.T)[0]))
+    return float(np.sum(form.top_costs(result.Q, pr.params)))
 
 
 def _constrained_reference(result: Any) -> tuple[float, float]:
@@ -116,7 +116,7 @@ def _constrained_reference(result: Any) -> tuple[float, float]:
     nodes = sweep_manifold(form, grid=90, seeds=4)
     clear_total, total = 0.0, 0.0
     for k, K in enumerate(nodes):
-        cost = np.asarray(form.mapped(form.top_cost, len(K))(K.T, np.tile(pr.params[k], (len(K), 1)).T)[0]).ravel()
+        cost = form.top_costs(K, pr.params[k])
         ok = pr.scene.clearance(K).distance >= pr.margin
         if not ok.any():
             return float("nan"), float("nan")
@@ -140,7 +140,6 @@ def _collision_case(with_env: Path, without: Path) -> dict[str, float]:
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
             "integral": _criterion_sum(result), "free_integral": _criterion_sum(free),
             "samples": len(result.Q)}
-BATCH_CRITERIA = "gravity,manipulability,joint_limits"
 
 
 def _start_search(task: Path) -> dict[str, float] | None:

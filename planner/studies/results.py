@@ -96,7 +96,7 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
         return ProblemRow(group, task.stem, "?", "?", f"failed: {exc}", "", "", "", "", "", "", [], "")
     r = o.result
     pr = r.problem
-    top = (pr.levels[0].objectives + pr.levels[0].directs)[0].bound
+    top = pr.levels[0].first
     vals = top.values(r.Q)
     crit = "; ".join(f"{lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
     notes = [str(n) for n in r.notes if n.kind in RESULT_NOTES]
@@ -122,7 +122,7 @@ def _against_obstacle_free(task: Path, r: PlanResult) -> str:
     free = plan(load_problem(task, overrides=lambda t: t.model_copy(update={"environment": None})))
     c = pr.scene.clearance(free.Q)
     k = int(c.distance.argmin())
-    crit = (pr.levels[0].objectives + pr.levels[0].directs)[0].bound
+    crit = pr.levels[0].first
     mine, top = float(crit.values(r.Q).sum()), float(crit.values(free.Q).sum())
     change = f" ({100 * (mine / top - 1):+.2g} %)" if top else ""
     kept = float(np.min(r.clearance)) if r.clearance is not None else float("nan")

@@ -78,6 +78,12 @@ class Level:
             return None
         return ca.SX(sum(t.sign * t.weight * t.bound.expr / scales[t.slot] for t in self.objectives))
 
+    @property
+    def first(self) -> BoundCriterion:
+        """The level's first criterion as the task file lists it (objectives before direct ones):
+        the one results and benchmarks report a plan by."""
+        return (self.objectives + self.directs)[0].bound
+
     @cached_property
     def h(self) -> ca.SX:
         if not self.directs:
