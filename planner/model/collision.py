@@ -25,6 +25,8 @@ import pinocchio as pin
 from planner.errors import InputError, MissingExtraError, UnknownNameError
 from planner.model.robots import Robot
 from planner.model.spheres import RobotSpheres, capsule_spheres, point_box, point_segment, shape_spheres
+from planner.model.symbolic import SymbolicModel
+from planner.numerics.codegen import compiled
 
 _COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a cover takes a fraction of a second
 INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
@@ -99,8 +101,9 @@ class CollisionScene:
     """Robot links and obstacles in one Pinocchio geometry model, with the pairs to check."""
 
     def __init__(self, robot: Robot, obstacles: list[ObstacleSpec], *, self_collision: bool,
-                 link_radius: float = 0.05) -> None:
+                 link_radius: float = 0.05, sym: SymbolicModel | None = None) -> None:
         self.robot = robot
+        self._sym = sym  # the robot's symbolic model (built on first use when not given)
         self.specs = obstacles
         self.link_radius = link_radius
         geom = _robot_geometry(robot, link_radius)
@@ -192,16 +195,20 @@ class CollisionScene:
                for a in np.flatnonzero(g == i) for b in np.flatnonzero(g == j)]
         return np.array(out, dtype=int).reshape(-1, 2)
 
+    @cached_property
+    def sym(self) -> SymbolicModel:
+        return self._sym if self._sym is not None else SymbolicModel(self.robot)
+
+    @cached_property
+    def _centres(self) -> ca.Function:
+        """q -> the world centres of the cover's spheres (3 x K, m), compiled."""
+        world = self.spheres.world(self.sym.joint_poses)
+        return compiled(ca.Function("sphere_centres", [self.sym.q], [ca.horzcat(*world)]))
+
     def sphere_centres(self, Q: np.ndarray) -> np.ndarray:
-        """World centres of the cover's spheres at every row of Q (N x K x 3, m)."""
-        sp = self.spheres
-        out = np.empty((len(Q), len(sp.radii), 3))
-        for k, q in enumerate(np.atleast_2d(Q)):
-            pin.forwardKinematics(self.robot.model, self.data, self.robot.pin_q(q))
-            R = np.array([self.data.oMi[int(j)].rotation for j in sp.joint])
-            p = np.array([self.data.oMi[int(j)].translation for j in sp.joint])
-            out[k] = p + np.einsum("kij,kj->ki", R, sp.local)
-        return out
+        """World centres of the cover's spheres at every row of Q (N x K x 3, m): one mapped call."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        return np.asarray(self._centres.map(len(Q))(Q.T)).T.reshape(len(Q), len(self.spheres.radii), 3)
 
     @cached_property
     def _obstacle_distance(self) -> list[ca.Function]:

@@ -193,12 +193,34 @@ def _source(name: str, functions: list[ca.Function]) -> str:
         return Path(tmp, f"{name}.c").read_text()
 
 
-def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict) -> ca.Function:
+def with_derivatives(f: ca.Function) -> ca.Function:
+    """`f` as compiled C code that also holds its first and second directional derivatives
+    (fwd1, adj1 and fwd1 of adj1, CasADi's names, which `casadi.external` looks up): an MX
+    graph calling it — an NLP's constraints, their Jacobian, the Lagrangian Hessian, built
+    with one derivative direction at a time (`max_num_dir` 1) — evaluates every call of `f`
+    compiled, whatever the graph around it. `f` itself when it is not compiled."""
+    cc = compiler()
+    if cc is None:
+        return f
+    name = f.name()
+    adj = f.reverse(1)
+    parts = [f, f.forward(1), adj, adj.forward(1)]
+    lib = _or_none(name, lambda: _library(f"{name}_d2", f.serialize(), lambda: _source(name, parts), cc))
+    return f if lib is None else ca.external(name, str(lib))
+
+
+NLPGraph = Callable[[Callable[[ca.Function], ca.Function]], dict]
+
+
+def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict, *, pieces: NLPGraph | None = None) -> ca.Function:
     """`casadi.nlpsol(name, plugin, nlp, opts)` whose NLP functions (objective, constraints and
     their derivatives, the Lagrangian Hessian) are compiled C, cached like `compiled`; the
-    solver itself is unchanged. Falls back to the virtual machine as `compiled` does. Once
-    compiled, the solver is made from the library alone: CasADi's symbolic derivatives of
-    the NLP, which generating the code needs, are not built again."""
+    solver itself is unchanged. Once compiled, the solver is made from the library alone:
+    CasADi's symbolic derivatives of the NLP, which generating the code needs, are not built
+    again. Where that code is too large, `pieces(wrap)` (the same NLP, an MX graph of per-sample
+    functions, each passed through `wrap`) is built with `with_derivatives` pieces: the graph
+    runs in the virtual machine, the per-sample work compiled, and the pieces' libraries serve
+    every NLP size. Falls back to the virtual machine as `compiled` does."""
     cc = compiler()
     if cc is None:
         return ca.nlpsol(name, plugin, nlp, opts)
@@ -216,6 +238,19 @@ def compiled_nlpsol(name: str, plugin: str, nlp: dict, opts: dict) -> ca.Functio
     lib = _or_none(f"the NLP {name}", lambda: _library(f"nlp_{name}", key, source, cc))
     if lib is not None:
         return ca.nlpsol(name, plugin, str(lib), opts)
+    if pieces is not None and _paths(f"nlp_{name}", key, cc)[1].exists():  # too large to compile whole
+        compiled_pieces = []
+
+        def wrap(f: ca.Function) -> ca.Function:
+            g = with_derivatives(f)
+            compiled_pieces.append(g is not f)
+            return g
+
+        graph = pieces(wrap)
+        if all(compiled_pieces):  # not while they compile in the background
+            piecewise = ca.Function("nlp", [graph["x"], graph["p"]], [graph["f"], graph["g"]], ["x", "p"],
+                                    ["f", "g"], {"max_num_dir": 1})
+            return ca.nlpsol(name, plugin, piecewise, opts)
     return solver if solver is not None else ca.nlpsol(name, plugin, nlp, opts)
 
 
@@ -223,11 +258,8 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
     """The shared library compiled from `source()`, once per machine: it is cached under the hash
     of `key` (the serialised CasADi function, which determines the generated code), so a cache
     hit neither generates nor compiles code. None: the source is too large (remembered)."""
-    version = getattr(ca, "__version__", "?")
-    digest = hashlib.sha256("\n".join([key, cc, *FLAGS, version, CODE_VERSION]).encode()).hexdigest()[:20]
-    out_dir = cache_dir() / "codegen"
-    lib = out_dir / f"{name}_{digest}.so"
-    skip = lib.with_suffix(f".over{MAX_SOURCE_BYTES}")  # known too large for this limit
+    lib, skip = _paths(name, key, cc)
+    out_dir = lib.parent
     if lib.exists():
         return lib
     if skip.exists():
@@ -243,6 +275,14 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
         return None
     _compile(name, src, lib, cc)
     return lib
+
+
+def _paths(name: str, key: str, cc: str) -> tuple[Path, Path]:
+    """The library of `key` and the marker saying its source is too large for MAX_SOURCE_BYTES."""
+    version = getattr(ca, "__version__", "?")
+    digest = hashlib.sha256("\n".join([key, cc, *FLAGS, version, CODE_VERSION]).encode()).hexdigest()[:20]
+    lib = cache_dir() / "codegen" / f"{name}_{digest}.so"
+    return lib, lib.with_suffix(f".over{MAX_SOURCE_BYTES}")
 
 
 _PENDING: list[threading.Thread] = []

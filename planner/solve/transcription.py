@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -150,27 +151,31 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
     n = form.n
     stage, n_rows, n_lam, n_p, n_h = _stage_function(form, method)
     n_levels = len(pr.levels)
-    F = stage.map(N)
-    Qm = ca.MX.sym("Q", n, N)
-    Lm = ca.MX.sym("L", n_lam, N)
-    Sm = ca.MX.sym("S", n_rows, N)
-    Pm = ca.MX.sym("P", n_p, N)
-    Hm = ca.MX.sym("H", n_h, N)
-    cm = ca.MX.sym("c", n_levels)
-    mask = ca.MX.sym("mask", 1, N)  # 1 on fallback samples
-    g_stage, levels, fb, Ltop = F(Qm, Lm, Sm, Pm, Hm)
-    ds = 1.0 / max(N - 1, 1)
-    integrals = ca.sum2(levels) * ds  # n_levels x 1
-    smooth = ca.sumsqr(Qm[:, 1:] - Qm[:, :-1]) / ds if N > 1 else 0
-    cost = (ca.dot(cm, integrals) + pr.options.smoothness * smooth
-            + FALLBACK_WEIGHT * ca.sum2(fb) * ds + ca.sum2(mask * Ltop) * ds)
-    # row-major per sample: transpose so each sample's variables are contiguous
-    x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
-    steps = ca.vec(Qm[:, 1:] - Qm[:, :-1]) if N > 1 else ca.MX(0, 1)
-    g = ca.vertcat(ca.vec(g_stage), steps, integrals)
-    pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
-    nlp = {"x": x, "f": cost, "g": g, "p": pvec}
-    solver = compiled_nlpsol("whole_path", "ipopt", nlp, _ipopt_options(verbose))
+
+    def graph(wrap: Callable[[ca.Function], ca.Function]) -> dict:
+        Qm = ca.MX.sym("Q", n, N)
+        Lm = ca.MX.sym("L", n_lam, N)
+        Sm = ca.MX.sym("S", n_rows, N)
+        Pm = ca.MX.sym("P", n_p, N)
+        Hm = ca.MX.sym("H", n_h, N)
+        cm = ca.MX.sym("c", n_levels)
+        mask = ca.MX.sym("mask", 1, N)  # 1 on fallback samples
+        g_stage, levels, fb, Ltop = wrap(stage).map(N)(Qm, Lm, Sm, Pm, Hm)
+        ds = 1.0 / max(N - 1, 1)
+        integrals = ca.sum2(levels) * ds  # n_levels x 1
+        smooth = ca.sumsqr(Qm[:, 1:] - Qm[:, :-1]) / ds if N > 1 else 0
+        cost = (ca.dot(cm, integrals) + pr.options.smoothness * smooth
+                + FALLBACK_WEIGHT * ca.sum2(fb) * ds + ca.sum2(mask * Ltop) * ds)
+        # row-major per sample: transpose so each sample's variables are contiguous
+        x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
+        steps = ca.vec(Qm[:, 1:] - Qm[:, :-1]) if N > 1 else ca.MX(0, 1)
+        g = ca.vertcat(ca.vec(g_stage), steps, integrals)
+        pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
+        return {"x": x, "f": cost, "g": g, "p": pvec}
+
+    nlp = graph(lambda f: f)
+    x, g = nlp["x"], nlp["g"]
+    solver = compiled_nlpsol("whole_path", "ipopt", nlp, _ipopt_options(verbose), pieces=graph)
     out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
                        time.perf_counter() - t0, stage, _ipopt_options(verbose))
     log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
@@ -331,30 +336,36 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
     # every sample of a window is free: its stationarity rows would be met by free slacks, so
     # they are left out (they would only give Ipopt's filter a nonlinear violation to track)
     stage, n_rows, _, n_p, n_h = _stage_function(form, "stationarity", optimality_rows=False)
-    sym = ca.MX.sym
-    Qm, Lm, Sm = sym("Q", n, M), sym("L", 0, M), sym("S", n_rows, M)
-    Pm, Hm, Qprev, Qnext = sym("P", n_p, M), sym("H", n_h, M), sym("Qprev", n, M), sym("Qnext", n, M)
-    w_adj, w_prev, w_next, ds = sym("adj", 1, M - 1), sym("wprev", 1, M), sym("wnext", 1, M), sym("ds")
-    g_stage, _, fb, Ltop = stage.map(M)(Qm, Lm, Sm, Pm, Hm)
-    d_adj, d_prev, d_next = Qm[:, 1:] - Qm[:, :-1], Qm - Qprev, Qm - Qnext
-    smooth = (ca.sum2(w_adj * ca.sum1(d_adj**2)) + ca.sum2(w_prev * ca.sum1(d_prev**2))
-              + ca.sum2(w_next * ca.sum1(d_next**2))) / ds
-    cost = form.problem.options.smoothness * smooth + (FALLBACK_WEIGHT * ca.sum2(fb) + ca.sum2(Ltop)) * ds
-    # per-sample variables contiguous (row-major N x n, like WholePathNLP)
-    x = ca.vertcat(ca.vec(Qm), ca.vec(Sm))
-    # step bounds between free samples; those to a held neighbour are bounds on x (`solve`)
     n_clear = int(clearance.size1_out(0)) if clearance is not None else 0
-    rows = [ca.vec(g_stage), ca.vec(d_adj)]
-    if clearance is not None:
-        # at the samples and at the midpoints of every step (to free and to held neighbours)
-        for at in (Qm, (Qm[:, 1:] + Qm[:, :-1]) / 2, (Qm + Qprev) / 2, (Qm + Qnext) / 2):
-            rows.append(ca.vec(clearance.map(at.shape[1])(at)))
-    g = ca.vertcat(*rows)
-    p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
+
+    def graph(wrap: Callable[[ca.Function], ca.Function]) -> dict:
+        sym = ca.MX.sym
+        Qm, Lm, Sm = sym("Q", n, M), sym("L", 0, M), sym("S", n_rows, M)
+        Pm, Hm, Qprev, Qnext = sym("P", n_p, M), sym("H", n_h, M), sym("Qprev", n, M), sym("Qnext", n, M)
+        w_adj, w_prev, w_next, ds = sym("adj", 1, M - 1), sym("wprev", 1, M), sym("wnext", 1, M), sym("ds")
+        g_stage, _, fb, Ltop = wrap(stage).map(M)(Qm, Lm, Sm, Pm, Hm)
+        d_adj, d_prev, d_next = Qm[:, 1:] - Qm[:, :-1], Qm - Qprev, Qm - Qnext
+        smooth = (ca.sum2(w_adj * ca.sum1(d_adj**2)) + ca.sum2(w_prev * ca.sum1(d_prev**2))
+                  + ca.sum2(w_next * ca.sum1(d_next**2))) / ds
+        cost = form.problem.options.smoothness * smooth + (FALLBACK_WEIGHT * ca.sum2(fb) + ca.sum2(Ltop)) * ds
+        # per-sample variables contiguous (row-major N x n, like WholePathNLP)
+        x = ca.vertcat(ca.vec(Qm), ca.vec(Sm))
+        # step bounds between free samples; those to a held neighbour are bounds on x (`solve`)
+        rows = [ca.vec(g_stage), ca.vec(d_adj)]
+        if clearance is not None:
+            # at the samples and at the midpoints of every step (to free and to held neighbours)
+            clear = wrap(clearance)
+            for at in (Qm, (Qm[:, 1:] + Qm[:, :-1]) / 2, (Qm + Qprev) / 2, (Qm + Qnext) / 2):
+                rows.append(ca.vec(clear.map(at.shape[1])(at)))
+        p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
+        return {"x": x, "f": cost, "g": ca.vertcat(*rows), "p": p}
+
+    nlp = graph(lambda f: f)
+    x, g = nlp["x"], nlp["g"]
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
-    solver = compiled_nlpsol("window" if clearance is None else "window_clear", "ipopt",
-                             {"x": x, "f": cost, "g": g, "p": p}, {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4})
+    solver = compiled_nlpsol("window" if clearance is None else "window_clear", "ipopt", nlp,
+                             {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4}, pieces=graph)
     out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_clear)
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

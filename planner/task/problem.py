@@ -231,7 +231,7 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
                          field="path.repeat")
     samples = cycle.cycles(task.path.repeat)
     axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
-    scene = _scene(task, robot, a, base_dir)
+    scene = _scene(task, robot, a, base_dir, sym)
     ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref, scene=scene)
     levels = _build_levels(task, ctx, a, robot.n - spec.m)
     options = _options(task, cycle.N, a, robot.n - spec.m, levels)
@@ -274,13 +274,14 @@ def task_obstacles(task: TaskFile, a: float, base_dir: Path, *, meshes: bool = T
             for i, o in enumerate(task.environment.obstacles) if meshes or o.shape != "mesh"]
 
 
-def _scene(task: TaskFile, robot: Robot, a: float, base_dir: Path) -> CollisionScene | None:
+def _scene(task: TaskFile, robot: Robot, a: float, base_dir: Path, sym: SymbolicModel) -> CollisionScene | None:
     env = task.environment
     if env is None:
         return None
     obstacles = task_obstacles(task, a, base_dir)
     self_collision = env.self_collision if env.self_collision is not None else True
-    return CollisionScene(robot, obstacles, self_collision=self_collision, link_radius=task.robot.link_radius)
+    return CollisionScene(robot, obstacles, self_collision=self_collision, link_radius=task.robot.link_radius,
+                          sym=sym)
 
 
 def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:
