@@ -74,6 +74,37 @@ def test_compiled_nlp_solver_equals_the_virtual_machine(tmp_path, monkeypatch):
     assert off.get_function("nlp_hess_l").class_name() != "External"
 
 
+def test_an_nlp_too_large_to_compile_whole_runs_over_compiled_pieces(tmp_path, monkeypatch):
+    """Over the size limit, the NLP's MX graph calls per-sample functions compiled with their
+    first and second derivatives: same solution and iterations as the virtual machine."""
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    q, p = ca.SX.sym("q", 3), ca.SX.sym("p", 2)
+    stage = ca.Function("probe_stage", [q, p], [ca.vertcat(ca.sin(q[0]) * q[1] - p[0], q[2] ** 2 + q[0] * q[1] - p[1]),
+                                                ca.exp(0.3 * q[0]) + ca.cos(q[1] * q[2])])
+    M = 6
+
+    def graph(wrap):
+        Q, P = ca.MX.sym("Q", 3, M), ca.MX.sym("P", 2, M)
+        rows, cost = wrap(stage).map(M)(Q, P)
+        return {"x": ca.vec(Q), "p": ca.vec(P), "f": ca.sum2(cost) + ca.sumsqr(Q[:, 1:] - Q[:, :-1]),
+                "g": ca.vec(rows)}
+
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12}
+    nlp = graph(lambda f: f)
+    args = {"x0": np.full(3 * M, 0.5), "p": np.tile([0.2, 0.7], M), "lbg": 0, "ubg": 0}
+    vm = ca.nlpsol("probe_pieces", "ipopt", nlp, opts)
+    adj = stage.reverse(1)
+    piece = len(codegen._source("probe_stage", [stage, stage.forward(1), adj, adj.forward(1)]))
+    monkeypatch.setattr(codegen, "MAX_SOURCE_BYTES", piece + 1)  # the pieces compile, the whole does not
+    cc = codegen.compiled_nlpsol("probe_pieces", "ipopt", nlp, opts, pieces=graph)
+    a, b = vm(**args), cc(**args)
+    assert vm.stats()["success"] and cc.stats()["iter_count"] == vm.stats()["iter_count"]
+    for k in ("x", "f", "lam_g"):
+        np.testing.assert_allclose(np.array(a[k]), np.array(b[k]), rtol=0, atol=1e-10)
+    assert len(list((tmp_path / "codegen").glob("probe_stage_d2_*.so"))) == 1  # one library for every M
+    assert not list((tmp_path / "codegen").glob("nlp_probe_pieces_*.so"))
+
+
 def test_plans_do_not_depend_on_compilation(monkeypatch):
     from planner.planning import plan
     from planner.studies.bench import PANDA_POSE
