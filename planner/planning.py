@@ -56,6 +56,7 @@ from planner.errors import (
     UnreachablePathError,
 )
 from planner.model.collision import CoverRows
+from planner.model.spheres import smooth_min
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.globalsearch import dynamic_programming, global_continuation, sweep_manifold
@@ -426,6 +427,7 @@ class ObstacleAvoider:
     along the plan. The exact clearance is checked afterwards (`checked_clearance`)."""
 
     GROW = 10  # samples added on both sides of every run of too-close samples
+    SOFTNESS = 1e-3  # m: the smooth minimum of the clearance rows is within SOFTNESS log(rows) below their minimum
 
     def __init__(self, planner: Planner) -> None:
         self.planner = planner
@@ -471,7 +473,7 @@ class ObstacleAvoider:
         are negative: a held sample keeps its cover values, so the NLP stays feasible there."""
         if not len(rows) or not len(held):
             return rows
-        f = self._function(rows)
+        f = self._row_function(rows)
         assert f is not None
         return rows.relax(np.asarray(f.map(len(held))(held.T)).min(axis=1) + 1e-4)
 
@@ -487,7 +489,7 @@ class ObstacleAvoider:
             rows = pr.scene.cover_rows(q0[None], pr.margin)
             if len(rows):
                 exact = pr.scene.pair_distances(q0)
-                values = np.asarray(self._function(rows)(q0)).ravel() + 1e-4  # type: ignore[misc]
+                values = np.asarray(self._row_function(rows)(q0)).ravel() + 1e-4  # type: ignore[misc]
                 kept = np.array([exact[p] >= pr.margin for p in pr.scene.row_pairs(rows)])
                 rows = rows.relax(np.where(kept, values, 0.0))
         function = form.built(ClearanceFunctionKey(rows), lambda: self._function(rows))
@@ -598,6 +600,16 @@ class ObstacleAvoider:
         return chosen[int(run[0] > 0): len(chosen) - int(run[-1] + 1 < len(Q))]
 
     def _function(self, rows: CoverRows | None) -> ca.Function | None:
+        """q -> the smooth minimum of the clearance rows (`_row_function`), softness SOFTNESS: at
+        most their minimum, so it >= 0 keeps every row >= 0, and one constraint per configuration
+        instead of one per row keeps the window NLP's linear algebra small."""
+        f = self._row_function(rows)
+        if f is None:
+            return None
+        q = ca.SX.sym("q", f.size1_in(0))
+        return ca.Function("clearance", [q], [smooth_min(f(q), self.SOFTNESS)])
+
+    def _row_function(self, rows: CoverRows | None) -> ca.Function | None:
         """q -> clearance rows (>= 0: the margin kept, plus 0.1 mm): a planar arm's link capsules
         (rows None), or a URDF robot's cover `rows`."""
         pr = self.planner.problem

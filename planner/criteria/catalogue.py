@@ -12,6 +12,7 @@ import numpy as np
 
 from planner.criteria.base import Context, Criterion, Param, Sense, as_entry
 from planner.errors import CriterionParameterError, NotApplicableError
+from planner.model.spheres import smooth_min
 
 
 def _diag(w: np.ndarray | None) -> ca.DM:
@@ -414,7 +415,7 @@ class Clearance(Criterion):
         s, reach = self.scalar("softness"), self.scalar("influence")
         d = ca.vertcat(*[scene.specs[o].distance_from(c) - r for c, r in scene.link_spheres(ctx.sym)
                          for o in chosen])
-        return reach - s * ca.log(ca.sum1(ca.exp((reach - ca.fmin(d, reach)) / s)))
+        return smooth_min(ca.fmin(d, reach), s)
 
 
 CATALOGUE: dict[str, type[Criterion]] = {

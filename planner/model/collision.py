@@ -208,7 +208,10 @@ class CollisionScene:
     def sphere_centres(self, Q: np.ndarray) -> np.ndarray:
         """World centres of the cover's spheres at every row of Q (N x K x 3, m): one mapped call."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        return np.asarray(self._centres.map(len(Q))(Q.T)).T.reshape(len(Q), len(self.spheres.radii), 3)
+        K = len(self.spheres.radii)
+        if not len(Q):
+            return np.zeros((0, K, 3))
+        return np.asarray(self._centres.map(len(Q))(Q.T)).T.reshape(len(Q), K, 3)
 
     @cached_property
     def _obstacle_distance(self) -> list[ca.Function]:

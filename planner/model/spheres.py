@@ -188,6 +188,13 @@ class RobotSpheres:
         return out
 
 
+def smooth_min(d: ca.SX, s: float) -> ca.SX:
+    """-s log sum_i exp(-d_i / s) [units of d]: smooth, at most min d_i and within s log(len d)
+    of it; evaluated shifted by min d_i, so that no exponential overflows."""
+    m = ca.mmin(d)
+    return m - s * ca.log(ca.sum1(ca.exp(-(d - m) / s)))
+
+
 def point_segment(c: ca.SX | ca.DM, a: ca.SX | ca.DM, b: ca.SX | ca.DM) -> ca.SX:
     """Distance [m] from point c to the segment a-b (smooth where the nearest point is inside)."""
     ab = b - a
