@@ -57,6 +57,8 @@ from planner.errors import (
 )
 from planner.model.collision import CoverRows
 from planner.model.spheres import smooth_min
+from planner.numerics.codegen import NumpyFunction, compiled
+from planner.solve.clearance import follow_clearance
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.globalsearch import dynamic_programming, global_continuation, sweep_manifold
@@ -417,6 +419,18 @@ class ClearanceFunctionKey(NamedTuple):
     rows: Any  # None for a planar arm's capsules, else the `CoverRows`
 
 
+class ClearanceDerivativesKey(NamedTuple):
+    rows: Any  # as ClearanceFunctionKey
+
+
+def _with_derivatives(f: ca.Function) -> ca.Function:
+    """q -> (g, dg/dq, d2g/dq2) of a one-row function g of q."""
+    q = ca.SX.sym("q", f.size1_in(0))
+    g = f(q)
+    H, dg = ca.hessian(g, q)
+    return ca.Function("clearance_d2", [q], [g, dg, H])
+
+
 class ObstacleAvoider:
     """Clearance constraints for the samples a plan brings too close to an obstacle or to the
     robot itself (design.md §13): they are solved again, with their neighbours, in the window NLP
@@ -533,6 +547,10 @@ class ObstacleAvoider:
         if rows is not None:  # the cover is larger than the links: its rows decide what to solve again
             cover = np.asarray(function.map(N)(sol.Q.T)).min(axis=0, initial=np.inf)
             close = np.union1d(close, np.flatnonzero(cover < 0))
+        if form.z_size > form.n:  # a free direction to move along the constraint
+            followed = self._follow(branch, sol, rows, function, times)
+            if followed is not None:
+                return followed
         free = set(branch.free.tolist())
         for k in close.tolist():
             free.update(range(max(1, k - self.GROW), min(N, k + self.GROW + 1)))
@@ -561,6 +579,58 @@ class ObstacleAvoider:
                 f"samples {again} solved again to clear the obstacles; no clearance constraint is active there")
         branch.notes.append(Note(NoteKind.OBSTACLE_HELD, text, tuple(branch.held_by_obstacle)))
         return dataclasses.replace(held, integrals=planner._integrals(held.Q))
+
+    def _follow(self, branch: _Branch, sol: NLPSolution, rows: CoverRows | None, function: ca.Function,
+                times: StageTimes) -> NLPSolution | None:
+        """The plan with every stretch that breaks the clearance followed along the active
+        constraint (`follow_clearance`); None where a stretch is lost, the exact clearance is not
+        kept there or the task is not met (the window NLP takes the plan then)."""
+        planner = self.planner
+        pr, form = planner.problem, planner.formulation
+        scene = pr.scene
+        assert scene is not None
+        t0 = time.perf_counter()
+        d2 = form.built(ClearanceDerivativesKey(rows), lambda: compiled(_with_derivatives(function)))
+        at = NumpyFunction(d2)
+
+        def clearance(q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+            g, dg, d2g = at(q)
+            return float(g[0, 0]), dg.ravel(), d2g
+
+        def values(Q: np.ndarray) -> np.ndarray:
+            return np.asarray(d2.map(len(Q))(Q.T)[0]).ravel()
+
+        N = len(sol.Q)
+
+        def resume(j: int, q: np.ndarray) -> np.ndarray | None:
+            """The continuation from q at sample j - 1 to the end (None: it jumps, meets a limit
+            or misses the path: the window NLP takes the plan)."""
+            sub = dataclasses.replace(pr, samples=pr.samples.take(slice(j - 1, N)))
+            try:
+                cont = Planner(sub, form).continuation(q)
+            except UnreachablePathError:
+                return None
+            if cont.limited or cont.unmet or cont.optimiser_samples or len(step_windows(cont.Q, pr.options.max_step)):
+                return None
+            return cont.Q[1:]
+
+        track = follow_clearance(planner.solver.kkt, clearance, values, sol.Q, pr.params, pr.robot.bounds,
+                                 pr.options.max_step, resume)
+        times.solve += time.perf_counter() - t0
+        if track.lost is not None or not track.held:
+            log.debug("clearance constraint followed to sample %s of %d", track.lost, len(sol.Q))
+            return None
+        if (scene.clearance(track.Q).distance.min() < pr.margin or
+                planner._task_error(track.Q).max() > tolerances.TASK):
+            return None
+        branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(track.held))
+        obstacle_names = {o.name for o in scene.specs}
+        names = sorted({b if b in obstacle_names else f"{a} against {b}"
+                        for a, b in (pair.split("|") for pair in scene.clearance(track.Q[track.held]).pair)})
+        branch.notes.append(Note(NoteKind.OBSTACLE_HELD,
+                                 f"{', '.join(names)} holds the optimum at samples {sample_ranges(track.held)} "
+                                 "(clearance constraint active, followed by the continuation)", tuple(track.held)))
+        return dataclasses.replace(sol, Q=track.Q, integrals=planner._integrals(track.Q))
 
     def _clear_start(self, Q: np.ndarray, idx: np.ndarray, close: np.ndarray) -> np.ndarray:
         """A collision-free start for the window NLP (one free direction): at every run of

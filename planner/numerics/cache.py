@@ -31,9 +31,10 @@ class FunctionCache:
         self._items: dict[Hashable, Any] = {}
 
     def get(self, key: Hashable, build: Callable[[], T]) -> T:
-        if key not in self._items:
-            self._items[key] = build()
-        return self._items[key]
+        typed = (type(key), key)  # NamedTuples of two kinds with the same fields compare equal
+        if typed not in self._items:
+            self._items[typed] = build()
+        return self._items[typed]
 
     def mapped(self, f: ca.Function, N: int) -> NumpyFunction:
         """`f.map(N)` called on numpy arrays (building a map costs more than evaluating it)."""

@@ -20,6 +20,7 @@ from planner.solve.conditions import SampleClass, classes_from, reduced_eigenval
 from planner.solve.formulation import Formulation
 
 Residual = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+Residual2 = Callable[[np.ndarray], tuple[float, np.ndarray, np.ndarray]]  # value, gradient, Hessian
 
 
 def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWTON,
@@ -98,6 +99,28 @@ class KKTSystem:
 
         return damped_newton(fun, np.concatenate([z0, np.zeros(len(A))]))
 
+    def newton_clear(self, w0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, clearance: Residual2
+                     ) -> tuple[np.ndarray, bool]:
+        """Newton on the KKT system with the clearance constraint g(q) >= 0 active, unknowns
+        w = [q; mu; nu]: [dL/dq - C^T mu - nu dg/dq; c; g] = 0 (design.md §13), L the objective or,
+        without one, |q - q_prev|^2 / 2. `clearance`: q -> (g, dg/dq, d2g/dq2)."""
+        n, nz = self.n, self.z_size
+        kkt = self.at(p, q_prev)
+
+        def fun(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            z, nu = w[:nz], w[nz]
+            F, Jz = kkt(z)
+            g, dg, d2g = clearance(z[:n])
+            F[:n] -= nu * dg
+            J = np.zeros((nz + 1, nz + 1))
+            J[:nz, :nz] = Jz
+            J[:n, :n] -= nu * d2g
+            J[:n, nz] = -dg
+            J[nz, :n] = dg
+            return np.concatenate([F, [g]]), J
+
+        return damped_newton(fun, w0)
+
     def multipliers(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """z = [q; mu] with the least-squares multipliers of dL/dq = C^T mu at q."""
         extra = self.z_size - self.n
@@ -116,6 +139,20 @@ class KKTSystem:
         n = self.n
         K = self.at(p, z[:n])(z[: self.z_size])[1]  # [[H, -C^T], [C, 0]]; q_prev enters only without L
         return bool(self.are_minima(K[None, :n, :n], K[None, n:, :n], side, classes=False)[0][0])
+
+    def is_minimum_clear(self, w: np.ndarray, p: np.ndarray, clearance: Residual2) -> bool:
+        """`is_minimum` at w = [q; mu; nu] with the clearance active (`newton_clear`): the reduced
+        Hessian of L - mu c - nu g on the null space of [C; dg/dq] has no negative direction."""
+        if not self.has_L:
+            return True
+        n, nz = self.n, self.z_size
+        K = self.at(p, w[:n])(w[:nz])[1]
+        _, dg, d2g = clearance(w[:n])
+        C = np.vstack([K[n:, :n], dg[None, :]])
+        if C.shape[0] >= n:  # no free direction left on the constraint
+            return True
+        H = K[:n, :n] - w[nz] * d2g
+        return bool(self.are_minima(H[None], C[None], np.zeros(n, dtype=int), classes=False)[0][0])
 
     def are_minima(self, H: np.ndarray, C: np.ndarray, side: np.ndarray, *,
                    classes: bool = True) -> tuple[np.ndarray, list[SampleClass] | None]:

@@ -1,0 +1,67 @@
+"""The continuation along an active clearance constraint (design.md §13): every sample it holds
+is the per-sample constrained optimum Ipopt finds from elsewhere, with a non-negative
+multiplier; where the multiplier would turn negative the constraint lets go and the
+continuation goes on."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import yaml
+
+from planner.api import load_problem
+from planner.planning import ObstacleAvoider, planner_for
+from tests.helpers import PATENT, ROOT
+
+ROBOTS = ROOT / "problems" / "robots"
+
+
+def _planar_post(tmp_path):
+    d = yaml.safe_load((PATENT / "case_3_2_gravity.yaml").read_text())
+    d.pop("output")
+    d["path"]["samples"] = 60
+    d["environment"] = {"margin": 0.02,
+                        "obstacles": [{"name": "post", "shape": "sphere", "center": [-0.2, -0.4], "radius": 0.1}]}
+    task = tmp_path / "t.yaml"
+    task.write_text(yaml.safe_dump(d))
+    return load_problem(task)
+
+
+def test_a_followed_sample_is_the_per_sample_constrained_optimum(tmp_path):
+    """At the samples the post holds, Ipopt started a tenth of a radian away (on the path) finds
+    the same configuration: min L s.t. the task and the clearance row >= 0."""
+    pr = _planar_post(tmp_path)
+    planner = planner_for(pr)
+    r = planner.plan()
+    held = np.asarray(r.held_by_obstacle)
+    assert held.size >= 5
+    assert any("followed by the continuation" in n.text for n in r.notes)
+    form = planner.formulation
+    g = ObstacleAvoider(planner)._function(None)  # the planar rows' smooth minimum
+    x, p, hd = form.q, ca.SX.sym("p", form.p.shape[0]), form.hd
+    c = ca.Function("c", [form.q, form.p, form.hd], [form.constraints])(x, p, hd)
+    cost = form.top_cost(x, p)
+    solver = ca.nlpsol("ref", "ipopt", {"x": x, "p": ca.vertcat(p, hd), "f": cost, "g": ca.vertcat(c, g(x))},
+                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12})
+    nc = int(c.shape[0])
+    for k in held[:: max(1, held.size // 6)]:
+        sol = solver(x0=r.Q[k] + np.array([0.1, -0.1, 0.1]), p=np.concatenate([pr.params[k], pr.levels[0].h_target]),
+                     lbg=np.zeros(nc + 1), ubg=np.concatenate([np.zeros(nc), [np.inf]]))
+        assert solver.stats()["success"]
+        np.testing.assert_allclose(np.array(sol["x"]).ravel(), r.Q[k], atol=1e-6)
+        assert float(sol["lam_g"][-1]) <= 1e-9  # Ipopt's sign: an active lower bound has lam <= 0
+
+
+def test_the_constraint_lets_go_and_the_continuation_goes_on():
+    """Panda self-collision: link 5 is held 4.5 cm from link 1 from sample 1; where the
+    multiplier would turn negative the plan leaves the constraint, and every sample after is the
+    continuation's (stationary: the plan is optimal, no sample on the fallback list)."""
+    pr = load_problem(ROBOTS / "panda_self_collision.yaml")
+    r = planner_for(pr).plan()
+    held = np.asarray(r.held_by_obstacle)
+    assert held.size >= 5 and held[0] == 1 and held[-1] < len(r.Q) - 10
+    assert np.array_equal(held, np.arange(held[0], held[-1] + 1))  # one stretch
+    assert r.clearance.min() >= pr.margin - 1e-9
+    assert r.status.value == "optimal" and not r.fallback
+    assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
+    assert any("followed by the continuation" in n.text for n in r.notes)
