@@ -571,9 +571,7 @@ class ObstacleAvoider:
         active = self._held(function, held.Q, idx)
         branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(active.tolist()))
         again = sample_ranges(idx.tolist())
-        obstacle_names = {o.name for o in scene.specs}
-        names = sorted({b if b in obstacle_names else f"{a} against {b}"
-                        for a, b in (pair.split("|") for pair in scene.clearance(held.Q[active]).pair)})
+        names = self._holding(scene.clearance(held.Q).pair, active)
         text = (f"{', '.join(names)} holds the optimum at samples {sample_ranges(branch.held_by_obstacle)} (clearance "
                 f"constraints active; samples {again} solved again)" if branch.held_by_obstacle else
                 f"samples {again} solved again to clear the obstacles; no clearance constraint is active there")
@@ -620,17 +618,23 @@ class ObstacleAvoider:
         if track.lost is not None or not track.held:
             log.debug("clearance constraint followed to sample %s of %d", track.lost, len(sol.Q))
             return None
-        if (scene.clearance(track.Q).distance.min() < pr.margin or
-                planner._task_error(track.Q).max() > tolerances.TASK):
+        exact = scene.clearance(track.Q)
+        if exact.distance.min() < pr.margin or planner._task_error(track.Q).max() > tolerances.TASK:
             return None
         branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(track.held))
-        obstacle_names = {o.name for o in scene.specs}
-        names = sorted({b if b in obstacle_names else f"{a} against {b}"
-                        for a, b in (pair.split("|") for pair in scene.clearance(track.Q[track.held]).pair)})
+        names = self._holding(exact.pair, np.asarray(track.held))
         branch.notes.append(Note(NoteKind.OBSTACLE_HELD,
                                  f"{', '.join(names)} holds the optimum at samples {sample_ranges(track.held)} "
                                  "(clearance constraint active, followed by the continuation)", tuple(track.held)))
         return dataclasses.replace(sol, Q=track.Q, integrals=planner._integrals(track.Q))
+
+    def _holding(self, pairs: list[str], held: np.ndarray) -> list[str]:
+        """The obstacles, or link pairs ("a against b"), nearest at the held samples."""
+        scene = self.planner.problem.scene
+        assert scene is not None
+        obstacle_names = {o.name for o in scene.specs}
+        return sorted({b if b in obstacle_names else f"{a} against {b}"
+                       for a, b in (pairs[k].split("|") for k in held.tolist())})
 
     def _clear_start(self, Q: np.ndarray, idx: np.ndarray, close: np.ndarray) -> np.ndarray:
         """A collision-free start for the window NLP (one free direction): at every run of

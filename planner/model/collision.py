@@ -201,34 +201,36 @@ class CollisionScene:
 
     @cached_property
     def _centres(self) -> ca.Function:
-        """q -> the world centres of the cover's spheres (3 x K, m), compiled."""
-        world = self.spheres.world(self.sym.joint_poses)
-        return compiled(ca.Function("sphere_centres", [self.sym.q], [ca.horzcat(*world)]))
+        """q -> (the world centres of the cover's spheres, 3 x K; their distances to the
+        obstacles less their radii, K x O), in m, compiled."""
+        sp = self.spheres
+        world = sp.world(self.sym.joint_poses)
+        obst = ca.SX(len(world), len(self.specs))
+        for o, ob in enumerate(self.specs):
+            for k, c in enumerate(world):
+                obst[k, o] = ob.distance_from(c) - sp.radii[k]
+        return compiled(ca.Function("sphere_centres", [self.sym.q], [ca.horzcat(*world), obst]))
+
+    def _cover(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`_centres` at every row of Q: N x K x 3 and N x K x O, in one mapped call."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        N, K, O = len(Q), len(self.spheres.radii), len(self.specs)
+        if not N:
+            return np.zeros((0, K, 3)), np.zeros((0, K, O))
+        C, obst = (np.asarray(v) for v in self._centres.map(N)(Q.T))
+        return C.T.reshape(N, K, 3), obst.reshape(K, N, O).transpose(1, 0, 2)
 
     def sphere_centres(self, Q: np.ndarray) -> np.ndarray:
-        """World centres of the cover's spheres at every row of Q (N x K x 3, m): one mapped call."""
-        Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        K = len(self.spheres.radii)
-        if not len(Q):
-            return np.zeros((0, K, 3))
-        return np.asarray(self._centres.map(len(Q))(Q.T)).T.reshape(len(Q), K, 3)
-
-    @cached_property
-    def _obstacle_distance(self) -> list[ca.Function]:
-        c = ca.SX.sym("c", 3)
-        return [ca.Function(f"distance_{i}", [c], [ob.distance_from(c)]) for i, ob in enumerate(self.specs)]
+        """World centres of the cover's spheres at every row of Q (N x K x 3, m)."""
+        return self._cover(Q)[0]
 
     def cover_distances(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cover distances [m] at every row of Q: spheres to obstacles (N x K x O) and the
         self-collision sphere pairs (N x P)."""
-        C = self.sphere_centres(Q)
-        N, K, _ = C.shape
+        C, obst = self._cover(Q)
         r = self.spheres.radii
-        obst = np.stack([np.asarray(f.map(N * K)(C.reshape(-1, 3).T)).reshape(N, K) - r
-                         for f in self._obstacle_distance], axis=2) if self.specs else np.zeros((N, K, 0))
         a, b = self.sphere_pairs.T
-        pairs = np.linalg.norm(C[:, a] - C[:, b], axis=2) - r[a] - r[b]
-        return obst, pairs
+        return obst, np.linalg.norm(C[:, a] - C[:, b], axis=2) - r[a] - r[b]
 
     def cover_rows(self, Q: np.ndarray, margin: float) -> CoverRows:
         """The rows worth a constraint along the configurations Q: pairs that come within
