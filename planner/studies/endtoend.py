@@ -75,16 +75,17 @@ def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 
 
 DENSE = 10  # the dense reference draws this many times a problem's starts
 BATCH_CRITERIA = "gravity,manipulability,joint_limits"
-# obstacle tasks and the same task without its environment
-COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml"),
-                   ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml"),
-                   ("robots/panda_self_collision.yaml", "robots/panda_joint_inertia.yaml"),
-                   ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml"))
+# obstacle tasks and the same task without its environment, at their samples (None: as written)
+COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml", None),
+                   ("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml", 100),
+                   ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml", None),
+                   ("robots/panda_self_collision.yaml", "robots/panda_joint_inertia.yaml", None),
+                   ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml", None))
 
 
-def _plan_time(task: Path) -> tuple[float, Any]:
+def _plan_time(task: Path, samples: int | None = None) -> tuple[float, Any]:
     """Median plan time of two runs after a first (functions built), and the last result."""
-    problem = load_problem(task)
+    problem = load_problem(task, samples=samples)
     plan(problem)
     times, result = [], None
     for _ in range(2):
@@ -125,9 +126,9 @@ def _constrained_reference(result: Any) -> tuple[float, float]:
     return clear_total, total
 
 
-def _collision_case(with_env: Path, without: Path) -> dict[str, float]:
-    t_with, result = _plan_time(with_env)
-    t_without, free = _plan_time(without)
+def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[str, float]:
+    t_with, result = _plan_time(with_env, samples)
+    t_without, free = _plan_time(without, samples)
     scene = result.problem.scene
     t0 = time.perf_counter()
     scene.clearance(result.Q)
@@ -215,11 +216,11 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         if found is not None:
             out["starts"][task.stem] = found
     out["collision"] = {}
-    for with_env, without in COLLISION_CASES:
+    for with_env, without, samples in COLLISION_CASES:
         if progress:
             progress(f"collision case: {with_env}")
-        out["collision"][Path(with_env).stem] = _collision_case(ROOT / "problems" / with_env,
-                                                               ROOT / "problems" / without)
+        name = Path(with_env).stem + (f" ({samples} samples)" if samples else "")
+        out["collision"][name] = _collision_case(ROOT / "problems" / with_env, ROOT / "problems" / without, samples)
     for search in ("per-start", "batched"):
         if progress:
             progress(f"batch problems/robots, initial.search: {search}")
