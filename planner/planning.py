@@ -324,9 +324,11 @@ class Planner:
         return sol
 
     def _solve_levels(self, nlp: WholePathNLP, x0: np.ndarray, branch: _Branch,
-                      first: NLPSolution | None) -> NLPSolution:
+                      first: NLPSolution | None, free: np.ndarray | None = None) -> NLPSolution:
         """Lexicographic priorities: level j optimised with every earlier level bounded by its
-        optimum. `first`: the top level's solution when already known (only lower levels left)."""
+        optimum. `first`: the top level's solution when already known (only lower levels left);
+        `free`: the fallback samples (default the branch's)."""
+        free = branch.free if free is None else free
         n_lv, slack, method = nlp.n_levels, self.problem.options.slack, self.problem.options.method
         bounds = np.full(n_lv, np.inf)
         # stationarity: the top level is a constraint (plus its criterion on fallback samples),
@@ -341,7 +343,7 @@ class Planner:
             c = np.zeros(n_lv)
             if j is not None:
                 c[j] = 1.0
-            sol = nlp.solve(x0, branch.free, c, bounds, branch.cont.sides)
+            sol = nlp.solve(x0, free, c, bounds, branch.cont.sides)
             if not sol.success:
                 log.warning("level %s: %s", 1 if j is None else j + 1, sol.status)
             jj = 0 if j is None else j
@@ -417,6 +419,13 @@ class ClearanceKey(NamedTuple):
 
 class ClearanceFunctionKey(NamedTuple):
     rows: Any  # None for a planar arm's capsules, else the `CoverRows`
+
+
+class WholePathClearKey(NamedTuple):
+    samples: int
+    method: str
+    verbose: bool
+    rows: Any  # as ClearanceFunctionKey
 
 
 class ClearanceDerivativesKey(NamedTuple):
@@ -531,7 +540,7 @@ class ObstacleAvoider:
         planner = self.planner
         pr, form = planner.problem, planner.formulation
         scene = pr.scene
-        if scene is None or not sol.success or pr.options.method != "stationarity" or len(pr.levels) != 1:
+        if scene is None or not sol.success:
             return sol
         close = np.flatnonzero(scene.clearance(sol.Q).distance < pr.margin)
         if not close.size:
@@ -547,10 +556,13 @@ class ObstacleAvoider:
         if rows is not None:  # the cover is larger than the links: its rows decide what to solve again
             cover = np.asarray(function.map(N)(sol.Q.T)).min(axis=0, initial=np.inf)
             close = np.union1d(close, np.flatnonzero(cover < 0))
-        if form.z_size > form.n:  # a free direction to move along the constraint
+        one_level = pr.options.method == "stationarity" and len(pr.levels) == 1
+        if one_level and form.z_size > form.n:  # a free direction to move along the constraint
             followed = self._follow(branch, sol, rows, function, times)
             if followed is not None:
                 return followed
+        if not one_level:
+            return self._whole_path(branch, sol, rows, function, close, settings, times)
         free = set(branch.free.tolist())
         for k in close.tolist():
             free.update(range(max(1, k - self.GROW), min(N, k + self.GROW + 1)))
@@ -627,6 +639,51 @@ class ObstacleAvoider:
                                  f"{', '.join(names)} holds the optimum at samples {sample_ranges(track.held)} "
                                  "(clearance constraint active, followed by the continuation)", tuple(track.held)))
         return dataclasses.replace(sol, Q=track.Q, integrals=planner._integrals(track.Q))
+
+    def _whole_path(self, branch: _Branch, sol: NLPSolution, rows: CoverRows | None, function: ca.Function,
+                    close: np.ndarray, settings: PlanSettings, times: StageTimes) -> NLPSolution:
+        """Priorities or direct minimisation: the whole-path NLP solved again, level by level, with
+        the clearance >= 0 at every sample and step midpoint. With the stationarity method the
+        samples near the too-close ones (GROW on both sides) give their top-level optimality rows
+        up (fallback), the top criterion minimised there under the clearance constraint."""
+        planner = self.planner
+        pr, form = planner.problem, planner.formulation
+        scene = pr.scene
+        assert scene is not None
+        N = len(sol.Q)
+        around: set[int] = set()
+        for k in close.tolist():
+            around.update(range(max(1, k - self.GROW), min(N, k + self.GROW + 1)))
+        free = set(branch.free.tolist()) | (around if pr.options.method == "stationarity" else set())
+        start = sol.Q
+        if pr.r == 1 and pr.robot.source is None:
+            try:
+                start = self._clear_start(sol.Q, np.array(sorted(around), dtype=int), close)
+            except PlanningError as exc:
+                log.debug("no collision-free start near the plan: %s", exc)
+                return sol  # the verification that follows reports the obstacle
+        t0 = time.perf_counter()
+        nlp = form.built(WholePathClearKey(N, pr.options.method, settings.verbose, rows),
+                         lambda: build_nlp(form, N, method=pr.options.method, verbose=settings.verbose,
+                                           clearance=function))
+        nlp = nlp if nlp.form is form else dataclasses.replace(nlp, form=form)
+        times.build += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        lam = sol.Lam if nlp.n_lam and sol.Lam.shape[1] and start is sol.Q else None
+        out = planner._solve_levels(nlp, nlp.pack(start, lam), branch, None, np.array(sorted(free), dtype=int))
+        times.solve += time.perf_counter() - t0
+        if not out.success or planner._task_error(out.Q).max() > tolerances.TASK:
+            log.debug("the whole-path NLP with clearance constraints: %s", out.status)
+            return sol  # the verification that follows reports the obstacle
+        active = self._held(function, out.Q, np.arange(N))
+        branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(active.tolist()))
+        exact = scene.clearance(out.Q)
+        text = (f"{', '.join(self._holding(exact.pair, active))} holds the optimum at samples "
+                f"{sample_ranges(branch.held_by_obstacle)} (clearance constraints active in the whole-path NLP)"
+                if branch.held_by_obstacle else "the whole-path NLP solved again with clearance constraints; "
+                "none is active")
+        branch.notes.append(Note(NoteKind.OBSTACLE_HELD, text, tuple(branch.held_by_obstacle)))
+        return out
 
     def _holding(self, pairs: list[str], held: np.ndarray) -> list[str]:
         """The obstacles, or link pairs ("a against b"), nearest at the held samples."""

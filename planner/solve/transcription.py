@@ -74,6 +74,7 @@ class WholePathNLP:
     build_time: float
     stage: ca.Function
     options: dict = field(default_factory=dict)
+    n_clear: int = 0  # clearance rows per configuration checked (every sample and step midpoint)
 
     @property
     def n(self) -> int:
@@ -129,10 +130,11 @@ class WholePathNLP:
         x0 = np.clip(x0, lbx, ubx)
         n_int = self.n_levels
         n_steps = self.n * (self.N - 1)
-        n_eq = self.n_g - n_int - n_steps
+        n_cl = self.n_clear * (2 * self.N - 1)
+        n_eq = self.n_g - n_int - n_steps - n_cl
         step = self.form.problem.options.max_step
-        lbg = np.concatenate([np.zeros(n_eq), np.full(n_steps, -step), np.full(n_int, -np.inf)])
-        ubg = np.concatenate([np.zeros(n_eq), np.full(n_steps, step), level_bounds])
+        lbg = np.concatenate([np.zeros(n_eq), np.full(n_steps, -step), np.full(n_int, -np.inf), np.zeros(n_cl)])
+        ubg = np.concatenate([np.zeros(n_eq), np.full(n_steps, step), level_bounds, np.full(n_cl, np.inf)])
         t0 = time.perf_counter()
         sol = self.solver(x0=x0, p=self.parameters(cost_levels, fallback), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         dt = time.perf_counter() - t0
@@ -141,11 +143,13 @@ class WholePathNLP:
         Q, Lam, Sl = self.unpack(x)
         g = np.array(sol["g"]).ravel()
         return NLPSolution(Q, Lam, Sl, st.get("return_status", "unknown"), bool(st.get("success", False)),
-                           int(st.get("iter_count", 0)), dt, float(sol["f"]), g[-n_int:])
+                           int(st.get("iter_count", 0)), dt, float(sol["f"]), g[n_eq + n_steps: n_eq + n_steps + n_int])
 
 
-def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbose: bool = False) -> WholePathNLP:
-    """Build the whole-path NLP for N samples (no solve)."""
+def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbose: bool = False,
+              clearance: ca.Function | None = None) -> WholePathNLP:
+    """Build the whole-path NLP for N samples (no solve). `clearance`: q -> distances that must
+    stay >= 0 at every sample and at the midpoint of every step (obstacles)."""
     t0 = time.perf_counter()
     pr = form.problem
     n = form.n
@@ -169,15 +173,21 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
         # row-major per sample: transpose so each sample's variables are contiguous
         x = ca.vertcat(ca.vec(Qm), ca.vec(Lm), ca.vec(Sm))
         steps = ca.vec(Qm[:, 1:] - Qm[:, :-1]) if N > 1 else ca.MX(0, 1)
-        g = ca.vertcat(ca.vec(g_stage), steps, integrals)
+        rows = [ca.vec(g_stage), steps, integrals]
+        if clearance is not None:
+            at = ca.horzcat(Qm, (Qm[:, 1:] + Qm[:, :-1]) / 2) if N > 1 else Qm
+            rows.append(ca.vec(wrap(clearance).map(at.shape[1])(at)))
+        g = ca.vertcat(*rows)
         pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
         return {"x": x, "f": cost, "g": g, "p": pvec}
 
     nlp = graph(lambda f: f)
     x, g = nlp["x"], nlp["g"]
-    solver = compiled_nlpsol("whole_path", "ipopt", nlp, _ipopt_options(verbose), pieces=graph)
+    solver = compiled_nlpsol("whole_path" if clearance is None else "whole_path_clear", "ipopt", nlp,
+                             _ipopt_options(verbose), pieces=graph)
     out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
-                       time.perf_counter() - t0, stage, _ipopt_options(verbose))
+                       time.perf_counter() - t0, stage, _ipopt_options(verbose),
+                       int(clearance.size1_out(0)) if clearance is not None else 0)
     log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
     return out
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+import pytest
 import yaml
 
 from planner.api import load_problem
@@ -16,15 +17,24 @@ from tests.helpers import PATENT, ROOT
 ROBOTS = ROOT / "problems" / "robots"
 
 
-def _planar_post(tmp_path):
+def _planar_post_task() -> dict:
+    """Case 3.2 at 60 samples with a post its unconstrained plan sweeps link 1 through."""
     d = yaml.safe_load((PATENT / "case_3_2_gravity.yaml").read_text())
     d.pop("output")
     d["path"]["samples"] = 60
     d["environment"] = {"margin": 0.02,
                         "obstacles": [{"name": "post", "shape": "sphere", "center": [-0.2, -0.4], "radius": 0.1}]}
+    return d
+
+
+def _load(tmp_path, d: dict):
     task = tmp_path / "t.yaml"
     task.write_text(yaml.safe_dump(d))
     return load_problem(task)
+
+
+def _planar_post(tmp_path):
+    return _load(tmp_path, _planar_post_task())
 
 
 def test_a_followed_sample_is_the_per_sample_constrained_optimum(tmp_path):
@@ -65,3 +75,25 @@ def test_the_constraint_lets_go_and_the_continuation_goes_on():
     assert r.status.value == "optimal" and not r.fallback
     assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
     assert any("followed by the continuation" in n.text for n in r.notes)
+
+
+@pytest.mark.parametrize("variant", ["minimize", "priorities"])
+def test_priorities_and_direct_minimisation_keep_the_clearance_in_the_whole_path_nlp(tmp_path, variant):
+    """Without the one-level stationarity plan's continuation along the constraint, the whole-path
+    NLP itself carries the clearance rows: the planar plan through the post goes around it."""
+    d = _planar_post_task()
+    if variant == "minimize":
+        d["redundancy"]["method"] = "minimize"
+    else:
+        d["redundancy"]["tasks"] = [dict(d["redundancy"]["tasks"][0], priority=1),
+                                    {"criterion": "posture", "priority": 2}]
+    pr = _load(tmp_path, d)
+    free = dict(d)
+    free.pop("environment")
+    assert pr.scene is not None
+    assert pr.scene.clearance(planner_for(_load(tmp_path, free)).plan().Q).distance.min() < 0  # through the post
+    r = planner_for(pr).plan()
+    assert r.clearance.min() >= pr.margin - 1e-9
+    assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
+    assert r.held_by_obstacle
+    assert any("whole-path NLP" in n.text for n in r.notes)
