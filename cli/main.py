@@ -434,11 +434,12 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
 
 def _compile_in_background() -> contextlib.AbstractContextManager[None]:
     """A new problem's functions compile in parallel, for the next run, while this one runs them
-    in CasADi's virtual machine (same results): a first plan does not wait for the compiler.
-    Not for `bench` and `results`, which time and regenerate with compiled code."""
+    in CasADi's virtual machine (same results): a first plan does not wait for the compiler, not
+    even at exit (the compilers finish in their own processes). Not for `bench` and `results`,
+    which time and regenerate with compiled code."""
     from planner.numerics.codegen import compile_in_background
 
-    return compile_in_background()
+    return compile_in_background(wait=False)
 
 
 def main() -> None:

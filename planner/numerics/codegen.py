@@ -16,7 +16,7 @@ Configuration (environment):
 - `REDPLAN_COMPILE`: `auto` (default: compile when a C compiler is found), `0` (never:
   every function runs in the virtual machine, with identical results), `1` (always;
   a failing compiler is an error then), `background` (what is not compiled yet runs in
-  the virtual machine while the compiler builds it in parallel threads, for the next
+  the virtual machine while compilers build it in detached processes, for the next
   process; the `redplan` command's default);
 - `REDPLAN_CACHE`: cache directory (default `$XDG_CACHE_HOME/redplan` or `~/.cache/redplan`);
 - `CC`: the compiler (default `cc`).
@@ -25,11 +25,11 @@ Compilation never changes a result: the generated code performs the same IEEE op
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import hashlib
 import logging
 import os
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -47,9 +47,13 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 
 FLAGS = ("-O1", "-shared", "-fPIC")
+# the optimiser's time grows faster than the code: sources above this many bytes (heavy
+# criteria on 7-joint arms) are compiled without it (-O0: about a third of -O1's time, the
+# code still several times faster than the virtual machine)
+OPTIMISE_BYTES = 1_200_000
 # generated sources above this size (heavy criteria on 7-joint arms reach megabytes) take
 # the compiler minutes; they stay in the virtual machine
-MAX_SOURCE_BYTES = 1_200_000
+MAX_SOURCE_BYTES = 6_000_000
 # part of every cache key: bump when the way code is generated here changes
 CODE_VERSION = "2"
 
@@ -66,16 +70,18 @@ _DEFAULT_MODE = ["auto"]  # REDPLAN_COMPILE when the environment does not set it
 
 
 @contextlib.contextmanager
-def compile_in_background() -> Iterator[None]:
-    """Within the block, REDPLAN_COMPILE defaults to `background`; at its end every background
-    compilation has reached the cache (worker processes forked inside inherit the default)."""
+def compile_in_background(*, wait: bool = True) -> Iterator[None]:
+    """Within the block, REDPLAN_COMPILE defaults to `background` (worker processes forked
+    inside inherit the default); at its end, with `wait`, every background compilation has
+    reached the cache, else they go on in their own processes after this one ends."""
     previous = _DEFAULT_MODE[0]
     _DEFAULT_MODE[0] = "background"
     try:
         yield
     finally:
         _DEFAULT_MODE[0] = previous
-        wait_for_compilations()
+        if wait:
+            wait_for_compilations()
 
 
 def compiler() -> str | None:
@@ -285,29 +291,32 @@ def _paths(name: str, key: str, cc: str) -> tuple[Path, Path]:
     return lib, lib.with_suffix(f".over{MAX_SOURCE_BYTES}")
 
 
-_PENDING: list[threading.Thread] = []
+_PENDING: list[subprocess.Popen] = []
 
 
 def _background(name: str, src: str, lib: Path, cc: str) -> None:
-    """Compile in a thread (the compiler is another process: the cores work in parallel); the
-    process waits for its compilations at exit, so that they reach the cache."""
-    def work() -> None:
-        try:
-            _compile(name, src, lib, cc)
-        except (OSError, subprocess.CalledProcessError) as exc:
-            log.warning("compiling %s failed (%s)", name, getattr(exc, "stderr", None) or exc)
-
-    if not _PENDING:
-        atexit.register(wait_for_compilations)
-    thread = threading.Thread(target=work, name=f"compile {name}")
-    thread.start()
-    _PENDING.append(thread)
+    """Compile in a detached process (the cores work in parallel): it outlives this one and
+    moves the library into the cache when done, so no command waits for it at exit."""
+    fd, tmp_src = tempfile.mkstemp(suffix=".c", dir=lib.parent)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(src)
+    tmp_lib = tmp_src[:-2] + ".so"
+    q = shlex.quote
+    script = (f"{q(cc)} {' '.join(_flags(src))} {q(tmp_src)} -o {q(tmp_lib)} -lm && mv -f {q(tmp_lib)} {q(str(lib))}; "
+              f"rm -f {q(tmp_src)} {q(tmp_lib)}")
+    log.debug("compiling %s in the background", name)
+    _PENDING.append(subprocess.Popen(["sh", "-c", script], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL, start_new_session=True))
 
 
 def wait_for_compilations() -> None:
-    """Wait until every background compilation has reached the cache."""
+    """Wait until every background compilation started here has reached the cache."""
     while _PENDING:
-        _PENDING.pop().join()
+        _PENDING.pop().wait()
+
+
+def _flags(src: str) -> tuple[str, ...]:
+    return FLAGS if len(src) <= OPTIMISE_BYTES else ("-O0", *FLAGS[1:])
 
 
 def _compile(name: str, src: str, lib: Path, cc: str) -> None:
@@ -318,7 +327,7 @@ def _compile(name: str, src: str, lib: Path, cc: str) -> None:
         fh.write(src)
     tmp_lib = tmp_src[:-2] + ".so"
     try:
-        subprocess.run([cc, *FLAGS, tmp_src, "-o", tmp_lib, "-lm"], check=True, capture_output=True, text=True)
+        subprocess.run([cc, *_flags(src), tmp_src, "-o", tmp_lib, "-lm"], check=True, capture_output=True, text=True)
         os.replace(tmp_lib, lib)  # atomic: parallel plans may compile the same function
     finally:
         for p in (tmp_src, tmp_lib):
