@@ -24,7 +24,14 @@ import pinocchio as pin
 
 from planner.errors import InputError, MissingExtraError, UnknownNameError
 from planner.model.robots import Robot
-from planner.model.spheres import RobotSpheres, capsule_spheres, point_box, point_segment, shape_spheres
+from planner.model.spheres import (
+    RobotSpheres,
+    capsule_spheres,
+    point_box,
+    point_segment,
+    shape_spheres,
+    smooth_min,
+)
 from planner.model.symbolic import SymbolicModel
 from planner.numerics.codegen import compiled
 
@@ -150,6 +157,22 @@ class CollisionScene:
             else:
                 rows += [ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)]
         return ca.Function("clearance", [sym.q], [ca.vertcat(*rows)]) if rows else None
+
+    def obstacle_function(self, sym: Any, margin: float, softness: float) -> ca.Function | None:
+        """q -> the smooth minimum (`smooth_min`, `softness` m) of the links' cover distances to
+        every obstacle less `margin` (a planar arm's capsule rows, `symbolic`); at most the
+        smallest, so >= 0 keeps the margin from every obstacle. None without obstacles. Not the
+        self-collision pairs: their rows depend on the plan (`cover_rows`)."""
+        if not self.specs:
+            return None
+        if self.robot.source is None:
+            rows = self.symbolic(sym, margin)
+            assert rows is not None
+            d = rows(sym.q)
+        else:
+            d = ca.vertcat(*[ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)
+                             for ob in self.specs])
+        return ca.Function("obstacle_clearance", [sym.q], [smooth_min(d, softness)])
 
     def _planar_ends(self, sym: Any) -> list[ca.SX]:
         """A planar arm's link end points from the base (symbolic)."""

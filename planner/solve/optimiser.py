@@ -1,9 +1,11 @@
 """The per-sample optimiser: the top level's constrained optimum at one sample.
 
     min_q  L(q) + 1e3 |h(q) - h_d|_w^2 + wreg |q - q_prev|^2   s.t.  e(q; p) = 0,
-           lower <= q <= upper
+           lower <= q <= upper,  g(q) >= min(0, g(q_prev)) - 1 mm
 
-(only the tracked term where the level has no objective). Ipopt solves it; where it
+(only the tracked term where the level has no objective; g the smooth minimum of the
+links' clearances to the task's obstacles less the margin, where it has obstacles: a
+branch switch does not land in an obstacle, nor deeper into one the plan is in). Ipopt solves it; where it
 only has to confirm a minimum Newton found but rejected for its joint step, CasADi's
 SQP tries first (a fraction of Ipopt's fixed cost). Starts are first moved onto the
 task constraints by Gauss-Newton, so that the solver descends along them.
@@ -27,6 +29,8 @@ class BuiltKey(NamedTuple):
 
 
 PROJECTION_STEPS = 8  # Gauss-Newton steps of an optimiser start onto the task constraints
+CLEARANCE_SOFTNESS = 1e-3  # m: the clearance row is the smooth minimum of the link-obstacle rows
+CLEARANCE_SPARE = 1e-3  # m: in an obstacle, the optimum may come this much deeper than q_prev
 TRACKING_PENALTY = 1e3  # weight of tracked rows in the per-sample objective
 
 
@@ -55,7 +59,32 @@ class SampleOptimiser:
         if top.directs:
             J += TRACKING_PENALTY * ca.sumsqr((top.h - form.hd) * form.top_weights)
         J += wreg * ca.sumsqr(q - qprev)
-        return {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": form.e}
+        g = form.e if self.clearance is None else ca.vertcat(form.e, self.clearance(q))
+        return {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": g}
+
+    @cached_property
+    def clearance(self) -> ca.Function | None:
+        """q -> g, the obstacles' clearance row (None without obstacles)."""
+        pr = self.form.problem
+        scene = pr.scene
+        if scene is None:
+            return None
+        return self.form.built(BuiltKey("obstacle_clearance"),
+                               lambda: scene.obstacle_function(pr.sym, pr.margin, CLEARANCE_SOFTNESS))
+
+    def _g_bounds(self, q_prev: np.ndarray) -> tuple[Any, Any]:
+        """lbg, ubg: the task rows equalities; the clearance row no lower than at q_prev (or 0)."""
+        if self.clearance is None:
+            return 0, 0
+        m = self.form.e.shape[0]
+        at = float(self._clearance_value(q_prev)[0][0, 0])
+        low = 0.0 if at >= 0.0 else at - CLEARANCE_SPARE
+        return np.concatenate([np.zeros(m), [low]]), np.concatenate([np.zeros(m), [np.inf]])
+
+    @cached_property
+    def _clearance_value(self) -> NumpyFunction:
+        assert self.clearance is not None
+        return numpy_function(self.clearance)
 
     @cached_property
     def _ipopt(self) -> ca.Function:
@@ -103,16 +132,21 @@ class SampleOptimiser:
         x0 = np.clip(q0, *self._box)
         par = np.concatenate([p, self.hd, q_prev, [wreg]])
         lbx, ubx = self._box_dm
+        lbg, ubg = self._g_bounds(q_prev)
         if expect is not None and self.use_sqp:
-            sol = self._sqp(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+            sol = self._sqp(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
             q = self.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
             # converged or stalled at it (its own tolerance test is stricter than Newton's)
             if np.abs(q - expect).max() < tolerances.SAME_POINT:
                 return expect.copy(), True
-        sol = self._ipopt(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=0, ubg=0)
+        sol = self._ipopt(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = self._ipopt.stats()
         q = self.wrap(np.array(sol["x"]).ravel(), ref=q_prev)
-        feasible = float(np.abs(np.array(sol["g"])).max(initial=0)) < tolerances.FEASIBLE
+        g = np.array(sol["g"]).ravel()
+        m = self.form.e.shape[0]
+        feasible = float(np.abs(g[:m]).max(initial=0)) < tolerances.FEASIBLE
+        if self.clearance is not None:
+            feasible &= bool(g[m] >= np.asarray(lbg)[m] - tolerances.FEASIBLE)
         return q, bool(stats["success"] or feasible)
 
     def best_of(self, starts: list[np.ndarray], p: np.ndarray, q_prev: np.ndarray,

@@ -36,9 +36,10 @@ from typing import Any
 import numpy as np
 import yaml
 
+from planner.errors import PlanningError
 from planner.io.hdf5 import write_plan
 from planner.planning import plan, planner_for
-from planner.solve.globalsearch import sweep_manifold
+from planner.solve.globalsearch import dynamic_programming, sweep_manifold
 from planner.solve.initial import initial_optimum_reference, initial_search
 from planner.task.load import load_problem
 from planner.timing import time_plan
@@ -107,23 +108,31 @@ def _summed_cost(result: Any) -> float:
     return float(np.sum(form.top_costs(result.Q, pr.params)))
 
 
-def _constrained_reference(result: Any) -> tuple[float, float]:
-    """The per-sample references of issue 16 (r = 1): at every sample the smallest top-level objective
-    over a dense sweep of the self-motion manifold, among the configurations that keep the margin
-    (exact clearance) and among all, summed; no continuity between samples, so no plan can be below
-    them (up to the sweep's resolution), and a plan that must switch branches is well above them."""
+def _constrained_reference(result: Any) -> tuple[float, float, float]:
+    """The references of issue 16 (r = 1), from a dense sweep of the self-motion manifold at every
+    sample: the smallest top-level objective among the configurations that keep the margin (exact
+    clearance) and among all, summed; no continuity between samples, so no plan can be below
+    them (up to the sweep's resolution), and a plan that must switch branches is well above them.
+    Third, the continuous one: the least sum over sweep nodes that keep the margin, joined by steps
+    of at most max_step (dynamic programming), which a plan that switches branches can reach."""
     pr = result.problem
     form = planner_for(pr).formulation
     nodes = sweep_manifold(form, grid=90, seeds=4)
-    clear_total, total = 0.0, 0.0
+    clear_total, total, costs = 0.0, 0.0, []
     for k, K in enumerate(nodes):
         cost = form.top_costs(K, pr.params[k])
         ok = pr.scene.clearance(K).distance >= pr.margin
         if not ok.any():
-            return float("nan"), float("nan")
+            return float("nan"), float("nan"), float("nan")
         clear_total += float(cost[ok].min())
         total += float(cost.min())
-    return clear_total, total
+        costs.append(np.where(ok, cost, np.inf))
+    try:
+        choice = dynamic_programming(nodes, costs, pr.options.max_step, pr.robot.periodic)
+        continuous = float(sum(costs[k][i] for k, i in enumerate(choice)))
+    except PlanningError:
+        continuous = float("nan")
+    return clear_total, total, continuous
 
 
 def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[str, float]:
@@ -133,9 +142,10 @@ def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[
     t0 = time.perf_counter()
     scene.clearance(result.Q)
     per_sample = (time.perf_counter() - t0) / len(result.Q)
-    reference, free_reference = (_constrained_reference(result) if result.problem.r == 1
-                                 else (float("nan"), float("nan")))
+    reference, free_reference, continuous = (_constrained_reference(result) if result.problem.r == 1
+                                             else (float("nan"), float("nan"), float("nan")))
     return {"with": t_with, "without": t_without, "check_per_sample": per_sample, "reference": reference,
+            "continuous_reference": continuous,
             "summed": _summed_cost(result), "free_reference": free_reference, "free_summed": _summed_cost(free),
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
@@ -266,7 +276,9 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
         if np.isfinite(c.get("reference", np.nan)):
             ratio = c["summed"] / c["reference"]
             rows.append((f"(issue 16) {name}: integrated criterion within 1 % of the per-sample constrained reference",
-                         f"{ratio:.4f}", ratio <= 1.01))
+                         f"{ratio:.4f}" + (f" (continuous reference: {c['summed'] / c['continuous_reference']:.4f})"
+                                           if np.isfinite(c.get("continuous_reference", np.nan)) else ""),
+                         ratio <= 1.01))
         if name.startswith("panda"):
             rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
                          f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "
@@ -305,12 +317,14 @@ def markdown(e2e: dict[str, Any]) -> str:
                   "obstacle-free plan's clearance (negative: penetration) next to the avoiding plan's:", "",
                   "| task | samples | with obstacles | without | ratio | clearance check per sample [ms] | "
                   "clearance without / with [m] (margin) | integrated criterion with / without | "
-                  "with / per-sample constrained reference | without / per-sample reference |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "with / per-sample constrained reference | with / continuous constrained reference | "
+                  "without / per-sample reference |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {name} | {c['samples']} | {c['with']:.3f} | {c['without']:.3f} | "
                   f"{c['with'] / c['without']:.1f} | {1e3 * c['check_per_sample']:.3f} | "
                   f"{c['free_clearance']:.4f} / {c['clearance']:.4f} ({c['margin']:g}) | "
                   f"{c['integral'] / c['free_integral']:.4f} | {c['summed'] / c['reference']:.4f} | "
+                  f"{c['summed'] / c.get('continuous_reference', np.nan):.4f} | "
                   f"{c['free_summed'] / c['free_reference']:.4f} |"
                   for name, c in e2e["collision"].items()]
     if e2e.get("batch"):

@@ -97,3 +97,25 @@ def test_priorities_and_direct_minimisation_keep_the_clearance_in_the_whole_path
     assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
     assert r.held_by_obstacle
     assert any("whole-path NLP" in n.text for n in r.notes)
+
+
+def test_the_per_sample_optimiser_keeps_the_clearance(tmp_path):
+    """Started at the obstacle-free optimum, inside the post, from a clear previous sample, the
+    per-sample optimiser returns a configuration that keeps the margin; without the environment
+    it returns the optimum inside the post."""
+    d = _planar_post_task()
+    pr = _load(tmp_path, d)
+    free_task = dict(d)
+    free_task.pop("environment")
+    free = _load(tmp_path, free_task)
+    assert pr.scene is not None
+    Q_free = planner_for(free).plan().Q
+    k = int(np.argmin(pr.scene.clearance(Q_free).distance))
+    Q_clear = planner_for(pr).plan().Q
+    assert pr.scene.clearance(Q_clear[k - 1 : k]).distance[0] >= pr.margin - 1e-9
+    opt = planner_for(pr).solver.optimiser
+    q, ok = opt.optimise(Q_free[k], pr.params[k], Q_clear[k - 1], 1e-6)
+    assert ok and float(opt.clearance(q)) >= -1e-9
+    assert pr.scene.clearance(q[None]).distance[0] >= pr.margin - 1e-6
+    q_free, ok_free = planner_for(free).solver.optimiser.optimise(Q_free[k], free.params[k], Q_clear[k - 1], 1e-6)
+    assert ok_free and pr.scene.clearance(q_free[None]).distance[0] < 0.0
