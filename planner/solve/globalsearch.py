@@ -164,7 +164,9 @@ def dynamic_programming(nodes: list[np.ndarray], costs: list[np.ndarray], max_st
 
 def global_continuation(solver: SampleSolver, *, grid: int = 120,
                         progress: Callable[[str, int, int], None] | None = None) -> ContinuationResult:
-    """The DP's cheapest continuous branch, every sample polished by `solver`."""
+    """The DP's cheapest continuous branch, every sample polished by `solver`. Among obstacles
+    only nodes that keep the margin (exact clearance) are on it: the avoidance that follows
+    starts on the best collision-free branch, not on the obstacle-free one."""
     form = solver.form
     pr = form.problem
     robot = pr.robot
@@ -172,6 +174,8 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
     allq = np.vstack(nodes)
     allp = np.repeat(pr.params, [len(K) for K in nodes], axis=0)
     cost_all = form.top_costs(allq, allp)
+    if pr.scene is not None:
+        cost_all[pr.scene.clearance(allq).distance < pr.margin] = np.inf
     costs = np.split(cost_all, np.cumsum([len(K) for K in nodes])[:-1])
     wrap = robot.periodic
     choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)

@@ -114,7 +114,8 @@ def _constrained_reference(result: Any) -> tuple[float, float, float]:
     clearance) and among all, summed; no continuity between samples, so no plan can be below
     them (up to the sweep's resolution), and a plan that must switch branches is well above them.
     Third, the continuous one: the least sum over sweep nodes that keep the margin, joined by steps
-    of at most max_step (dynamic programming), which a plan that switches branches can reach."""
+    of at most max_step (dynamic programming; from the task's start where it gives one): what a
+    plan that switches branches can reach, up to the sweep's resolution."""
     pr = result.problem
     form = planner_for(pr).formulation
     nodes = sweep_manifold(form, grid=90, seeds=4)
@@ -127,6 +128,8 @@ def _constrained_reference(result: Any) -> tuple[float, float, float]:
         clear_total += float(cost[ok].min())
         total += float(cost.min())
         costs.append(np.where(ok, cost, np.inf))
+    if pr.q_start is not None:  # the task gives its start: the reference starts there too
+        nodes[0], costs[0] = result.Q[:1], form.top_costs(result.Q[:1], pr.params[0])
     try:
         choice = dynamic_programming(nodes, costs, pr.options.max_step, pr.robot.periodic)
         continuous = float(sum(costs[k][i] for k, i in enumerate(choice)))

@@ -119,3 +119,30 @@ def test_the_per_sample_optimiser_keeps_the_clearance(tmp_path):
     assert pr.scene.clearance(q[None]).distance[0] >= pr.margin - 1e-6
     q_free, ok_free = planner_for(free).solver.optimiser.optimise(Q_free[k], free.params[k], Q_clear[k - 1], 1e-6)
     assert ok_free and pr.scene.clearance(q_free[None]).distance[0] < 0.0
+
+
+def test_the_global_branch_search_keeps_to_collision_free_nodes(tmp_path, monkeypatch):
+    """`redundancy.search: global` among obstacles: the dynamic programme chooses its branch among
+    the swept configurations that keep the margin. A ball where the obstacle-free global branch
+    puts link 2 at sample 15 (link 3 passes it later): every node chosen keeps the margin."""
+    d = yaml.safe_load((PATENT / "case_3_2_gravity.yaml").read_text())
+    d.pop("output")
+    d["path"]["samples"] = 60
+    d["redundancy"]["search"] = "global"
+    d["environment"] = {"margin": 0.02, "self_collision": False,
+                        "obstacles": [{"name": "ball", "shape": "sphere", "center": [1.36, -0.62], "radius": 0.05}]}
+    pr = _load(tmp_path, d)
+    assert pr.scene is not None
+    import planner.solve.globalsearch as gs
+
+    chosen = []
+    dp = gs.dynamic_programming
+
+    def recording(nodes, costs, max_step, wrap):
+        choice = dp(nodes, costs, max_step, wrap)
+        chosen.append(np.array([nodes[k][i] for k, i in enumerate(choice)]))
+        return choice
+
+    monkeypatch.setattr(gs, "dynamic_programming", recording)
+    gs.global_continuation(planner_for(pr).solver)
+    assert pr.scene.clearance(chosen[0]).distance.min() >= pr.margin
