@@ -289,14 +289,16 @@ class CollisionScene:
         return ([(int(g[k]), self.link_count + o) for k, o in rows.obstacle]
                 + [tuple(sorted((int(g[a]), int(g[b])))) for a, b in rows.self_pairs])  # type: ignore[misc]
 
-    def clearance(self, Q: np.ndarray) -> Clearance:
+    def clearance(self, Q: np.ndarray, *, remembered: bool = True) -> Clearance:
         """The smallest pair distance [m] at every row of Q (model coordinates), and its pair,
         measured by coal on the collision geometry. For a URDF robot the pairs are measured in
         the order of their cover distance, a lower bound, until the next bound exceeds the
-        smallest distance found (1 mm to spare: coal's penetration depths are estimates)."""
+        smallest distance found (1 mm to spare: coal's penetration depths are estimates).
+        `remembered`: the last configurations measured are answered from memory."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         key = (Q.shape, Q.tobytes())
-        if self._last is None or self._last[0] != key:  # the avoidance and the final check measure one plan
+        # the avoidance and the final check measure one plan: the second asks from memory
+        if not remembered or self._last is None or self._last[0] != key:
             self._last = (key, self._clearance_all(Q) if self.robot.source is None or not self.pairs
                           else self._clearance_ordered(Q))
         return self._last[1]

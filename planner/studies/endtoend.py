@@ -143,7 +143,7 @@ def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[
     t_without, free = _plan_time(without, samples)
     scene = result.problem.scene
     t0 = time.perf_counter()
-    scene.clearance(result.Q)
+    scene.clearance(result.Q, remembered=False)
     per_sample = (time.perf_counter() - t0) / len(result.Q)
     reference, free_reference, continuous = (_constrained_reference(result) if result.problem.r == 1
                                              else (float("nan"), float("nan"), float("nan")))
