@@ -493,12 +493,19 @@ class ObstacleAvoider:
 
     def _relaxed(self, rows: CoverRows, held: np.ndarray) -> CoverRows:
         """`rows` relaxed to their values at the held configurations (rows of `held`) where those
-        are negative: a held sample keeps its cover values, so the NLP stays feasible there."""
+        are negative: a held sample keeps its cover values, so the NLP stays feasible there.
+        Obstacle rows only where the task gives its start: an optimal start may move (it is
+        solved again on the constraint), and a relaxed obstacle row would let the cover, larger
+        than the link, sit at that value along the whole path, the link itself closer than the
+        margin elsewhere."""
         if not len(rows) or not len(held):
             return rows
         f = self._row_function(rows)
         assert f is not None
-        return rows.relax(np.asarray(f.map(len(held))(held.T)).min(axis=1) + 1e-4)
+        values = np.asarray(f.map(len(held))(held.T)).min(axis=1) + 1e-4
+        if self.planner.problem.q_start is None:
+            values[: len(rows.obstacle)] = np.inf
+        return rows.relax(values)
 
     def _constrained_start(self, q0: np.ndarray) -> np.ndarray | None:
         """The top level's optimum at s_0 with the clearance rows >= 0, from q0 (None: Ipopt failed)."""
@@ -564,8 +571,9 @@ class ObstacleAvoider:
         if not one_level:
             return self._whole_path(branch, sol, rows, function, close, settings, times)
         free = set(branch.free.tolist())
+        first = 0 if pr.q_start is None else 1  # an optimal start may move, a given one is held
         for k in close.tolist():
-            free.update(range(max(1, k - self.GROW), min(N, k + self.GROW + 1)))
+            free.update(range(max(first, k - self.GROW), min(N, k + self.GROW + 1)))
         idx = np.array(sorted(free), dtype=int)
         t0 = time.perf_counter()
         try:
@@ -625,7 +633,7 @@ class ObstacleAvoider:
             return cont.Q[1:]
 
         track = follow_clearance(planner.solver.kkt, clearance, values, sol.Q, pr.params, pr.robot.bounds,
-                                 pr.options.max_step, resume)
+                                 pr.options.max_step, resume, movable_start=pr.q_start is None)
         times.solve += time.perf_counter() - t0
         if track.lost is not None or not track.held:
             log.debug("clearance constraint followed to sample %s of %d", track.lost, len(sol.Q))

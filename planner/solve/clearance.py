@@ -44,18 +44,20 @@ Resume = Callable[[int, np.ndarray], "np.ndarray | None"]  # (j, q at j - 1) -> 
 
 def follow_clearance(kkt: KKTSystem, clearance: Residual2, values: Callable[[np.ndarray], np.ndarray],
                      Q: np.ndarray, P: np.ndarray, bounds: JointBounds, max_step: float,
-                     resume: Resume) -> ClearanceTrack:
+                     resume: Resume, *, movable_start: bool = False) -> ClearanceTrack:
     """The plan Q (N x n, sample parameters P) with every stretch where g = `values`(Q) < 0
     followed along g = 0; `clearance`: q -> (g, dg/dq, d2g/dq2). Where nu turns negative the
     constraint lets go: the plan from there on is `resume`d from the constrained configuration
-    (the continuation's), and followed again where it breaks the clearance."""
+    (the continuation's), and followed again where it breaks the clearance. The start is the
+    caller's (a task's own start) unless `movable_start` (an optimal start: the constrained
+    optimum at s_0 where the continuation's start breaks the clearance)."""
     N, n = Q.shape
     out = Q.copy()
     G = values(Q)
     held: list[int] = []
     nus: list[float] = []
     released = -1
-    k = 1  # the start is the caller's (checked on the exact geometry)
+    k = 0 if movable_start else 1
     while True:
         bad = np.flatnonzero(G[k:] < 0.0)
         if not bad.size:
@@ -63,14 +65,15 @@ def follow_clearance(kkt: KKTSystem, clearance: Residual2, values: Callable[[np.
         j = k + int(bad[0])
         if j == released:  # let go and caught again at once: the discretisation decides, not the constraint
             return ClearanceTrack(out, held, np.array(nus), j)
-        w = np.concatenate([kkt.multipliers(out[j - 1], P[j - 1]), [0.0]])  # enters with nu = 0
+        before = out[max(j - 1, 0)]
+        w = np.concatenate([kkt.multipliers(before, P[max(j - 1, 0)]), [0.0]])  # enters with nu = 0
         w_before: np.ndarray | None = None
         while j < N and not (G[j] >= 0.0 and np.abs(out[j] - out[j - 1]).max() <= max_step):
             guess = w if w_before is None else 2.0 * w - w_before
-            w_new, ok = kkt.newton_clear(guess, P[j], out[j - 1], clearance)
+            w_new, ok = kkt.newton_clear(guess, P[j], out[max(j - 1, 0)], clearance)
             q = w_new[:n]
             if ok and w_new[-1] < -tolerances.MULTIPLIER_SIGN:  # the constraint lets go
-                tail = resume(j, out[j - 1])
+                tail = resume(j, out[j - 1]) if j > 0 else None
                 if tail is None:
                     return ClearanceTrack(out, held, np.array(nus), j)
                 out[j:] = tail
@@ -78,7 +81,7 @@ def follow_clearance(kkt: KKTSystem, clearance: Residual2, values: Callable[[np.
                 released = j
                 break
             if (not ok or not bool(bounds.contains(q))
-                    or np.abs(q - out[j - 1]).max() > max_step * (1 + tolerances.STEP_RTOL)
+                    or (j > 0 and np.abs(q - out[j - 1]).max() > max_step * (1 + tolerances.STEP_RTOL))
                     or not kkt.is_minimum_clear(w_new, P[j], clearance)):
                 return ClearanceTrack(out, held, np.array(nus), j)
             out[j] = q

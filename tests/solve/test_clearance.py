@@ -146,3 +146,19 @@ def test_the_global_branch_search_keeps_to_collision_free_nodes(tmp_path, monkey
     monkeypatch.setattr(gs, "dynamic_programming", recording)
     gs.global_continuation(planner_for(pr).solver)
     assert pr.scene.clearance(chosen[0]).distance.min() >= pr.margin
+
+
+def test_an_optimal_start_next_to_an_obstacle_moves_onto_the_constraint(tmp_path):
+    """A post the optimal start keeps only 3 mm more than the margin from, while the cover around
+    link 4 already breaks it there: the start is solved again on the constraint (sample 0 held)
+    rather than the cover's rows relaxed to their values at it, which let the link itself come
+    within 7 mm of the post (10 mm margin) further on."""
+    d = yaml.safe_load((ROOT / "problems" / "robots" / "panda_pose_line_post.yaml").read_text())
+    d.pop("output")
+    d["environment"]["obstacles"] = [{"name": "post", "shape": "cylinder", "start": [-0.1, -0.25, 0.0],
+                                      "end": [-0.1, -0.25, 1.0], "radius": 0.05}]
+    pr = _load(tmp_path, d)
+    r = planner_for(pr).plan()
+    assert r.clearance.min() >= pr.margin - 1e-9
+    assert 0 in r.held_by_obstacle
+    assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
