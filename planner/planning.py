@@ -442,12 +442,17 @@ def _with_derivatives(f: ca.Function) -> ca.Function:
 
 class ObstacleAvoider:
     """Clearance constraints for the samples a plan brings too close to an obstacle or to the
-    robot itself (design.md §13): they are solved again, with their neighbours, in the window NLP
-    with every distance at least the margin; the stationarity there holds with respect to the
-    obstacle. The rows: a planar arm's link capsules against sphere, capsule and cylinder
-    obstacles (exact); a URDF robot's conservative sphere cover (`planner.model.spheres`)
-    against every obstacle shape and between its own links, for the pairs that come near
-    along the plan. The exact clearance is checked afterwards (`checked_clearance`)."""
+    robot itself (design.md §13), in the first of these that applies:
+    - one level, stationarity: the continuation follows the active constraint
+      (`planner.solve.clearance`), every held sample the per-sample constrained optimum;
+    - where a stretch cannot be followed: its samples, with their neighbours, in the window NLP
+      with every distance at least the margin at every sample and step midpoint;
+    - priorities or direct minimisation: the whole-path NLP with the same constraints.
+    Where a constraint is active the stationarity holds with respect to the obstacle. The rows:
+    a planar arm's link capsules against sphere, capsule and cylinder obstacles (exact); a URDF
+    robot's conservative sphere cover (`planner.model.spheres`) against every obstacle shape and
+    between its own links, for the pairs that come near along the plan; one smooth minimum of
+    them per configuration. The exact clearance is checked afterwards (`checked_clearance`)."""
 
     GROW = 10  # samples added on both sides of every run of too-close samples
     SOFTNESS = 1e-3  # m: the smooth minimum of the clearance rows is within SOFTNESS log(rows) below their minimum
