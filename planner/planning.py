@@ -726,7 +726,7 @@ class ObstacleAvoider:
         assert scene is not None
         sub = dataclasses.replace(pr, samples=pr.samples.take(run))
         nodes = sweep_manifold(Planner(sub, form).formulation, grid=90, seeds=4)
-        step = 2 * pr.options.max_step
+        step = 2 * pr.options.max_step  # the sweep's nodes may lie farther apart than max_step
         costs = []
         for k, K in enumerate(nodes):
             cost = form.top_costs(K, sub.params[k])
@@ -739,7 +739,10 @@ class ObstacleAvoider:
         if run[-1] + 1 < len(Q):
             nodes.append(Q[run[-1] + 1][None, :])
             costs.append(np.zeros(1))
-        choice = dynamic_programming(nodes, costs, step, pr.robot.periodic)
+        try:  # within the step bound where the sweep's nodes allow it (an NLP start that keeps it)
+            choice = dynamic_programming(nodes, costs, pr.options.max_step, pr.robot.periodic)
+        except PlanningError:
+            choice = dynamic_programming(nodes, costs, step, pr.robot.periodic)
         chosen = np.array([nodes[k][i] for k, i in enumerate(choice)])
         return chosen[int(run[0] > 0): len(chosen) - int(run[-1] + 1 < len(Q))]
 

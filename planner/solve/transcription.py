@@ -183,10 +183,14 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
 
     nlp = graph(lambda f: f)
     x, g = nlp["x"], nlp["g"]
-    solver = compiled_nlpsol("whole_path" if clearance is None else "whole_path_clear", "ipopt", nlp,
-                             _ipopt_options(verbose), pieces=graph)
+    # with obstacles the start is a collision-free branch far from the optimum: a cold start
+    opts = _ipopt_options(verbose)
+    if clearance is not None:
+        opts = {**opts, "ipopt.mu_init": 1e-1, "ipopt.warm_start_init_point": "no"}
+    solver = compiled_nlpsol("whole_path" if clearance is None else "whole_path_clear", "ipopt", nlp, opts,
+                             pieces=graph)
     out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
-                       time.perf_counter() - t0, stage, _ipopt_options(verbose),
+                       time.perf_counter() - t0, stage, opts,
                        int(clearance.size1_out(0)) if clearance is not None else 0)
     log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
     return out

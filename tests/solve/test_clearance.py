@@ -77,11 +77,14 @@ def test_the_constraint_lets_go_and_the_continuation_goes_on():
     assert any("followed by the continuation" in n.text for n in r.notes)
 
 
-@pytest.mark.parametrize("variant", ["minimize", "priorities"])
-def test_priorities_and_direct_minimisation_keep_the_clearance_in_the_whole_path_nlp(tmp_path, variant):
+@pytest.mark.parametrize(("variant", "samples"), [("minimize", 60), ("priorities", 60), ("minimize", 100)])
+def test_priorities_and_direct_minimisation_keep_the_clearance_in_the_whole_path_nlp(tmp_path, variant, samples):
     """Without the one-level stationarity plan's continuation along the constraint, the whole-path
-    NLP itself carries the clearance rows: the planar plan through the post goes around it."""
+    NLP itself carries the clearance rows: the planar plan through the post goes around it. (At
+    100 samples the swept branch around the post had joint steps of twice max_step, and Ipopt's
+    warm-start settings then ended in a failed restoration.)"""
     d = _planar_post_task()
+    d["path"]["samples"] = samples
     if variant == "minimize":
         d["redundancy"]["method"] = "minimize"
     else:
