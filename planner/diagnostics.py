@@ -300,11 +300,15 @@ def checked_clearance(result: PlanResult) -> PlanResult:
     if bad.size:
         k = int(bad[np.argmin(c.distance[bad])])
         link, other = c.pair[k].split("|")
+        why = ("no collision-free continuous branch was found near the plan (avoidance keeps a cover of the links "
+               "clear: exact capsules for the planar arms, spheres around a URDF robot's collision meshes, larger "
+               "than the links, so a gap narrower than the cover is refused)")
+        tip = pr.scene.frame_clearance(result.Q[bad], other) if pr.robot.source is None else None
+        if tip is not None and tip < pr.scene.link_radius + pr.margin:
+            why = (f"the path itself passes {tip:.3g} m from {other}, closer than robot.link_radius plus the margin "
+                   f"({pr.scene.link_radius + pr.margin:g} m): no configuration keeps the margin there")
         raise ClearanceError(
             f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
-            f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); no collision-free "
-            "continuous branch was found near the plan (avoidance keeps a cover of the links clear: exact capsules "
-            "for the planar arms, spheres around a URDF robot's collision meshes, larger than the links, so a gap "
-            "narrower than the cover is refused)",
+            f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); {why}",
             pair=c.pair[k], distance=float(c.distance[k]), sample=k, time=float(pr.samples.t[k]))
     return result

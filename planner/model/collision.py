@@ -60,7 +60,7 @@ class ObstacleSpec:
         c = self.placement.translation
         return [(c + s * axis, self.radius) for s in np.linspace(-self.length / 2, self.length / 2, count)]
 
-    def distance_from(self, c: ca.SX) -> ca.SX:
+    def distance_from(self, c: ca.SX | ca.DM) -> ca.SX:
         """Distance [m] from the point c to this obstacle, never more than to the shape itself
         (a cylinder as the capsule around it, a mesh as its covering spheres)."""
         if self.kind == "sphere":
@@ -189,6 +189,22 @@ class CollisionScene:
             cover = capsule_spheres(np.zeros(3), np.array([2 * obj.geometry.halfLength, 0.0, 0.0]), self.link_radius)
             out += [(a + t * (b - a), float(r)) for t, r in zip(np.linspace(0.0, 1.0, len(cover.radii)),
                                                                cover.radii, strict=True)]
+        return out
+
+    def frame_clearance(self, Q: np.ndarray, name: str) -> float | None:
+        """Smallest distance [m] from the robot's task frame, at the configurations Q, to the
+        obstacle `name` (a sphere, capsule or box: exact; None for a cylinder or a mesh, whose
+        point distances here are bounds). Where it is below a planar arm's link radius plus the
+        margin, no configuration on the path keeps the margin."""
+        spec = next((o for o in self.specs if o.name == name), None)
+        if spec is None or spec.kind not in ("sphere", "capsule", "box"):
+            return None
+        fid = self.robot.frame_id()
+        out = np.inf
+        for q in np.atleast_2d(Q):
+            pin.framesForwardKinematics(self.robot.model, self.data, self.robot.pin_q(q))
+            p = self.data.oMf[fid].translation
+            out = min(out, float(spec.distance_from(ca.DM(p))))
         return out
 
     def obstacle_index(self, names: list[str] | None, field: str) -> list[int]:

@@ -203,7 +203,7 @@ def point_segment(c: ca.SX | ca.DM, a: ca.SX | ca.DM, b: ca.SX | ca.DM) -> ca.SX
     return ca.sqrt(ca.dot(d, d) + 1e-12)
 
 
-def point_box(c: ca.SX, placement: pin.SE3, half: np.ndarray) -> ca.SX:
+def point_box(c: ca.SX | ca.DM, placement: pin.SE3, half: np.ndarray) -> ca.SX:
     """Signed distance [m] from point c to a box (half sizes `half`) at `placement`."""
     local = ca.DM(placement.rotation.T) @ (c - ca.DM(placement.translation))
     d = ca.fabs(local) - ca.DM(half)

@@ -228,3 +228,13 @@ def test_a_planar_plan_goes_around_a_box(tmp_path):
     assert p["path/clearance"].min() >= 0.02 - 1e-9
     assert p["trajectory/clearance"].min() >= 0.02 - 0.005
     assert "crate holds the optimum" in text
+
+
+def test_a_path_through_an_obstacle_is_exit_1_saying_so(tmp_path):
+    """The tip's own path passes inside the obstacle (its circle comes within 5 cm of the ball's
+    centre): no configuration can keep the margin, and the message says that, not that no branch
+    was found near the plan."""
+    code, text = invoke(tmp_path, _task([{"name": "ball", "shape": "sphere", "center": [0.482, -0.196],
+                                          "radius": 0.12}]))
+    assert code == 1 and "the path itself passes" in text and "ball" in text
+    assert not (tmp_path / "p.h5").exists()
