@@ -56,7 +56,7 @@ from planner.errors import (
     UnreachablePathError,
 )
 from planner.model.collision import CoverRows
-from planner.model.spheres import smooth_min
+from planner.model.spheres import CLEARANCE_SOFTNESS, smooth_min
 from planner.numerics.codegen import NumpyFunction, compiled
 from planner.solve.clearance import follow_clearance
 from planner.solve.continuation import ContinuationResult, continuation
@@ -455,7 +455,6 @@ class ObstacleAvoider:
     them per configuration. The exact clearance is checked afterwards (`checked_clearance`)."""
 
     GROW = 10  # samples added on both sides of every run of too-close samples
-    SOFTNESS = 1e-3  # m: the smooth minimum of the clearance rows is within SOFTNESS log(rows) below their minimum
 
     def __init__(self, planner: Planner) -> None:
         self.planner = planner
@@ -575,10 +574,8 @@ class ObstacleAvoider:
                 return followed
         if not one_level:
             return self._whole_path(branch, sol, rows, function, close, settings, times)
-        free = set(branch.free.tolist())
-        first = 0 if pr.q_start is None else 1  # an optimal start may move, a given one is held
-        for k in close.tolist():
-            free.update(range(max(first, k - self.GROW), min(N, k + self.GROW + 1)))
+        # an optimal start may move, a given one is held
+        free = set(branch.free.tolist()) | self._around(close, N, 0 if pr.q_start is None else 1)
         idx = np.array(sorted(free), dtype=int)
         t0 = time.perf_counter()
         try:
@@ -621,7 +618,7 @@ class ObstacleAvoider:
             return float(g[0, 0]), dg.ravel(), d2g
 
         def values(Q: np.ndarray) -> np.ndarray:
-            return np.asarray(d2.map(len(Q))(Q.T)[0]).ravel()
+            return form.mapped(d2, len(Q))(Q.T)[0].ravel()
 
         N = len(sol.Q)
 
@@ -664,9 +661,7 @@ class ObstacleAvoider:
         scene = pr.scene
         assert scene is not None
         N = len(sol.Q)
-        around: set[int] = set()
-        for k in close.tolist():
-            around.update(range(max(1, k - self.GROW), min(N, k + self.GROW + 1)))
+        around = self._around(close, N, 1)
         free = set(branch.free.tolist()) | (around if pr.options.method == "stationarity" else set())
         start = sol.Q
         if pr.r == 1 and pr.robot.source is None:
@@ -696,6 +691,13 @@ class ObstacleAvoider:
                 if branch.held_by_obstacle else "the whole-path NLP solved again with clearance constraints; "
                 "none is active")
         branch.notes.append(Note(NoteKind.OBSTACLE_HELD, text, tuple(branch.held_by_obstacle)))
+        return out
+
+    def _around(self, close: np.ndarray, N: int, first: int) -> set[int]:
+        """The too-close samples and GROW neighbours on both sides, from sample `first` on."""
+        out: set[int] = set()
+        for k in close.tolist():
+            out.update(range(max(first, k - self.GROW), min(N, k + self.GROW + 1)))
         return out
 
     def _holding(self, pairs: list[str], held: np.ndarray) -> list[str]:
@@ -747,14 +749,14 @@ class ObstacleAvoider:
         return chosen[int(run[0] > 0): len(chosen) - int(run[-1] + 1 < len(Q))]
 
     def _function(self, rows: CoverRows | None) -> ca.Function | None:
-        """q -> the smooth minimum of the clearance rows (`_row_function`), softness SOFTNESS: at
+        """q -> the smooth minimum of the clearance rows (`_row_function`), CLEARANCE_SOFTNESS: at
         most their minimum, so it >= 0 keeps every row >= 0, and one constraint per configuration
         instead of one per row keeps the window NLP's linear algebra small."""
         f = self._row_function(rows)
         if f is None:
             return None
         q = ca.SX.sym("q", f.size1_in(0))
-        return ca.Function("clearance", [q], [smooth_min(f(q), self.SOFTNESS)])
+        return ca.Function("clearance", [q], [smooth_min(f(q), CLEARANCE_SOFTNESS)])
 
     def _row_function(self, rows: CoverRows | None) -> ca.Function | None:
         """q -> clearance rows (>= 0: the margin kept, plus 0.1 mm): a planar arm's link capsules

@@ -188,6 +188,9 @@ class RobotSpheres:
         return out
 
 
+CLEARANCE_SOFTNESS = 1e-3  # m: softness of the smooth minimum that stands for a configuration's clearance rows
+
+
 def smooth_min(d: ca.SX, s: float) -> ca.SX:
     """-s log sum_i exp(-d_i / s) [units of d]: smooth, at most min d_i and within s log(len d)
     of it; evaluated shifted by min d_i, so that no exponential overflows."""

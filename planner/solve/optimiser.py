@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from planner import tolerances
+from planner.model.spheres import CLEARANCE_SOFTNESS
 from planner.numerics.codegen import NumpyFunction, compiled_nlpsol, numpy_function
 from planner.solve.formulation import Formulation
 
@@ -29,7 +30,6 @@ class BuiltKey(NamedTuple):
 
 
 PROJECTION_STEPS = 8  # Gauss-Newton steps of an optimiser start onto the task constraints
-CLEARANCE_SOFTNESS = 1e-3  # m: the clearance row is the smooth minimum of the link-obstacle rows
 CLEARANCE_SPARE = 1e-3  # m: in an obstacle, the optimum may come this much deeper than q_prev
 TRACKING_PENALTY = 1e3  # weight of tracked rows in the per-sample objective
 
