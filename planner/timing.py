@@ -42,6 +42,7 @@ from planner import tolerances
 from planner.diagnostics import Note, NoteKind, PlanResult
 from planner.errors import InputError, TimingError
 from planner.model.robots import Robot
+from planner.numerics.spline import natural_cubic_spline
 
 log = logging.getLogger(__name__)
 logging.getLogger("toppra").setLevel(logging.WARNING)
@@ -109,31 +110,61 @@ class Dynamics:
         return np.array([self.rnea(a, b, c) + self.V * b for a, b, c in zip(q, qd, qdd, strict=True)])
 
 
-class _PyplotOnFirstUse(types.ModuleType):
-    """Stands in for `matplotlib.pyplot` while TOPP-RA is imported: toppra imports pyplot at
-    module level for its plotting helpers, which redplan never calls, and pyplot costs about a
-    quarter of a second. The first attribute read imports the real module in its place."""
+class _Deferred:
+    """An attribute of a module not imported yet: the first call or attribute read imports it."""
+
+    def __init__(self, module: str, name: str) -> None:
+        self._module, self._name = module, name
+
+    def _target(self) -> Any:
+        return getattr(importlib.import_module(self._module), self._name)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self._target()(*args, **kwargs)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._target(), name)
+
+
+class _ModuleOnFirstUse(types.ModuleType):
+    """Stands in for a module while TOPP-RA is imported; its attributes are `_Deferred`."""
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("__"):
             raise AttributeError(name)
-        if sys.modules.get("matplotlib.pyplot") is self:
-            del sys.modules["matplotlib.pyplot"]
-        return getattr(importlib.import_module("matplotlib.pyplot"), name)
+        return _Deferred(self.__name__, name)
+
+
+# What TOPP-RA imports at module level and redplan never uses: pyplot for its plotting helpers,
+# and scipy's splines, where redplan passes its own path (`planner.numerics.spline`). The two
+# imports cost about half a second, more than a plan of the patent's cases.
+_DEFERRED_FOR_TOPPRA = ("matplotlib", "matplotlib.pyplot", "scipy.interpolate", "scipy.sparse")
 
 
 @functools.cache
 def _toppra() -> Any:
-    """TOPP-RA and the torque constraint class, imported on first timing (the import costs
-    about a third of a second, which `redplan check` need not pay)."""
-    if "matplotlib.pyplot" not in sys.modules:
-        stand_in = _PyplotOnFirstUse("matplotlib.pyplot")
-        stand_in.__spec__ = importlib.machinery.ModuleSpec("matplotlib.pyplot", None)
-        sys.modules["matplotlib.pyplot"] = stand_in
-    import toppra as ta
-    import toppra.algorithm as ta_algo
-    import toppra.constraint as ta_con
-    from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
+    """TOPP-RA, the torque constraint class and the spline path, imported on first timing.
+
+    While toppra is imported, the modules of `_DEFERRED_FOR_TOPPRA` not imported yet are
+    stand-ins; they leave `sys.modules` as soon as toppra is in, so any later import of them
+    is the real one, and toppra's own references import the real module on first use."""
+    stand_ins = {name: _ModuleOnFirstUse(name) for name in _DEFERRED_FOR_TOPPRA if name not in sys.modules}
+    for name, module in stand_ins.items():
+        module.__spec__ = importlib.machinery.ModuleSpec(name, None)
+        parent, _, child = name.rpartition(".")
+        if parent in stand_ins:
+            setattr(stand_ins[parent], child, module)
+    sys.modules.update(stand_ins)
+    try:
+        import toppra as ta
+        import toppra.algorithm as ta_algo
+        import toppra.constraint as ta_con
+        from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
+        from toppra.interpolator import AbstractGeometricPath
+    finally:
+        for name, module in stand_ins.items():
+            if sys.modules.get(name) is module:
+                del sys.modules[name]
 
     ta.setup_logging("WARNING")
 
@@ -162,7 +193,29 @@ def _toppra() -> Any:
             g = np.hstack([lim, lim])
             return canlinear_colloc_to_interpolate(a, b, c, F, g, None, None, gridpoints)
 
-    return types.SimpleNamespace(ta=ta, algo=ta_algo, con=ta_con, TorqueConstraint=_TorqueConstraint)
+    class _SplinePath(AbstractGeometricPath):
+        """The joint path as TOPP-RA's geometric path: the natural cubic spline through the samples."""
+
+        def __init__(self, s: np.ndarray, Q: np.ndarray) -> None:
+            self.spline = natural_cubic_spline(s, Q)
+
+        def __call__(self, path_positions, order: int = 0) -> np.ndarray:
+            return self.spline(path_positions, order)
+
+        @property
+        def dof(self) -> int:
+            return self.spline.y.shape[1]
+
+        @property
+        def path_interval(self) -> np.ndarray:
+            return np.array([self.spline.x[0], self.spline.x[-1]])
+
+        @property
+        def waypoints(self) -> tuple[np.ndarray, np.ndarray]:
+            return self.spline.x, self.spline.y
+
+    return types.SimpleNamespace(ta=ta, algo=ta_algo, con=ta_con, TorqueConstraint=_TorqueConstraint,
+                                 SplinePath=_SplinePath)
 
 
 def resolve_limits(robot: Robot, velocity, acceleration, torque, *, need_acceleration: bool) -> TimingLimits:
@@ -223,10 +276,10 @@ def _check_static(dyn: Dynamics, Q: np.ndarray, t: np.ndarray, limits: TimingLim
 def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray, limits: TimingLimits,
                   *, dt: float, payload: float = 0.0, gridpoints: int | None = None) -> TimedTrajectory:
     tp = _toppra()
-    ta, ta_algo, ta_con = tp.ta, tp.algo, tp.con
+    ta_algo, ta_con = tp.algo, tp.con
     dyn = Dynamics(robot, payload)
     _check_static(dyn, Q, t_path, limits)
-    path = ta.SplineInterpolator(s, Q, bc_type="natural") if len(s) > 2 else ta.SplineInterpolator(s, Q)
+    path = tp.SplinePath(s, Q)
     n_grid = gridpoints or int(np.clip(3 * len(s), 200, 1500))
     grid = np.linspace(s[0], s[-1], n_grid)
     V = dyn.V
