@@ -3,8 +3,9 @@
 CasADi evaluates SX functions in a virtual machine; the generated C code of the same
 function runs faster, and per-sample evaluations are the cost of a plan (design.md
 §12). `compiled(f)` generates the code, compiles it with the system's C compiler into
-a shared library named after the hash of the serialised function, the compiler, the
-flags and the CasADi version, and loads it with `casadi.external`; `compiled_nlpsol`
+a shared library named after the hash of the serialised function (of what it is derived
+from, for the large functions symbolic differentiation builds: `derived_key`), the
+compiler, the flags and the CasADi version, and loads it with `casadi.external`; `compiled_nlpsol`
 does the same for the functions an NLP solver calls. The library is kept under the
 cache directory, so a problem structure (robot, criteria, task rows, form) is compiled
 once per machine; plans of other paths with the same structure load it without
@@ -26,7 +27,9 @@ Compilation never changes a result: the generated code performs the same IEEE op
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
+import importlib.util
 import logging
 import os
 import shlex
@@ -35,7 +38,7 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TypeVar
 
@@ -102,18 +105,36 @@ def cache_dir() -> Path:
     return Path(base) / "redplan"
 
 
-def compiled(f: ca.Function) -> ca.Function:
+def compiled(f: ca.Function, key: str | None = None) -> ca.Function:
     """`f` evaluated by compiled C code (same inputs, outputs and results), or `f` itself
-    when compilation is off, no compiler exists, the code is too large or compiling fails."""
-    return try_compiled(f) or f
+    when compilation is off, no compiler exists, the code is too large or compiling fails.
+    `key`: what determines `f` (`derived_key`), else its serialisation."""
+    return try_compiled(f, key) or f
 
 
-def try_compiled(f: ca.Function) -> ca.Function | None:
+def try_compiled(f: ca.Function, key: str | None = None) -> ca.Function | None:
     """`f` as compiled C code, or None (the reason logged) when it is not compiled."""
     cc = compiler()
     if cc is None:
         return None
-    return _or_none(f.name(), lambda: _load_or_build(f, cc))
+    return _or_none(f.name(), lambda: _load_or_build(f, cc, key))
+
+
+def derived_key(recipe: str, bases: Sequence[ca.Function], modules: Sequence[str]) -> str:
+    """The cache key of a function that the code of `modules` derives from `bases` by symbolic
+    differentiation: the recipe (its name and parameters), the bases' serialisations and the
+    modules' text. A KKT system's serialisation is ten to thirty times its criterion's and costs
+    more than planning a small task; the key must name every module whose code shapes the
+    derived function."""
+    return "\n".join([f"derived:{recipe}", *(b.serialize() for b in bases), *(_module_digest(m) for m in modules)])
+
+
+@functools.cache
+def _module_digest(module: str) -> str:
+    spec = importlib.util.find_spec(module)
+    if spec is None or spec.origin is None:
+        raise ValueError(f"no source for module {module}")
+    return f"{module}:{hashlib.sha256(Path(spec.origin).read_bytes()).hexdigest()}"
 
 
 def _or_none(what: str, build: Callable[[], T]) -> T | None:
@@ -128,9 +149,9 @@ def _or_none(what: str, build: Callable[[], T]) -> T | None:
         return None
 
 
-def _load_or_build(f: ca.Function, cc: str) -> ca.Function | None:
+def _load_or_build(f: ca.Function, cc: str, key: str | None = None) -> ca.Function | None:
     name = f.name()
-    lib = _library(name, f.serialize(), lambda: _source(name, [f]), cc)
+    lib = _library(name, key or f.serialize(), lambda: _source(name, [f]), cc)
     return None if lib is None else ca.external(name, str(lib))
 
 
@@ -184,9 +205,9 @@ class NumpyFunction:
         return out
 
 
-def numpy_function(f: ca.Function) -> NumpyFunction:
-    """`compiled(f)` as a `NumpyFunction`."""
-    return NumpyFunction(compiled(f))
+def numpy_function(f: ca.Function, key: str | None = None) -> NumpyFunction:
+    """`compiled(f, key)` as a `NumpyFunction`."""
+    return NumpyFunction(compiled(f, key))
 
 
 def _source(name: str, functions: list[ca.Function]) -> str:

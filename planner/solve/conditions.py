@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from planner.numerics.cache import FunctionCache
-from planner.numerics.codegen import compiled
+from planner.numerics.codegen import compiled, derived_key
 
 Form = Literal["cofactor", "multiplier"]
 SampleClass = Literal["min", "max", "saddle", "degenerate", "none"]
@@ -182,8 +182,17 @@ class StationarityModel:
 
     # ---- numerics over many samples (mapped CasADi functions, batched numpy) ---------------
     @cached_property
+    def _primitives(self) -> ca.Function:
+        """What the numeric functions below are derived from (their compile-cache key)."""
+        return ca.Function("stationarity", [self.q, self.p], [self.objective, self.e, self.J, self.h])
+
+    def _key(self, recipe: str) -> str:
+        return derived_key(f"{recipe} S={np.asarray(self.S).tolist()}", [self._primitives], [__name__])
+
+    @cached_property
     def _report_fn(self) -> ca.Function:
-        return compiled(ca.Function("report", [self.q, self.p], [ca.vec(self.A_user), self.grad_user, self.objective]))
+        return compiled(ca.Function("report", [self.q, self.p], [ca.vec(self.A_user), self.grad_user, self.objective]),
+                        self._key("report"))
 
     @cached_property
     def _constraints(self) -> ca.SX:
@@ -194,7 +203,7 @@ class StationarityModel:
     def _constraint_fn(self) -> ca.Function:
         C = ca.jacobian(self._constraints, self.q)
         g = ca.gradient(self.objective, self.q)
-        return compiled(ca.Function("constraint_jac", [self.q, self.p], [ca.vec(C), g]))
+        return compiled(ca.Function("constraint_jac", [self.q, self.p], [ca.vec(C), g]), self._key("constraint_jac"))
 
     @cached_property
     def _lagrangian_fn(self) -> ca.Function:
@@ -202,7 +211,7 @@ class StationarityModel:
         c = self._constraints
         H = ca.hessian(self.objective - ca.dot(lam, c), self.q)[0]
         return compiled(ca.Function("lagrangian_hessian", [self.q, self.p, lam],
-                                    [ca.vec(H), ca.vec(ca.jacobian(c, self.q))]))
+                                    [ca.vec(H), ca.vec(ca.jacobian(c, self.q))]), self._key("lagrangian_hessian"))
 
     def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         """f over the rows of every argument; outputs as N x (output size) arrays."""

@@ -21,7 +21,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.numerics.cache import FunctionCache
-from planner.numerics.codegen import NumpyFunction, numpy_function
+from planner.numerics.codegen import NumpyFunction, derived_key, numpy_function
 from planner.solve.conditions import StationarityModel
 from planner.task.problem import Level, Problem
 
@@ -30,6 +30,9 @@ T = TypeVar("T")
 
 class DirectKey(NamedTuple):
     name: str
+
+
+DERIVED_FROM_PRIMITIVES = frozenset({"kkt"})  # `direct` functions keyed by `Formulation.derived_key`
 
 
 @dataclass(eq=False)
@@ -49,7 +52,21 @@ class Formulation:
         """The function `name` (a property of this class) for numerical evaluation on numpy
         arrays: compiled C when a compiler is available (`planner.numerics.codegen.numpy_function`);
         the property itself stays symbolic, for building larger expressions."""
-        return self._cache.get(DirectKey(name), lambda: numpy_function(getattr(self, name)))
+        return self._cache.get(DirectKey(name), lambda: numpy_function(
+            getattr(self, name), self.derived_key(name) if name in DERIVED_FROM_PRIMITIVES else None))
+
+    @cached_property
+    def primitives(self) -> ca.Function:
+        """(q, p, hd) -> (the top level's criterion, or nothing; its equalities c): what the
+        KKT functions are derived from."""
+        L = self.top_L if self.top_L is not None else ca.SX(0, 1)
+        return ca.Function("primitives", [self.q, self.p, self.hd], [L, self.constraints])
+
+    def derived_key(self, recipe: str, *modules: str) -> str:
+        """The compile-cache key of a function the code of this module (and `modules`) derives
+        from `primitives` (`planner.numerics.codegen.derived_key`)."""
+        return derived_key(f"{recipe} n={self.n} m={self.m} k={self.k}", [self.primitives],
+                           [__name__, *modules])
 
     def built(self, key: Hashable, build: Callable[[], T]) -> T:
         """An object built from these functions once (solvers, sweeps, NLPs), shared by every

@@ -83,7 +83,7 @@ class NewtonSweep:
             Fr_i, Jr_i, _, _ = kkt(zi, pk)
             zi = zi - ca.solve(Jr_i, Fr_i, "qr")
         step = step_to(zi)
-        compiled = try_compiled(step)
+        compiled = try_compiled(step, form.derived_key(f"sweep_step {SWEEP_NEWTON_IT}", __name__))
         self.compiled = compiled is not None
         self.step = compiled or step
         self._sweeps: dict[int, NumpyFunction] = {}  # by run size, at most len(CHUNKS)

@@ -39,6 +39,28 @@ def test_compiled_equals_virtual_machine_and_is_cached(tmp_path, monkeypatch):
     assert libs[0].stat().st_mtime_ns == mtime
 
 
+def test_a_derived_function_is_cached_under_what_it_is_derived_from(tmp_path, monkeypatch):
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 3)
+
+    def derived(c: float) -> tuple[ca.Function, str]:
+        base = ca.Function("base", [x], [ca.sin(x[0]) * x[1] ** 2 + c * x[2] ** 3])
+        L = base(x)
+        f = ca.Function("probe_hessian", [x], [ca.hessian(L, x)[0]])
+        return f, codegen.derived_key("hessian", [base], [__name__])
+
+    f, key = derived(1.0)
+    g = codegen.compiled(f, key)
+    X = np.random.default_rng(1).normal(size=(3, 20))
+    np.testing.assert_array_equal(np.array(f.map(20)(X)), np.array(g.map(20)(X)))
+    assert key == derived(1.0)[1] and key != derived(2.0)[1]  # the base decides
+    assert key != codegen.derived_key("gradient", [derived(1.0)[0]], [__name__])  # and the recipe
+    assert __name__.rsplit(".", 1)[-1] in key  # and this module's text
+    monkeypatch.setattr(ca.Function, "serialize", lambda self, *a: pytest.fail("serialised the derived function"))
+    monkeypatch.setattr(codegen, "_source", lambda *_: pytest.fail("a cache hit generated code"))
+    assert codegen.compiled(f, "\n".join(key.split("\n"))).class_name() == "External"
+
+
 def test_compilation_off_and_too_large_stay_in_the_virtual_machine(tmp_path, monkeypatch):
     monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
     f = _fn("probe_off")
