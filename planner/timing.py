@@ -104,10 +104,19 @@ class Dynamics:
         """Rigid-body torque (no friction)."""
         return pin.rnea(self.model, self.data, self.robot.pin_q(q), qd, qdd).copy()
 
+    def rnea_rows(self, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray) -> np.ndarray:
+        """Rigid-body torques (no friction) at the rows of Q, QD, QDD (N x n)."""
+        configs = self.robot.pin_configurations(Q)
+        QD, QDD = np.broadcast_to(QD, np.shape(Q)), np.broadcast_to(QDD, np.shape(Q))
+        out = np.empty(np.shape(Q))
+        for k in range(len(out)):
+            out[k] = pin.rnea(self.model, self.data, configs[k], QD[k], QDD[k])
+        return out
+
     def torque(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """tau = M qdd + C qd + G + V qd for rows of q, qd, qdd."""
         q, qd, qdd = np.atleast_2d(q), np.atleast_2d(qd), np.atleast_2d(qdd)
-        return np.array([self.rnea(a, b, c) + self.V * b for a, b, c in zip(q, qd, qdd, strict=True)])
+        return self.rnea_rows(q, qd, qdd) + self.V * qd
 
 
 class _Deferred:
@@ -184,9 +193,9 @@ def _toppra() -> Any:
             n = self.dof
             p, ps, pss = path(gridpoints), path(gridpoints, 1), path(gridpoints, 2)
             zero = np.zeros(n)
-            c = np.array([self.dyn.rnea(x, zero, zero) for x in p])
-            a = np.array([self.dyn.rnea(x, zero, y) for x, y in zip(p, ps, strict=True)]) - c
-            b = np.array([self.dyn.rnea(x, y, z) for x, y, z in zip(p, ps, pss, strict=True)]) - c
+            c = self.dyn.rnea_rows(p, zero, zero)
+            a = self.dyn.rnea_rows(p, zero, ps) - c
+            b = self.dyn.rnea_rows(p, ps, pss) - c
             fb = self.friction_bound(gridpoints, ps)
             lim = self.limit[None, :] - fb
             F = np.repeat(np.vstack([np.eye(n), -np.eye(n)])[None], len(gridpoints), axis=0)
@@ -262,8 +271,7 @@ def verify(dyn: Dynamics, q, qd, qdd, limits: TimingLimits) -> tuple[np.ndarray,
 def _check_static(dyn: Dynamics, Q: np.ndarray, t: np.ndarray, limits: TimingLimits) -> None:
     """A limit too small to hold the arm still can never be met: say where."""
     zero = np.zeros(Q.shape[1])
-    for k, q in enumerate(Q):
-        g = dyn.rnea(q, zero, zero)
+    for k, g in enumerate(dyn.rnea_rows(Q, zero, zero)):
         bad = np.flatnonzero(np.abs(g) > limits.torque)
         if bad.size:
             j = int(bad[0])

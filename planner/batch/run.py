@@ -38,7 +38,6 @@ from typing import Any
 
 import h5py
 import numpy as np
-from scipy.integrate import trapezoid
 
 from planner.api import load_problem, plan_and_time
 from planner.criteria import CATALOGUE, make_criterion
@@ -187,7 +186,7 @@ def score(problem, Q: np.ndarray, scored: Sequence[str], score_params: dict[str,
         except PlannerError:
             row[f"{name}_int"], row[f"{name}_max"] = "", ""
             continue
-        integral = float(trapezoid(vals, t)) if len(t) > 1 else float(vals[0])
+        integral = float(np.trapezoid(vals, t)) if len(t) > 1 else float(vals[0])
         row[f"{name}_int"], row[f"{name}_max"] = integral, float(vals.max())
     return row
 
@@ -479,7 +478,31 @@ def _markdown(rows: list[dict[str, Any]], scored: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _normalised(group: list[dict[str, Any]], scored: Sequence[str]) -> np.ndarray:
+    """One task's plans (rows) scored on every criterion (columns), per column 0 = the best
+    plan of the task, 1 = the worst (sense-aware); NaN where a score is missing."""
+    M = np.full((len(group), len(scored)), np.nan)
+    for i, r in enumerate(group):
+        for j, c in enumerate(scored):
+            v = r.get(f"{c}_int", "")
+            if v not in ("", None):
+                M[i, j] = float(v)
+    N = np.full_like(M, np.nan)
+    for j, c in enumerate(scored):
+        col = M[:, j]
+        fin = np.isfinite(col)
+        if not fin.any():
+            continue
+        lo, hi = col[fin].min(), col[fin].max()
+        span = hi - lo if hi > lo else 1.0
+        N[fin, j] = (col[fin] - lo) / span if _sense(c) != "max" else (hi - col[fin]) / span
+        # an infinite score (a criterion singular on the plan) is the worst or best end of the scale
+        N[np.isinf(col), j] = (np.sign(col[np.isinf(col)]) > 0) == (_sense(c) != "max")
+    return N
+
+
 def _heatmap(rows: list[dict[str, Any]], scored: Sequence[str], out: Path) -> bool:
+    """Every task's plans in one image: a block of rows per task, normalised per task."""
     ok = [r for r in rows if r.get("status") not in ("error", "n/a")]
     if not ok or not scored:
         return False
@@ -489,32 +512,16 @@ def _heatmap(rows: list[dict[str, Any]], scored: Sequence[str], out: Path) -> bo
     import matplotlib.pyplot as plt
 
     tasks = list(dict.fromkeys(r["task"] for r in ok))
-    fig, axes = plt.subplots(len(tasks), 1, figsize=(max(7.0, 1.5 + 0.9 * len(scored)), 1.2 + 0.5 * len(ok)),
-                             squeeze=False, constrained_layout=True)
-    for ax, task in zip(axes[:, 0], tasks, strict=True):
-        group = [r for r in ok if r["task"] == task]
-        M = np.full((len(group), len(scored)), np.nan)
-        for i, r in enumerate(group):
-            for j, c in enumerate(scored):
-                v = r.get(f"{c}_int", "")
-                if v not in ("", None):
-                    M[i, j] = float(v)
-        # per column: 0 = best plan of this task, 1 = worst (sense-aware)
-        N = np.full_like(M, np.nan)
-        for j, c in enumerate(scored):
-            col = M[:, j]
-            fin = np.isfinite(col)
-            if not fin.any():
-                continue
-            lo, hi = col[fin].min(), col[fin].max()
-            span = hi - lo if hi > lo else 1.0
-            N[fin, j] = (col[fin] - lo) / span if _sense(c) != "max" else (hi - col[fin]) / span
-            # an infinite score (a criterion singular on the plan) is the worst or best end of the scale
-            N[np.isinf(col), j] = (np.sign(col[np.isinf(col)]) > 0) == (_sense(c) != "max")
-        ax.imshow(N, cmap="RdYlGn_r", vmin=0, vmax=1, aspect="auto")
-        ax.set_xticks(range(len(scored)), scored, rotation=45, ha="right", fontsize=7)
-        ax.set_yticks(range(len(group)), [r["criterion"] for r in group], fontsize=7)
-        ax.set_title(f"{task}: criterion optimised (rows) scored on (columns); green = best", fontsize=8)
+    groups = [[r for r in ok if r["task"] == task] for task in tasks]
+    N = np.vstack([_normalised(g, scored) for g in groups])
+    labels = [f"{r['task']}: {r['criterion']}" for g in groups for r in g]
+    fig, ax = plt.subplots(figsize=(max(6.0, 3.5 + 0.9 * len(scored)), 1.5 + 0.22 * len(ok)), layout="constrained")
+    ax.imshow(N, cmap="RdYlGn_r", vmin=0, vmax=1, aspect="auto", interpolation="nearest")
+    for edge in np.cumsum([len(g) for g in groups])[:-1]:
+        ax.axhline(edge - 0.5, color="white", linewidth=2.5)
+    ax.set_xticks(range(len(scored)), scored, rotation=45, ha="right", fontsize=7)
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.set_title("criterion optimised (rows) scored on (columns), per task: green = best", fontsize=8)
     fig.savefig(out, dpi=90)
     plt.close(fig)
     return True

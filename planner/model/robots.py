@@ -153,15 +153,26 @@ class Robot:
 
     def pin_q(self, q: np.ndarray) -> np.ndarray:
         """Pinocchio configuration vector for redplan joint vector q (n,)."""
-        q = np.asarray(q, dtype=float)
-        out = pin.neutral(self.model)
-        for j in self.joints:
-            if j.kind == "continuous":
-                out[j.idx_q] = np.cos(q[j.idx_v])
-                out[j.idx_q + 1] = np.sin(q[j.idx_v])
-            else:
-                out[j.idx_q] = q[j.idx_v]
+        return self.pin_configurations(np.asarray(q, dtype=float)[None])[0]
+
+    def pin_configurations(self, Q: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration vectors (N x nq) for the rows of Q (N x n): a continuous
+        joint's angle as (cos, sin), every other joint's value as it is."""
+        neutral, plain_q, plain_v, cont_q, cont_v = self._pin_map
+        Q = np.asarray(Q, dtype=float)
+        out = np.repeat(neutral[None], len(Q), axis=0)
+        out[:, plain_q] = Q[:, plain_v]
+        out[:, cont_q] = np.cos(Q[:, cont_v])
+        out[:, cont_q + 1] = np.sin(Q[:, cont_v])
         return out
+
+    @cached_property
+    def _pin_map(self) -> tuple[np.ndarray, ...]:
+        cont = [j for j in self.joints if j.kind == "continuous"]
+        plain = [j for j in self.joints if j.kind != "continuous"]
+        return (pin.neutral(self.model), np.array([j.idx_q for j in plain], dtype=int),
+                np.array([j.idx_v for j in plain], dtype=int), np.array([j.idx_q for j in cont], dtype=int),
+                np.array([j.idx_v for j in cont], dtype=int))
 
     # ---- derived robots ----------------------------------------------------
     def with_coordinates(self, coordinates: Coordinates) -> Robot:

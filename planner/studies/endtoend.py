@@ -14,9 +14,16 @@
 - collision cases: each obstacle task against the same task without its environment
   (plan time, in-process, functions built), and the exact clearance check (coal on
   the collision meshes) per sample;
-- `redplan batch problems/robots --criteria gravity,manipulability,joint_limits`,
-  with the per-start search (`initial.search: per-start`, the search of the issue's
-  "today") and with the batched one, side by side.
+- `redplan batch problems/robots --criteria gravity,manipulability,joint_limits`:
+  the issue's "today" is the code of `BASELINE_REVISION`, the revision the issue was
+  filed against, run on its own task files (`git archive` into a temporary folder, its
+  own compiled functions cached like the current code's) next to the current code on
+  the same files, alternately; and the current code on today's problems/robots with the
+  per-start search (`initial.search: per-start`) and the batched one.
+
+Whole processes run with Python's bytecode cache, as an installed package has it (a
+machine that sets PYTHONDONTWRITEBYTECODE compiles every module of redplan in every
+process otherwise, about 0.1 s), after one untimed run.
 
 The targets are stated next to the measured figures; nothing here asserts them.
 """
@@ -65,12 +72,23 @@ def _stages(task: Path, samples: int | None = None) -> dict[str, float]:
             "total": load + s.total + timing + write}
 
 
-def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 3) -> float:
+def _bytecode_env(env: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment with Python's bytecode cache on, kept out of the source tree."""
+    out = {**(os.environ if env is None else env), "PYTHONPYCACHEPREFIX": str(Path(tempfile.gettempdir()) /
+                                                                              "redplan-bench-pycache")}
+    out.pop("PYTHONDONTWRITEBYTECODE", None)
+    return out
+
+
+def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 3, cwd: Path = ROOT, *,
+             warm: bool = True) -> float:
+    """Median wall time of `repeats` runs of a command, after one untimed run where `warm`."""
     times = []
-    for _ in range(repeats):
+    for i in range(repeats + warm):
         t0 = time.perf_counter()
-        subprocess.run(args, cwd=ROOT, env=env, capture_output=True, check=False)
-        times.append(time.perf_counter() - t0)
+        subprocess.run(args, cwd=cwd, env=_bytecode_env(env), capture_output=True, check=False)
+        if i >= warm:
+            times.append(time.perf_counter() - t0)
     return statistics.median(times)
 
 
@@ -187,7 +205,37 @@ def _batch(folder: Path, search: str, out: Path) -> float:
         data.pop("output", None)
         (tasks / task.name).write_text(yaml.safe_dump(data, sort_keys=False))
     return _process([sys.executable, "-m", "cli.main", "-q", "batch", str(tasks), "--criteria", BATCH_CRITERIA,
-                     "-o", str(out / f"batch-{search}")], repeats=1)
+                     "-o", str(out / f"batch-{search}")], repeats=1, warm=False)
+
+
+BASELINE_REVISION = "c192f0b"  # the code issue 18 was filed against ("today's")
+
+
+def _baseline_batch(out: Path, rounds: int = 2) -> dict[str, Any] | None:
+    """`redplan batch` of BASELINE_REVISION's problems/robots by that revision's code and by the
+    current code, alternately after one untimed run of each (median wall times); None where the
+    revision is not at hand (no git, or a copy without the history)."""
+    tree = out / "baseline"
+    tree.mkdir(parents=True)
+    try:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", BASELINE_REVISION], capture_output=True,
+                                 check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    tasks = str(tree / "problems" / "robots")
+
+    then = {**os.environ, "PYTHONPATH": str(tree)}
+    runs: dict[str, list[float]] = {"baseline": [], "current": []}
+    for i in range(rounds + 1):
+        for key, env, cwd in (("baseline", then, tree), ("current", None, ROOT)):
+            args = [sys.executable, "-m", "cli.main", "-q", "batch", tasks, "--criteria", BATCH_CRITERIA,
+                    "-o", str(out / f"{key}{i}")]
+            t = _process(args, env=env, repeats=1, cwd=cwd, warm=False)
+            if i:  # the first run of each fills its compile cache
+                runs[key].append(t)
+    return {"revision": BASELINE_REVISION, "tasks": len(list((tree / "problems" / "robots").glob("*.yaml"))),
+            **{k: statistics.median(v) for k, v in runs.items()}}
 
 
 def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, Any]:
@@ -211,7 +259,7 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         times = []
         for i in range(2):
             cold["REDPLAN_CACHE"] = str(Path(d) / f"cold{i}")
-            times.append(_process([*redplan, "-q", "plan", case, "-o", target], env=cold, repeats=1))
+            times.append(_process([*redplan, "-q", "plan", case, "-o", target], env=cold, repeats=1, warm=False))
         proc["redplan plan 3.2 (empty cache)"] = statistics.median(times)
     pose = ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"
     for N in (1000, 5000):
@@ -239,6 +287,10 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
             progress(f"batch problems/robots, initial.search: {search}")
         with tempfile.TemporaryDirectory() as d:
             out["batch"][search] = _batch(ROOT / "problems" / "robots", search, Path(d))
+    if progress:
+        progress(f"batch problems/robots of {BASELINE_REVISION}: that code and this one")
+    with tempfile.TemporaryDirectory() as d:
+        out["baseline_batch"] = _baseline_batch(Path(d))
     return out
 
 
@@ -271,10 +323,12 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
             rows.append((f"the batched start search at least as good as {against} on every problem",
                          f"{len(starts) - len(worse)} of {len(starts)}" + (f" (worse: {', '.join(worse)})"
                                                                            if worse else ""), not worse))
-    if e2e.get("batch"):
-        old, new = e2e["batch"]["per-start"], e2e["batch"]["batched"]
-        rows.append((f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` at least 3x faster than with "
-                     "the per-start search", f"{old:.1f} s / {new:.1f} s = {old / new:.1f}x", old >= 3 * new))
+    base = e2e.get("baseline_batch")
+    if base:
+        old, new = base["baseline"], base["current"]
+        rows.append((f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` at least 3x faster than "
+                     f"today's (the code of {base['revision']}, on its {base['tasks']} task files)",
+                     f"{old:.1f} s / {new:.1f} s = {old / new:.2f}x", old >= 3 * new))
     for name, c in e2e.get("collision", {}).items():
         if np.isfinite(c.get("reference", np.nan)):
             ratio = c["summed"] / c["reference"]
@@ -334,6 +388,13 @@ def markdown(e2e: dict[str, Any]) -> str:
         lines += ["", f"`redplan batch problems/robots --criteria {BATCH_CRITERIA}` (whole process, 2 workers) [s]:",
                   "", "| initial.search | wall time |", "|---|---|"]
         lines += [f"| {k} | {v:.1f} |" for k, v in e2e["batch"].items()]
+    base = e2e.get("baseline_batch")
+    if base:
+        lines += ["", f"The same batch of the {base['tasks']} task files of revision {base['revision']} (the code "
+                  "issue 18 was filed against), by that code and by this one, alternately (whole process, "
+                  "2 workers, median of two after one untimed run each) [s]:", "",
+                  "| code | wall time |", "|---|---|",
+                  f"| {base['revision']} | {base['baseline']:.1f} |", f"| this | {base['current']:.1f} |"]
     lines += ["", "Targets (issue 18):", "", "| target | measured | met |", "|---|---|---|"]
     lines += [f"| {t} | {m} | {'yes' if ok else 'no'} |" for t, m, ok in targets(e2e)]
     return "\n".join(lines) + "\n"

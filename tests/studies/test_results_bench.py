@@ -100,3 +100,21 @@ def test_end_to_end_report_states_every_target_with_its_measurement():
     assert [ok for _, _, ok in rows[1:]] == [False, True, False, False, True]
     text = markdown(e2e)
     assert "| a |" in text and "Targets (issue 18)" in text and text.count("| no |") == 4
+
+
+def test_the_batch_target_compares_the_baseline_revision_with_this_code():
+    from planner.studies.endtoend import BASELINE_REVISION, markdown, targets
+
+    stage = {"load": 0.1, "initial": 0.05, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "timing": 0.1,
+             "write": 0.01, "total": 0.32}
+    e2e = {"problems": {"a": stage}, "process": {"import casadi, pinocchio": 0.2, "redplan check 3.2": 0.35,
+                                                 "redplan plan 3.2 (warm cache)": 0.7,
+                                                 "redplan plan 3.2 (empty cache)": 1.0},
+           "panda": {1000: {"total": 0.1, "initial": 0.05}, 5000: {"total": 0.4, "initial": 0.05}},
+           "batch": {"per-start": 30.0, "batched": 20.0},
+           "baseline_batch": {"revision": BASELINE_REVISION, "tasks": 12, "baseline": 42.0, "current": 13.9}}
+    (row,) = [r for r in targets(e2e) if "redplan batch" in r[0]]
+    assert BASELINE_REVISION in row[0] and row[1] == "42.0 s / 13.9 s = 3.02x" and row[2] is True
+    e2e["baseline_batch"]["current"] = 14.1
+    assert [r for r in targets(e2e) if "redplan batch" in r[0]][0][2] is False
+    assert f"| {BASELINE_REVISION} | 42.0 |" in markdown(e2e)
