@@ -120,6 +120,21 @@ def try_compiled(f: ca.Function, key: str | None = None) -> ca.Function | None:
     return _or_none(f.name(), lambda: _load_or_build(f, cc, key))
 
 
+def compiled_lazily(name: str, key: str, build: Callable[[], ca.Function]) -> ca.Function:
+    """What `compiled(build(), key)` returns, without calling `build` when the library of `key`
+    is in the cache: building a KKT system's derivatives symbolically costs more than loading
+    its compiled code. `build()` must return a function called `name`."""
+    cc = compiler()
+    if cc is not None:
+        lib, _ = _paths(name, key, cc)
+        if lib.exists():
+            return ca.external(name, str(lib))
+    f = build()
+    if f.name() != name:
+        raise ValueError(f"compiled_lazily({name!r}): build() returned {f.name()!r}")
+    return compiled(f, key)
+
+
 def derived_key(recipe: str, bases: Sequence[ca.Function], modules: Sequence[str]) -> str:
     """The cache key of a function that the code of `modules` derives from `bases` by symbolic
     differentiation: the recipe (its name and parameters), the bases' serialisations and the

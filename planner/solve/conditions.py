@@ -20,6 +20,7 @@ basis of the null space of the active constraint Jacobian.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
@@ -28,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from planner.numerics.cache import FunctionCache
-from planner.numerics.codegen import compiled, derived_key
+from planner.numerics.codegen import compiled_lazily, derived_key
 
 Form = Literal["cofactor", "multiplier"]
 SampleClass = Literal["min", "max", "saddle", "degenerate", "none"]
@@ -186,32 +187,38 @@ class StationarityModel:
         """What the numeric functions below are derived from (their compile-cache key)."""
         return ca.Function("stationarity", [self.q, self.p], [self.objective, self.e, self.J, self.h])
 
-    def _key(self, recipe: str) -> str:
-        return derived_key(f"{recipe} S={np.asarray(self.S).tolist()}", [self._primitives], [__name__])
+    def _compiled(self, name: str, build: Callable[[], ca.Function]) -> ca.Function:
+        return compiled_lazily(name, derived_key(f"{name} S={np.asarray(self.S).tolist()}", [self._primitives],
+                                                 [__name__]), build)
 
     @cached_property
     def _report_fn(self) -> ca.Function:
-        return compiled(ca.Function("report", [self.q, self.p], [ca.vec(self.A_user), self.grad_user, self.objective]),
-                        self._key("report"))
+        return self._compiled("report", lambda: ca.Function(
+            "report", [self.q, self.p], [ca.vec(self.A_user), self.grad_user, self.objective]))
 
     @cached_property
     def _constraints(self) -> ca.SX:
         """c = [e; h] (m + k rows), the equalities the multipliers belong to."""
         return ca.vertcat(self.e, self.h) if self.k else self.e
 
-    @cached_property
-    def _constraint_fn(self) -> ca.Function:
+    def _constraint_function(self) -> ca.Function:
         C = ca.jacobian(self._constraints, self.q)
         g = ca.gradient(self.objective, self.q)
-        return compiled(ca.Function("constraint_jac", [self.q, self.p], [ca.vec(C), g]), self._key("constraint_jac"))
+        return ca.Function("constraint_jac", [self.q, self.p], [ca.vec(C), g])
 
     @cached_property
-    def _lagrangian_fn(self) -> ca.Function:
+    def _constraint_fn(self) -> ca.Function:
+        return self._compiled("constraint_jac", self._constraint_function)
+
+    def _lagrangian_function(self) -> ca.Function:
         lam = ca.SX.sym("lam", self.m + self.k)
         c = self._constraints
         H = ca.hessian(self.objective - ca.dot(lam, c), self.q)[0]
-        return compiled(ca.Function("lagrangian_hessian", [self.q, self.p, lam],
-                                    [ca.vec(H), ca.vec(ca.jacobian(c, self.q))]), self._key("lagrangian_hessian"))
+        return ca.Function("lagrangian_hessian", [self.q, self.p, lam], [ca.vec(H), ca.vec(ca.jacobian(c, self.q))])
+
+    @cached_property
+    def _lagrangian_fn(self) -> ca.Function:
+        return self._compiled("lagrangian_hessian", self._lagrangian_function)
 
     def _mapped(self, f: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         """f over the rows of every argument; outputs as N x (output size) arrays."""

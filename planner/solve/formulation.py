@@ -21,7 +21,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.numerics.cache import FunctionCache
-from planner.numerics.codegen import NumpyFunction, derived_key, numpy_function
+from planner.numerics.codegen import NumpyFunction, compiled_lazily, derived_key, numpy_function
 from planner.solve.conditions import StationarityModel
 from planner.task.problem import Level, Problem
 
@@ -29,6 +29,10 @@ T = TypeVar("T")
 
 
 class DirectKey(NamedTuple):
+    name: str
+
+
+class SymbolicKey(NamedTuple):
     name: str
 
 
@@ -52,8 +56,10 @@ class Formulation:
         """The function `name` (a property of this class) for numerical evaluation on numpy
         arrays: compiled C when a compiler is available (`planner.numerics.codegen.numpy_function`);
         the property itself stays symbolic, for building larger expressions."""
-        return self._cache.get(DirectKey(name), lambda: numpy_function(
-            getattr(self, name), self.derived_key(name) if name in DERIVED_FROM_PRIMITIVES else None))
+        if name in DERIVED_FROM_PRIMITIVES:
+            return self._cache.get(DirectKey(name), lambda: NumpyFunction(
+                compiled_lazily(name, self.derived_key(name), lambda: getattr(self, name))))
+        return self._cache.get(DirectKey(name), lambda: numpy_function(getattr(self, name)))
 
     @cached_property
     def primitives(self) -> ca.Function:
@@ -200,9 +206,13 @@ class Formulation:
     def constraint_jacobian(self) -> ca.SX:
         return ca.jacobian(self.constraints, self.q)
 
-    @cached_property
+    @property
     def kkt(self) -> ca.Function:
-        """F(z, p, hd, q_prev) and dF/dz, z = [q; mu] (or z = q when square without L)."""
+        """F(z, p, hd, q_prev) and dF/dz, z = [q; mu] (or z = q when square without L); built
+        on first use (a compiled copy is loaded without it) and shared with every rebinding."""
+        return self._cache.get(SymbolicKey("kkt"), self._kkt)
+
+    def _kkt(self) -> ca.Function:
         qprev = ca.SX.sym("qprev", self.n)
         r_free = self.n - self.m - self.k
         C, c = self.constraint_jacobian, self.constraints
@@ -218,7 +228,8 @@ class Formulation:
 
     @property
     def z_size(self) -> int:
-        return self.kkt.size1_in(0)
+        """Unknowns of `kkt` (known without building it): [q; mu], or q alone when square without L."""
+        return self.n + (self.m + self.k if self.has_L or self.n - self.m - self.k > 0 else 0)
 
     # ---- level objectives ------------------------------------------------------------
     @cached_property

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
-from planner.numerics.codegen import NumpyFunction, try_compiled
+from planner.numerics.codegen import NumpyFunction, compiled_lazily
 from planner.solve.formulation import Formulation
 
 CHUNKS = (4, 8, 16, 32, 64)  # samples per compiled Newton sweep; the size adapts to failures
@@ -56,36 +56,8 @@ class NewtonSweep:
 
     def __init__(self, form: Formulation) -> None:
         self.form = form
-        n, nz = form.n, form.z_size
-        n_p, n_h = form.p.shape[0], form.hd.shape[0]
-        z = ca.SX.sym("z", nz)  # [q; mu]
-        par = ca.SX.sym("par", n_p + n_h + 3 * n)  # [p; hd; q_prev; a; b]
-        a, bnd = par[n_p + n_h + n : n_p + n_h + 2 * n], par[n_p + n_h + 2 * n :]
-        F, Jz = form.kkt(z, par[:n_p], par[n_p : n_p + n_h], par[n_p + n_h : n_p + n_h + n])
-        Fr = ca.vertcat((1 - a) * F[:n] + a * (z[:n] - bnd), F[n:])
-        held = ca.diag(1 - a) @ Jz[:n, :] + ca.horzcat(ca.diag(a), ca.SX(n, nz - n))
-        kkt = ca.Function("kkt_held", [z, par], [Fr, ca.vertcat(held, Jz[n:, :]), F, Jz])
-        X = ca.MX.sym("X", nz + 2 * n)  # [z_{k-1}; nu_{k-1}; q_{k-2}]
-        U = ca.MX.sym("U", n_p + n_h + 2 * n)  # [p_k; hd; a; b]
-        q1, q2 = X[:n], X[nz + n :]
-        pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
-        zk = ca.vertcat(2 * q1 - q2, X[n:nz])
-
-        def step_to(zi: ca.MX) -> ca.Function:
-            """The next state [z; nu; q_{k-1}], the residual max-norm and vec(KKT matrix) at zi."""
-            Fr_i, _, F_i, Jz_i = kkt(zi, pk)
-            nu = pk[n_p + n_h + n : n_p + n_h + 2 * n] * F_i[:n]
-            return ca.Function("sweep_step", [X, U],
-                               [ca.vertcat(zi, nu, q1), ca.mmax(ca.fabs(Fr_i)), ca.vec(Jz_i)])
-
-        zi = zk
-        for _ in range(SWEEP_NEWTON_IT):
-            Fr_i, Jr_i, _, _ = kkt(zi, pk)
-            zi = zi - ca.solve(Jr_i, Fr_i, "qr")
-        step = step_to(zi)
-        compiled = try_compiled(step, form.derived_key(f"sweep_step {SWEEP_NEWTON_IT}", __name__))
-        self.compiled = compiled is not None
-        self.step = compiled or step
+        key = form.derived_key(f"sweep_step {SWEEP_NEWTON_IT}", __name__)
+        self.step = compiled_lazily("sweep_step", key, lambda: _sweep_step(form))
         self._sweeps: dict[int, NumpyFunction] = {}  # by run size, at most len(CHUNKS)
 
     def sweep(self, size: int) -> NumpyFunction:
@@ -107,3 +79,28 @@ class NewtonSweep:
             return SweepRun(np.full((len(U), nz + n), np.nan), np.full(len(U), np.inf), nan[:, :n, :n], nan[:, n:, :n])
         K = K[:, : len(U)].T.reshape(len(U), nz, nz).transpose(0, 2, 1)  # columns were stacked
         return SweepRun(X[: nz + n, : len(U)].T, R.ravel()[: len(U)], K[:, :n, :n], K[:, n:, :n])
+
+
+def _sweep_step(form: Formulation) -> ca.Function:
+    """One step of the sweep as one function: X = [z_{k-1}; nu_{k-1}; q_{k-2}], U = [p_k; hd; a; b]
+    -> (the next state [z; nu; q_{k-1}], the residual max-norm, vec(KKT matrix))."""
+    n, nz = form.n, form.z_size
+    n_p, n_h = form.p.shape[0], form.hd.shape[0]
+    z = ca.SX.sym("z", nz)  # [q; mu]
+    par = ca.SX.sym("par", n_p + n_h + 3 * n)  # [p; hd; q_prev; a; b]
+    a, bnd = par[n_p + n_h + n : n_p + n_h + 2 * n], par[n_p + n_h + 2 * n :]
+    F, Jz = form.kkt(z, par[:n_p], par[n_p : n_p + n_h], par[n_p + n_h : n_p + n_h + n])
+    Fr = ca.vertcat((1 - a) * F[:n] + a * (z[:n] - bnd), F[n:])
+    held = ca.diag(1 - a) @ Jz[:n, :] + ca.horzcat(ca.diag(a), ca.SX(n, nz - n))
+    kkt = ca.Function("kkt_held", [z, par], [Fr, ca.vertcat(held, Jz[n:, :]), F, Jz])
+    X = ca.MX.sym("X", nz + 2 * n)
+    U = ca.MX.sym("U", n_p + n_h + 2 * n)
+    q1, q2 = X[:n], X[nz + n :]
+    pk = ca.vertcat(U[: n_p + n_h], q1, U[n_p + n_h :])
+    zi = ca.vertcat(2 * q1 - q2, X[n:nz])
+    for _ in range(SWEEP_NEWTON_IT):
+        Fr_i, Jr_i, _, _ = kkt(zi, pk)
+        zi = zi - ca.solve(Jr_i, Fr_i, "qr")
+    Fr_i, _, F_i, Jz_i = kkt(zi, pk)
+    nu = pk[n_p + n_h + n : n_p + n_h + 2 * n] * F_i[:n]
+    return ca.Function("sweep_step", [X, U], [ca.vertcat(zi, nu, q1), ca.mmax(ca.fabs(Fr_i)), ca.vec(Jz_i)])

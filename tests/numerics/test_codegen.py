@@ -61,6 +61,27 @@ def test_a_derived_function_is_cached_under_what_it_is_derived_from(tmp_path, mo
     assert codegen.compiled(f, "\n".join(key.split("\n"))).class_name() == "External"
 
 
+def test_a_cached_library_is_loaded_without_building_its_function(tmp_path, monkeypatch):
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    built = []
+
+    def build() -> ca.Function:
+        built.append(1)
+        return ca.Function("probe_lazy", [x], [ca.hessian(ca.sin(x[0]) * x[1] ** 3, x)[0]])
+
+    f = codegen.compiled_lazily("probe_lazy", "key 1", build)
+    g = codegen.compiled_lazily("probe_lazy", "key 1", build)  # cached: not built again
+    assert built == [1] and f.class_name() == g.class_name() == "External"
+    np.testing.assert_array_equal(np.array(g([0.3, -1.2])), np.array(build()([0.3, -1.2])))
+    codegen.compiled_lazily("probe_lazy", "key 2", build)  # another key is another library
+    assert len(built) == 3
+    with pytest.raises(ValueError, match="probe_other"):
+        codegen.compiled_lazily("probe_other", "key 3", build)
+    monkeypatch.setenv("REDPLAN_COMPILE", "0")
+    assert codegen.compiled_lazily("probe_lazy", "key 1", build).class_name() == "SXFunction"
+
+
 def test_compilation_off_and_too_large_stay_in_the_virtual_machine(tmp_path, monkeypatch):
     monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
     f = _fn("probe_off")
