@@ -126,26 +126,32 @@ def _summed_cost(result: Any) -> float:
     return float(np.sum(form.top_costs(result.Q, pr.params)))
 
 
-def _constrained_reference(result: Any) -> tuple[float, float, float]:
+def _constrained_reference(result: Any) -> tuple[float, float, float, int]:
     """The references of issue 16 (r = 1), from a dense sweep of the self-motion manifold at every
     sample: the smallest top-level objective among the configurations that keep the margin (exact
     clearance) and among all, summed; no continuity between samples, so no plan can be below
     them (up to the sweep's resolution), and a plan that must switch branches is well above them.
     Third, the continuous one: the least sum over sweep nodes that keep the margin, joined by steps
     of at most max_step (dynamic programming; from the task's start where it gives one): what a
-    plan that switches branches can reach, up to the sweep's resolution."""
+    plan that switches branches can reach, up to the sweep's resolution. Fourth, how often the
+    per-sample reference's minimisers of neighbouring samples are more than max_step apart: a
+    motion cannot follow it there (it jumps between branches of the self-motion manifold)."""
     pr = result.problem
     form = planner_for(pr).formulation
     nodes = sweep_manifold(form, grid=90, seeds=4)
-    clear_total, total, costs = 0.0, 0.0, []
+    clear_total, total, costs, minimisers = 0.0, 0.0, [], []
     for k, K in enumerate(nodes):
         cost = form.top_costs(K, pr.params[k])
         ok = pr.scene.clearance(K).distance >= pr.margin
         if not ok.any():
-            return float("nan"), float("nan"), float("nan")
+            return float("nan"), float("nan"), float("nan"), 0
         clear_total += float(cost[ok].min())
         total += float(cost.min())
         costs.append(np.where(ok, cost, np.inf))
+        minimisers.append(K[int(np.argmin(costs[-1]))])
+    steps = np.abs(np.diff(pr.robot.wrap(np.array(minimisers)), axis=0))
+    steps = np.where(pr.robot.periodic, np.minimum(steps, 2 * np.pi - steps), steps)
+    jumps = int((steps.max(axis=1) > pr.options.max_step).sum())
     if pr.q_start is not None:  # the task gives its start: the reference starts there too
         nodes[0], costs[0] = result.Q[:1], form.top_costs(result.Q[:1], pr.params[0])
     try:
@@ -153,7 +159,7 @@ def _constrained_reference(result: Any) -> tuple[float, float, float]:
         continuous = float(sum(costs[k][i] for k, i in enumerate(choice)))
     except PlanningError:
         continuous = float("nan")
-    return clear_total, total, continuous
+    return clear_total, total, continuous, jumps
 
 
 def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[str, float]:
@@ -163,10 +169,10 @@ def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[
     t0 = time.perf_counter()
     scene.clearance(result.Q, remembered=False)
     per_sample = (time.perf_counter() - t0) / len(result.Q)
-    reference, free_reference, continuous = (_constrained_reference(result) if result.problem.r == 1
-                                             else (float("nan"), float("nan"), float("nan")))
+    reference, free_reference, continuous, jumps = (_constrained_reference(result) if result.problem.r == 1
+                                                    else (float("nan"), float("nan"), float("nan"), 0))
     return {"with": t_with, "without": t_without, "check_per_sample": per_sample, "reference": reference,
-            "continuous_reference": continuous,
+            "continuous_reference": continuous, "reference_jumps": jumps,
             "summed": _summed_cost(result), "free_reference": free_reference, "free_summed": _summed_cost(free),
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
@@ -332,10 +338,14 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
     for name, c in e2e.get("collision", {}).items():
         if np.isfinite(c.get("reference", np.nan)):
             ratio = c["summed"] / c["reference"]
+            jumps = c.get("reference_jumps", 0)
             rows.append((f"(issue 16) {name}: integrated criterion within 1 % of the per-sample constrained reference",
-                         f"{ratio:.4f}" + (f" (continuous reference: {c['summed'] / c['continuous_reference']:.4f})"
-                                           if np.isfinite(c.get("continuous_reference", np.nan)) else ""),
-                         ratio <= 1.01))
+                         f"{ratio:.4f}" + (f" (the reference jumps between branches at {jumps} steps)" if jumps
+                                           else ""), ratio <= 1.01))
+            if np.isfinite(c.get("continuous_reference", np.nan)):
+                cont = c["summed"] / c["continuous_reference"]
+                rows.append((f"(issue 16) {name}: within 1 % of the continuous constrained reference (steps at most "
+                             "max_step)", f"{cont:.4f}", cont <= 1.01))
         if name.startswith("panda"):
             rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
                          f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "
@@ -374,13 +384,14 @@ def markdown(e2e: dict[str, Any]) -> str:
                   "obstacle-free plan's clearance (negative: penetration) next to the avoiding plan's:", "",
                   "| task | samples | with obstacles | without | ratio | clearance check per sample [ms] | "
                   "clearance without / with [m] (margin) | integrated criterion with / without | "
-                  "with / per-sample constrained reference | with / continuous constrained reference | "
-                  "without / per-sample reference |",
+                  "with / per-sample constrained reference (its steps above max_step) | "
+                  "with / continuous constrained reference | without / per-sample reference |",
                   "|---|---|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {name} | {c['samples']} | {c['with']:.3f} | {c['without']:.3f} | "
                   f"{c['with'] / c['without']:.1f} | {1e3 * c['check_per_sample']:.3f} | "
                   f"{c['free_clearance']:.4f} / {c['clearance']:.4f} ({c['margin']:g}) | "
-                  f"{c['integral'] / c['free_integral']:.4f} | {c['summed'] / c['reference']:.4f} | "
+                  f"{c['integral'] / c['free_integral']:.4f} | {c['summed'] / c['reference']:.4f} "
+                  f"({c.get('reference_jumps', 0)}) | "
                   f"{c['summed'] / c.get('continuous_reference', np.nan):.4f} | "
                   f"{c['free_summed'] / c['free_reference']:.4f} |"
                   for name, c in e2e["collision"].items()]
