@@ -140,13 +140,23 @@ class CollisionScene:
         return a != b and parents[a] != b and parents[b] != a
 
     def symbolic(self, sym: Any, margin: float) -> ca.Function | None:
-        """q -> distance - (margin + radii) for a planar arm's links against every obstacle (`sym`
-        its SymbolicModel): a link capsule against a sphere, capsule or cylinder obstacle exactly
-        (capsule axes as spheres of its radius at most a quarter radius apart), against a box or
-        mesh through the spheres that cover the capsule (`link_spheres`). None for a URDF robot
-        (`cover_function`) or without obstacles."""
+        """q -> distance - (margin + radii) for a planar arm's links (`sym` its SymbolicModel):
+        against a sphere, capsule or cylinder obstacle exactly (capsule axes as spheres of its
+        radius at most a quarter radius apart), against a box or mesh through the spheres that
+        cover the capsule (`link_spheres`); and, with self-collision, every checked pair of
+        non-adjacent links as the spheres covering one against the other's axis segment. None for a
+        URDF robot (`cover_function`) or where there are no rows."""
         if self.robot.source is not None:
             return None
+        rows = self._planar_obstacle_rows(sym, margin)
+        ends = self._planar_ends(sym)
+        for i, j in self.pairs:
+            if j < self.link_count:  # two links of the arm
+                rows += [point_segment(c, ends[j], ends[j + 1]) - (r + self.link_radius + margin)
+                         for c, r in self._planar_link_spheres(ends, i)]
+        return ca.Function("clearance", [sym.q], [ca.vertcat(*rows)]) if rows else None
+
+    def _planar_obstacle_rows(self, sym: Any, margin: float) -> list[ca.SX]:
         ends = self._planar_ends(sym)
         rows = []
         for ob in self.specs:
@@ -156,7 +166,7 @@ class CollisionScene:
                         rows.append(point_segment(ca.DM(c), a, b) - (self.link_radius + r + margin))
             else:
                 rows += [ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)]
-        return ca.Function("clearance", [sym.q], [ca.vertcat(*rows)]) if rows else None
+        return rows
 
     def obstacle_function(self, sym: Any, margin: float, softness: float) -> ca.Function | None:
         """q -> the smooth minimum (`smooth_min`, `softness` m) of the links' cover distances to
@@ -166,9 +176,7 @@ class CollisionScene:
         if not self.specs:
             return None
         if self.robot.source is None:
-            rows = self.symbolic(sym, margin)
-            assert rows is not None
-            d = rows(sym.q)
+            d = ca.vertcat(*self._planar_obstacle_rows(sym, margin))
         else:
             d = ca.vertcat(*[ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)
                              for ob in self.specs])
@@ -184,12 +192,15 @@ class CollisionScene:
         if self.robot.source is not None:
             return list(zip(self.spheres.world(sym.joint_poses), self.spheres.radii.tolist(), strict=True))
         ends = self._planar_ends(sym)
-        out = []
-        for obj, a, b in zip(self.geom.geometryObjects[: self.link_count], ends[:-1], ends[1:], strict=True):
-            cover = capsule_spheres(np.zeros(3), np.array([2 * obj.geometry.halfLength, 0.0, 0.0]), self.link_radius)
-            out += [(a + t * (b - a), float(r)) for t, r in zip(np.linspace(0.0, 1.0, len(cover.radii)),
-                                                               cover.radii, strict=True)]
-        return out
+        return [sphere for i in range(self.link_count) for sphere in self._planar_link_spheres(ends, i)]
+
+    def _planar_link_spheres(self, ends: list[ca.SX], i: int) -> list[tuple[ca.SX, float]]:
+        """Spheres (symbolic world centre, radius [m]) covering planar link i's capsule."""
+        obj = self.geom.geometryObjects[i]
+        cover = capsule_spheres(np.zeros(3), np.array([2 * obj.geometry.halfLength, 0.0, 0.0]), self.link_radius)
+        a, b = ends[i], ends[i + 1]
+        return [(a + t * (b - a), float(r)) for t, r in zip(np.linspace(0.0, 1.0, len(cover.radii)), cover.radii,
+                                                            strict=True)]
 
     def frame_clearance(self, Q: np.ndarray, name: str) -> float | None:
         """Smallest distance [m] from the robot's task frame, at the configurations Q, to the

@@ -153,7 +153,14 @@ class Robot:
 
     def pin_q(self, q: np.ndarray) -> np.ndarray:
         """Pinocchio configuration vector for redplan joint vector q (n,)."""
-        return self.pin_configurations(np.asarray(q, dtype=float)[None])[0]
+        neutral, plain_q, plain_v, cont_q, cont_v = self._pin_map
+        q = np.asarray(q, dtype=float)
+        out = neutral.copy()
+        out[plain_q] = q[plain_v]
+        if len(cont_q):
+            out[cont_q] = np.cos(q[cont_v])
+            out[cont_q + 1] = np.sin(q[cont_v])
+        return out
 
     def pin_configurations(self, Q: np.ndarray) -> np.ndarray:
         """Pinocchio configuration vectors (N x nq) for the rows of Q (N x n): a continuous

@@ -165,3 +165,37 @@ def test_an_optimal_start_next_to_an_obstacle_moves_onto_the_constraint(tmp_path
     assert r.clearance.min() >= pr.margin - 1e-9
     assert 0 in r.held_by_obstacle
     assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
+
+
+def _planar_fold_task(weights: list[float], environment: bool) -> dict:
+    """A 3R arm drawing a small circle near its base: folded, its gravity optimum crosses link 3
+    over link 1 (the links of the built-in arms are capsules in one plane)."""
+    d = {"name": "planar-fold", "robot": {"model": "planar3r", "frame": "tip"},
+         "path": {"coordinates": ["x", "y"], "time": [0, 2 * np.pi], "samples": 60,
+                  "expression": {"x": "0.6 + 0.2*cos(t)", "y": "0.2*sin(t)"}},
+         "initial": {"optimal": True},
+         "redundancy": {"tasks": [{"criterion": "gravity", "weights": weights, "priority": 1}]},
+         "timing": {"method": "none"}}
+    if environment:
+        d["environment"] = {"margin": 0.02, "self_collision": True}
+    return d
+
+
+def test_a_planar_arm_keeps_clear_of_its_own_links(tmp_path):
+    """Self-collision rows of a built-in planar arm (spheres covering one link against the other's
+    axis) are at most the exact capsule distance less the margin, and they hold the plan off
+    its own links where the obstacle-free plan folds link 3 over link 1."""
+    free = planner_for(_load(tmp_path, _planar_fold_task([0, 1, 0], False))).plan()
+    pr = _load(tmp_path, _planar_fold_task([0, 1, 0], True))
+    assert pr.scene.pairs == [(0, 2)]
+    assert pr.scene.clearance(free.Q).distance.min() < 0  # the links cross
+    rows = pr.scene.symbolic(pr.sym, pr.margin)
+    Q = np.random.default_rng(3).uniform(-np.pi, np.pi, (200, 3))
+    exact = pr.scene.clearance(Q).distance
+    apart = exact > 0  # coal's penetration depths are estimates
+    assert apart.sum() > 100
+    assert np.all(np.asarray(rows.map(len(Q))(Q.T)).min(axis=0)[apart] <= exact[apart] - pr.margin + 1e-12)
+    r = planner_for(pr).plan()
+    assert r.clearance.min() >= pr.margin
+    assert len(r.held_by_obstacle) >= 10 and {r.clearance_pair[k] for k in r.held_by_obstacle} == {"link1|link3"}
+    assert r.worst_task_error <= 1e-9
