@@ -166,11 +166,17 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
                         progress: Callable[[str, int, int], None] | None = None) -> ContinuationResult:
     """The DP's cheapest continuous branch, every sample polished by `solver`. Among obstacles
     only nodes that keep the margin (exact clearance) are on it: the avoidance that follows
-    starts on the best collision-free branch, not on the obstacle-free one."""
+    starts on the best collision-free branch, not on the obstacle-free one. Where the task gives
+    its start, the branch starts there (sample 0 solved from it as the continuation does): the
+    robot is there."""
     form = solver.form
     pr = form.problem
     robot = pr.robot
     nodes = sweep_manifold(form, grid=grid, progress=progress)
+    first = None
+    if pr.q_start is not None:
+        first = solver.solve(pr.q_start, None, pr.params[0], pr.q_start, check_step=False)
+        nodes[0] = first.q[None]
     allq = np.vstack(nodes)
     allp = np.repeat(pr.params, [len(K) for K in nodes], axis=0)
     cost_all = form.top_costs(allq, allp)
@@ -186,6 +192,7 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
     res = ContinuationResult(np.zeros_like(Qdp), np.zeros((N, form.z_size)))
     for k in range(N):
         q_prev = res.Q[k - 1] if k else Qdp[0]
-        res.record(k, solver.solve(Qdp[k], None, pr.params[k], q_prev, check_step=False))
+        res.record(k, first if k == 0 and first is not None else
+                   solver.solve(Qdp[k], None, pr.params[k], q_prev, check_step=False))
     log.info("global search: DP cost %.6g over %d samples", sum(c[i] for c, i in zip(costs, choice, strict=True)), N)
     return res

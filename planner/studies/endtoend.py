@@ -99,7 +99,8 @@ COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_
                    ("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml", 100),
                    ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml", None),
                    ("robots/panda_self_collision.yaml", "robots/panda_joint_inertia.yaml", None),
-                   ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml", None))
+                   ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml", None),
+                   ("obstacles/case_3_2_post_global.yaml", "patent/case_3_2_gravity.yaml", None))
 
 
 def _plan_time(task: Path, samples: int | None = None) -> tuple[float, Any]:

@@ -89,13 +89,25 @@ def test_cofactor_and_multiplier_stationary_points_coincide():
 
 
 def test_global_search_beats_a_worse_local_branch():
+    """With `initial: optimal` the global search chooses the start too; the local plan follows
+    the branch of the optimum at s_0 (84.98, -73.41, 34.21 deg), 14 % worse over the path."""
+    local = plan(problem_from(planar_task()))
+    np.testing.assert_allclose(np.degrees(local.theta[0]), [84.98, -73.41, 34.21], atol=0.01)
+    glob = plan(problem_from(planar_task(redundancy={"search": "global", "tasks": [{"criterion": "gravity"}]})))
+    assert glob.integrated() < 0.95 * local.integrated()
+    assert np.degrees(glob.max_joint_step) <= 5 + 1e-6
+    assert glob.worst_task_error <= 1e-9
+
+
+def test_global_search_starts_where_the_task_gives_its_start():
+    """A given start is where the robot is: the global branch starts there (from that start this
+    path's cheapest branch is the local one)."""
     init = {"angles": [84.98, -73.41, 34.21], "tolerance": 1e-3}
     local = plan(problem_from(planar_task(initial=init)))
     glob = plan(problem_from(planar_task(initial=init, redundancy={"search": "global",
                                                                    "tasks": [{"criterion": "gravity"}]})))
-    assert glob.integrated() < 0.95 * local.integrated()
-    assert np.degrees(glob.max_joint_step) <= 5 + 1e-6
-    assert glob.worst_task_error <= 1e-9
+    np.testing.assert_allclose(glob.Q[0], local.Q[0], atol=1e-12)
+    assert glob.integrated() == pytest.approx(local.integrated(), rel=1e-9)
 
 
 def test_unreachable_path_names_first_sample():
