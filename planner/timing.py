@@ -126,6 +126,8 @@ class _Deferred:
         self._module, self._name = module, name
 
     def _target(self) -> Any:
+        if isinstance(sys.modules.get(self._module), _ModuleOnFirstUse):
+            del sys.modules[self._module]  # used inside another thread's toppra import: the real one now
         return getattr(importlib.import_module(self._module), self._name)
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:

@@ -49,3 +49,15 @@ def test_timing_a_plan_leaves_scipy_splines_and_pyplot_unimported():
             "scipy.sparse.csc_matrix.__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["True", "False", "False", "False", "False", "True", "scipy.interpolate._cubic", "csc_matrix"]
+
+
+def test_a_stand_in_used_during_the_import_window_gives_the_real_module(monkeypatch):
+    """Another thread may use a stand-in while toppra is being imported: it gets the real module."""
+    import json
+
+    from planner.timing import _ModuleOnFirstUse
+
+    stand_in = _ModuleOnFirstUse("json")
+    monkeypatch.setitem(sys.modules, "json", stand_in)
+    assert stand_in.dumps([1, 2]) == json.dumps([1, 2])
+    assert sys.modules["json"] is not stand_in and sys.modules["json"].dumps is json.dumps
