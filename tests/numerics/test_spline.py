@@ -60,4 +60,4 @@ def test_a_stand_in_used_during_the_import_window_gives_the_real_module(monkeypa
     stand_in = _ModuleOnFirstUse("json")
     monkeypatch.setitem(sys.modules, "json", stand_in)
     assert stand_in.dumps([1, 2]) == json.dumps([1, 2])
-    assert sys.modules["json"] is not stand_in and sys.modules["json"].dumps is json.dumps
+    assert not isinstance(sys.modules["json"], _ModuleOnFirstUse) and sys.modules["json"].__file__ == json.__file__
