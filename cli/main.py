@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import signal
 import sys
 from collections.abc import Callable, Iterator
@@ -443,7 +444,24 @@ def _compile_in_background() -> contextlib.AbstractContextManager[None]:
 
 
 def main() -> None:
-    cli(prog_name="redplan")
+    """The console script. The process ends without Python's interpreter teardown, once the
+    command has returned (every command closes its files, pools and clients before it does) and
+    output and logging are flushed: collecting casadi's, Pinocchio's and pydantic's modules
+    writes nothing and costs about 60 ms, a sixth of `redplan check`. An exception that escapes
+    the command (a bug) takes Python's ordinary way, with its traceback."""
+    try:
+        cli(prog_name="redplan")
+        code: Any = 0
+    except SystemExit as exc:
+        code = exc.code
+    if not isinstance(code, int):  # None, or a message (exit status 1)
+        if code is not None:
+            print(code, file=sys.stderr)
+        code = 0 if code is None else 1
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -153,3 +153,26 @@ def test_listing_commands():
     assert code == 0 and "panda" in text and "planar3r" in text
     code, text = invoke("--help")
     assert code == 0 and "plan" in text
+
+
+def test_the_console_script_ends_without_teardown_keeping_output_and_exit_codes(tmp_path):
+    """`main` leaves by os._exit after flushing: what the command wrote is complete and the
+    exit codes are click's and redplan's (0, 2 for bad input or usage)."""
+    import subprocess
+    import sys
+
+    from planner.io.planfile import read_plan
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "cli.main", *map(str, args)], capture_output=True, text=True)
+
+    task = write(tmp_path, BASE)
+    ok = run("check", task)
+    assert ok.returncode == 0 and ok.stdout.startswith("ok: ")
+    planned = run("plan", task, "-o", tmp_path / "p.h5")
+    assert planned.returncode == 0 and "written" in planned.stdout
+    assert read_plan(tmp_path / "p.h5").attrs["status"] in ("optimal", "fallback")
+    bad = run("check", tmp_path / "missing.yaml")
+    assert bad.returncode == 2 and "does not exist" in bad.stderr and "Traceback" not in bad.stderr
+    assert run("no-such-command").returncode == 2
+    assert run("--help").returncode == 0
