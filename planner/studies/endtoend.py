@@ -5,7 +5,8 @@
   continuation, NLP (build and solve), timing, write;
 - whole processes: `redplan check` and `redplan plan` of case 3.2 with a warm
   compile cache and with an empty one, against a bare
-  `python -c "import casadi, pinocchio"`;
+  `python -c "import casadi, pinocchio"`; `redplan plan` of every problem in
+  problems/robots with a warm cache and an empty one;
 - a Panda pose line at 1000 and 5000 samples (whole plan, start search
   included, in-process);
 - the optimal start of every problem with `initial: optimal`: the batched search
@@ -215,6 +216,19 @@ def _batch(folder: Path, search: str, out: Path) -> float:
                      "-o", str(out / f"batch-{search}")], repeats=1, warm=False)
 
 
+def _whole_process(task: Path, out: Path) -> dict[str, float]:
+    """`redplan plan` of one task as a whole process: with the compile cache warm (median of two
+    after an untimed run), and with an empty one (the functions run in CasADi's virtual machine
+    while detached compilers build them; those are stopped when the plan is written, so they
+    load no later measurement)."""
+    args = [sys.executable, "-m", "cli.main", "-q", "plan", str(task), "-o", str(out / f"{task.stem}.h5")]
+    warm = _process(args, repeats=2)
+    cache = out / f"cold-{task.stem}"
+    cold = _process(args, env={**os.environ, "REDPLAN_CACHE": str(cache)}, repeats=1, warm=False)
+    subprocess.run(["pkill", "-f", str(cache)], capture_output=True, check=False)
+    return {"warm": warm, "cold": cold}
+
+
 BASELINE_REVISION = "c192f0b"  # the code issue 18 was filed against ("today's")
 
 
@@ -254,6 +268,12 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         _stages(task)  # builds the problem's functions (compiled code from the cache)
         runs = [_stages(task) for _ in range(2)]
         out["problems"][task.stem] = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    out["whole"] = {}
+    with tempfile.TemporaryDirectory() as d:
+        for task in sorted((ROOT / "problems" / "robots").glob("*.yaml")):
+            if progress:
+                progress(f"whole process: {task.stem}")
+            out["whole"][task.stem] = _whole_process(task, Path(d))
     redplan = [sys.executable, "-m", "cli.main"]
     case = str(ROOT / "problems" / "patent" / "case_3_2_gravity.yaml")
     with tempfile.TemporaryDirectory() as d:
@@ -369,6 +389,11 @@ def markdown(e2e: dict[str, Any]) -> str:
                                                                           "report", "timing", "write", "total")) + " |")
     lines += ["", "Whole processes [s]:", "", "| command | wall time |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in e2e["process"].items()]
+    if e2e.get("whole"):
+        lines += ["", "`redplan -q plan` of every robot problem as written, whole process [s] (empty cache: the "
+                  "functions run in the virtual machine while detached compilers build them):", "",
+                  "| problem | warm cache | empty cache |", "|---|---|---|"]
+        lines += [f"| {k} | {v['warm']:.2f} | {v['cold']:.2f} |" for k, v in e2e["whole"].items()]
     lines += ["", "Panda pose line, whole plan in-process (start search included) [s]:", "",
               "| samples | total | of which the initial optimum |", "|---|---|---|"]
     lines += [f"| {N} | {v['total']:.3f} | {v['initial']:.3f} |" for N, v in e2e["panda"].items()]

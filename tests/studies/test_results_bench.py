@@ -112,9 +112,11 @@ def test_the_batch_target_compares_the_baseline_revision_with_this_code():
                                                  "redplan plan 3.2 (empty cache)": 1.0},
            "panda": {1000: {"total": 0.1, "initial": 0.05}, 5000: {"total": 0.4, "initial": 0.05}},
            "batch": {"per-start": 30.0, "batched": 20.0},
-           "baseline_batch": {"revision": BASELINE_REVISION, "tasks": 12, "baseline": 42.0, "current": 13.9}}
+           "baseline_batch": {"revision": BASELINE_REVISION, "tasks": 12, "baseline": 42.0, "current": 13.9},
+           "whole": {"panda_pose_line_gravity": {"warm": 0.68, "cold": 1.85}}}
     (row,) = [r for r in targets(e2e) if "redplan batch" in r[0]]
     assert BASELINE_REVISION in row[0] and row[1] == "42.0 s / 13.9 s = 3.02x" and row[2] is True
     e2e["baseline_batch"]["current"] = 14.1
     assert [r for r in targets(e2e) if "redplan batch" in r[0]][0][2] is False
     assert f"| {BASELINE_REVISION} | 42.0 |" in markdown(e2e)
+    assert "| panda_pose_line_gravity | 0.68 | 1.85 |" in markdown(e2e)
