@@ -20,6 +20,7 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from planner import tolerances
 from planner.errors import PlanningError
 from planner.solve.continuation import ContinuationResult
 from planner.solve.formulation import Formulation
@@ -55,6 +56,9 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
     nodes = []
     for k, parts in enumerate(zip(*per_joint, strict=True)):
         X = np.vstack(parts)
+        # the task rows vanish at a reversed orientation too (a half turn about the frame's axis)
+        e_pos, e_rot = form.problem.task_errors(X, np.full(len(X), k))
+        X = X[np.maximum(e_pos, e_rot) <= tolerances.START_ON_PATH]
         if not len(X):
             raise PlanningError("global search: no configuration reaches the path here",
                                 sample=k, time=float(form.problem.samples.t[k]))

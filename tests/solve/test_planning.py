@@ -444,3 +444,21 @@ def test_a_cyclic_circle_of_two_turns_returns_to_the_same_joints_each_turn():
     np.testing.assert_array_equal(r.Q[40], r.Q[0])
     np.testing.assert_array_equal(r.Q[80], r.Q[0])
     assert r.worst_task_error <= 1e-9
+
+
+def test_the_manifold_sweep_leaves_out_reversed_orientations():
+    """The task rows of a full orientation vanish at a half turn about the frame's axis too: a
+    sweep node there (a Panda pose at s_0 with a lower gravity cost than any true optimum) is no
+    configuration of the task, and the sweep leaves it out."""
+    import dataclasses
+
+    from planner.api import load_problem
+    from planner.planning import planner_for
+    from planner.solve.globalsearch import sweep_manifold
+    from tests.helpers import ROOT
+
+    pr = load_problem(ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml")
+    sub = dataclasses.replace(pr, samples=pr.samples.take(slice(0, 1)))
+    (nodes,) = sweep_manifold(Planner(sub, planner_for(pr).formulation).formulation, grid=60, seeds=2)
+    e_pos, e_rot = pr.task_errors(nodes, np.zeros(len(nodes), dtype=int))
+    assert len(nodes) > 5 and max(e_pos.max(), e_rot.max()) < 1e-9
