@@ -447,7 +447,7 @@ def main() -> None:
     """The console script. The process ends without Python's interpreter teardown, once the
     command has returned (every command closes its files, pools and clients before it does) and
     output and logging are flushed: collecting casadi's, Pinocchio's and pydantic's modules
-    writes nothing and costs about 60 ms, a sixth of `redplan check`. An exception that escapes
+    writes nothing and would cost a good part of a short command. An exception that escapes
     the command (a bug) takes Python's ordinary way, with its traceback."""
     try:
         cli(prog_name="redplan")

@@ -146,9 +146,10 @@ class _ModuleOnFirstUse(types.ModuleType):
         return _Deferred(self.__name__, name)
 
 
-# What TOPP-RA imports at module level and redplan never uses: pyplot for its plotting helpers,
-# and scipy's splines, where redplan passes its own path (`planner.numerics.spline`). The two
-# imports cost about half a second, more than a plan of the patent's cases.
+# What TOPP-RA imports at module level and redplan never uses: matplotlib for its plotting
+# helpers, scipy's splines (redplan passes its own path, `planner.numerics.spline`) and
+# scipy.sparse for a solver wrapper redplan does not choose. Importing them costs more than
+# timing a plan of the patent's cases.
 _DEFERRED_FOR_TOPPRA = ("matplotlib", "matplotlib.pyplot", "scipy.interpolate", "scipy.sparse")
 
 
@@ -225,7 +226,7 @@ def _toppra() -> Any:
         def waypoints(self) -> tuple[np.ndarray, np.ndarray]:
             return self.spline.x, self.spline.y
 
-    return types.SimpleNamespace(ta=ta, algo=ta_algo, con=ta_con, TorqueConstraint=_TorqueConstraint,
+    return types.SimpleNamespace(algo=ta_algo, con=ta_con, TorqueConstraint=_TorqueConstraint,
                                  SplinePath=_SplinePath)
 
 

@@ -148,16 +148,16 @@ class CollisionScene:
         URDF robot (`cover_function`) or where there are no rows."""
         if self.robot.source is not None:
             return None
-        rows = self._planar_obstacle_rows(sym, margin)
         ends = self._planar_ends(sym)
+        rows = self._planar_obstacle_rows(ends, margin)
         for i, j in self.pairs:
             if j < self.link_count:  # two links of the arm
                 rows += [point_segment(c, ends[j], ends[j + 1]) - (r + self.link_radius + margin)
                          for c, r in self._planar_link_spheres(ends, i)]
         return ca.Function("clearance", [sym.q], [ca.vertcat(*rows)]) if rows else None
 
-    def _planar_obstacle_rows(self, sym: Any, margin: float) -> list[ca.SX]:
-        ends = self._planar_ends(sym)
+    def _planar_obstacle_rows(self, ends: list[ca.SX], margin: float) -> list[ca.SX]:
+        """A planar arm's link capsules (end points `ends`) against every obstacle, less the margin."""
         rows = []
         for ob in self.specs:
             if ob.kind in ("sphere", "capsule", "cylinder"):
@@ -165,18 +165,19 @@ class CollisionScene:
                     for c, r in ob.spheres():
                         rows.append(point_segment(ca.DM(c), a, b) - (self.link_radius + r + margin))
             else:
-                rows += [ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)]
+                rows += [ob.distance_from(c) - (r + margin) for i in range(self.link_count)
+                         for c, r in self._planar_link_spheres(ends, i)]
         return rows
 
     def obstacle_function(self, sym: Any, margin: float, softness: float) -> ca.Function | None:
         """q -> the smooth minimum (`smooth_min`, `softness` m) of the links' cover distances to
-        every obstacle less `margin` (a planar arm's capsule rows, `symbolic`); at most the
+        every obstacle less `margin` (a planar arm's capsule rows, as in `symbolic`); at most the
         smallest, so >= 0 keeps the margin from every obstacle. None without obstacles. Not the
-        self-collision pairs: their rows depend on the plan (`cover_rows`)."""
+        self-collision pairs (a URDF robot's rows depend on the plan: `cover_rows`)."""
         if not self.specs:
             return None
         if self.robot.source is None:
-            d = ca.vertcat(*self._planar_obstacle_rows(sym, margin))
+            d = ca.vertcat(*self._planar_obstacle_rows(self._planar_ends(sym), margin))
         else:
             d = ca.vertcat(*[ob.distance_from(c) - (r + margin) for c, r in self.link_spheres(sym)
                              for ob in self.specs])

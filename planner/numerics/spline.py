@@ -2,7 +2,7 @@
 
 The same spline as `scipy.interpolate.CubicSpline(x, y, bc_type="natural")` (the tests
 compare them), in numpy alone: `redplan plan` times every path through it, and importing
-`scipy.interpolate` costs about a third of a second, more than timing the path.
+`scipy.interpolate` costs more than timing the path.
 
 On knots x_0 < ... < x_{N-1} with steps h_k = x_{k+1} - x_k, the second derivatives m_k at
 the knots solve the tridiagonal system (m_0 = m_{N-1} = 0, the natural end conditions)

@@ -214,9 +214,8 @@ class Formulation:
 
     def _kkt(self) -> ca.Function:
         qprev = ca.SX.sym("qprev", self.n)
-        r_free = self.n - self.m - self.k
         C, c = self.constraint_jacobian, self.constraints
-        if self.has_L or r_free > 0:
+        if self.kkt_has_multipliers:
             L = self.top_L if self.top_L is not None else 0.5 * ca.sumsqr(self.q - qprev)
             mu = ca.SX.sym("mu", self.m + self.k)
             z = ca.vertcat(self.q, mu)
@@ -227,9 +226,14 @@ class Formulation:
         return ca.Function("kkt", [z, self.p, self.hd, qprev], [F, ca.jacobian(F, z)])
 
     @property
+    def kkt_has_multipliers(self) -> bool:
+        """z = [q; mu] in `kkt`: the level has an objective or a free direction (else z = q)."""
+        return self.has_L or self.n - self.m - self.k > 0
+
+    @property
     def z_size(self) -> int:
-        """Unknowns of `kkt` (known without building it): [q; mu], or q alone when square without L."""
-        return self.n + (self.m + self.k if self.has_L or self.n - self.m - self.k > 0 else 0)
+        """Unknowns of `kkt`, known without building it."""
+        return self.n + (self.m + self.k if self.kkt_has_multipliers else 0)
 
     # ---- level objectives ------------------------------------------------------------
     @cached_property

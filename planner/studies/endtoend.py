@@ -24,7 +24,7 @@
 
 Whole processes run with Python's bytecode cache, as an installed package has it (a
 machine that sets PYTHONDONTWRITEBYTECODE compiles every module of redplan in every
-process otherwise, about 0.1 s), after one untimed run.
+process otherwise), after one untimed run.
 
 The targets are stated next to the measured figures; nothing here asserts them.
 """
