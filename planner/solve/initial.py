@@ -157,42 +157,47 @@ class StartBatch:
 
 
 def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Batched reduced-Newton descent of the rows of Q (on the constraints): end points and objectives."""
+    """Batched reduced-Newton descent of the rows of Q (on the constraints): end points and objectives.
+    Every call evaluates the starts still descending only."""
     n, S = batch.n, len(Q)
     fr = np.asarray(STEP_FRACTIONS)
+    Q = Q.copy()
     L = batch.values(Q)
-    r = batch.form.z_size - n  # constraint rows, one multiplier each
-    mu = np.zeros((S, r))
+    mu = np.zeros((S, batch.form.z_size - n))  # constraint rows, one multiplier each
     lo, hi = batch.bounds.lower, batch.bounds.upper
-    active = np.ones(S, dtype=bool)
+    idx = np.arange(S)  # the starts still descending
     for _ in range(DESCENT_ITERATIONS):
-        if not active.any():
+        if not len(idx):
             break
-        F, J = batch.kkt(Q, mu)
+        Qa, La = Q[idx], L[idx]
+        F, J = batch.kkt(Qa, mu[idx])
         C = J[:, n:, :n]
-        g = F[:, :n] + np.einsum("sji,sj->si", C, mu)  # F[:n] = dL/dq - C^T mu
+        g = F[:, :n] + np.einsum("sji,sj->si", C, mu[idx])  # F[:n] = dL/dq - C^T mu
         H = J[:, :n, :n]  # the Lagrangian Hessian at the previous multipliers
-        mu = np.einsum("srn,sn->sr", np.linalg.pinv(C.transpose(0, 2, 1)), g)
-        at_lo, at_hi = lo + tolerances.AT_LIMIT >= Q, hi - tolerances.AT_LIMIT <= Q
-        held = np.zeros((S, n), dtype=bool)
+        mu[idx] = np.einsum("srn,sn->sr", np.linalg.pinv(C.transpose(0, 2, 1)), g)
+        at_lo, at_hi = lo + tolerances.AT_LIMIT >= Qa, hi - tolerances.AT_LIMIT <= Qa
+        held = np.zeros((len(idx), n), dtype=bool)
         for _ in range(2):  # joints at a bound the step would leave by are held there
             dq = _reduced_step(C, held, g, H)
             held = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
         dq *= np.minimum(1.0, MAX_STEP / np.maximum(np.abs(dq).max(axis=1, keepdims=True), 1e-300))
         slope = np.einsum("sn,sn->s", g, dq)
-        active &= slope < -1e-14 * np.maximum(1.0, np.abs(L))
-        dq[~active] = 0.0  # the trial points of a stopped start are its point: nothing to project
-        Qt, res = batch.onto_path((Q[None] + fr[:, None, None] * dq[None]).reshape(-1, n), far=False,
+        going = slope < -1e-14 * np.maximum(1.0, np.abs(La))
+        idx, Qa, La, dq, slope = idx[going], Qa[going], La[going], dq[going], slope[going]
+        if not len(idx):
+            break
+        A = len(idx)
+        Qt, res = batch.onto_path((Qa[None] + fr[:, None, None] * dq[None]).reshape(-1, n), far=False,
                                   iterations=TRIAL_PROJECTION_ITERATIONS)  # fraction-major
-        Lt = batch.values(Qt).reshape(len(fr), S)
-        ok = (res.reshape(len(fr), S) < tolerances.PROJECTION) & (Lt < L[None] + 1e-4 * fr[:, None] * slope)
-        first = np.where(ok.any(axis=0), ok.argmax(axis=0), -1)
-        active &= first >= 0
-        idx = np.flatnonzero(active)
-        L_new = Lt[first[idx], idx]
-        active[idx] = L[idx] - L_new > 1e-12 * np.maximum(1.0, np.abs(L[idx]))  # still descending
-        Q[idx] = Qt.reshape(len(fr), S, n)[first[idx], idx]
-        L[idx] = L_new
+        Lt = batch.values(Qt).reshape(len(fr), A)
+        ok = (res.reshape(len(fr), A) < tolerances.PROJECTION) & (Lt < La[None] + 1e-4 * fr[:, None] * slope)
+        first = ok.argmax(axis=0)
+        took = ok.any(axis=0)
+        cols = np.flatnonzero(took)
+        L_new = Lt[first[cols], cols]
+        Q[idx[cols]] = Qt.reshape(len(fr), A, n)[first[cols], cols]
+        L[idx[cols]] = L_new
+        idx = idx[cols][La[cols] - L_new > 1e-12 * np.maximum(1.0, np.abs(La[cols]))]  # still descending
     return Q, L
 
 
