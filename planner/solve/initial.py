@@ -19,6 +19,12 @@ of them and numpy linear algebra over the stack.
    KKT system where it ends at an interior minimum, the per-sample optimiser
    (Ipopt) near a joint limit or where Newton fails; Ipopt confirms the best
    (Newton's tolerance is absolute: a criterion whose minimum is 0 needs more).
+4. For one free direction (r = 1) the search is certified: the self-motion curve
+   through the best optimum and through every start not on a curve already traced
+   is followed all the way round (`planner.solve.manifold`); every local minimum
+   of the objective along the curves below the best is polished too. Where every
+   curve closes, the start is the optimum over every component a start reached,
+   to the trace's resolution (`Certificate`).
 
 `initial_optimum_reference` is the search this replaces, one Ipopt solve per
 start: the reference the tests and the benchmark compare against.
@@ -34,6 +40,7 @@ import numpy as np
 from planner import tolerances
 from planner.errors import PlanningError
 from planner.numerics.codegen import NumpyFunction, numpy_function
+from planner.solve.manifold import Trace, is_one_dimensional, on_curve, representative, trace
 from planner.solve.sample import SampleSolver
 
 DESCENT_ITERATIONS = 40  # batched reduced-Newton iterations (most starts stop within 10)
@@ -42,7 +49,9 @@ REACHED = 1e-10  # reach rows below this: near the path itself, the constraints 
 TRIAL_PROJECTION_ITERATIONS = 8  # the same, for a descent step's trial points (near the constraints)
 STEP_FRACTIONS = (1.0, 0.5, 0.25, 0.1, 0.03)  # backtracking, all tried in the same mapped calls
 MAX_STEP = 0.5  # rad|m: the largest joint change of one descent step
-POLISHED = 4  # distinct best end points polished
+POLISHED = 4  # distinct best end points polished (and local minima along traced curves)
+TRACE_ROUNDS = 6  # r = 1: rounds of curve tracing (one compiled call each)
+TRACED_PER_ROUND = 4  # seeds traced together after the first round
 NEAR_BOUND = 1e-4  # rad|m: an end point this close to a joint limit is polished by Ipopt
 
 
@@ -57,6 +66,16 @@ class Candidate(NamedTuple):
     value: float  # the top level's objective (with squared tracking residuals) at q
 
 
+class Certificate(NamedTuple):
+    """For one free direction: the self-motion curves of sample 0 the search traced."""
+
+    curves: int  # distinct curves traced (components of the self-motion manifold)
+    closed: bool  # every curve came back to its seed and every start lay on one
+    nodes: int  # traced configurations
+    lowest: float  # the least objective at a traced node within the limits (>= the start's, up to polish)
+    improved: bool  # a minimum along a curve beat the multi-start search's best
+
+
 class StartSearch(NamedTuple):
     """The optimal start, the other local optima found (best first), and how."""
 
@@ -64,6 +83,7 @@ class StartSearch(NamedTuple):
     starts: int  # random starts drawn
     on_path: int  # starts moved onto the path's first point within the joint limits
     polished_by_ipopt: int  # Ipopt solves: candidates Newton could not finish, or the best's confirmation
+    certificate: Certificate | None = None  # r = 1: the traced self-motion curves (else None)
 
     @property
     def q(self) -> np.ndarray:
@@ -244,6 +264,12 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     if not polished:
         raise _no_start(problem)
     polished.sort(key=lambda p: p[0].value)
+    certificate = None
+    if is_one_dimensional(solver.form):
+        more, certificate = _traced(batch, solver, np.vstack([polished[0][0].q[None], Q[np.argsort(L)]]),
+                                    polished[0][0].value)
+        by_ipopt += sum(ipopt for _, ipopt in more)
+        polished = sorted(polished + more, key=lambda p: p[0].value)
     found = [c for c, _ in polished]
     if not polished[0][1]:  # Newton's tolerance is absolute: Ipopt confirms the best to its own
         by_ipopt += 1
@@ -251,7 +277,54 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
         if q is not None and solver.optimiser.objective(q, p0) < found[0].value:
             found[0] = _centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0)
     kept = [c for i, c in enumerate(found) if i == 0 or c.value > found[i - 1].value + 1e-12]
-    return StartSearch(tuple(kept), starts, int(on.sum()), by_ipopt)
+    return StartSearch(tuple(kept), starts, int(on.sum()), by_ipopt, certificate)
+
+
+def _traced(batch: StartBatch, solver: SampleSolver, seeds: np.ndarray,
+            best: float) -> tuple[list[tuple[Candidate, bool]], Certificate]:
+    """Step 4: the curves through the seeds (the best optimum first, then the starts), each
+    traced once; the local minima of the objective along them below `best`, polished (with
+    whether Ipopt polished each)."""
+    form, p0 = solver.form, batch.p0
+    traces: list[Trace] = []
+    pending, values = seeds, batch.values(seeds)
+    for r in range(TRACE_ROUNDS):
+        if not len(pending):
+            break
+        # the best first, alone (its curve often holds every start); then several at once, of
+        # distinct objective values (a flat direction spreads one curve's starts along it)
+        picked = [0]
+        for i in range(1, len(pending)):
+            if r and len(picked) < TRACED_PER_ROUND and all(
+                    abs(values[i] - values[j]) > tolerances.SAME_OPTIMUM_RTOL * max(1.0, abs(values[j]))
+                    for j in picked):
+                picked.append(i)
+        new: list[Trace] = []
+        for tr in trace(form, batch.constraint_rows, pending[picked], p0, batch.hd):
+            if not new or not on_curve(form, new, tr.nodes[:1])[0]:  # two seeds on one curve: once
+                new.append(tr)
+        traces += new
+        left = ~on_curve(form, new, pending)
+        pending, values = pending[left], values[left]
+    tol = tolerances.SAME_OPTIMUM_RTOL * max(1.0, abs(best))
+    minima, lowest = [], np.inf
+    for tr in traces:
+        X = representative(form, tr.nodes)
+        v = np.where(form.problem.robot.bounds.contains(X), batch.values(X), np.inf)
+        lowest = min(lowest, float(v.min()))
+        before, after = (np.roll(v, 1), np.roll(v, -1)) if tr.closed else (
+            np.r_[np.inf, v[:-1]], np.r_[v[1:], np.inf])
+        at = np.flatnonzero((v < best - tol) & (v <= before) & (v <= after))
+        minima += [(float(v[i]), X[i]) for i in at]
+    minima.sort(key=lambda m: m[0])
+    more = []
+    for _, q0 in minima[:POLISHED]:
+        q, ipopt = _polish(solver, q0, p0)
+        if q is not None:
+            more.append((_centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0), ipopt))
+    improved = any(c.value < best - tol for c, _ in more)
+    closed = not len(pending) and all(tr.closed for tr in traces)
+    return more, Certificate(len(traces), closed, sum(len(tr.nodes) for tr in traces), lowest, improved)
 
 
 def _centred(solver: SampleSolver, cand: Candidate, p0: np.ndarray) -> Candidate:

@@ -11,7 +11,9 @@
   included, in-process);
 - the optimal start of every problem with `initial: optimal`: the batched search
   against the per-start Ipopt search it replaced and against a dense reference (the
-  batched search from 10x the starts, another seed);
+  batched search from 10x the starts, another seed); for one free direction also
+  against the global search's sweep of the self-motion manifold at s_0 (its best node
+  polished), with the certificate of the traced curves (`planner.solve.manifold`);
 - collision cases: each obstacle task against the same task without its environment
   (plan time, in-process, functions built), and the exact clearance check (coal on
   the collision meshes) per sample;
@@ -48,7 +50,8 @@ from planner.errors import PlanningError
 from planner.io.hdf5 import write_plan
 from planner.planning import plan, planner_for
 from planner.solve.globalsearch import dynamic_programming, sweep_manifold
-from planner.solve.initial import initial_optimum_reference, initial_search
+from planner.solve.initial import StartBatch, initial_optimum_reference, initial_search
+from planner.solve.manifold import representative, trace
 from planner.task.load import load_problem
 from planner.timing import time_plan
 
@@ -164,6 +167,29 @@ def _constrained_reference(result: Any) -> tuple[float, float, float, int]:
     return clear_total, total, continuous, jumps
 
 
+def _branch_reference(result: Any) -> float:
+    """The reference of issue 16 on the plan's own branch (r = 1): at every sample the
+    self-motion curve through the plan's configuration is traced (`planner.solve.manifold`),
+    and the least top-level objective is taken over its arc that holds the plan's configuration
+    and keeps the margin (exact clearance) within the joint limits, the arc ending at the first
+    node either way that does not; summed. What the plan could have at each sample without
+    passing an obstacle or a limit on the way; no continuity between samples."""
+    pr = result.problem
+    planner = planner_for(pr)
+    form = planner.formulation
+    rows = StartBatch(planner.solver, pr.params[0]).constraint_rows
+    hd = planner.solver.optimiser.hd
+    total = 0.0
+    for k0 in range(0, len(result.Q), 50):  # a few calls of 50 seeds: the trace's nodes fit in memory
+        ks = np.arange(k0, min(k0 + 50, len(result.Q)))
+        for k, tr in zip(ks, trace(form, rows, result.Q[ks], pr.params[ks], hd), strict=True):
+            X = representative(form, tr.nodes)
+            keep = pr.robot.bounds.contains(X) & (pr.scene.clearance(X, remembered=False).distance >= pr.margin)
+            arc = tr.arc(keep)
+            total += float(form.top_costs(X[arc], pr.params[k]).min())
+    return total
+
+
 def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[str, float]:
     t_with, result = _plan_time(with_env, samples)
     t_without, free = _plan_time(without, samples)
@@ -171,9 +197,12 @@ def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[
     t0 = time.perf_counter()
     scene.clearance(result.Q, remembered=False)
     per_sample = (time.perf_counter() - t0) / len(result.Q)
-    reference, free_reference, continuous, jumps = (_constrained_reference(result) if result.problem.r == 1
+    one = result.problem.r == 1
+    reference, free_reference, continuous, jumps = (_constrained_reference(result) if one
                                                     else (float("nan"), float("nan"), float("nan"), 0))
+    branch = _branch_reference(result) if one else float("nan")
     return {"with": t_with, "without": t_without, "check_per_sample": per_sample, "reference": reference,
+            "branch_reference": branch,
             "continuous_reference": continuous, "reference_jumps": jumps,
             "summed": _summed_cost(result), "free_reference": free_reference, "free_summed": _summed_cost(free),
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
@@ -198,8 +227,29 @@ def _start_search(task: Path) -> dict[str, float] | None:
     ref = initial_optimum_reference(solver, starts=starts)
     t_ref = time.perf_counter() - t0
     dense = initial_search(solver, starts=DENSE * starts, seed=1)
-    return {"batched": fast.value, "batched_time": t_fast, "per_start": ref.value, "per_start_time": t_ref,
-            "dense": dense.value, "starts": starts}
+    out = {"batched": fast.value, "batched_time": t_fast, "per_start": ref.value, "per_start_time": t_ref,
+           "dense": dense.value, "starts": starts}
+    if fast.certificate is not None:
+        cert = fast.certificate
+        out.update(sweep=_sweep_reference(solver), curves=cert.curves, closed=cert.closed, traced=cert.nodes)
+    return out
+
+
+def _sweep_reference(solver: Any) -> float:
+    """The least objective at s_0 over the global search's sweep of the self-motion manifold
+    (`sweep_manifold`, every joint fixed at 120 values), its best nodes within the limits polished
+    by the per-sample optimiser: a reference for one free direction that no start search draws."""
+    pr = solver.form.problem
+    p0 = pr.params[0]
+    nodes = sweep_manifold(solver.form, grid=120)[0]
+    nodes = nodes[pr.robot.bounds.contains(nodes)]
+    values = np.array([solver.optimiser.objective(q, p0) for q in nodes])
+    best = float(values.min()) if len(values) else float("nan")
+    for i in np.argsort(values)[:4]:
+        q, ok = solver.optimiser.optimise(nodes[i], p0, nodes[i], 0.0)
+        if ok:
+            best = min(best, float(solver.optimiser.objective(q, p0)))
+    return best
 
 
 def _batch(folder: Path, search: str, out: Path) -> float:
@@ -350,6 +400,18 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
             rows.append((f"the batched start search at least as good as {against} on every problem",
                          f"{len(starts) - len(worse)} of {len(starts)}" + (f" (worse: {', '.join(worse)})"
                                                                            if worse else ""), not worse))
+    one = {name: s for name, s in starts.items() if "sweep" in s}
+    if one:
+        open_ = [name for name, s in one.items() if not s["closed"]]
+        rows.append(("one free direction: every self-motion curve through the starts traced round (the start "
+                     "certified over them) on every such problem",
+                     f"{len(one) - len(open_)} of {len(one)}" + (f" (open: {', '.join(open_)})" if open_ else ""),
+                     not open_))
+        worse = [name for name, s in one.items() if not _no_worse(s["batched"], s["sweep"])]
+        rows.append(("one free direction: the start at least as good as the sweep of the self-motion manifold "
+                     "(every joint at 120 values, polished) on every such problem",
+                     f"{len(one) - len(worse)} of {len(one)}" + (f" (worse: {', '.join(worse)})" if worse else ""),
+                     not worse))
     base = e2e.get("baseline_batch")
     if base:
         old, new = base["baseline"], base["current"]
@@ -400,25 +462,33 @@ def markdown(e2e: dict[str, Any]) -> str:
     if e2e.get("starts"):
         lines += ["", "Optimal start (`initial: optimal`), the top level's objective at s_0 and the search's time "
                   "(in-process, functions built) [s]:", "",
-                  "| problem | starts | batched | time | per-start Ipopt | time | dense reference |",
-                  "|---|---|---|---|---|---|---|"]
+                  "| problem | starts | batched | time | per-start Ipopt | time | dense reference | "
+                  "r = 1: sweep reference | traced curves (nodes), closed |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {name} | {s['starts']} | {s['batched']:.10g} | {s['batched_time']:.3f} | {s['per_start']:.10g} | "
-                  f"{s['per_start_time']:.3f} | {s['dense']:.10g} |" for name, s in e2e["starts"].items()]
+                  f"{s['per_start_time']:.3f} | {s['dense']:.10g} | "
+                  + (f"{s['sweep']:.10g} | {s['curves']} ({s['traced']}), {'yes' if s['closed'] else 'no'} |"
+                     if "sweep" in s else " | |") for name, s in e2e["starts"].items()]
     if e2e.get("collision"):
         lines += ["", "Collision cases: the obstacle task and the same task without its environment, plan time "
                   "in-process (functions built, median of two) [s]; the exact clearance check per sample; the "
-                  "obstacle-free plan's clearance (negative: penetration) next to the avoiding plan's:", "",
+                  "obstacle-free plan's clearance (negative: penetration) next to the avoiding plan's; the "
+                  "references (r = 1): per sample over the whole swept manifold, continuous (dynamic programming "
+                  "over the sweep), and per sample over the free arc of the traced curve through the plan's "
+                  "configuration (its own branch):", "",
                   "| task | samples | with obstacles | without | ratio | clearance check per sample [ms] | "
                   "clearance without / with [m] (margin) | integrated criterion with / without | "
                   "with / per-sample constrained reference (its steps above max_step) | "
-                  "with / continuous constrained reference | without / per-sample reference |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "with / continuous constrained reference | with / reference on its own branch | "
+                  "without / per-sample reference |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {name} | {c['samples']} | {c['with']:.3f} | {c['without']:.3f} | "
                   f"{c['with'] / c['without']:.1f} | {1e3 * c['check_per_sample']:.3f} | "
                   f"{c['free_clearance']:.4f} / {c['clearance']:.4f} ({c['margin']:g}) | "
                   f"{c['integral'] / c['free_integral']:.4f} | {c['summed'] / c['reference']:.4f} "
                   f"({c.get('reference_jumps', 0)}) | "
                   f"{c['summed'] / c.get('continuous_reference', np.nan):.4f} | "
+                  f"{c['summed'] / c.get('branch_reference', np.nan):.4f} | "
                   f"{c['free_summed'] / c['free_reference']:.4f} |"
                   for name, c in e2e["collision"].items()]
     if e2e.get("batch"):

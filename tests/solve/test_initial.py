@@ -7,7 +7,8 @@ import pytest
 
 from planner.api import load_problem
 from planner.planning import planner_for
-from planner.solve.initial import StartBatch, initial_optimum_reference, initial_search
+from planner.solve.initial import StartBatch, _traced, initial_optimum_reference, initial_search
+from planner.solve.manifold import on_curve, trace
 from tests.helpers import ROOT
 
 # a planar arm; a full pose (reversed rotations also meet the residual); a tool axis (reversed
@@ -55,3 +56,30 @@ def test_starts_reach_the_pose_itself_not_its_reversal_and_stay_within_the_limit
     Qc, resc = batch.least_squares(batch.constraint_rows, X.copy(), 40, 1e-12)  # the residual alone
     e_pos, e_rot = pr.task_errors(Qc[resc < 1e-12], np.zeros(int((resc < 1e-12).sum()), dtype=int))
     assert np.isclose(e_rot, np.pi).any()  # ... reaches reversed rotations too
+
+
+@pytest.mark.parametrize("name", ["robots/panda_pose_line_gravity.yaml", "robots/ur5_tool_axis_force.yaml"])
+def test_for_one_free_direction_the_start_is_certified_by_tracing_the_curves_through_the_starts(name):
+    """Every start lies on a traced self-motion curve, every curve closes, and no node of them
+    within the limits is below the start found (the UR5's tool axis: eight curves, one per
+    inverse-kinematics branch)."""
+    pr = load_problem(ROOT / "problems" / name, samples=5)
+    fast = initial_search(planner_for(pr).solver, starts=pr.options.starts)
+    cert = fast.certificate
+    assert cert is not None and cert.closed and cert.curves >= 1
+    assert cert.lowest >= fast.value - 1e-9 * max(1.0, abs(fast.value))
+
+
+def test_a_lower_minimum_along_a_traced_curve_is_found_and_polished():
+    """From a worse local optimum of the xArm7's circle start alone, the trace of its curve reaches
+    the best optimum of the 48-start search where the two lie on one curve."""
+    pr = load_problem(ROOT / "problems" / "robots" / "xarm7_circle_gravity.yaml", samples=5)
+    solver = planner_for(pr).solver
+    full = initial_search(solver, starts=pr.options.starts)
+    batch = StartBatch(solver, pr.params[0])
+    (best_curve,) = trace(solver.form, batch.constraint_rows, full.q[None], pr.params[0], batch.hd)
+    worse = [c for c in full.candidates[1:] if on_curve(solver.form, [best_curve], c.q[None])[0]]
+    assert worse and worse[0].value > full.value + 1e-5
+    more, cert = _traced(batch, solver, worse[0].q[None], worse[0].value)
+    assert cert.improved and cert.curves == 1 and cert.closed
+    assert min(c.value for c, _ in more) == pytest.approx(full.value, rel=1e-9)

@@ -1,0 +1,170 @@
+"""The one-dimensional self-motion manifold through a configuration (r = 1), traced.
+
+Where the task leaves one free direction, the configurations of sample 0 that meet the
+constraints c(q) = 0 (n - 1 rows, `Formulation.constraints`) form closed curves on the
+torus of the revolute joints (design.md §6). Predictor-corrector continuation by arc
+length follows the curve through a seed, STEPS steps of length h in one compiled call:
+
+    t_k    solves [C(q_k); t_{k-1}^T] t = [0; 1], normalised (C = dc/dq; the orientation kept)
+    q_k+1  from q_k + h t_k by CORRECTOR_ITERATIONS Newton steps on
+           [c(q); t_k^T (q - q_k - h t_k)] = 0 (the hyperplane through the predictor normal to t_k)
+
+A trace that comes back to its seed (modulo whole turns of the revolute joints) has
+covered the seed's whole curve: the least objective along it, polished, is the optimum of
+that component, to the resolution h (a basin narrower than h can hide between nodes).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import casadi as ca
+import numpy as np
+
+from planner.numerics.codegen import NumpyFunction, compiled_lazily
+from planner.solve.formulation import Formulation
+
+STEP = 0.05  # rad|m: arc length between nodes (2-norm in q)
+STEPS = 400  # nodes per trace: STEP * STEPS of arc in each direction
+CORRECTOR_ITERATIONS = 3  # Newton steps per node (the predictor is O(STEP^2) off the curve)
+ON_CURVE = 1e-8  # max |c| of a node the trace accepts; the trace ends before the first worse one
+
+
+class TraceKey(NamedTuple):
+    steps: int
+    step: float
+
+
+class Trace(NamedTuple):
+    """Nodes along the curve through a seed, in order, and whether they close on it."""
+
+    nodes: np.ndarray  # K x n model coordinates, spaced STEP apart along the curve
+    closed: bool  # the curve came back to the seed: the nodes cover the whole component (cyclically)
+    seed: int = 0  # the seed's row in nodes (0 where closed)
+
+    def arc(self, keep: np.ndarray) -> np.ndarray:
+        """The rows of nodes on the run of `keep` (a mask over them) that holds the seed: the
+        nodes reached from it either way before the first one `keep` rejects."""
+        K = len(self.nodes)
+        out = np.zeros(K, dtype=bool)
+        out[self.seed] = True
+        for way in (1, -1):
+            i = self.seed
+            for _ in range(K - 1):
+                i += way
+                if self.closed:
+                    i %= K
+                elif not 0 <= i < K:
+                    break
+                if not keep[i] or out[i]:
+                    break
+                out[i] = True
+        return out
+
+
+def is_one_dimensional(form: Formulation) -> bool:
+    """The per-sample constraints leave exactly one free direction."""
+    return form.z_size - form.n == form.n - 1
+
+
+def tracer(form: Formulation, *, steps: int = STEPS, step: float = STEP) -> NumpyFunction:
+    """(q0, t0, p, hd) -> the n x steps nodes after q0 along the curve, leaving q0 along t0."""
+
+    def build() -> ca.Function:
+        q, p, hd = form.q, form.p, form.hd
+        n = form.n
+        t_prev = ca.SX.sym("t", n)
+        c = ca.Function("c", [q, p, hd], [form.constraints, form.constraint_jacobian])
+        _, C = c(q, p, hd)
+        t = ca.solve(ca.vertcat(C, t_prev.T), ca.vertcat(ca.DM.zeros(n - 1), 1))
+        t = t / ca.norm_2(t)
+        target = q + step * t
+        x = target
+        for _ in range(CORRECTOR_ITERATIONS):
+            cx, Cx = c(x, p, hd)
+            x = x - ca.solve(ca.vertcat(Cx, t.T), ca.vertcat(cx, ca.dot(t, x - target)))
+        one = ca.Function("trace_step", [q, t_prev, p, hd], [x, t])
+        accum = one.mapaccum("trace_steps", steps, 2)
+        q0, t0 = ca.MX.sym("q0", n), ca.MX.sym("t0", n)
+        pm, hm = ca.MX.sym("p", p.numel()), ca.MX.sym("hd", hd.numel())
+        Q, _ = accum(q0, t0, ca.repmat(pm, 1, steps), ca.repmat(hm, 1, steps))
+        return ca.Function("trace", [q0, t0, pm, hm], [Q])
+
+    # keyed by the constraints it follows (`Formulation.derived_key`): no serialisation of the trace
+    key = form.derived_key(f"trace steps={steps} step={step!r} corrector={CORRECTOR_ITERATIONS}", __name__)
+    return form.built(TraceKey(steps, step), lambda: NumpyFunction(compiled_lazily("trace", key, build)))
+
+
+def representative(form: Formulation, X: np.ndarray) -> np.ndarray:
+    """The rows of X moved by whole turns on every revolute joint: unbounded ones into
+    (-pi, pi], bounded ones nearest the middle of their range (the one copy within the
+    limits, where there is one; of several, the middle one, as `Robot.centred` chooses)."""
+    robot = form.problem.robot
+    X = robot.wrap(X)
+    lo, hi = robot.lower, robot.upper
+    turn = np.array([j.kind != "prismatic" for j in robot.joints]) & np.isfinite(lo) & np.isfinite(hi)
+    mid = np.where(turn, 0.5 * (np.where(turn, lo, 0.0) + np.where(turn, hi, 0.0)), 0.0)
+    return np.where(turn, X - 2 * np.pi * np.round((X - mid) / (2 * np.pi)), X)
+
+
+def turn_distance(form: Formulation, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """2-norm distance of the rows of A from b, modulo whole turns of the revolute joints."""
+    revolute = np.array([j.kind != "prismatic" for j in form.problem.robot.joints])
+    d = A - b
+    d = np.where(revolute, np.angle(np.exp(1j * d)), d)
+    return np.linalg.norm(d, axis=-1)
+
+
+def trace(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, p0: np.ndarray, hd: np.ndarray, *,
+          steps: int = STEPS, step: float = STEP) -> list[Trace]:
+    """The curve through every seed (rows, on the constraints), one compiled call for all, both
+    ways (the backward nodes used where the forward ones do not close within `steps`). `rows`:
+    (q, p, hd) -> (c, dc/dq); p0: the sample's parameters, or a row per seed (seeds of several
+    samples)."""
+    n, S = form.n, len(seeds)
+    P1 = np.broadcast_to(p0, (S, np.shape(p0)[-1])).T
+    _, C = form.mapped(rows.f, S)(seeds.T, P1, np.repeat(hd[:, None], S, 1))
+    C = C.reshape(n - 1, S, n).transpose(1, 0, 2)
+    T0 = np.linalg.svd(C, full_matrices=True)[2][:, -1, :]  # a unit null vector of each C
+    seeds2, T2 = np.vstack([seeds, seeds]), np.vstack([T0, -T0])
+    f = form.mapped(tracer(form, steps=steps, step=step).f, 2 * S)
+    P = np.hstack([P1, P1])
+    X = f(seeds2.T, T2.T, P, np.repeat(hd[:, None], 2 * S, 1))[0]  # n x (2S steps), seed by seed
+    X = X.reshape(n, 2 * S, steps).transpose(1, 2, 0)
+    c, _ = form.mapped(rows.f, 2 * S * steps)(X.reshape(-1, n).T, np.repeat(P, steps, 1),
+                                              np.repeat(hd[:, None], 2 * S * steps, 1))
+    bad = np.abs(c).max(axis=0).reshape(2 * S, steps) > ON_CURVE
+    out = []
+    for s in range(S):
+        ways = []
+        for w in (s, S + s):
+            end = int(bad[w].argmax()) if bad[w].any() else steps
+            nodes = np.vstack([seeds[s][None], X[w, :end]])
+            ways.append((nodes, _closing(form, nodes, step)))
+        (fwd, k_fwd), (bwd, _) = ways
+        if k_fwd is not None:
+            out.append(Trace(fwd[:k_fwd], True))
+        else:  # both ways, the far ends joined by the seed
+            out.append(Trace(np.vstack([bwd[:0:-1], fwd]), False, len(bwd) - 1))
+    return out
+
+
+def _closing(form: Formulation, nodes: np.ndarray, step: float) -> int | None:
+    """The index of the node where the trace is back at its seed (None: it is not): the first
+    node within 0.75 step of it after the trace was more than 2 steps away."""
+    d = turn_distance(form, nodes, nodes[0])
+    away = np.flatnonzero(d > 2 * step)
+    if not len(away):
+        return None
+    back = np.flatnonzero(d[away[0]:] <= 0.75 * step)
+    return int(away[0] + back[0]) if len(back) else None
+
+
+def on_curve(form: Formulation, traces: list[Trace], Q: np.ndarray, step: float = STEP) -> np.ndarray:
+    """Per row of Q (on the constraints): on one of the traced curves (within a step of a node)."""
+    out = np.zeros(len(Q), dtype=bool)
+    for tr in traces:
+        for i in np.flatnonzero(~out):
+            out[i] = turn_distance(form, tr.nodes, Q[i]).min() <= step
+    return out
+
