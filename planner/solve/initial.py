@@ -308,9 +308,12 @@ def _traced(batch: StartBatch, solver: SampleSolver, seeds: np.ndarray,
         pending, values = pending[left], values[left]
     tol = tolerances.SAME_OPTIMUM_RTOL * max(1.0, abs(best))
     minima, lowest = [], np.inf
-    for tr in traces:
-        X = representative(form, tr.nodes)
-        v = np.where(form.problem.robot.bounds.contains(X), batch.values(X), np.inf)
+    X_all = representative(form, np.vstack([tr.nodes for tr in traces]))
+    pad = -len(X_all) % 512  # one mapped function for every count of nodes up to the next 512
+    v_all = batch.values(np.vstack([X_all, np.repeat(X_all[:1], pad, axis=0)]))[: len(X_all)]
+    v_all[~form.problem.robot.bounds.contains(X_all)] = np.inf
+    for tr, X, v in zip(traces, *(np.split(a, np.cumsum([len(t.nodes) for t in traces])[:-1])
+                                  for a in (X_all, v_all)), strict=True):
         lowest = min(lowest, float(v.min()))
         before, after = (np.roll(v, 1), np.roll(v, -1)) if tr.closed else (
             np.r_[np.inf, v[:-1]], np.r_[v[1:], np.inf])

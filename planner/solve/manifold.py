@@ -91,8 +91,9 @@ def tracer(form: Formulation, *, steps: int = STEPS, step: float = STEP) -> Nump
         return ca.Function("trace", [q0, t0, pm, hm], [Q])
 
     # keyed by the constraints it follows (`Formulation.derived_key`): no serialisation of the trace
-    key = form.derived_key(f"trace steps={steps} step={step!r} corrector={CORRECTOR_ITERATIONS}", __name__)
-    return form.built(TraceKey(steps, step), lambda: NumpyFunction(compiled_lazily("trace", key, build)))
+    recipe = f"trace steps={steps} step={step!r} corrector={CORRECTOR_ITERATIONS}"
+    return form.built(TraceKey(steps, step), lambda: NumpyFunction(
+        compiled_lazily("trace", form.derived_key(recipe, __name__), build)))
 
 
 def representative(form: Formulation, X: np.ndarray) -> np.ndarray:
@@ -117,35 +118,47 @@ def turn_distance(form: Formulation, A: np.ndarray, b: np.ndarray) -> np.ndarray
 
 def trace(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, p0: np.ndarray, hd: np.ndarray, *,
           steps: int = STEPS, step: float = STEP) -> list[Trace]:
-    """The curve through every seed (rows, on the constraints), one compiled call for all, both
-    ways (the backward nodes used where the forward ones do not close within `steps`). `rows`:
-    (q, p, hd) -> (c, dc/dq); p0: the sample's parameters, or a row per seed (seeds of several
-    samples)."""
-    n, S = form.n, len(seeds)
-    P1 = np.broadcast_to(p0, (S, np.shape(p0)[-1])).T
-    _, C = form.mapped(rows.f, S)(seeds.T, P1, np.repeat(hd[:, None], S, 1))
-    C = C.reshape(n - 1, S, n).transpose(1, 0, 2)
+    """The curve through every seed (rows, on the constraints): one compiled call for all seeds
+    one way, and one more the other way for the seeds whose curve does not close within `steps`.
+    `rows`: (q, p, hd) -> (c, dc/dq); p0: the sample's parameters, or a row per seed (seeds of
+    several samples)."""
+    S = len(seeds)
+    P = np.array(np.broadcast_to(p0, (S, np.shape(p0)[-1])))
+    _, C = _rows(form, rows, seeds, P, hd)
     T0 = np.linalg.svd(C, full_matrices=True)[2][:, -1, :]  # a unit null vector of each C
-    seeds2, T2 = np.vstack([seeds, seeds]), np.vstack([T0, -T0])
-    f = form.mapped(tracer(form, steps=steps, step=step).f, 2 * S)
-    P = np.hstack([P1, P1])
-    X = f(seeds2.T, T2.T, P, np.repeat(hd[:, None], 2 * S, 1))[0]  # n x (2S steps), seed by seed
-    X = X.reshape(n, 2 * S, steps).transpose(1, 2, 0)
-    c, _ = form.mapped(rows.f, 2 * S * steps)(X.reshape(-1, n).T, np.repeat(P, steps, 1),
-                                              np.repeat(hd[:, None], 2 * S * steps, 1))
-    bad = np.abs(c).max(axis=0).reshape(2 * S, steps) > ON_CURVE
+    fwd = _one_way(form, rows, seeds, T0, P, hd, steps, step)
+    ends = [_closing(form, nodes, step) for nodes in fwd]
+    out: list[Trace | None] = [Trace(nodes[:k], True) if k is not None else None
+                               for nodes, k in zip(fwd, ends, strict=True)]
+    open_ = [s for s in range(S) if out[s] is None]
+    if open_:  # both ways, the far ends joined by the seed
+        bwd = _one_way(form, rows, seeds[open_], -T0[open_], P[open_], hd, steps, step)
+        for s, back in zip(open_, bwd, strict=True):
+            out[s] = Trace(np.vstack([back[:0:-1], fwd[s]]), False, len(back) - 1)
+    return [tr for tr in out if tr is not None]
+
+
+def _rows(form: Formulation, rows: NumpyFunction, Q: np.ndarray, P: np.ndarray,
+          hd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """c (N x n-1) and dc/dq (N x n-1 x n) at the rows of Q with the parameter rows P."""
+    N, n = len(Q), form.n
+    c, C = form.mapped(rows.f, N)(Q.T, P.T, np.repeat(hd[:, None], N, 1))
+    return c.T, C.reshape(n - 1, N, n).transpose(1, 0, 2)
+
+
+def _one_way(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, T0: np.ndarray, P: np.ndarray,
+             hd: np.ndarray, steps: int, step: float) -> list[np.ndarray]:
+    """Per seed, the seed and the nodes after it along T0, up to the first off the curve."""
+    n, S = form.n, len(seeds)
+    f = form.mapped(tracer(form, steps=steps, step=step).f, S)
+    X = f(seeds.T, T0.T, P.T, np.repeat(hd[:, None], S, 1))[0]  # n x (S steps), seed by seed
+    X = X.reshape(n, S, steps).transpose(1, 2, 0)
+    c, _ = _rows(form, rows, X.reshape(-1, n), np.repeat(P, steps, axis=0), hd)
+    bad = np.abs(c).max(axis=1).reshape(S, steps) > ON_CURVE
     out = []
     for s in range(S):
-        ways = []
-        for w in (s, S + s):
-            end = int(bad[w].argmax()) if bad[w].any() else steps
-            nodes = np.vstack([seeds[s][None], X[w, :end]])
-            ways.append((nodes, _closing(form, nodes, step)))
-        (fwd, k_fwd), (bwd, _) = ways
-        if k_fwd is not None:
-            out.append(Trace(fwd[:k_fwd], True))
-        else:  # both ways, the far ends joined by the seed
-            out.append(Trace(np.vstack([bwd[:0:-1], fwd]), False, len(bwd) - 1))
+        end = int(bad[s].argmax()) if bad[s].any() else steps
+        out.append(np.vstack([seeds[s][None], X[s, :end]]))
     return out
 
 
@@ -162,9 +175,10 @@ def _closing(form: Formulation, nodes: np.ndarray, step: float) -> int | None:
 
 def on_curve(form: Formulation, traces: list[Trace], Q: np.ndarray, step: float = STEP) -> np.ndarray:
     """Per row of Q (on the constraints): on one of the traced curves (within a step of a node)."""
+    revolute = np.array([j.kind != "prismatic" for j in form.problem.robot.joints])
     out = np.zeros(len(Q), dtype=bool)
     for tr in traces:
-        for i in np.flatnonzero(~out):
-            out[i] = turn_distance(form, tr.nodes, Q[i]).min() <= step
+        d = tr.nodes[None, :, :] - Q[:, None, :]  # rows x nodes x n
+        d = np.where(revolute, np.angle(np.exp(1j * d)), d)
+        out |= np.einsum("qkn,qkn->qk", d, d).min(axis=1, initial=np.inf) <= step**2
     return out
-
