@@ -440,6 +440,11 @@ def _with_derivatives(f: ca.Function) -> ca.Function:
     return ca.Function("clearance_d2", [q], [g, dg, H])
 
 
+CALIBRATION_ROUNDS = 2  # window solves again with the cover rows relaxed towards the exact margin
+CALIBRATION_GAIN = 0.7  # share of the cover's excess over the exact clearance given up per round
+CALIBRATION_WORTH = 1e-3  # m: a round is solved where it relaxes some sample's cover row by this much
+
+
 class ObstacleAvoider:
     """Clearance constraints for the samples a plan brings too close to an obstacle or to the
     robot itself (design.md §13), in the first of these that applies:
@@ -483,13 +488,49 @@ class ObstacleAvoider:
                                  pair=c.pair[0], distance=float(c.distance[0]), sample=0, time=float(pr.samples.t[0]))
         return search._replace(candidates=tuple(sorted(out, key=lambda c: c.value)))
 
+    def _calibrated(self, nlp: WindowNLP, function: ca.Function, held: NLPSolution, idx: np.ndarray,
+                    sides: dict[int, np.ndarray]) -> tuple[NLPSolution, np.ndarray]:
+        """A URDF robot's cover is larger than its links (by up to centimetres where a link is
+        bulky), so a plan held by cover rows keeps more than the margin on the links themselves.
+        The window is solved again with every free sample's cover row allowed below 0 by
+        CALIBRATION_GAIN of that excess there, gamma_k = (d_exact(q_k) - margin) - s(q_k), s the
+        cover rows' smooth minimum, measured at the last solution (CALIBRATION_ROUNDS times). A
+        round is kept only where every free sample still keeps the exact margin, the task is met
+        and the top level's summed objective over the window is lower. The solution and its
+        free samples' floors."""
+        planner = self.planner
+        pr, form = planner.problem, planner.formulation
+        scene = pr.scene
+        assert scene is not None
+        floor = np.zeros(len(idx))
+        cost = float(np.sum(form.top_costs(held.Q[idx], pr.params[idx])))
+        for _ in range(CALIBRATION_ROUNDS):
+            exact = scene.clearance(held.Q[idx]).distance - pr.margin
+            cover = np.asarray(function.map(len(idx))(held.Q[idx].T)).ravel()
+            trial_floor = -CALIBRATION_GAIN * np.maximum(exact - cover, 0.0)
+            if trial_floor.min() > -CALIBRATION_WORTH:
+                break
+            trial = nlp.solve(held.Q, idx, sides, trial_floor)
+            if not trial.success or planner._task_error(trial.Q).max() > tolerances.TASK:
+                break
+            trial_cost = float(np.sum(form.top_costs(trial.Q[idx], pr.params[idx])))
+            if scene.clearance(trial.Q[idx]).distance.min() < pr.margin or trial_cost >= cost:
+                break
+            held, floor, cost = trial, trial_floor, trial_cost
+        return held, floor
+
     @staticmethod
-    def _held(function: ca.Function, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    def _held(function: ca.Function, Q: np.ndarray, idx: np.ndarray, floor: np.ndarray | None = None) -> np.ndarray:
         """The samples of idx a clearance row holds: active at the sample itself, or at the
-        midpoint of a step to or from it (the rows the window NLP has)."""
+        midpoint of a step to or from it (the rows the window NLP has, with the free samples'
+        `floor`, default 0)."""
         N = len(Q)
-        at = np.asarray(function.map(N)(Q.T)).min(axis=0, initial=np.inf) < 1e-6
-        mid = np.asarray(function.map(N - 1)((0.5 * (Q[1:] + Q[:-1])).T)).min(axis=0, initial=np.inf) < 1e-6
+        f = np.zeros(N)
+        if floor is not None:
+            f[idx] = floor
+        at = np.asarray(function.map(N)(Q.T)).min(axis=0, initial=np.inf) - f < 1e-6
+        mid = (np.asarray(function.map(N - 1)((0.5 * (Q[1:] + Q[:-1])).T)).min(axis=0, initial=np.inf)
+               - np.maximum(f[1:], f[:-1]) < 1e-6)
         held = at.copy()
         held[:-1] |= mid
         held[1:] |= mid
@@ -587,10 +628,14 @@ class ObstacleAvoider:
                          lambda: build_window_nlp(form, len(idx), verbose=settings.verbose, clearance=function))
         nlp = nlp if nlp.form is form else dataclasses.replace(nlp, form=form)
         held = nlp.solve(start, idx, branch.cont.sides)
-        times.solve += time.perf_counter() - t0
         if not held.success or planner._task_error(held.Q).max() > tolerances.TASK:
+            times.solve += time.perf_counter() - t0
             return sol  # the verification that follows reports the obstacle
-        active = self._held(function, held.Q, idx)
+        floor = np.zeros(len(idx))
+        if rows is not None:
+            held, floor = self._calibrated(nlp, function, held, idx, branch.cont.sides)
+        times.solve += time.perf_counter() - t0
+        active = self._held(function, held.Q, idx, floor)
         branch.held_by_obstacle = sorted(set(branch.held_by_obstacle) | set(active.tolist()))
         again = sample_ranges(idx.tolist())
         names = self._holding(scene.clearance(held.Q).pair, active)

@@ -287,8 +287,11 @@ class WindowNLP:
     build_time: float
     n_clear: int = 0  # clearance rows per configuration checked (distance - required >= 0)
 
-    def solve(self, Q: np.ndarray, free: np.ndarray, sides: dict[int, np.ndarray] | None = None) -> NLPSolution:
-        """Re-solve the samples `free` (M of them) of the plan Q (N x n), the rest held."""
+    def solve(self, Q: np.ndarray, free: np.ndarray, sides: dict[int, np.ndarray] | None = None,
+              floor: np.ndarray | None = None) -> NLPSolution:
+        """Re-solve the samples `free` (M of them) of the plan Q (N x n), the rest held. `floor`:
+        per free sample, the lower bound of its clearance rows (m, <= 0; default 0); a step's
+        midpoint has the higher of its ends'."""
         form, M, n = self.form, self.M, self.form.n
         pr = form.problem
         N = len(Q)
@@ -314,14 +317,17 @@ class WindowNLP:
         def band(mask: np.ndarray) -> np.ndarray:
             return np.repeat(np.where(mask, step, np.inf), n)
 
-        def floor(mask: np.ndarray) -> np.ndarray:  # clearance rows: >= 0 where the step exists
-            return np.repeat(np.where(mask, 0.0, -np.inf), self.n_clear)
+        f = np.zeros(M) if floor is None else np.minimum(np.asarray(floor, dtype=float), 0.0)
+
+        def rows_floor(mask: np.ndarray, at: np.ndarray) -> np.ndarray:  # clearance rows where the step exists
+            return np.repeat(np.where(mask, at, -np.inf), self.n_clear)
 
         n_cl = self.n_clear * (4 * M - 1)
         n_eq = self.n_g - n * (M - 1) - n_cl
         ub = np.concatenate([np.zeros(n_eq), band(adjacent), np.full(n_cl, np.inf)])
-        lb = np.concatenate([np.zeros(n_eq), -band(adjacent), floor(np.ones(M, bool)), floor(adjacent),
-                             floor(prev_fixed), floor(next_fixed)])
+        lb = np.concatenate([np.zeros(n_eq), -band(adjacent), rows_floor(np.ones(M, bool), f),
+                             rows_floor(adjacent, np.maximum(f[1:], f[:-1])), rows_floor(prev_fixed, f),
+                             rows_floor(next_fixed, f)])
         HD = np.tile(pr.levels[0].h_target, (M, 1))
         par = np.concatenate([pr.params[free].ravel(), HD.ravel(), Qprev.ravel(), Qnext.ravel(),
                               adjacent.astype(float), prev_fixed.astype(float), next_fixed.astype(float),

@@ -198,3 +198,28 @@ def test_the_panda_keeps_its_own_links_apart():
     assert "panda_link1_0 against panda_link5_0 holds the optimum" in note.text
     free = plan(load_problem(ROOT / "problems" / "robots" / "panda_joint_inertia.yaml"))
     assert pr.scene.clearance(free.Q).distance.min() < pr.margin
+
+
+def test_the_xarm7_keeps_the_margin_on_its_links_not_on_its_cover(monkeypatch):
+    """Link 4's cover is centimetres larger than its mesh where the pillar holds the optimum: held
+    by the cover rows alone, the link keeps about 2.5 cm for a 1 cm margin. The calibration rounds
+    relax each sample's cover row by a share of that excess: the exact clearance at the held
+    samples comes within 5 mm of the margin and never below it, on the samples and (within 5 mm)
+    on the timed trajectory, and the summed criterion falls."""
+    import planner.planning as planning
+    from planner.planning import plan
+    from planner.timing import time_plan
+
+    pr = load_problem(ROOT / "problems" / "robots" / "xarm7_circle_pillar.yaml")
+    r = plan(pr)
+    assert pr.scene is not None and r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
+    exact = pr.scene.clearance(r.Q).distance
+    assert exact.min() >= pr.margin - 1e-9
+    held = np.asarray(r.held_by_obstacle)
+    assert held.size >= 10 and exact[held].min() <= pr.margin + 0.005
+    assert pr.scene.clearance(time_plan(r).q).distance.min() >= pr.margin - 0.005
+    monkeypatch.setattr(planning, "CALIBRATION_ROUNDS", 0)
+    cover_only = plan(load_problem(ROOT / "problems" / "robots" / "xarm7_circle_pillar.yaml"))
+    assert pr.scene.clearance(cover_only.Q[cover_only.held_by_obstacle]).distance.min() > pr.margin + 0.01
+    criterion = pr.levels[0].first.values
+    assert criterion(r.Q).sum() < criterion(cover_only.Q).sum()
