@@ -153,7 +153,7 @@ def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None
     """
     from planner.api import run
 
-    with _compile_in_background(), progress_bar(not State.quiet) as prog:
+    with _compile_in_background(deferred=True), progress_bar(not State.quiet) as prog:
         out = run(task, output=output, samples=samples, plot=plot, progress=prog, verbose=State.verbose,
                   force=force)
     r, tm = out.result, out.timed
@@ -433,14 +433,16 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
         _echo("\n".join(f"written {f}" for f in files))
 
 
-def _compile_in_background() -> contextlib.AbstractContextManager[None]:
-    """A new problem's functions compile in parallel, for the next run, while this one runs them
-    in CasADi's virtual machine (same results): a first plan does not wait for the compiler, not
-    even at exit (the compilers finish in their own processes). Not for `bench` and `results`,
-    which time and regenerate with compiled code."""
+def _compile_in_background(*, deferred: bool = False) -> contextlib.AbstractContextManager[None]:
+    """A new problem's functions compile for the next run while this one runs them in CasADi's
+    virtual machine (same results): a first plan does not wait for the compiler, not even at
+    exit (the compilers finish in their own processes). `deferred` (`plan`: one process): their
+    code is generated and compiled only once the command's work is done, by a detached child,
+    so the first plan shares the cores with neither. Not for `bench` and `results`, which time
+    and regenerate with compiled code."""
     from planner.numerics.codegen import compile_in_background
 
-    return compile_in_background(wait=False)
+    return compile_in_background(wait=False, deferred=deferred)
 
 
 def main() -> None:

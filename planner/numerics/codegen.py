@@ -35,6 +35,7 @@ import os
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -73,18 +74,81 @@ _DEFAULT_MODE = ["auto"]  # REDPLAN_COMPILE when the environment does not set it
 
 
 @contextlib.contextmanager
-def compile_in_background(*, wait: bool = True) -> Iterator[None]:
+def compile_in_background(*, wait: bool = True, deferred: bool = False) -> Iterator[None]:
     """Within the block, REDPLAN_COMPILE defaults to `background` (worker processes forked
     inside inherit the default); at its end, with `wait`, every background compilation has
-    reached the cache, else they go on in their own processes after this one ends."""
-    previous = _DEFAULT_MODE[0]
+    reached the cache, else they go on in their own processes after this one ends.
+    `deferred` (one process, one command): the libraries to build are only noted within the
+    block, and at its end a detached child of this process generates their code and starts
+    their compilers: the command's own work shares the cores with neither. Not for blocks
+    whose work runs in worker processes (they never hand their notes over)."""
+    previous, queue = _DEFAULT_MODE[0], _DEFERRED[0]
     _DEFAULT_MODE[0] = "background"
+    if deferred:
+        _DEFERRED[0] = []
     try:
         yield
     finally:
         _DEFAULT_MODE[0] = previous
+        noted, _DEFERRED[0] = _DEFERRED[0], queue
+        if deferred and noted:
+            _build_detached(noted)
         if wait:
             wait_for_compilations()
+
+
+# the libraries noted in a `compile_in_background(deferred=True)` block (None: outside one)
+_DEFERRED: list[list[tuple[str, Callable[[], str], Path, str]] | None] = [None]
+DEFERRED_MARKER = ".deferred-"  # in the cache's codegen folder while a detached child generates code
+DEFERRED_TIMEOUT = 300  # s: a detached child still alive after this is ended by SIGALRM
+
+
+def _build_detached(noted: list[tuple[str, Callable[[], str], Path, str]]) -> None:
+    """Generate and compile `noted` in a forked child that outlives this process (its own
+    session, no terminal, standard streams on /dev/null); this process returns at once. Where
+    fork is not available, here and now, in the background as before."""
+    if not hasattr(os, "fork"):
+        for name, source, lib, cc in noted:
+            _generate_and_start(name, source, lib, cc)
+        return
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    pid = os.fork()
+    if pid:
+        return
+    try:  # the child: nothing of it reaches the command's output or its exit status
+        os.setsid()
+        null = os.open(os.devnull, os.O_RDWR)
+        for fd in (0, 1, 2):
+            os.dup2(null, fd)
+        logging.disable(logging.CRITICAL)
+        import signal
+
+        signal.alarm(DEFERRED_TIMEOUT)
+        marker = noted[0][2].parent / f"{DEFERRED_MARKER}{os.getpid()}"
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+        try:
+            for name, source, lib, cc in noted:
+                with contextlib.suppress(Exception):
+                    _generate_and_start(name, source, lib, cc)
+        finally:
+            marker.unlink(missing_ok=True)
+    finally:
+        os._exit(0)
+
+
+def _generate_and_start(name: str, source: Callable[[], str], lib: Path, cc: str) -> None:
+    """`source()` written out and its compiler started in a detached process (`_background`);
+    a source above MAX_SOURCE_BYTES is remembered as too large instead."""
+    if lib.exists():
+        return
+    src = source()
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    if len(src) > MAX_SOURCE_BYTES:
+        lib.with_suffix(f".over{MAX_SOURCE_BYTES}").touch()
+        return
+    _background(name, src, lib, cc)
 
 
 def compiler() -> str | None:
@@ -305,6 +369,11 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
     if lib.exists():
         return lib
     if skip.exists():
+        return None
+    noted = _DEFERRED[0]
+    if noted is not None and _mode() == "background":  # generated and compiled after the command
+        if all(entry[2] != lib for entry in noted):
+            noted.append((name, source, lib, cc))
         return None
     src = source()
     out_dir.mkdir(parents=True, exist_ok=True)

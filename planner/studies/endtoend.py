@@ -48,6 +48,7 @@ import yaml
 
 from planner.errors import PlanningError
 from planner.io.hdf5 import write_plan
+from planner.numerics.codegen import DEFERRED_MARKER
 from planner.planning import plan, planner_for
 from planner.solve.globalsearch import dynamic_programming, sweep_manifold
 from planner.solve.initial import StartBatch, initial_optimum_reference, initial_search
@@ -268,15 +269,24 @@ def _batch(folder: Path, search: str, out: Path) -> float:
 
 def _whole_process(task: Path, out: Path) -> dict[str, float]:
     """`redplan plan` of one task as a whole process: with the compile cache warm (median of two
-    after an untimed run), and with an empty one (the functions run in CasADi's virtual machine
-    while detached compilers build them; those are stopped when the plan is written, so they
-    load no later measurement)."""
+    after an untimed run), and with an empty one (the functions run in CasADi's virtual machine;
+    once the plan is written a detached child generates their code and starts the compilers,
+    which are stopped then, so they load no later measurement)."""
     args = [sys.executable, "-m", "cli.main", "-q", "plan", str(task), "-o", str(out / f"{task.stem}.h5")]
     warm = _process(args, repeats=2)
     cache = out / f"cold-{task.stem}"
     cold = _process(args, env={**os.environ, "REDPLAN_CACHE": str(cache)}, repeats=1, warm=False)
-    subprocess.run(["pkill", "-f", str(cache)], capture_output=True, check=False)
+    _settle(cache)
     return {"warm": warm, "cold": cold}
+
+
+def _settle(cache: Path) -> None:
+    """After a plan on the empty cache `cache`: its detached child has started the compilers
+    (its marker is gone, at most a minute), and they are stopped: they load no later measurement."""
+    t0 = time.perf_counter()
+    while list((cache / "codegen").glob(f"{DEFERRED_MARKER}*")) and time.perf_counter() - t0 < 60:
+        time.sleep(0.05)
+    subprocess.run(["pkill", "-f", str(cache)], capture_output=True, check=False)
 
 
 BASELINE_REVISION = "c192f0b"  # the code issue 18 was filed against ("today's")
@@ -337,6 +347,7 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         for i in range(2):
             cold["REDPLAN_CACHE"] = str(Path(d) / f"cold{i}")
             times.append(_process([*redplan, "-q", "plan", case, "-o", target], env=cold, repeats=1, warm=False))
+            _settle(Path(cold["REDPLAN_CACHE"]))
         proc["redplan plan 3.2 (empty cache)"] = statistics.median(times)
     pose = ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"
     for N in (1000, 5000):

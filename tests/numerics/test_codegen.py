@@ -211,3 +211,26 @@ def test_background_compilation_runs_the_virtual_machine_and_fills_the_cache(tmp
     assert list((tmp_path / "codegen").glob("background_probe_*.so"))
     g = codegen.compiled(_fn("background_probe"))
     assert g.class_name() != f.class_name()
+
+
+def test_deferred_compilation_starts_after_the_block_in_a_detached_child(tmp_path, monkeypatch):
+    """With `deferred`, nothing is generated or compiled inside the block (the function stays in
+    the virtual machine and no source or library appears); when the block ends, a forked child
+    builds the library for the next process, while this one goes on at once."""
+    import time
+
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    monkeypatch.delenv("REDPLAN_COMPILE", raising=False)
+    f = _fn("deferred_probe")
+    with codegen.compile_in_background(wait=False, deferred=True):
+        assert codegen.compiled(f) is f
+        assert codegen.compiled(_fn("deferred_probe")).class_name() == f.class_name()  # noted once
+        assert not (tmp_path / "codegen").exists() or not list((tmp_path / "codegen").iterdir())
+    t0 = time.perf_counter()
+    while not list((tmp_path / "codegen").glob("deferred_probe_*.so")) and time.perf_counter() - t0 < 60:
+        time.sleep(0.1)
+    assert list((tmp_path / "codegen").glob("deferred_probe_*.so"))
+    assert codegen.compiled(_fn("deferred_probe")).class_name() != f.class_name()
+    while list((tmp_path / "codegen").glob(codegen.DEFERRED_MARKER + "*")) and time.perf_counter() - t0 < 60:
+        time.sleep(0.1)
+    assert codegen._DEFERRED[0] is None  # outside a block, libraries are built as they are asked for
