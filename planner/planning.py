@@ -440,7 +440,7 @@ def _with_derivatives(f: ca.Function) -> ca.Function:
     return ca.Function("clearance_d2", [q], [g, dg, H])
 
 
-CALIBRATION_ROUNDS = 2  # window solves again with the cover rows relaxed towards the exact margin
+CALIBRATION_ROUNDS = 1  # window solves again with the cover rows relaxed towards the exact margin
 CALIBRATION_GAIN = 0.7  # share of the cover's excess over the exact clearance given up per round
 CALIBRATION_WORTH = 1e-3  # m: a round is solved where it relaxes some sample's cover row by this much
 
