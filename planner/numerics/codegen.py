@@ -104,7 +104,7 @@ DEFERRED_TIMEOUT = 300  # s: a detached child still alive after this is ended by
 
 
 def _build_detached(noted: list[tuple[str, Callable[[], str], Path, str]]) -> None:
-    """Generate and compile `noted` in a forked child that outlives this process (its own
+    """Generate and compile `noted` in a forked grandchild that outlives this process (its own
     session, no terminal, standard streams on /dev/null); this process returns at once. Where
     fork is not available, here and now, in the background as before."""
     if not hasattr(os, "fork"):
@@ -114,10 +114,13 @@ def _build_detached(noted: list[tuple[str, Callable[[], str], Path, str]]) -> No
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
     pid = os.fork()
-    if pid:
+    if pid:  # the child forks the builder and ends at once: reaped here, no zombie is left
+        os.waitpid(pid, 0)
         return
-    try:  # the child: nothing of it reaches the command's output or its exit status
+    try:  # the builder, a grandchild: nothing of it reaches the command's output or its exit status
         os.setsid()
+        if os.fork():
+            os._exit(0)
         null = os.open(os.devnull, os.O_RDWR)
         for fd in (0, 1, 2):
             os.dup2(null, fd)
