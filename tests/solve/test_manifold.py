@@ -52,3 +52,19 @@ def test_the_trace_follows_the_whole_curve_through_its_seed(x, loops):
             assert near.max() <= 0.51 * STEP  # every configuration of the curve within half a step of a node
         else:
             assert near.min() > 0.1  # the other loop is not the traced one
+
+
+def test_the_arc_through_the_seed_stops_at_the_first_rejected_node_either_way():
+    """On a closed trace the arc wraps round past the last node; on an open one it ends at the
+    trace's ends; a rejected seed still holds itself."""
+    from planner.solve.manifold import Trace
+
+    nodes = np.zeros((8, 2))
+    keep = np.array([1, 1, 0, 1, 1, 1, 0, 1], dtype=bool)
+    closed = Trace(nodes, True, 0)
+    assert np.flatnonzero(closed.arc(keep)).tolist() == [0, 1, 7]
+    open_ = Trace(nodes, False, 4)
+    assert np.flatnonzero(open_.arc(keep)).tolist() == [3, 4, 5]
+    assert np.flatnonzero(Trace(nodes, False, 0).arc(keep)).tolist() == [0, 1]
+    assert np.flatnonzero(closed.arc(np.ones(8, dtype=bool))).tolist() == list(range(8))
+    assert np.flatnonzero(Trace(nodes, True, 2).arc(keep)).tolist() == [2]
