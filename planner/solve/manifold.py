@@ -44,7 +44,7 @@ class Trace(NamedTuple):
 
     def arc(self, keep: np.ndarray) -> np.ndarray:
         """The rows of nodes on the run of `keep` (a mask over them) that holds the seed: the
-        nodes reached from it either way before the first one `keep` rejects."""
+        seed and the nodes reached from it either way before the first one `keep` rejects."""
         K = len(self.nodes)
         out = np.zeros(K, dtype=bool)
         out[self.seed] = True

@@ -56,7 +56,7 @@ def test_the_trace_follows_the_whole_curve_through_its_seed(x, loops):
 
 def test_the_arc_through_the_seed_stops_at_the_first_rejected_node_either_way():
     """On a closed trace the arc wraps round past the last node; on an open one it ends at the
-    trace's ends; a rejected seed still holds itself."""
+    trace's ends; the seed itself is always on it (the plan's own configuration)."""
     from planner.solve.manifold import Trace
 
     nodes = np.zeros((8, 2))
@@ -67,4 +67,4 @@ def test_the_arc_through_the_seed_stops_at_the_first_rejected_node_either_way():
     assert np.flatnonzero(open_.arc(keep)).tolist() == [3, 4, 5]
     assert np.flatnonzero(Trace(nodes, False, 0).arc(keep)).tolist() == [0, 1]
     assert np.flatnonzero(closed.arc(np.ones(8, dtype=bool))).tolist() == list(range(8))
-    assert np.flatnonzero(Trace(nodes, True, 2).arc(keep)).tolist() == [2]
+    assert np.flatnonzero(Trace(nodes, True, 2).arc(keep)).tolist() == [0, 1, 2, 3, 4, 5, 7]
