@@ -146,12 +146,9 @@ def _generate_and_start(name: str, source: Callable[[], str], lib: Path, cc: str
     a source above MAX_SOURCE_BYTES is remembered as too large instead."""
     if lib.exists():
         return
-    src = source()
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    if len(src) > MAX_SOURCE_BYTES:
-        lib.with_suffix(f".over{MAX_SOURCE_BYTES}").touch()
-        return
-    _background(name, src, lib, cc)
+    src = _source_within_limit(name, source, lib)
+    if src is not None:
+        _background(name, src, lib, cc)
 
 
 def compiler() -> str | None:
@@ -368,7 +365,6 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
     of `key` (the serialised CasADi function, which determines the generated code), so a cache
     hit neither generates nor compiles code. None: the source is too large (remembered)."""
     lib, skip = _paths(name, key, cc)
-    out_dir = lib.parent
     if lib.exists():
         return lib
     if skip.exists():
@@ -378,11 +374,8 @@ def _library(name: str, key: str, source: Callable[[], str], cc: str) -> Path | 
         if all(entry[2] != lib for entry in noted):
             noted.append((name, source, lib, cc))
         return None
-    src = source()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    if len(src) > MAX_SOURCE_BYTES:
-        log.debug("%s: %d bytes of C, above %d; kept in the virtual machine", name, len(src), MAX_SOURCE_BYTES)
-        skip.touch()
+    src = _source_within_limit(name, source, lib)
+    if src is None:
         return None
     if _mode() == "background":  # this process runs the virtual machine; the library is for the next
         _background(name, src, lib, cc)
@@ -396,7 +389,24 @@ def _paths(name: str, key: str, cc: str) -> tuple[Path, Path]:
     version = getattr(ca, "__version__", "?")
     digest = hashlib.sha256("\n".join([key, cc, *FLAGS, version, CODE_VERSION]).encode()).hexdigest()[:20]
     lib = cache_dir() / "codegen" / f"{name}_{digest}.so"
-    return lib, lib.with_suffix(f".over{MAX_SOURCE_BYTES}")
+    return lib, _too_large_marker(lib)
+
+
+def _too_large_marker(lib: Path) -> Path:
+    """The file saying the source of `lib` is above MAX_SOURCE_BYTES (it stays in the virtual machine)."""
+    return lib.with_suffix(f".over{MAX_SOURCE_BYTES}")
+
+
+def _source_within_limit(name: str, source: Callable[[], str], lib: Path) -> str | None:
+    """`source()`, the cache folder of `lib` made; None where it is above MAX_SOURCE_BYTES (then
+    remembered by `_too_large_marker`)."""
+    src = source()
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    if len(src) > MAX_SOURCE_BYTES:
+        log.debug("%s: %d bytes of C, above %d; kept in the virtual machine", name, len(src), MAX_SOURCE_BYTES)
+        _too_large_marker(lib).touch()
+        return None
+    return src
 
 
 _PENDING: list[subprocess.Popen] = []

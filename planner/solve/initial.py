@@ -40,7 +40,7 @@ import numpy as np
 from planner import tolerances
 from planner.errors import PlanningError
 from planner.numerics.codegen import NumpyFunction, numpy_function
-from planner.solve.manifold import Trace, is_one_dimensional, on_curve, representative, trace
+from planner.solve.manifold import Trace, is_one_dimensional, on_curve, representative, rows_at, trace
 from planner.solve.sample import SampleSolver
 
 DESCENT_ITERATIONS = 40  # batched reduced-Newton iterations (most starts stop within 10)
@@ -116,9 +116,7 @@ class StartBatch:
 
     def rows(self, f: NumpyFunction, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """f's rows c (N x r) and their Jacobian dc/dq (N x r x n) at the rows of Q."""
-        N = len(Q)
-        c, C = self.form.mapped(f.f, N)(Q.T, *self._par(N))
-        return c.T, C.reshape(-1, N, self.n).transpose(1, 0, 2)
+        return rows_at(self.form, f, Q, np.broadcast_to(self.p0, (len(Q), len(self.p0))), self.hd)
 
     def values(self, Q: np.ndarray) -> np.ndarray:
         """The top level's objective plus squared weighted tracking residuals at the rows of Q."""

@@ -96,24 +96,30 @@ def tracer(form: Formulation, *, steps: int = STEPS, step: float = STEP) -> Nump
         compiled_lazily("trace", form.derived_key(recipe, __name__), build)))
 
 
+def _revolute(form: Formulation) -> np.ndarray:
+    """Per joint: revolute (the same configuration every whole turn)."""
+    return np.array([j.kind != "prismatic" for j in form.problem.robot.joints])
+
+
+def _turn_difference(form: Formulation, d: np.ndarray) -> np.ndarray:
+    """Joint differences d (..., n) with whole turns of the revolute joints taken out."""
+    return np.where(_revolute(form), np.angle(np.exp(1j * d)), d)
+
+
 def representative(form: Formulation, X: np.ndarray) -> np.ndarray:
     """The rows of X moved by whole turns on every revolute joint: unbounded ones into
     (-pi, pi], bounded ones nearest the middle of their range (the one copy within the
     limits, where there is one; of several, the middle one, as `Robot.centred` chooses)."""
     robot = form.problem.robot
     X = robot.wrap(X)
-    lo, hi = robot.lower, robot.upper
-    turn = np.array([j.kind != "prismatic" for j in robot.joints]) & np.isfinite(lo) & np.isfinite(hi)
-    mid = np.where(turn, 0.5 * (np.where(turn, lo, 0.0) + np.where(turn, hi, 0.0)), 0.0)
+    turn = _revolute(form) & np.isfinite(robot.lower) & np.isfinite(robot.upper)
+    mid = 0.5 * (np.where(turn, robot.lower, 0.0) + np.where(turn, robot.upper, 0.0))
     return np.where(turn, X - 2 * np.pi * np.round((X - mid) / (2 * np.pi)), X)
 
 
 def turn_distance(form: Formulation, A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """2-norm distance of the rows of A from b, modulo whole turns of the revolute joints."""
-    revolute = np.array([j.kind != "prismatic" for j in form.problem.robot.joints])
-    d = A - b
-    d = np.where(revolute, np.angle(np.exp(1j * d)), d)
-    return np.linalg.norm(d, axis=-1)
+    return np.linalg.norm(_turn_difference(form, A - b), axis=-1)
 
 
 def trace(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, p0: np.ndarray, hd: np.ndarray, *,
@@ -124,7 +130,7 @@ def trace(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, p0: np.ndar
     several samples)."""
     S = len(seeds)
     P = np.array(np.broadcast_to(p0, (S, np.shape(p0)[-1])))
-    _, C = _rows(form, rows, seeds, P, hd)
+    _, C = rows_at(form, rows, seeds, P, hd)
     T0 = np.linalg.svd(C, full_matrices=True)[2][:, -1, :]  # a unit null vector of each C
     fwd = _one_way(form, rows, seeds, T0, P, hd, steps, step)
     ends = [_closing(form, nodes, step) for nodes in fwd]
@@ -138,12 +144,13 @@ def trace(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, p0: np.ndar
     return [tr for tr in out if tr is not None]
 
 
-def _rows(form: Formulation, rows: NumpyFunction, Q: np.ndarray, P: np.ndarray,
-          hd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """c (N x n-1) and dc/dq (N x n-1 x n) at the rows of Q with the parameter rows P."""
+def rows_at(form: Formulation, rows: NumpyFunction, Q: np.ndarray, P: np.ndarray,
+            hd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`rows`' c (N x r) and dc/dq (N x r x n) at the rows of Q, with the parameter rows P
+    (N x |p|), in one mapped call. `rows`: (q, p, hd) -> (c, dc/dq)."""
     N, n = len(Q), form.n
     c, C = form.mapped(rows.f, N)(Q.T, P.T, np.repeat(hd[:, None], N, 1))
-    return c.T, C.reshape(n - 1, N, n).transpose(1, 0, 2)
+    return c.T, C.reshape(-1, N, n).transpose(1, 0, 2)  # the map puts the matrices side by side
 
 
 def _one_way(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, T0: np.ndarray, P: np.ndarray,
@@ -153,7 +160,7 @@ def _one_way(form: Formulation, rows: NumpyFunction, seeds: np.ndarray, T0: np.n
     f = form.mapped(tracer(form, steps=steps, step=step).f, S)
     X = f(seeds.T, T0.T, P.T, np.repeat(hd[:, None], S, 1))[0]  # n x (S steps), seed by seed
     X = X.reshape(n, S, steps).transpose(1, 2, 0)
-    c, _ = _rows(form, rows, X.reshape(-1, n), np.repeat(P, steps, axis=0), hd)
+    c, _ = rows_at(form, rows, X.reshape(-1, n), np.repeat(P, steps, axis=0), hd)
     bad = np.abs(c).max(axis=1).reshape(S, steps) > ON_CURVE
     out = []
     for s in range(S):
@@ -175,10 +182,8 @@ def _closing(form: Formulation, nodes: np.ndarray, step: float) -> int | None:
 
 def on_curve(form: Formulation, traces: list[Trace], Q: np.ndarray, step: float = STEP) -> np.ndarray:
     """Per row of Q (on the constraints): on one of the traced curves (within a step of a node)."""
-    revolute = np.array([j.kind != "prismatic" for j in form.problem.robot.joints])
     out = np.zeros(len(Q), dtype=bool)
     for tr in traces:
-        d = tr.nodes[None, :, :] - Q[:, None, :]  # rows x nodes x n
-        d = np.where(revolute, np.angle(np.exp(1j * d)), d)
+        d = _turn_difference(form, tr.nodes[None, :, :] - Q[:, None, :])  # rows x nodes x n
         out |= np.einsum("qkn,qkn->qk", d, d).min(axis=1, initial=np.inf) <= step**2
     return out
