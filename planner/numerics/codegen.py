@@ -32,20 +32,22 @@ import hashlib
 import importlib.util
 import logging
 import os
-import shlex
 import shutil
-import subprocess
 import sys
-import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import casadi as ca
 import numpy as np
 
+if TYPE_CHECKING:
+    import subprocess
+
+# subprocess, tempfile and shlex are imported where code is generated or compiled: loading a
+# problem (`redplan check`) does neither
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
@@ -220,7 +222,7 @@ def _or_none(what: str, build: Callable[[], T]) -> T | None:
     """build(), or None when compiling fails (logged; an error with REDPLAN_COMPILE=1)."""
     try:
         return build()
-    except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
+    except (OSError, RuntimeError) as exc:
         if _mode() == "on":
             raise
         log.warning("compiling %s failed (%s); using CasADi's virtual machine", what,
@@ -291,6 +293,8 @@ def numpy_function(f: ca.Function, key: str | None = None) -> NumpyFunction:
 
 def _source(name: str, functions: list[ca.Function]) -> str:
     """The C code of `functions` in one source."""
+    import tempfile
+
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
         for f in functions:
@@ -415,6 +419,10 @@ _PENDING: list[subprocess.Popen] = []
 def _background(name: str, src: str, lib: Path, cc: str) -> None:
     """Compile in a detached process (the cores work in parallel): it outlives this one and
     moves the library into the cache when done, so no command waits for it at exit."""
+    import shlex
+    import subprocess
+    import tempfile
+
     fd, tmp_src = tempfile.mkstemp(suffix=".c", dir=lib.parent)
     with os.fdopen(fd, "w") as fh:
         fh.write(src)
@@ -438,6 +446,10 @@ def _flags(src: str) -> tuple[str, ...]:
 
 
 def _compile(name: str, src: str, lib: Path, cc: str) -> None:
+    """Compile `src` into `lib`; a compiler's failure is a RuntimeError carrying its messages."""
+    import subprocess
+    import tempfile
+
     out_dir = lib.parent
     t0 = time.perf_counter()
     fd, tmp_src = tempfile.mkstemp(suffix=".c", dir=out_dir)
@@ -445,7 +457,9 @@ def _compile(name: str, src: str, lib: Path, cc: str) -> None:
         fh.write(src)
     tmp_lib = tmp_src[:-2] + ".so"
     try:
-        subprocess.run([cc, *_flags(src), tmp_src, "-o", tmp_lib, "-lm"], check=True, capture_output=True, text=True)
+        done = subprocess.run([cc, *_flags(src), tmp_src, "-o", tmp_lib, "-lm"], capture_output=True, text=True)
+        if done.returncode:
+            raise RuntimeError(f"{cc} exited with {done.returncode}: {done.stderr.strip()}")
         os.replace(tmp_lib, lib)  # atomic: parallel plans may compile the same function
     finally:
         for p in (tmp_src, tmp_lib):

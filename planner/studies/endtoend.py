@@ -26,7 +26,8 @@
 
 Whole processes run with Python's bytecode cache, as an installed package has it (a
 machine that sets PYTHONDONTWRITEBYTECODE compiles every module of redplan in every
-process otherwise), after one untimed run.
+process otherwise), after one untimed run; `redplan check` and `redplan plan` of case 3.2 and the
+bare import they are measured against run in turn, seven rounds.
 
 The targets are stated next to the measured figures; nothing here asserts them.
 """
@@ -57,6 +58,7 @@ from planner.task.load import load_problem
 from planner.timing import time_plan
 
 ROOT = Path(__file__).resolve().parents[2]
+PROCESS_REPEATS = 7  # rounds of the whole-process ratios (check and plan of case 3.2 against a bare import)
 
 
 def _stages(task: Path, samples: int | None = None) -> dict[str, float]:
@@ -88,13 +90,27 @@ def _bytecode_env(env: dict[str, str] | None = None) -> dict[str, str]:
 def _process(args: list[str], env: dict[str, str] | None = None, repeats: int = 3, cwd: Path = ROOT, *,
              warm: bool = True) -> float:
     """Median wall time of `repeats` runs of a command, after one untimed run where `warm`."""
-    times = []
-    for i in range(repeats + warm):
-        t0 = time.perf_counter()
-        subprocess.run(args, cwd=cwd, env=_bytecode_env(env), capture_output=True, check=False)
-        if i >= warm:
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    times = [_wall(args, env, cwd) for _ in range(repeats + warm)]
+    return statistics.median(times[warm:])
+
+
+def _wall(args: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(args, cwd=cwd, env=_bytecode_env(env), capture_output=True, check=False)
+    return time.perf_counter() - t0
+
+
+def _alternating(commands: dict[str, list[str]], repeats: int = PROCESS_REPEATS) -> dict[str, float]:
+    """Median wall time of each command over `repeats` rounds that run every command once, in
+    turn, after one untimed round: a ratio of two of them sees the same machine state (this
+    machine's bare import drifts by a fifth between minutes)."""
+    times: dict[str, list[float]] = {name: [] for name in commands}
+    for i in range(repeats + 1):
+        for name, args in commands.items():
+            t = _wall(args)
+            if i:
+                times[name].append(t)
+    return {name: statistics.median(t) for name, t in times.items()}
 
 
 DENSE = 10  # the dense reference draws this many times a problem's starts
@@ -339,9 +355,9 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
     with tempfile.TemporaryDirectory() as d:
         target = str(Path(d) / "p.h5")
         proc = out["process"]
-        proc["import casadi, pinocchio"] = _process([sys.executable, "-c", "import casadi, pinocchio"])
-        proc["redplan check 3.2"] = _process([*redplan, "check", case])
-        proc["redplan plan 3.2 (warm cache)"] = _process([*redplan, "-q", "plan", case, "-o", target])
+        proc.update(_alternating({"import casadi, pinocchio": [sys.executable, "-c", "import casadi, pinocchio"],
+                                  "redplan check 3.2": [*redplan, "check", case],
+                                  "redplan plan 3.2 (warm cache)": [*redplan, "-q", "plan", case, "-o", target]}))
         cold = {**os.environ, "REDPLAN_CACHE": str(Path(d) / "cold")}
         times = []
         for i in range(2):
@@ -399,7 +415,7 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
     for name, limit in (("redplan plan 3.2 (warm cache)", 4.0), ("redplan check 3.2", 2.0)):
         ratio = proc[name] / base
         rows.append((f"`{name}` at most {limit:g}x a bare import of casadi and pinocchio",
-                     f"{proc[name]:.2f} s / {base:.2f} s = {ratio:.1f}x", ratio <= limit))
+                     f"{proc[name]:.2f} s / {base:.2f} s = {ratio:.2f}x", ratio <= limit))
     cold, warm = proc["redplan plan 3.2 (empty cache)"], proc["redplan plan 3.2 (warm cache)"]
     rows.append(("a first plan on an empty cache at most 2x the warm whole process (case 3.2)",
                  f"{cold:.2f} s / {warm:.2f} s = {cold / warm:.1f}x", cold <= 2 * warm))

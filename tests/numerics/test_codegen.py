@@ -234,3 +234,17 @@ def test_deferred_compilation_starts_after_the_block_in_a_detached_child(tmp_pat
     while list((tmp_path / "codegen").glob(codegen.DEFERRED_MARKER + "*")) and time.perf_counter() - t0 < 60:
         time.sleep(0.1)
     assert codegen._DEFERRED[0] is None  # outside a block, libraries are built as they are asked for
+
+
+def test_a_failing_compiler_falls_back_to_the_virtual_machine(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", "false")  # found, exits 1
+    monkeypatch.setenv("REDPLAN_COMPILE", "auto")
+    f = _fn("probe_failing")
+    with caplog.at_level("WARNING", logger=codegen.__name__):
+        assert codegen.compiled(f) is f
+    assert "compiling probe_failing failed" in caplog.text and "exited with 1" in caplog.text
+    assert not list((tmp_path / "codegen").glob("probe_failing_*.so"))
+    monkeypatch.setenv("REDPLAN_COMPILE", "on")
+    with pytest.raises(RuntimeError, match="false exited with 1"):
+        codegen.compiled(_fn("probe_failing_on"))
