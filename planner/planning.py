@@ -61,7 +61,7 @@ from planner.numerics.codegen import NumpyFunction, compiled
 from planner.solve.clearance import follow_clearance
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
-from planner.solve.globalsearch import dynamic_programming, global_continuation, sweep_manifold
+from planner.solve.globalsearch import dynamic_programming, global_continuation, node_costs, sweep_manifold
 from planner.solve.initial import START_SEARCHES, Candidate, StartSearch
 from planner.solve.newton import NewtonSweep
 from planner.solve.sample import SampleSolver
@@ -771,14 +771,10 @@ class ObstacleAvoider:
         pr, form = planner.problem, planner.formulation
         scene = pr.scene
         assert scene is not None
-        sub = dataclasses.replace(pr, samples=pr.samples.take(run))
-        nodes = sweep_manifold(Planner(sub, form).formulation, grid=90, seeds=4)
+        sub = Planner(dataclasses.replace(pr, samples=pr.samples.take(run)), form).formulation
+        nodes = sweep_manifold(sub, grid=90, seeds=4)
         step = 2 * pr.options.max_step  # the sweep's nodes may lie farther apart than max_step
-        costs = []
-        for k, K in enumerate(nodes):
-            cost = form.top_costs(K, sub.params[k])
-            cost[scene.clearance(K).distance < pr.margin + 1e-3] = np.inf  # exact: self-collision too
-            costs.append(cost)
+        costs = node_costs(sub, nodes, extra=1e-3)  # exact: self-collision too
         # the held neighbours as fixed first and last nodes
         if run[0] > 0:
             nodes.insert(0, Q[run[0] - 1][None, :])

@@ -33,10 +33,14 @@ from planner.model.spheres import (
     smooth_min,
 )
 from planner.model.symbolic import SymbolicModel
-from planner.numerics.codegen import compiled
+from planner.numerics.codegen import NumpyFunction, compiled
 
 _COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a cover takes a fraction of a second
 INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
+# spheres a quarter radius apart along an axis (`ObstacleSpec.spheres`) fall short of the capsule
+# or cylinder side round them by at most 1 - sqrt(1 - 1/64) of its radius
+AXIS_SPHERES_INSIDE = 0.008
+LOWER_CHUNK = 1024  # configurations per call of a planar arm's lower bound
 
 
 @dataclass(frozen=True)
@@ -330,6 +334,48 @@ class CollisionScene:
             self._last = (key, self._clearance_all(Q) if self.robot.source is None or not self.pairs
                           else self._clearance_ordered(Q))
         return self._last[1]
+
+    def keeps(self, Q: np.ndarray, margin: float) -> np.ndarray:
+        """Per row of Q: whether its clearance (`clearance`, coal on the collision geometry) is at
+        least `margin` [m]. coal measures only the rows that a lower bound of their clearance
+        (`lower_bounds`) does not put above the margin: the answer is `clearance`'s, at a
+        fraction of its cost where most rows are clear by far (the nodes of a manifold sweep)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        out = self.lower_bounds(Q) >= margin
+        undecided = np.flatnonzero(~out)
+        if undecided.size:
+            out[undecided] = self.clearance(Q[undecided], remembered=False).distance >= margin
+        return out
+
+    def lower_bounds(self, Q: np.ndarray) -> np.ndarray:
+        """Per row of Q: at most its clearance [m], from the sphere cover of the links (a URDF
+        robot) or a planar arm's capsules against the obstacles (`symbolic`, less
+        AXIS_SPHERES_INSIDE of a capsule or cylinder obstacle's radius), in one mapped call; +inf
+        where no pair is checked."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        if not len(Q) or not self.pairs:
+            return np.full(len(Q), np.inf)
+        if self.robot.source is not None:
+            return self._pair_lower_bounds(Q).min(axis=1)
+        f = self._planar_lower
+        if f is None:
+            return np.full(len(Q), np.inf)
+        slack = max([AXIS_SPHERES_INSIDE * o.radius for o in self.specs if o.kind in ("capsule", "cylinder")],
+                    default=0.0)
+        padded = np.vstack([Q, np.repeat(Q[-1:], -len(Q) % LOWER_CHUNK, axis=0)])
+        out = np.concatenate([f(block.T)[0].ravel() for block in np.split(padded, len(padded) // LOWER_CHUNK)])
+        return out[:len(Q)] - slack
+
+    @cached_property
+    def _planar_lower(self) -> NumpyFunction | None:
+        """LOWER_CHUNK configurations (columns) -> the least of a planar arm's clearance rows
+        without margin (`symbolic`) at each, compiled."""
+        f = self.symbolic(self.sym, 0.0)
+        if f is None:
+            return None
+        q = ca.SX.sym("q", self.robot.n)
+        least = ca.Function("planar_lower_bound", [q], [ca.mmin(f(q))])
+        return NumpyFunction(compiled(least).map(LOWER_CHUNK))
 
     def _clearance_ordered(self, Q: np.ndarray) -> Clearance:
         lower = self._pair_lower_bounds(Q)

@@ -16,12 +16,14 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
 from planner import tolerances
 from planner.errors import PlanningError
+from planner.numerics.codegen import compiled_lazily
 from planner.solve.continuation import ContinuationResult
 from planner.solve.formulation import Formulation
 from planner.solve.sample import SampleSolver
@@ -68,34 +70,68 @@ def sweep_manifold(form: Formulation, *, grid: int = 120, seeds: int = 6, rng_se
     return nodes
 
 
+class NewtonKey(NamedTuple):
+    iterations: int
+
+
+NEWTON_ROUND = 6  # Newton iterations per compiled call of the sweep
+NEWTON_ROUNDS = 5  # calls for random starts (30 iterations); continued nodes converge in the first
+CONVERGED = 1e-11  # max |[e; q_j - v]| of a converged node
+
+
+def _newton_round(form: Formulation) -> ca.Function:
+    """(x, p, v, s) -> (x after NEWTON_ROUND steps of Newton's method on [e(x; p); s^T x - v] = 0,
+    |residual|_inf there); s: the unit vector of the swept joint. A step is clipped to 0.5 rad per
+    joint (a start far from the manifold does not jump across it), and is zero where the Jacobian
+    is singular (the node stays, unconverged). Compiled once per problem for every joint."""
+
+    def build() -> ca.Function:
+        q, p = form.q, form.p
+        v, sel = ca.SX.sym("v"), ca.SX.sym("s", form.n)
+        F = ca.vertcat(form.e, ca.dot(sel, q) - v)
+        J = ca.jacobian(F, q)
+        dx = ca.solve(J, -F)
+        finite = ca.sum1(ca.fabs(dx)) < 1e6  # false for NaN too
+        step = ca.Function("newton_step", [q, p, v, sel],
+                           [q + ca.if_else(finite, ca.fmin(ca.fmax(dx, -0.5), 0.5), ca.DM.zeros(form.n))])
+        x = q
+        for _ in range(NEWTON_ROUND):
+            x = step(x, p, v, sel)
+        residual = ca.Function("residual", [q, p, v, sel], [ca.norm_inf(F)])
+        return ca.Function("newton_round", [q, p, v, sel], [x, residual(x, p, v, sel)])
+
+    recipe = f"sweep newton round={NEWTON_ROUND}"
+    return form.built(NewtonKey(NEWTON_ROUND), lambda: compiled_lazily(
+        "newton_round", form.derived_key(recipe, __name__), build))
+
+
 class _BatchedNewton:
     """Newton's method on [e(q; p); q_j - v] = 0 over many starts at once (rows of X)."""
 
-    def __init__(self, f: ca.Function, n: int) -> None:
-        self.f, self.n = f, n
+    def __init__(self, form: Formulation, joint: int) -> None:
+        self.f, self.n = _newton_round(form), form.n
+        self.sel = np.eye(self.n)[joint]
         self._maps: dict[int, ca.Function] = {}  # by batch size
 
-    def __call__(self, X: np.ndarray, pk: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """The converged rows; rows that fail come back as NaN."""
-        K, n = len(X), self.n
+    def __call__(self, X: np.ndarray, pk: np.ndarray, V: np.ndarray, *, rounds: int = NEWTON_ROUNDS) -> np.ndarray:
+        """The converged rows; rows that fail come back as NaN. After the first round, a round
+        that converges no further row ends the search (starts next to a solution converge
+        quadratically, within a round, or not at all), `rounds` at most."""
+        K = len(X)
         fm = self._maps.get(K)
         if fm is None:
             fm = self._maps[K] = self.f.map(K)
-        X = X.copy()
+        X = X.T.copy()
         done = np.zeros(K, dtype=bool)
-        Pk = np.repeat(pk[:, None], K, axis=1)
-        for _ in range(30):
-            Fv, Jv = fm(X.T, Pk, V[None, :])
-            Fv = np.array(Fv).T  # K x n
-            Jv = np.array(Jv).reshape(n, K, n).transpose(1, 0, 2)  # K x n x n
-            done |= np.abs(Fv).max(axis=1) < 1e-11
-            if done.all():
+        for i in range(rounds):
+            Xn, res = fm(X, pk, V[None, :], self.sel)
+            X, res = np.array(Xn), np.array(res).ravel()
+            converged = res < CONVERGED
+            if converged.all() or (i and converged.sum() == done.sum()):
+                done = converged
                 break
-            ok = ~done & (np.abs(np.linalg.det(Jv)) > 1e-14)
-            dx = np.zeros_like(X)
-            if ok.any():
-                dx[ok] = np.linalg.solve(Jv[ok], -Fv[ok][..., None])[..., 0]
-            X = X + np.clip(np.nan_to_num(dx), -0.5, 0.5)
+            done = converged
+        X = X.T
         X[~done] = np.nan
         return X
 
@@ -106,23 +142,21 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
     pr = form.problem
     robot = pr.robot
     n = robot.n
-    q, p = form.q, form.p
     P = pr.params
     N = len(P)
     lo, hi = robot.bounds.start_box()
-    v_sym = ca.SX.sym("v")
-    F = ca.vertcat(form.e, q[jsw] - v_sym)
     values = np.linspace(lo[jsw], hi[jsw], grid, endpoint=not (hi[jsw] - lo[jsw] >= 2 * np.pi - 1e-9))
     rng = np.random.default_rng(rng_seed)
 
-    newton = _BatchedNewton(ca.Function("sweep", [q, p, v_sym], [F, ca.jacobian(F, q)]), n)
+    newton = _BatchedNewton(form, jsw)
 
     nodes: list[np.ndarray] = []
     branch_q = np.zeros((0, n))
     branch_v = np.zeros(0)
     for k in range(N):
         starts_q, starts_v = [branch_q], [branch_v]
-        if k == 0 or k % 25 == 0:
+        reseed = k == 0 or k % 25 == 0
+        if reseed:
             # (re)seed: random starts at every grid value find branches that appear later
             reps = seeds if k == 0 else 2
             X0 = rng.uniform(lo, hi, size=(grid * reps, n))
@@ -131,7 +165,8 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
             starts_q.append(X0)
             starts_v.append(V0)
         X0, V0 = np.vstack(starts_q), np.concatenate(starts_v)
-        X = robot.wrap(newton(X0, P[k], V0)) if len(X0) else X0
+        # continued nodes start next to a solution; random ones may need every round
+        X = robot.wrap(newton(X0, P[k], V0, rounds=NEWTON_ROUNDS if reseed else 2)) if len(X0) else X0
         good = np.isfinite(X).all(axis=1)
         good &= robot.bounds.contains(X)
         X, V = X[good], V0[good]
@@ -143,6 +178,17 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
         if progress:
             progress(f"global search (joint {jsw + 1})", k + 1, N)
     return nodes
+
+
+def node_costs(form: Formulation, nodes: list[np.ndarray], *, extra: float = 0.0) -> list[np.ndarray]:
+    """The top-level objective at every node of every sample (`sweep_manifold`'s list), +inf
+    where a node comes closer than the margin (+ `extra`, m) to an obstacle (exact clearance)."""
+    pr = form.problem
+    allq = np.vstack(nodes)
+    cost = form.top_costs(allq, np.repeat(pr.params, [len(K) for K in nodes], axis=0))
+    if pr.scene is not None:
+        cost[~pr.scene.keeps(allq, pr.margin + extra)] = np.inf
+    return np.split(cost, np.cumsum([len(K) for K in nodes])[:-1])
 
 
 def dynamic_programming(nodes: list[np.ndarray], costs: list[np.ndarray], max_step: float,
@@ -181,12 +227,7 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
     if pr.q_start is not None:
         first = solver.solve(pr.q_start, None, pr.params[0], pr.q_start, check_step=False)
         nodes[0] = first.q[None]
-    allq = np.vstack(nodes)
-    allp = np.repeat(pr.params, [len(K) for K in nodes], axis=0)
-    cost_all = form.top_costs(allq, allp)
-    if pr.scene is not None:
-        cost_all[pr.scene.clearance(allq).distance < pr.margin] = np.inf
-    costs = np.split(cost_all, np.cumsum([len(K) for K in nodes])[:-1])
+    costs = node_costs(form, nodes)
     wrap = robot.periodic
     choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)
     Qdp = np.array([nodes[k][i] for k, i in enumerate(choice)])

@@ -57,6 +57,29 @@ def test_planar_clearance_is_the_closed_form_capsule_to_sphere_distance():
             assert got.pair[0].endswith("|ball")
 
 
+@pytest.mark.parametrize("self_collision", [False, True])
+def test_the_lower_bounds_are_at_most_coals_clearance_and_keeps_answers_as_it_does(self_collision):
+    """A planar arm among every planar shape: `lower_bounds` never exceeds coal's clearance (where
+    it does not penetrate), and `keeps` gives `clearance(Q) >= margin` at every configuration."""
+    robot = load_robot("planar4r", coordinates="absolute")
+    specs = [{"name": "ball", "shape": "sphere", "center": [0.4, 1.6], "radius": 0.2},
+             {"name": "crate", "shape": "box", "center": [-1.0, 0.5, 0.0], "size": [0.3, 0.6, 0.2], "rpy": [0, 0, 20]},
+             {"name": "rod", "shape": "capsule", "start": [1.2, -1.0], "end": [1.6, 0.2], "radius": 0.15},
+             {"name": "pipe", "shape": "cylinder", "start": [-0.5, -1.5, -0.1], "end": [0.5, -1.2, 0.1],
+              "radius": 0.1}]
+    obstacles = [obstacle(s, 1.0, Path("."), f"environment.obstacles[{i}]") for i, s in enumerate(specs)]
+    scene = CollisionScene(robot, obstacles, self_collision=self_collision, link_radius=0.05)
+    Q = np.random.default_rng(3).uniform(-np.pi, np.pi, size=(400, robot.n))
+    exact = scene.clearance(Q, remembered=False).distance
+    lower = scene.lower_bounds(Q)
+    clear = exact > 0
+    assert clear.sum() > 100 and (~clear).sum() > 20
+    assert np.all(lower[clear] <= exact[clear] + 1e-9)
+    assert np.median(exact[clear] - lower[clear]) < 0.05  # a bound that decides most rows
+    for margin in (0.0, 0.02, 0.1):
+        np.testing.assert_array_equal(scene.keeps(Q, margin), exact >= margin)
+
+
 def test_a_plan_clear_of_its_obstacles_records_its_clearance(tmp_path):
     code, text = invoke(tmp_path, _task([{"name": "ball", "shape": "sphere", "center": [-1.0, 1.5], "radius": 0.2}]))
     assert code == 0, text

@@ -60,6 +60,10 @@ def test_the_cover_is_never_farther_from_an_obstacle_than_the_links(panda, tmp_p
             assert cover <= exact + 1e-9, (scene.names[i], scene.names[j], cover, exact)
             checked += 1
     assert checked > 1000
+    Q = rng.uniform(lo, hi, size=(40, panda.n))
+    exact = scene.clearance(Q, remembered=False).distance
+    for margin in (0.0, 0.02, 0.05):  # coal only where the cover leaves it open, the same answer
+        np.testing.assert_array_equal(scene.keeps(Q, margin), exact >= margin)
 
 
 def test_the_cover_rows_gradient_is_the_finite_difference_one(panda):
