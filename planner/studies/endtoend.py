@@ -42,11 +42,13 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
+import casadi as ca
 import numpy as np
 import yaml
 
+from planner import tolerances
 from planner.errors import PlanningError
 from planner.io.hdf5 import write_plan
 from planner.numerics.codegen import DEFERRED_MARKER
@@ -55,6 +57,7 @@ from planner.solve.globalsearch import dynamic_programming, sweep_manifold
 from planner.solve.initial import StartBatch, initial_optimum_reference, initial_search
 from planner.solve.manifold import representative, trace
 from planner.task.load import load_problem
+from planner.task.schema import TaskFile
 from planner.timing import time_plan
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -113,20 +116,30 @@ def _alternating(commands: dict[str, list[str]], repeats: int = PROCESS_REPEATS)
     return {name: statistics.median(t) for name, t in times.items()}
 
 
+POLISH_SPARE = 1e-6  # m
+REFERENCE_GRID = 180  # values per joint of the collision cases' sweep references
 DENSE = 10  # the dense reference draws this many times a problem's starts
 BATCH_CRITERIA = "gravity,manipulability,joint_limits"
-# obstacle tasks and the same task without its environment, at their samples (None: as written)
-COLLISION_CASES = (("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml", None),
-                   ("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml", 100),
-                   ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml", None),
-                   ("robots/panda_self_collision.yaml", "robots/panda_joint_inertia.yaml", None),
-                   ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml", None),
-                   ("obstacles/case_3_2_post_global.yaml", "patent/case_3_2_gravity.yaml", None))
+# obstacle tasks and the same task without its environment (None: the task itself without it), at
+# their samples (None: as written)
+COLLISION_CASES: tuple[tuple[str, str | None, int | None], ...] = (
+    ("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml", None),
+    ("robots/panda_pose_line_post.yaml", "robots/panda_pose_line_gravity.yaml", 100),
+    ("robots/xarm7_circle_pillar.yaml", "robots/xarm7_circle_gravity.yaml", None),
+    ("robots/panda_self_collision.yaml", "robots/panda_joint_inertia.yaml", None),
+    ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml", None),
+    ("obstacles/case_3_2_post_global.yaml", "patent/case_3_2_gravity.yaml", None),
+    ("obstacles/case_3_1_post.yaml", None, None))
 
 
-def _plan_time(task: Path, samples: int | None = None) -> tuple[float, Any]:
-    """Median plan time of two runs after a first (functions built), and the last result."""
-    problem = load_problem(task, samples=samples)
+def _without_environment(task: TaskFile) -> TaskFile:
+    return task.model_copy(update={"environment": None})
+
+
+def _plan_time(task: Path, samples: int | None = None, *, bare: bool = False) -> tuple[float, Any]:
+    """Median plan time of two runs after a first (functions built), and the last result.
+    `bare`: the task without its environment."""
+    problem = load_problem(task, samples=samples, overrides=_without_environment if bare else None)
     plan(problem)
     times, result = [], None
     for _ in range(2):
@@ -141,36 +154,40 @@ def _criterion_sum(result: Any) -> float:
     return float(result.problem.levels[0].first.values(result.Q).sum())
 
 
-def _summed_cost(result: Any) -> float:
-    """sum_k of the top level's objective at the plan's samples (the units of `_constrained_reference`)."""
+def _summed_cost(result: Any, Q: np.ndarray | None = None) -> float:
+    """sum_k of the top level's objective at the plan's samples, or at Q (another plan of the same
+    samples: the objective's scales are this plan's); the units of `_constrained_reference`."""
     pr = result.problem
     form = planner_for(pr).formulation
-    return float(np.sum(form.top_costs(result.Q, pr.params)))
+    return float(np.sum(form.top_costs(result.Q if Q is None else Q, pr.params)))
 
 
 def _constrained_reference(result: Any) -> tuple[float, float, float, int]:
     """The references of issue 16 (r = 1), from a dense sweep of the self-motion manifold at every
     sample: the smallest top-level objective among the configurations that keep the margin (exact
-    clearance) and among all, summed; no continuity between samples, so no plan can be below
-    them (up to the sweep's resolution), and a plan that must switch branches is well above them.
+    clearance; the best such node polished, `_polished`) and among all the nodes, summed; no
+    continuity between samples, so no plan can be below them (up to the sweep's resolution), and a
+    plan that must switch branches is well above them.
     Third, the continuous one: the least sum over sweep nodes that keep the margin, joined by steps
     of at most max_step (dynamic programming; from the task's start where it gives one): what a
     plan that switches branches can reach, up to the sweep's resolution. Fourth, how often the
     per-sample reference's minimisers of neighbouring samples are more than max_step apart: a
     motion cannot follow it there (it jumps between branches of the self-motion manifold)."""
     pr = result.problem
-    form = planner_for(pr).formulation
-    nodes = sweep_manifold(form, grid=90, seeds=4)
+    planner = planner_for(pr)
+    form = planner.formulation
+    nodes = sweep_manifold(form, grid=REFERENCE_GRID, seeds=4)
     clear_total, total, costs, minimisers = 0.0, 0.0, [], []
     for k, K in enumerate(nodes):
         cost = form.top_costs(K, pr.params[k])
-        ok = pr.scene.clearance(K).distance >= pr.margin
+        ok = pr.scene.keeps(K, pr.margin) if pr.scene is not None else np.ones(len(K), bool)
         if not ok.any():
             return float("nan"), float("nan"), float("nan"), 0
-        clear_total += float(cost[ok].min())
+        best = int(np.argmin(np.where(ok, cost, np.inf)))
+        clear_total += min(float(cost[best]), _polished(planner, K[best], k))
         total += float(cost.min())
         costs.append(np.where(ok, cost, np.inf))
-        minimisers.append(K[int(np.argmin(costs[-1]))])
+        minimisers.append(K[best])
     steps = np.abs(np.diff(pr.robot.wrap(np.array(minimisers)), axis=0))
     steps = np.where(pr.robot.periodic, np.minimum(steps, 2 * np.pi - steps), steps)
     jumps = int((steps.max(axis=1) > pr.options.max_step).sum())
@@ -182,6 +199,53 @@ def _constrained_reference(result: Any) -> tuple[float, float, float, int]:
     except PlanningError:
         continuous = float("nan")
     return clear_total, total, continuous, jumps
+
+
+def _polished(planner: Any, q0: np.ndarray, k: int) -> float:
+    """The top-level objective at sample k at a constrained optimum from the sweep node q0, where
+    it converges on the path, within the limits and keeps the margin (exact clearance); else inf.
+    A sweep node next to an active clearance constraint lies up to a grid step inside it. A planar
+    arm: min top_cost s.t. the task, the joint limits and every clearance row of its capsules
+    (`CollisionScene.symbolic`: exact against spheres) >= 0, by Ipopt; a URDF robot: the
+    per-sample optimiser (`planner.solve.optimiser`, its cover's smooth minimum >= 0)."""
+    pr, form = planner.problem, planner.formulation
+    if pr.robot.source is None and pr.scene is not None:
+        polisher = form.built(_PolishKey(pr.margin), lambda: _Polisher.of(form))
+        lbx, ubx = pr.robot.bounds.nlp_box()
+        sol = polisher.solver(x0=q0, p=pr.params[k], lbx=lbx, ubx=ubx, lbg=polisher.lbg, ubg=polisher.ubg)
+        q, ok = pr.robot.wrap(np.array(sol["x"]).ravel(), ref=q0), bool(polisher.solver.stats()["success"])
+    else:
+        q, ok = planner.solver.optimiser.optimise(q0, pr.params[k], q0, 0.0)
+    e_pos, e_rot = pr.task_errors(q[None], np.array([k]))
+    if (not ok or max(e_pos[0], e_rot[0]) > tolerances.TASK or not pr.robot.bounds.contains(q[None])[0]
+            or (pr.scene is not None and not pr.scene.keeps(q[None], pr.margin)[0])):
+        return float("inf")
+    return float(form.top_costs(q[None], pr.params[k])[0])
+
+
+class _PolishKey(NamedTuple):
+    margin: float
+
+
+class _Polisher(NamedTuple):
+    """Ipopt on min top_cost(q; p) s.t. e(q; p) = 0, rows(q) >= 0 (a planar arm's clearance rows
+    at the margin + POLISH_SPARE: Ipopt's optimum on the margin may lie a rounding error inside
+    it), and the bounds of its g."""
+
+    solver: Any
+    lbg: np.ndarray
+    ubg: np.ndarray
+
+    @classmethod
+    def of(cls, form: Any) -> _Polisher:
+        pr = form.problem
+        g = ca.vertcat(form.e, pr.scene.symbolic(pr.sym, pr.margin + POLISH_SPARE)(form.q))
+        m = form.e.shape[0]
+        opts: dict[str, Any] = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+                "ipopt.max_iter": 200}
+        nlp = {"x": form.q, "p": form.p, "f": form.top_cost(form.q, form.p), "g": g}
+        return cls(ca.nlpsol("polish", "ipopt", nlp, opts), np.zeros(g.shape[0]),
+                   np.concatenate([np.zeros(m), np.full(g.shape[0] - m, np.inf)]))
 
 
 def _branch_reference(result: Any) -> float:
@@ -201,15 +265,16 @@ def _branch_reference(result: Any) -> float:
         ks = np.arange(k0, min(k0 + 50, len(result.Q)))
         for k, tr in zip(ks, trace(form, rows, result.Q[ks], pr.params[ks], hd), strict=True):
             X = representative(form, tr.nodes)
-            keep = pr.robot.bounds.contains(X) & (pr.scene.clearance(X, remembered=False).distance >= pr.margin)
+            keep = pr.robot.bounds.contains(X) & pr.scene.keeps(X, pr.margin)
             arc = tr.arc(keep)
             total += float(form.top_costs(X[arc], pr.params[k]).min())
     return total
 
 
-def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[str, float]:
+def _collision_case(with_env: Path, without: Path | None, samples: int | None) -> dict[str, float]:
+    """`without` None: the task itself without its environment."""
     t_with, result = _plan_time(with_env, samples)
-    t_without, free = _plan_time(without, samples)
+    t_without, free = _plan_time(with_env, samples, bare=True) if without is None else _plan_time(without, samples)
     scene = result.problem.scene
     t0 = time.perf_counter()
     scene.clearance(result.Q, remembered=False)
@@ -219,9 +284,9 @@ def _collision_case(with_env: Path, without: Path, samples: int | None) -> dict[
                                                     else (float("nan"), float("nan"), float("nan"), 0))
     branch = _branch_reference(result) if one else float("nan")
     return {"with": t_with, "without": t_without, "check_per_sample": per_sample, "reference": reference,
-            "branch_reference": branch,
-            "continuous_reference": continuous, "reference_jumps": jumps,
-            "summed": _summed_cost(result), "free_reference": free_reference, "free_summed": _summed_cost(free),
+            "branch_reference": branch, "continuous_reference": continuous, "reference_jumps": jumps,
+            "summed": _summed_cost(result), "free_reference": free_reference,
+            "free_summed": _summed_cost(result, free.Q),
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
             "integral": _criterion_sum(result), "free_integral": _criterion_sum(free),
@@ -385,7 +450,8 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         if progress:
             progress(f"collision case: {with_env}")
         name = Path(with_env).stem + (f" ({samples} samples)" if samples else "")
-        out["collision"][name] = _collision_case(ROOT / "problems" / with_env, ROOT / "problems" / without, samples)
+        out["collision"][name] = _collision_case(ROOT / "problems" / with_env,
+                                                 None if without is None else ROOT / "problems" / without, samples)
     for search in ("per-start", "batched"):
         if progress:
             progress(f"batch problems/robots, initial.search: {search}")
