@@ -180,6 +180,41 @@ def test_a_planar_plan_goes_around_a_post_and_the_post_holds_its_optimum(tmp_pat
     assert agree >= 0.8 * held.size, (agree, held.size)
 
 
+def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_where_the_post_holds_it(tmp_path):
+    """problems/obstacles/case_3_1_post.yaml (60 samples): the obstacle-free optimum keeps link 1
+    upright, into the post; the plan keeps the margin, and where the post holds it, its criterion
+    is within 1 % of the per-sample optimum under every exact capsule row (Ipopt from the
+    obstacle-free plan's configuration, inside the post)."""
+    from planner.planning import plan, planner_for
+    from planner.studies.endtoend import _PolishKey, _Polisher
+    from planner.task.load import load_problem
+
+    d = yaml.safe_load((PATENT.parent / "obstacles" / "case_3_1_post.yaml").read_text())
+    d.pop("output")
+    d["path"]["samples"] = 60
+    code, text = invoke(tmp_path, d)
+    assert code == 0, text
+    assert "post holds the optimum" in text
+    from planner.io.planfile import read_plan as read
+
+    p = read(tmp_path / "p.h5")
+    assert p["path/clearance"].min() >= 0.02 - 1e-9 and p["path/task_error"].max() < 1e-9
+    free = plan(load_problem(tmp_path / "t.yaml", overrides=lambda t: t.model_copy(update={"environment": None})))
+    pr = load_problem(tmp_path / "t.yaml")
+    assert pr.scene is not None and pr.scene.clearance(free.Q).distance.min() < 0  # it penetrates
+    form = planner_for(pr).formulation
+    polish = form.built(_PolishKey(pr.margin), lambda: _Polisher.of(form))
+    lbx, ubx = pr.robot.bounds.nlp_box()
+    held = np.flatnonzero(p["path/held_by_obstacle"])
+    assert held.size >= 10
+    for k in held:
+        sol = polish.solver(x0=free.Q[k], p=pr.params[k], lbx=lbx, ubx=ubx, lbg=polish.lbg, ubg=polish.ubg)
+        assert polish.solver.stats()["success"]
+        best = float(form.top_cost(np.array(sol["x"]).ravel(), pr.params[k]))
+        got = float(form.top_cost(p["path/q"][k], pr.params[k]))
+        assert best <= got <= 1.01 * best, (k, got, best)
+
+
 def test_a_post_the_tip_circles_cannot_be_avoided_and_is_exit_1(tmp_path):
     # the tip's path winds around (0.7, 0.3): the chain from the fixed base must cross it
     code, text = invoke(tmp_path, _task([{"name": "post", "shape": "sphere", "center": [0.7, 0.3], "radius": 0.1}]))
