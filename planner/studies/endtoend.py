@@ -210,7 +210,7 @@ def _polished(planner: Any, q0: np.ndarray, k: int) -> float:
     per-sample optimiser (`planner.solve.optimiser`, its cover's smooth minimum >= 0)."""
     pr, form = planner.problem, planner.formulation
     if pr.robot.source is None and pr.scene is not None:
-        polisher = form.built(_PolishKey(pr.margin), lambda: _Polisher.of(form))
+        polisher = form.built(PolishKey(pr.margin), lambda: ExactPolisher.of(form))
         lbx, ubx = pr.robot.bounds.nlp_box()
         sol = polisher.solver(x0=q0, p=pr.params[k], lbx=lbx, ubx=ubx, lbg=polisher.lbg, ubg=polisher.ubg)
         q, ok = pr.robot.wrap(np.array(sol["x"]).ravel(), ref=q0), bool(polisher.solver.stats()["success"])
@@ -223,11 +223,11 @@ def _polished(planner: Any, q0: np.ndarray, k: int) -> float:
     return float(form.top_costs(q[None], pr.params[k])[0])
 
 
-class _PolishKey(NamedTuple):
+class PolishKey(NamedTuple):
     margin: float
 
 
-class _Polisher(NamedTuple):
+class ExactPolisher(NamedTuple):
     """Ipopt on min top_cost(q; p) s.t. e(q; p) = 0, rows(q) >= 0 (a planar arm's clearance rows
     at the margin + POLISH_SPARE: Ipopt's optimum on the margin may lie a rounding error inside
     it), and the bounds of its g."""
@@ -237,7 +237,7 @@ class _Polisher(NamedTuple):
     ubg: np.ndarray
 
     @classmethod
-    def of(cls, form: Any) -> _Polisher:
+    def of(cls, form: Any) -> ExactPolisher:
         pr = form.problem
         g = ca.vertcat(form.e, pr.scene.symbolic(pr.sym, pr.margin + POLISH_SPARE)(form.q))
         m = form.e.shape[0]
@@ -515,13 +515,15 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
         if np.isfinite(c.get("reference", np.nan)):
             ratio = c["summed"] / c["reference"]
             jumps = c.get("reference_jumps", 0)
-            rows.append((f"(issue 16) {name}: integrated criterion within 1 % of the per-sample constrained reference",
+            rows.append((f"(issue 16) {name}: integrated criterion at most 1 % above the per-sample constrained "
+                         "reference",
                          f"{ratio:.4f}" + (f" (the reference jumps between branches at {jumps} steps)" if jumps
                                            else ""), ratio <= 1.01))
             if np.isfinite(c.get("continuous_reference", np.nan)):
                 cont = c["summed"] / c["continuous_reference"]
-                rows.append((f"(issue 16) {name}: within 1 % of the continuous constrained reference (steps at most "
-                             "max_step)", f"{cont:.4f}", cont <= 1.01))
+                rows.append((f"(issue 16) {name}: at most 1 % above the continuous constrained reference (steps at "
+                             "most max_step; below it: a better path than the dynamic programming over the sweep "
+                             "found)", f"{cont:.4f}", cont <= 1.01))
         if name.startswith("panda"):
             rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
                          f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "

@@ -186,7 +186,7 @@ def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_wher
     is within 1 % of the per-sample optimum under every exact capsule row (Ipopt from the
     obstacle-free plan's configuration, inside the post)."""
     from planner.planning import plan, planner_for
-    from planner.studies.endtoend import _PolishKey, _Polisher
+    from planner.studies.endtoend import ExactPolisher, PolishKey
     from planner.task.load import load_problem
 
     d = yaml.safe_load((PATENT.parent / "obstacles" / "case_3_1_post.yaml").read_text())
@@ -203,7 +203,7 @@ def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_wher
     pr = load_problem(tmp_path / "t.yaml")
     assert pr.scene is not None and pr.scene.clearance(free.Q).distance.min() < 0  # it penetrates
     form = planner_for(pr).formulation
-    polish = form.built(_PolishKey(pr.margin), lambda: _Polisher.of(form))
+    polish = form.built(PolishKey(pr.margin), lambda: ExactPolisher.of(form))
     lbx, ubx = pr.robot.bounds.nlp_box()
     held = np.flatnonzero(p["path/held_by_obstacle"])
     assert held.size >= 10
