@@ -68,3 +68,23 @@ def test_the_arc_through_the_seed_stops_at_the_first_rejected_node_either_way():
     assert np.flatnonzero(Trace(nodes, False, 0).arc(keep)).tolist() == [0, 1]
     assert np.flatnonzero(closed.arc(np.ones(8, dtype=bool))).tolist() == list(range(8))
     assert np.flatnonzero(Trace(nodes, True, 2).arc(keep)).tolist() == [0, 1, 2, 3, 4, 5, 7]
+
+
+@pytest.mark.parametrize("x", [(0.5, 0.2), (1.5, 0.5)])
+def test_the_sweep_covers_both_elbow_loops_of_the_closed_form(x):
+    """The global search's sweep (`sweep_manifold`: every joint fixed at 120 values, compiled
+    Newton rounds) at one sample: every node on the path, and every closed-form configuration of
+    either elbow sign within two grid steps of a node (2-norm over the joints; the union of the
+    joints' sweeps fills in where one joint turns)."""
+    from planner.solve.globalsearch import sweep_manifold
+
+    pr = problem_from(planar_task(path={"coordinates": ["x", "y"], "point": list(x)}))
+    form = planner_for(pr).formulation
+    (nodes,) = sweep_manifold(form, grid=120, seeds=4)
+    e_pos, _ = pr.task_errors(nodes, np.zeros(len(nodes), dtype=int))
+    assert e_pos.max() < 1e-10
+    grid_step = 2 * np.pi / 120
+    for elbow in (+1, -1):
+        configurations = pr.robot.q_from_theta(_closed_form(np.asarray(x), elbow))
+        near = np.array([turn_distance(form, nodes, q).min() for q in configurations])
+        assert near.max() <= 2 * grid_step, (elbow, near.max())
