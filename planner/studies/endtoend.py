@@ -7,8 +7,9 @@
   compile cache and with an empty one, against a bare
   `python -c "import casadi, pinocchio"`; `redplan plan` of every problem in
   problems/robots with a warm cache and an empty one;
-- a Panda pose line at 1000 and 5000 samples (whole plan, start search
-  included, in-process);
+- a Panda pose line at 1000 and 5000 samples, as written (gravity) and with each
+  of `PANDA_CRITERIA` alone at the top (whole plan, start search included,
+  in-process);
 - the optimal start of every problem with `initial: optimal`: the batched search
   against the per-start Ipopt search it replaced and against a dense reference (the
   batched search from 10x the starts, another seed); for one free direction also
@@ -34,6 +35,7 @@ The targets are stated next to the measured figures; nothing here asserts them.
 
 from __future__ import annotations
 
+import functools
 import os
 import statistics
 import subprocess
@@ -57,7 +59,7 @@ from planner.solve.globalsearch import dynamic_programming, sweep_manifold
 from planner.solve.initial import StartBatch, initial_optimum_reference, initial_search
 from planner.solve.manifold import representative, trace
 from planner.task.load import load_problem
-from planner.task.schema import TaskFile
+from planner.task.schema import TaskEntry, TaskFile
 from planner.timing import time_plan
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -117,6 +119,9 @@ def _alternating(commands: dict[str, list[str]], repeats: int = PROCESS_REPEATS)
 
 
 POLISH_SPARE = 1e-6  # m
+# the Panda pose line's criteria at its large sample counts (issue 18: "any criterion")
+PANDA_CRITERIA = ("gravity", "joint_limits", "velocity_ratio", "manipulability", "ee_mass")
+PANDA_SAMPLES = (1000, 5000)
 REFERENCE_GRID = 180  # values per joint of the collision cases' sweep references
 DENSE = 10  # the dense reference draws this many times a problem's starts
 BATCH_CRITERIA = "gravity,manipulability,joint_limits"
@@ -130,6 +135,12 @@ COLLISION_CASES: tuple[tuple[str, str | None, int | None], ...] = (
     ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml", None),
     ("obstacles/case_3_2_post_global.yaml", "patent/case_3_2_gravity.yaml", None),
     ("obstacles/case_3_1_post.yaml", None, None))
+
+
+def _with_criterion(task: TaskFile, *, criterion: str) -> TaskFile:
+    """The task with `criterion` (default parameters) as its only additional task."""
+    tasks = [TaskEntry(criterion=criterion)]
+    return task.model_copy(update={"redundancy": task.redundancy.model_copy(update={"tasks": tasks})})
 
 
 def _without_environment(task: TaskFile) -> TaskFile:
@@ -431,14 +442,18 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
             _settle(Path(cold["REDPLAN_CACHE"]))
         proc["redplan plan 3.2 (empty cache)"] = statistics.median(times)
     pose = ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"
-    for N in (1000, 5000):
-        if progress:
-            progress(f"end to end: panda pose line N = {N}")
-        problem = load_problem(pose, samples=N)
-        plan(problem)
-        t0 = time.perf_counter()
-        r = plan(problem)
-        out["panda"][N] = {"total": time.perf_counter() - t0, "initial": r.times.initial}
+    for criterion in PANDA_CRITERIA:
+        out["panda"][criterion] = []
+        for N in PANDA_SAMPLES:
+            if progress:
+                progress(f"end to end: panda pose line, {criterion}, N = {N}")
+            problem = load_problem(pose, samples=N, overrides=None if criterion == "gravity" else
+                                   functools.partial(_with_criterion, criterion=criterion))
+            plan(problem)
+            t0 = time.perf_counter()
+            r = plan(problem)
+            out["panda"][criterion].append({"samples": N, "total": time.perf_counter() - t0,
+                                            "initial": r.times.initial})
     for task in sorted((ROOT / "problems").glob("*/*.yaml")):
         if progress:
             progress(f"start search: {task.stem}")
@@ -528,10 +543,16 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
             rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
                          f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "
                          f"({c['samples']} samples)", c["with"] <= 5 * c["without"]))
-    p1, p5 = e2e["panda"][1000]["total"], e2e["panda"][5000]["total"]
-    rows.append(("Panda pose line at 1000 samples, whole plan under 0.5 s", f"{p1:.2f} s", p1 < 0.5))
-    rows.append(("planning time at most linear from 1000 to 5000 samples", f"{p5 / p1:.1f}x for 5x the samples",
-                 p5 / p1 <= 5.0))
+    totals = {c: [v["total"] for v in runs] for c, runs in e2e["panda"].items()}  # at PANDA_SAMPLES
+    worst = max(totals, key=lambda c: totals[c][0])
+    rows.append((f"Panda pose line at {PANDA_SAMPLES[0]} samples, any criterion ({', '.join(totals)}), whole plan "
+                 "under 0.5 s", f"worst {totals[worst][0]:.2f} s ({worst}); gravity {totals['gravity'][0]:.2f} s",
+                 totals[worst][0] < 0.5))
+    steep = max(totals, key=lambda c: totals[c][1] / totals[c][0])
+    growth = totals[steep][1] / totals[steep][0]
+    rows.append((f"planning time at most linear from {PANDA_SAMPLES[0]} to {PANDA_SAMPLES[1]} samples",
+                 f"at most {growth:.1f}x for {PANDA_SAMPLES[1] // PANDA_SAMPLES[0]}x the samples ({steep})",
+                 growth <= PANDA_SAMPLES[1] / PANDA_SAMPLES[0]))
     return rows
 
 
@@ -551,9 +572,11 @@ def markdown(e2e: dict[str, Any]) -> str:
                   "functions run in the virtual machine while detached compilers build them):", "",
                   "| problem | warm cache | empty cache |", "|---|---|---|"]
         lines += [f"| {k} | {v['warm']:.2f} | {v['cold']:.2f} |" for k, v in e2e["whole"].items()]
-    lines += ["", "Panda pose line, whole plan in-process (start search included) [s]:", "",
-              "| samples | total | of which the initial optimum |", "|---|---|---|"]
-    lines += [f"| {N} | {v['total']:.3f} | {v['initial']:.3f} |" for N, v in e2e["panda"].items()]
+    lines += ["", "Panda pose line, whole plan in-process (start search included; functions built), as written "
+              "(gravity) and with each other criterion alone at the top [s]:", "",
+              "| criterion | samples | total | of which the initial optimum |", "|---|---|---|---|"]
+    lines += [f"| {c} | {v['samples']} | {v['total']:.3f} | {v['initial']:.3f} |"
+              for c, runs in e2e["panda"].items() for v in runs]
     if e2e.get("starts"):
         lines += ["", "Optimal start (`initial: optimal`), the top level's objective at s_0 and the search's time "
                   "(in-process, functions built) [s]:", "",

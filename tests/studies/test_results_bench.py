@@ -93,13 +93,22 @@ def test_end_to_end_report_states_every_target_with_its_measurement():
     e2e = {"problems": {"a": stage, "b": {**stage, "initial": 0.05, "total": 0.32}},
            "process": {"import casadi, pinocchio": 0.2, "redplan check 3.2": 0.35,
                        "redplan plan 3.2 (warm cache)": 1.3, "redplan plan 3.2 (empty cache)": 4.0},
-           "panda": {1000: {"total": 0.8, "initial": 0.7}, 5000: {"total": 2.0, "initial": 0.7}}}
+           "panda": {"gravity": [{"samples": 1000, "total": 0.3, "initial": 0.2},
+                                 {"samples": 5000, "total": 1.0, "initial": 0.2}],
+                     "manipulability": [{"samples": 1000, "total": 0.8, "initial": 0.1},
+                                        {"samples": 5000, "total": 3.6, "initial": 0.1}]}}
     rows = targets(e2e)
     assert len(rows) == 6
     assert rows[0][2] is False and "(a)" in rows[0][1]  # 0.6 s start against 0.16 s of the rest
     assert [ok for _, _, ok in rows[1:]] == [False, True, False, False, True]
+    assert "any criterion (gravity, manipulability)" in rows[4][0]  # the slowest criterion decides
+    assert rows[4][1] == "worst 0.80 s (manipulability); gravity 0.30 s"
+    assert rows[5][1] == "at most 4.5x for 5x the samples (manipulability)"
+    e2e["panda"]["manipulability"][1]["total"] = 6.0
+    assert targets(e2e)[5][2] is False
     text = markdown(e2e)
-    assert "| a |" in text and "Targets (issue 18)" in text and text.count("| no |") == 4
+    assert "| a |" in text and "Targets (issue 18)" in text and text.count("| no |") == 5
+    assert "| manipulability | 5000 | 6.000 | 0.100 |" in text
 
 
 def test_the_batch_target_compares_the_baseline_revision_with_this_code():
@@ -110,7 +119,8 @@ def test_the_batch_target_compares_the_baseline_revision_with_this_code():
     e2e = {"problems": {"a": stage}, "process": {"import casadi, pinocchio": 0.2, "redplan check 3.2": 0.35,
                                                  "redplan plan 3.2 (warm cache)": 0.7,
                                                  "redplan plan 3.2 (empty cache)": 1.0},
-           "panda": {1000: {"total": 0.1, "initial": 0.05}, 5000: {"total": 0.4, "initial": 0.05}},
+           "panda": {"gravity": [{"samples": 1000, "total": 0.1, "initial": 0.05},
+                                 {"samples": 5000, "total": 0.4, "initial": 0.05}]},
            "batch": {"per-start": 30.0, "batched": 20.0},
            "baseline_batch": {"revision": BASELINE_REVISION, "tasks": 12, "baseline": 42.0, "current": 13.9},
            "whole": {"panda_pose_line_gravity": {"warm": 0.68, "cold": 1.85}}}
