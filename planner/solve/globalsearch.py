@@ -82,8 +82,9 @@ CONVERGED = 1e-11  # max |[e; q_j - v]| of a converged node
 def _newton_round(form: Formulation) -> ca.Function:
     """(x, p, v, s) -> (x after NEWTON_ROUND steps of Newton's method on [e(x; p); s^T x - v] = 0,
     |residual|_inf there); s: the unit vector of the swept joint. A step is clipped to 0.5 rad per
-    joint (a start far from the manifold does not jump across it), and is zero where the Jacobian
-    is singular (the node stays, unconverged). Compiled once per problem for every joint."""
+    joint (a start far from the manifold does not jump across it), and is zero where the linear
+    solve gives no finite step below 1e6 (a singular Jacobian: the node stays, unconverged).
+    Compiled once per problem for every joint."""
 
     def build() -> ca.Function:
         q, p = form.q, form.p
@@ -180,13 +181,14 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
     return nodes
 
 
-def node_costs(form: Formulation, nodes: list[np.ndarray], *, extra: float = 0.0) -> list[np.ndarray]:
+def node_costs(form: Formulation, nodes: list[np.ndarray], *, extra: float | None = 0.0) -> list[np.ndarray]:
     """The top-level objective at every node of every sample (`sweep_manifold`'s list), +inf
-    where a node comes closer than the margin (+ `extra`, m) to an obstacle (exact clearance)."""
+    where a node comes closer than the margin (+ `extra`, m) to an obstacle (exact clearance;
+    `extra` None: at every node, obstacles or not)."""
     pr = form.problem
     allq = np.vstack(nodes)
     cost = form.top_costs(allq, np.repeat(pr.params, [len(K) for K in nodes], axis=0))
-    if pr.scene is not None:
+    if pr.scene is not None and extra is not None:
         cost[~pr.scene.keeps(allq, pr.margin + extra)] = np.inf
     return np.split(cost, np.cumsum([len(K) for K in nodes])[:-1])
 

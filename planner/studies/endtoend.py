@@ -55,7 +55,7 @@ from planner.errors import PlanningError
 from planner.io.hdf5 import write_plan
 from planner.numerics.codegen import DEFERRED_MARKER
 from planner.planning import plan, planner_for
-from planner.solve.globalsearch import dynamic_programming, sweep_manifold
+from planner.solve.globalsearch import dynamic_programming, node_costs, sweep_manifold
 from planner.solve.initial import StartBatch, initial_optimum_reference, initial_search
 from planner.solve.manifold import representative, trace
 from planner.task.load import load_problem
@@ -147,10 +147,10 @@ def _without_environment(task: TaskFile) -> TaskFile:
     return task.model_copy(update={"environment": None})
 
 
-def _plan_time(task: Path, samples: int | None = None, *, bare: bool = False) -> tuple[float, Any]:
-    """Median plan time of two runs after a first (functions built), and the last result.
-    `bare`: the task without its environment."""
-    problem = load_problem(task, samples=samples, overrides=_without_environment if bare else None)
+def _plan_time(task: Path, samples: int | None = None, *,
+               overrides: Callable[[TaskFile], TaskFile] | None = None) -> tuple[float, Any]:
+    """Median plan time of two runs after a first (functions built), and the last result."""
+    problem = load_problem(task, samples=samples, overrides=overrides)
     plan(problem)
     times, result = [], None
     for _ in range(2):
@@ -188,16 +188,15 @@ def _constrained_reference(result: Any) -> tuple[float, float, float, int]:
     planner = planner_for(pr)
     form = planner.formulation
     nodes = sweep_manifold(form, grid=REFERENCE_GRID, seeds=4)
-    clear_total, total, costs, minimisers = 0.0, 0.0, [], []
-    for k, K in enumerate(nodes):
-        cost = form.top_costs(K, pr.params[k])
-        ok = pr.scene.keeps(K, pr.margin) if pr.scene is not None else np.ones(len(K), bool)
-        if not ok.any():
+    costs = node_costs(form, nodes)  # inf where a node does not keep the margin
+    everywhere = node_costs(form, nodes, extra=None)
+    clear_total, total, minimisers = 0.0, 0.0, []
+    for k, (K, cost) in enumerate(zip(nodes, costs, strict=True)):
+        if not np.isfinite(cost).any():
             return float("nan"), float("nan"), float("nan"), 0
-        best = int(np.argmin(np.where(ok, cost, np.inf)))
+        best = int(np.argmin(cost))
         clear_total += min(float(cost[best]), _polished(planner, K[best], k))
-        total += float(cost.min())
-        costs.append(np.where(ok, cost, np.inf))
+        total += float(everywhere[k].min())
         minimisers.append(K[best])
     steps = np.abs(np.diff(pr.robot.wrap(np.array(minimisers)), axis=0))
     steps = np.where(pr.robot.periodic, np.minimum(steps, 2 * np.pi - steps), steps)
@@ -285,7 +284,8 @@ def _branch_reference(result: Any) -> float:
 def _collision_case(with_env: Path, without: Path | None, samples: int | None) -> dict[str, float]:
     """`without` None: the task itself without its environment."""
     t_with, result = _plan_time(with_env, samples)
-    t_without, free = _plan_time(with_env, samples, bare=True) if without is None else _plan_time(without, samples)
+    t_without, free = (_plan_time(with_env, samples, overrides=_without_environment) if without is None
+                       else _plan_time(without, samples))
     scene = result.problem.scene
     t0 = time.perf_counter()
     scene.clearance(result.Q, remembered=False)
