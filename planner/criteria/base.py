@@ -22,6 +22,7 @@ from planner.model.collision import CollisionScene
 from planner.model.robots import Robot
 from planner.model.symbolic import SymbolicModel, UserQuantities
 from planner.model.taskspace import TaskSpace
+from planner.numerics import spd
 from planner.numerics.cache import FunctionCache
 
 Sense = Literal["min", "max", "track"]
@@ -81,8 +82,13 @@ class Context:
         return self.user.G
 
     @cached_property
+    def M_factors(self) -> spd.LDL:
+        """LDL^T factors of M (the mass matrix is positive definite)."""
+        return spd.ldl(self.M)
+
+    @cached_property
     def Minv_JT(self) -> ca.SX:
-        return ca.solve(self.M, self.J.T)
+        return spd.solve(self.M_factors, self.J.T)
 
     @cached_property
     def Lambda_inv(self) -> ca.SX:

@@ -13,6 +13,7 @@ import numpy as np
 from planner.criteria.base import Context, Criterion, Param, Sense, as_entry
 from planner.errors import CriterionParameterError, NotApplicableError
 from planner.model.spheres import smooth_min
+from planner.numerics import spd
 
 
 def _diag(w: np.ndarray | None) -> ca.DM:
@@ -156,7 +157,7 @@ class EEMass(Criterion):
                 )
             sigma1 = ca.sqrt(sym_eig_extreme(ctx.J @ ctx.J.T, "max"))
             return sigma1 / sym_eig_extreme(A, "min")
-        return ca.sqrt(ca.sumsqr(ctx.J)) * ca.trace(ca.inv(A))
+        return ca.sqrt(ca.sumsqr(ctx.J)) * spd.inverse_trace(spd.ldl(A))
 
 
 class MechanicalAdvantage(Criterion):
@@ -314,7 +315,12 @@ class Impact(Criterion):
 
 
 class Manipulability(Criterion):
-    """Yoshikawa's manipulability, L = sqrt(det(J J^T))  (design.md §4), maximised."""
+    """Yoshikawa's manipulability, L = sqrt(det(J J^T))  (design.md §4), maximised.
+
+    J J^T [m^2 per rad^2 on position rows] is factored as L D L^T (`planner.numerics.spd`),
+    det = prod D; the cofactor determinant of a 6 x 6 J J^T is three times larger and its
+    Hessian, which the Newton systems need, four times.
+    """
 
     name = "manipulability"
     summary = "Yoshikawa manipulability measure (distance from singularity)"
@@ -325,7 +331,7 @@ class Manipulability(Criterion):
 
     def expression(self, ctx: Context) -> ca.SX:
         # floored so that the gradient stays finite at singular configurations
-        return ca.sqrt(ca.fmax(ca.det(ctx.J @ ctx.J.T), 1e-16))
+        return ca.sqrt(ca.fmax(spd.det(spd.ldl(ctx.J @ ctx.J.T)), 1e-16))
 
 
 class JointLimits(Criterion):

@@ -8,8 +8,8 @@ inertias, and tested against Pinocchio numerics (tests/test_symbolic.py):
 - frame poses  oMf = oMi(parent) * placement_f;
 - world-aligned Jacobians: linear rows d p / d q (automatic differentiation),
   angular column j = R_j a_j for every joint j supporting the point;
-- joint inertia  M(q) = sum_b m_b Jv_b^T Jv_b + Jw_b^T R_b I_b R_b^T Jw_b
-  (Jv_b the Jacobian of body b's centre of mass);
+- joint inertia by composite rigid bodies: M_ij = S_i^T I_c S_j with the world twists S of
+  the joints' motions and the spatial inertia I_c of the bodies the deeper joint carries;
 - gravity torque G(q) = dV/dq, V = -sum_b m_b g . c_b (the potential energy).
 
 Everything is in model joint coordinates q; `UserQuantities` turns them into the
@@ -129,13 +129,36 @@ class SymbolicModel:
 
     @cached_property
     def mass_matrix(self) -> ca.SX:
-        M = ca.SX.zeros(self.robot.n, self.robot.n)
-        for jid, mass, c, Iw in self._bodies:
-            Jv = ca.jacobian(c, self.q)
-            Jw = self.angular_jacobian(jid)
-            M += mass * (Jv.T @ Jv) + Jw.T @ Iw @ Jw
-        # exact symmetry helps Ipopt and eigenvalue codes
-        return 0.5 * (M + M.T)
+        """M_ij = S_i^T I_c(deeper of i, j) S_j for joints on one branch (0 across branches):
+        S_i the world twist of joint i's motion at the world origin ([a_i; o_i x a_i] revolute,
+        [0; a_i] prismatic: axis a_i, joint origin o_i), I_c(i) the spatial inertia of the
+        bodies joint i carries, about the world origin (composite rigid bodies)."""
+        model, n = self.robot.model, self.robot.n
+        # per joint: mass, first moment sum m c and rotational inertia about the origin it carries
+        composite = {jid: (ca.SX(0), ca.SX.zeros(3), ca.SX.zeros(3, 3)) for jid in range(model.njoints)}
+        for jid, m_b, c, Iw in self._bodies:
+            body = (ca.SX(m_b), m_b * c, Iw + m_b * (ca.dot(c, c) * ca.SX.eye(3) - c @ c.T))
+            for s in model.supports[jid]:
+                m_s, h_s, I_s = composite[s]
+                composite[s] = (m_s + body[0], h_s + body[1], I_s + body[2])
+        twist: dict[int, tuple[ca.SX, ca.SX]] = {}
+        for j in self.robot.joints:
+            a = self._axis[j.pin_id]
+            twist[j.pin_id] = ((ca.SX.zeros(3), a) if j.kind == "prismatic"
+                               else (a, ca.cross(self._oMi[j.pin_id].p, a)))
+        joint_of = {j.pin_id: j.idx_v for j in self.robot.joints}
+        M = ca.SX.zeros(n, n)  # symmetric by construction
+        for ji in self.robot.joints:
+            mass, h, I_o = composite[ji.pin_id]
+            w_i, v_i = twist[ji.pin_id]
+            # I_c S_i as a wrench [moment; force] at the origin, paired with S_j below
+            moment = I_o @ w_i + ca.cross(h, v_i)
+            force = mass * v_i + ca.cross(w_i, h)
+            for s in model.supports[ji.pin_id]:
+                if s in joint_of:  # joint s carries joint i: M_si = S_s^T I_c(i) S_i
+                    w_j, v_j = twist[s]
+                    M[ji.idx_v, joint_of[s]] = M[joint_of[s], ji.idx_v] = ca.dot(w_j, moment) + ca.dot(v_j, force)
+        return M
 
     @cached_property
     def potential_energy(self) -> ca.SX:

@@ -50,12 +50,13 @@ class ContinuationResult:
             self.unmet.append(k)
 
 
-def _accepted_prefix(solver: SampleSolver, run: SweepRun, q_before: np.ndarray,
-                     side: np.ndarray) -> tuple[int, list[SampleClass] | None]:
+def _accepted_prefix(solver: SampleSolver, run: SweepRun, q_before: np.ndarray, side: np.ndarray,
+                     P: np.ndarray) -> tuple[int, list[SampleClass] | None]:
     """How many leading samples of a sweep meet every test `SampleSolver` applies to a Newton
     or active-set Newton sample: converged, within the joint limits, step below max_step,
     bound multipliers of the right sign and (for minimised criteria) a minimum of the
-    reduced Hessian. Vectorised over the sweep. Also the accepted samples' classes (or None)."""
+    reduced Hessian. Vectorised over the sweep. Also the accepted samples' classes (or None);
+    P: the samples' parameter rows."""
     n, nz = solver.n, solver.form.z_size
     W, R = run.W, run.R
     Q = W[:, :n]
@@ -73,6 +74,8 @@ def _accepted_prefix(solver: SampleSolver, run: SweepRun, q_before: np.ndarray,
         mins, classes = solver.kkt.are_minima(run.H[:count], run.C[:count], side)
         bad = np.flatnonzero(~mins)
         count = int(bad[0]) if bad.size else count
+        if classes is None and count:
+            classes = solver.kkt.held_classes(W[:count], run.H[:count], run.C[:count], P[:count])
     return count, (classes[:count] if classes is not None else None)
 
 
@@ -157,8 +160,10 @@ def _sweep_run(solver: SampleSolver, sweep: NewtonSweep, pr: Problem, res: Conti
     HD = np.tile(pr.levels[0].h_target, (stop - k, 1))
     U = np.hstack([P[k:stop], HD, np.tile(np.concatenate([held, b]), (stop - k, 1))])
     w_prev = np.concatenate([Z[k - 1], np.zeros(n)])
-    run = sweep.run(w_prev, Q[k - 2] if k >= 2 else Q[0], U)
-    good, classes = _accepted_prefix(solver, run, Q[k - 1], side)
+    q_prev2 = Q[k - 2] if k >= 2 else Q[0]
+    K_prev = solver.kkt.at(P[k - 1], q_prev2)(Z[k - 1])[1]  # the chord's matrix at the run's first sample
+    run = sweep.run(w_prev, q_prev2, K_prev, U)
+    good, classes = _accepted_prefix(solver, run, Q[k - 1], side, P[k:stop])
     if classes is not None:
         res.classes.update(zip(range(k, k + good), classes, strict=True))
     Z[k : k + good] = run.W[:good, : solver.form.z_size]

@@ -36,7 +36,8 @@ class SymbolicKey(NamedTuple):
     name: str
 
 
-DERIVED_FROM_PRIMITIVES = frozenset({"kkt"})  # `direct` functions keyed by `Formulation.derived_key`
+# `direct` functions keyed by `Formulation.derived_key`
+DERIVED_FROM_PRIMITIVES = frozenset({"kkt"})
 
 
 @dataclass(eq=False)
@@ -224,6 +225,23 @@ class Formulation:
             z = self.q
             F = c
         return ca.Function("kkt", [z, self.p, self.hd, qprev], [F, ca.jacobian(F, z)])
+
+    @property
+    def constraint_curvature(self) -> ca.Function:
+        """(q, p, hd, w) -> vec(d2(w^T c)/dq2): the equalities' share of a Lagrangian Hessian
+        for multipliers w, without the criterion's second derivatives."""
+        w = ca.SX.sym("w", self.m + self.k)
+        H = ca.hessian(ca.dot(w, self.constraints), self.q)[0]
+        return ca.Function("constraint_curvature", [self.q, self.p, self.hd, w], [ca.vec(H)])
+
+    def curvatures(self, Q: np.ndarray, P: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """`constraint_curvature` at the rows of Q, P and W (N x n x n), in one mapped call."""
+        f = self._cache.get(DirectKey("constraint_curvature"), lambda: compiled_lazily(
+            "constraint_curvature", self.derived_key("constraint_curvature"), lambda: self.constraint_curvature))
+        N = len(Q)
+        hd = np.tile(self.problem.levels[0].h_target, (N, 1))
+        (out,) = self.mapped(f, N)(Q.T, P.T, hd.T, W.T)
+        return out.T.reshape(N, self.n, self.n)  # symmetric: the order of vec does not matter
 
     @property
     def kkt_has_multipliers(self) -> bool:

@@ -23,12 +23,20 @@ Residual = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 Residual2 = Callable[[np.ndarray], tuple[float, np.ndarray, np.ndarray]]  # value, gradient, Hessian
 
 
+SHORT_STEP = 1.0 / 16  # a Newton step halved to this or less is "short"
+MAX_SHORT = 3  # consecutive short steps after which Newton gives up
+
+
 def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWTON,
-                  max_iterations: int = 25) -> tuple[np.ndarray, bool]:
-    """Newton's method with step halving on the max-norm of the residual."""
+                  max_iterations: int = 25, max_short: int | None = MAX_SHORT) -> tuple[np.ndarray, bool]:
+    """Newton's method with step halving on the max-norm of the residual. It gives up after
+    `max_short` consecutive short steps (`SHORT_STEP`; None: never): it is then crawling towards
+    a minimum of the residual that is not a root (an optimum beyond a joint limit, say), at a
+    dozen evaluations a step, far outside the region where Newton converges."""
     w = w0.copy()
     F, J = fun(w)
     norm = np.abs(F).max(initial=0.0)
+    short = 0
     for _ in range(max_iterations):
         if norm < tol:
             return w, True
@@ -48,6 +56,9 @@ def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWT
             step *= 0.5
         else:
             return w, False
+        short = short + 1 if step <= SHORT_STEP and nt >= tol else 0
+        if max_short is not None and short >= max_short:
+            return wt, False
         w, F, J, norm = wt, Ft, Jt, nt
     return w, norm < tol * 10
 
@@ -153,6 +164,21 @@ class KKTSystem:
             return True
         H = K[:n, :n] - w[nz] * d2g
         return bool(self.are_minima(H[None], C[None], np.zeros(n, dtype=int), classes=False)[0][0])
+
+    def held_classes(self, W: np.ndarray, H: np.ndarray, C: np.ndarray, P: np.ndarray) -> list[SampleClass]:
+        """The classes of samples solved with joints held at a bound (W = [q; mu; nu] rows, their
+        Lagrangian Hessians H(mu) and constraint Jacobians C), as
+        `StationarityModel.classify` reports every sample: the reduced Hessian on the null space
+        of C alone, at the least-squares multipliers lam of dL/dq = C^T lam. With the bound,
+        dL/dq = C^T mu + nu, so lam differs from mu, and
+            H(lam) = H(mu) + d2((mu - lam)^T c)/dq2,
+        which needs the equalities' second derivatives only, not the criterion's."""
+        n, nz = self.n, self.z_size
+        mu = W[:, n:nz]
+        g = np.einsum("kri,kr->ki", C, mu) + W[:, nz:]
+        lam = np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
+        H_lam = H + self.form.curvatures(W[:, :n], P, mu - lam)
+        return classes_from(reduced_eigenvalues(H_lam, C), H_lam)
 
     def are_minima(self, H: np.ndarray, C: np.ndarray, side: np.ndarray, *,
                    classes: bool = True) -> tuple[np.ndarray, list[SampleClass] | None]:

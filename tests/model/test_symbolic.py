@@ -34,6 +34,51 @@ def test_symbolic_matches_pinocchio(name):
         np.testing.assert_allclose(np.array(f["G"](q)).ravel(), G, atol=1e-10)
 
 
+def _link(name: str, mass: float, com: str, inertia: str) -> str:
+    ixx, ixy, ixz, iyy, iyz, izz = inertia.split()
+    return (f'<link name="{name}"><inertial><origin xyz="{com}" rpy="0.1 -0.2 0.3"/><mass value="{mass}"/>'
+            f'<inertia ixx="{ixx}" ixy="{ixy}" ixz="{ixz}" iyy="{iyy}" iyz="{iyz}" izz="{izz}"/></inertial></link>')
+
+
+def _joint(name: str, kind: str, parent: str, child: str, xyz: str, axis: str) -> str:
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+            f'<origin xyz="{xyz}" rpy="0.2 0 -0.1"/><axis xyz="{axis}"/>'
+            '<limit lower="-2" upper="2" effort="10" velocity="1"/></joint>')
+
+
+BRANCHED = "".join([
+    '<robot name="branched">',
+    _link("base", 3.0, "0 0 0.1", "0.1 0 0 0.1 0 0.1"),
+    _link("torso", 2.0, "0.05 0 0.2", "0.05 0.01 0 0.06 0.002 0.04"),
+    _link("left", 1.0, "0.1 0.02 0", "0.01 0 0.001 0.02 0 0.015"),
+    _link("left_hand", 0.5, "0 0.03 0.01", "0.002 0.0001 0 0.003 0 0.002"),
+    _link("right", 1.2, "0 -0.1 0.05", "0.02 0.001 0 0.01 0.001 0.02"),
+    _link("right_hand", 0.4, "0.02 0 0", "0.001 0 0 0.002 0 0.001"),
+    _joint("waist", "revolute", "base", "torso", "0 0 0.3", "0 0 1"),
+    _joint("left_shoulder", "revolute", "torso", "left", "0 0.2 0.4", "0 1 0"),
+    _joint("left_slide", "prismatic", "left", "left_hand", "0.3 0 0", "1 0 0"),
+    _joint("right_shoulder", "revolute", "torso", "right", "0 -0.2 0.4", "0.6 0 0.8"),
+    _joint("right_elbow", "revolute", "right", "right_hand", "0 -0.3 0", "0 0 1"),
+    "</robot>",
+])
+
+
+def test_mass_matrix_of_a_branched_tree_matches_pinocchio(tmp_path):
+    """Two arms on a turning torso, one with a prismatic joint and an oblique axis: the
+    composite-rigid-body entries across the branches are zero, the rest Pinocchio's."""
+    path = tmp_path / "branched.urdf"
+    path.write_text(BRANCHED)
+    robot = load_robot(str(path), frame="left_hand")
+    f = SymbolicModel(robot).functions
+    data = robot.model.createData()
+    for q in random_q(robot, np.random.default_rng(8), 30):
+        M = pin.crba(robot.model, data, robot.pin_q(q))
+        M = np.triu(M) + np.triu(M, 1).T
+        np.testing.assert_allclose(np.array(f["M"](q)), M, atol=1e-12)
+    names = [j.name for j in robot.joints]
+    assert M[names.index("left_slide"), names.index("right_elbow")] == 0
+
+
 def test_planar_closed_forms(planar3r_abs):
     sym = SymbolicModel(planar3r_abs)
     u = sym.user()

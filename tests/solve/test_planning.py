@@ -191,6 +191,27 @@ def test_classes_found_by_the_sweeps_are_the_reported_classification(plans, whic
     assert r.sample_class == sm.classify(r.Q, r.problem.params)
 
 
+def test_classes_of_samples_held_at_a_joint_limit_come_from_the_sweeps():
+    """The Panda pose line under ee_mass holds a joint at its limit all along: the sweeps classify
+    those samples by the Lagrangian Hessian at the least-squares multipliers from their own
+    Hessians and the equalities' curvature (`KKTSystem.held_classes`), as `classify` does from
+    the criterion's second derivatives."""
+    from planner.studies.bench import PANDA_POSE
+
+    task = {k: v for k, v in PANDA_POSE.items() if k not in ("name", "initial")}
+    task = {**task, "initial": "optimal", "redundancy": {"tasks": [{"criterion": "ee_mass"}]},
+            "path": {**task["path"], "samples": 60}}
+    r = plan(problem_from(task))
+    held = np.flatnonzero(r.active_limits.any(axis=1))
+    assert len(held) > 50
+    planner = planner_for(r.problem)
+    cont = planner.continuation(r.Q[0])
+    assert set(held[held > 1]) <= set(cont.classes)  # the sweeps' (samples 0 and 1 go the careful way)
+    assert [cont.classes[k] for k in held[held > 1]] == [r.sample_class[k] for k in held[held > 1]]
+    assert r.sample_class == planner.formulation.stationarity.classify(r.Q, r.problem.params)
+    assert len(set(r.sample_class)) > 1  # the classes differ along the path: the test can tell them apart
+
+
 def _xarm7_circle_under_gravity():
     from planner.api import load_problem
     from tests.helpers import ROOT
