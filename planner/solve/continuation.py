@@ -160,9 +160,9 @@ def _sweep_run(solver: SampleSolver, sweep: NewtonSweep, pr: Problem, res: Conti
     HD = np.tile(pr.levels[0].h_target, (stop - k, 1))
     U = np.hstack([P[k:stop], HD, np.tile(np.concatenate([held, b]), (stop - k, 1))])
     w_prev = np.concatenate([Z[k - 1], np.zeros(n)])
-    q_prev2 = Q[k - 2] if k >= 2 else Q[0]
-    K_prev = solver.kkt.at(P[k - 1], q_prev2)(Z[k - 1])[1]  # the chord's matrix at the run's first sample
-    run = sweep.run(w_prev, q_prev2, K_prev, U)
+    z_prev2 = Z[k - 2] if k >= 2 else Z[0]
+    K_prev = solver.kkt.at(P[k - 1], z_prev2[:n])(Z[k - 1])[1]  # the chord's matrix at the run's first sample
+    run = sweep.run(w_prev, z_prev2, K_prev, U)
     good, classes = _accepted_prefix(solver, run, Q[k - 1], side, P[k:stop])
     if classes is not None:
         res.classes.update(zip(range(k, k + good), classes, strict=True))
