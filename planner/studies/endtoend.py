@@ -119,8 +119,13 @@ def _alternating(commands: dict[str, list[str]], repeats: int = PROCESS_REPEATS)
 
 
 POLISH_SPARE = 1e-6  # m
-# the Panda pose line's criteria at its large sample counts (issue 18: "any criterion")
-PANDA_CRITERIA = ("gravity", "joint_limits", "velocity_ratio", "manipulability", "ee_mass")
+# the Panda pose line's criteria at its large sample counts (issue 18: "any criterion"): every one of
+# the catalogue that optimises with its default parameters, by its sense (None: its default);
+# joint_inertia tracks by default, and clearance needs obstacles
+PANDA_CRITERIA: dict[str, str | None] = {
+    "gravity": None, "payload_gravity": None, "joint_inertia": "min", "inertia_coupling": None, "ee_mass": None,
+    "mechanical_advantage": None, "velocity_ratio": None, "sensitivity": None, "compliance": None, "impact": None,
+    "manipulability": None, "joint_limits": None, "posture": None}
 PANDA_SAMPLES = (1000, 5000)
 REFERENCE_GRID = 180  # values per joint of the collision cases' sweep references
 DENSE = 10  # the dense reference draws this many times a problem's starts
@@ -137,9 +142,10 @@ COLLISION_CASES: tuple[tuple[str, str | None, int | None], ...] = (
     ("obstacles/case_3_1_post.yaml", None, None))
 
 
-def _with_criterion(task: TaskFile, *, criterion: str) -> TaskFile:
-    """The task with `criterion` (default parameters) as its only additional task."""
-    tasks = [TaskEntry(criterion=criterion)]
+def _with_criterion(task: TaskFile, *, criterion: str, sense: str | None = None) -> TaskFile:
+    """The task with `criterion` (default parameters; its default sense, or `sense`) as its only
+    additional task."""
+    tasks = [TaskEntry(criterion=criterion) if sense is None else TaskEntry(criterion=criterion, sense=sense)]
     return task.model_copy(update={"redundancy": task.redundancy.model_copy(update={"tasks": tasks})})
 
 
@@ -442,13 +448,13 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
             _settle(Path(cold["REDPLAN_CACHE"]))
         proc["redplan plan 3.2 (empty cache)"] = statistics.median(times)
     pose = ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"
-    for criterion in PANDA_CRITERIA:
+    for criterion, sense in PANDA_CRITERIA.items():
         out["panda"][criterion] = []
         for N in PANDA_SAMPLES:
             if progress:
                 progress(f"end to end: panda pose line, {criterion}, N = {N}")
             problem = load_problem(pose, samples=N, overrides=None if criterion == "gravity" else
-                                   functools.partial(_with_criterion, criterion=criterion))
+                                   functools.partial(_with_criterion, criterion=criterion, sense=sense))
             plan(problem)
             t0 = time.perf_counter()
             r = plan(problem)
@@ -573,7 +579,8 @@ def markdown(e2e: dict[str, Any]) -> str:
                   "| problem | warm cache | empty cache |", "|---|---|---|"]
         lines += [f"| {k} | {v['warm']:.2f} | {v['cold']:.2f} |" for k, v in e2e["whole"].items()]
     lines += ["", "Panda pose line, whole plan in-process (start search included; functions built), as written "
-              "(gravity) and with each other criterion alone at the top [s]:", "",
+              "(gravity) and with each other criterion alone at the top, default parameters (joint_inertia "
+              "minimised: it tracks by default) [s]:", "",
               "| criterion | samples | total | of which the initial optimum |", "|---|---|---|---|"]
     lines += [f"| {c} | {v['samples']} | {v['total']:.3f} | {v['initial']:.3f} |"
               for c, runs in e2e["panda"].items() for v in runs]
