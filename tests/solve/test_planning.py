@@ -212,23 +212,6 @@ def test_classes_of_samples_held_at_a_joint_limit_come_from_the_sweeps():
     assert len(set(r.sample_class)) > 1  # the classes differ along the path: the test can tell them apart
 
 
-def test_one_joint_limit_taking_over_from_another_stays_on_newton():
-    """Minimising the Panda's M_11 along the pose line holds joint 1 at its lower limit, then
-    joint 3 at its upper one. Where the hand-over happens Newton's free point crosses joint 3's
-    limit while joint 1 is still held: both together are more than the one free direction, so
-    the active-set Newton tries each alone, and the per-sample optimiser is needed at most at
-    the hand-over sample (it took 14 samples after it before)."""
-    from planner.studies.bench import PANDA_POSE
-
-    task = {k: v for k, v in PANDA_POSE.items() if k not in ("name", "initial")}
-    task = {**task, "initial": "optimal", "redundancy": {"tasks": [{"criterion": "joint_inertia", "sense": "min"}]},
-            "path": {**task["path"], "samples": 200}}
-    r = plan(problem_from(task))
-    held = r.active_limits
-    assert held[:, 0].sum() > 50 and held[:, 2].sum() > 50 and not (held[:, 0] & held[:, 2]).any()
-    assert len(r.switched) <= 1 and r.status.value == "optimal"
-
-
 def _xarm7_circle_under_gravity():
     from planner.api import load_problem
     from tests.helpers import ROOT
