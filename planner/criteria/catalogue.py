@@ -318,8 +318,9 @@ class Manipulability(Criterion):
     """Yoshikawa's manipulability, L = sqrt(det(J J^T))  (design.md §4), maximised.
 
     J J^T [m^2 per rad^2 on position rows] is factored as L D L^T (`planner.numerics.spd`),
-    det = prod D; the cofactor determinant of a 6 x 6 J J^T is three times larger and its
-    Hessian, which the Newton systems need, four times.
+    det = prod D: O(m^3) operations where a cofactor expansion takes O(m!), which the
+    criterion's second derivatives in the Newton systems multiply. Floored at 1e-16 under
+    the root so that the gradient stays finite at singular configurations.
     """
 
     name = "manipulability"
@@ -330,7 +331,6 @@ class Manipulability(Criterion):
     senses = ("max", "min")
 
     def expression(self, ctx: Context) -> ca.SX:
-        # floored so that the gradient stays finite at singular configurations
         return ca.sqrt(ca.fmax(spd.det(spd.ldl(ctx.J @ ctx.J.T)), 1e-16))
 
 
