@@ -97,6 +97,13 @@ def null_bases(A: np.ndarray) -> np.ndarray:
     return Qf[:, :, k:]
 
 
+def least_squares_multipliers(C: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """lam (N x rows) minimising |g - C^T lam| at each of a stack of constraint Jacobians C
+    (N x rows x n) and gradients g (N x n), by batched pseudo-inverses (a task row can be
+    degenerate, e.g. z of a planar arm)."""
+    return np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
+
+
 def reduced_eigenvalues(H: np.ndarray, C: np.ndarray) -> np.ndarray:
     """Eigenvalues (N x r) of the reduced Hessians Z^T H Z, Z orthonormal null bases of C
     (H: N x n x n, C: N x rows x n)."""
@@ -259,8 +266,5 @@ class StationarityModel:
             return ["none"] * N
         C, g = self._mapped(self._constraint_fn, Q, P)
         C = _unvec(C, self.m + self.k, self.n)
-        # least-squares multipliers of dL/dq = C^T lam, by batched pseudo-inverses (a task row
-        # can be degenerate, e.g. z of a planar arm)
-        lam = np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
-        H, _ = self.hessians(Q, P, lam)
+        H, _ = self.hessians(Q, P, least_squares_multipliers(C, g))  # dL/dq = C^T lam
         return classes_from(reduced_eigenvalues(H, C), H, rtol)

@@ -36,8 +36,13 @@ class SymbolicKey(NamedTuple):
     name: str
 
 
-# `direct` functions keyed by `Formulation.derived_key`
-DERIVED_FROM_PRIMITIVES = frozenset({"kkt"})
+class CompiledKey(NamedTuple):
+    """A property's function compiled (a CasADi Function, to be mapped), not `direct`'s wrapper."""
+
+    name: str
+
+
+DERIVED_FROM_PRIMITIVES = frozenset({"kkt"})  # `direct` functions keyed by `Formulation.derived_key`
 
 
 @dataclass(eq=False)
@@ -236,7 +241,7 @@ class Formulation:
 
     def curvatures(self, Q: np.ndarray, P: np.ndarray, W: np.ndarray) -> np.ndarray:
         """`constraint_curvature` at the rows of Q, P and W (N x n x n), in one mapped call."""
-        f = self._cache.get(DirectKey("constraint_curvature"), lambda: compiled_lazily(
+        f = self._cache.get(CompiledKey("constraint_curvature"), lambda: compiled_lazily(
             "constraint_curvature", self.derived_key("constraint_curvature"), lambda: self.constraint_curvature))
         N = len(Q)
         hd = np.tile(self.problem.levels[0].h_target, (N, 1))

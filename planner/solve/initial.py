@@ -40,6 +40,7 @@ import numpy as np
 from planner import tolerances
 from planner.errors import PlanningError
 from planner.numerics.codegen import NumpyFunction, numpy_function
+from planner.solve.conditions import least_squares_multipliers
 from planner.solve.manifold import Trace, is_one_dimensional, on_curve, representative, rows_at, trace
 from planner.solve.sample import SampleSolver
 
@@ -192,7 +193,7 @@ def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         C = J[:, n:, :n]
         g = F[:, :n] + np.einsum("sji,sj->si", C, mu[idx])  # F[:n] = dL/dq - C^T mu
         H = J[:, :n, :n]  # the Lagrangian Hessian at the previous multipliers
-        mu[idx] = np.einsum("srn,sn->sr", np.linalg.pinv(C.transpose(0, 2, 1)), g)
+        mu[idx] = least_squares_multipliers(C, g)
         at_lo, at_hi = lo + tolerances.AT_LIMIT >= Qa, hi - tolerances.AT_LIMIT <= Qa
         held = np.zeros((len(idx), n), dtype=bool)
         for _ in range(2):  # joints at a bound the step would leave by are held there

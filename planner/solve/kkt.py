@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from planner import tolerances
-from planner.solve.conditions import SampleClass, classes_from, reduced_eigenvalues
+from planner.solve.conditions import SampleClass, classes_from, least_squares_multipliers, reduced_eigenvalues
 from planner.solve.formulation import Formulation
 
 Residual = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -176,8 +176,7 @@ class KKTSystem:
         n, nz = self.n, self.z_size
         mu = W[:, n:nz]
         g = np.einsum("kri,kr->ki", C, mu) + W[:, nz:]
-        lam = np.einsum("kij,kj->ki", np.linalg.pinv(C.transpose(0, 2, 1)), g)
-        H_lam = H + self.form.curvatures(W[:, :n], P, mu - lam)
+        H_lam = H + self.form.curvatures(W[:, :n], P, mu - least_squares_multipliers(C, g))
         return classes_from(reduced_eigenvalues(H_lam, C), H_lam)
 
     def are_minima(self, H: np.ndarray, C: np.ndarray, side: np.ndarray, *,

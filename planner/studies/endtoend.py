@@ -51,6 +51,7 @@ import numpy as np
 import yaml
 
 from planner import tolerances
+from planner.criteria.base import Sense
 from planner.errors import PlanningError
 from planner.io.hdf5 import write_plan
 from planner.numerics.codegen import DEFERRED_MARKER
@@ -122,7 +123,7 @@ POLISH_SPARE = 1e-6  # m
 # the Panda pose line's criteria at its large sample counts (issue 18: "any criterion"): every one of
 # the catalogue that optimises with its default parameters, by its sense (None: its default);
 # joint_inertia tracks by default, and clearance needs obstacles
-PANDA_CRITERIA: dict[str, str | None] = {
+PANDA_CRITERIA: dict[str, Sense | None] = {
     "gravity": None, "payload_gravity": None, "joint_inertia": "min", "inertia_coupling": None, "ee_mass": None,
     "mechanical_advantage": None, "velocity_ratio": None, "sensitivity": None, "compliance": None, "impact": None,
     "manipulability": None, "joint_limits": None, "posture": None}
@@ -142,10 +143,10 @@ COLLISION_CASES: tuple[tuple[str, str | None, int | None], ...] = (
     ("obstacles/case_3_1_post.yaml", None, None))
 
 
-def _with_criterion(task: TaskFile, *, criterion: str, sense: str | None = None) -> TaskFile:
+def _with_criterion(task: TaskFile, *, criterion: str, sense: Sense | None = None) -> TaskFile:
     """The task with `criterion` (default parameters; its default sense, or `sense`) as its only
     additional task."""
-    tasks = [TaskEntry(criterion=criterion) if sense is None else TaskEntry(criterion=criterion, sense=sense)]
+    tasks = [TaskEntry(criterion=criterion, sense=sense)]
     return task.model_copy(update={"redundancy": task.redundancy.model_copy(update={"tasks": tasks})})
 
 
