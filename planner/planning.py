@@ -119,6 +119,12 @@ class _Branch:
     def fallback(self) -> list[int]:
         return sorted(set(self.cont.unmet) | set(self.windows))
 
+    def fold(self, max_step: float) -> int:
+        """The first sample the branch does not reach regularly: its rows unmet, or a step above
+        max_step (the per-sample optimum on another branch); -1 where there is none."""
+        jumps = np.flatnonzero(joint_steps(self.cont.Q) > max_step) + 1
+        return min(self.cont.unmet[:1] + jumps[:1].tolist(), default=-1)
+
     @property
     def free(self) -> np.ndarray:
         """The samples a window NLP re-solves: fallback ones and, where a joint limit holds the
@@ -187,27 +193,59 @@ class Planner:
 
     def _plan_from_optimum(self, search: StartSearch, settings: PlanSettings, times: StageTimes,
                            progress: Progress | None) -> PlanResult:
-        """The plan from the best optimum at s_0 whose branch reaches the path's end: where the
-        branch of the global optimum at s_0 runs out of the reachable set (within the limits),
-        the next best optimum found is planned from, and a note says so."""
+        """The plan from the best optimum at s_0 whose branch reaches the path's end. Where the
+        global optimum's branch leaves the reachable set (within the limits), the next best is
+        tried. Where it ends in a fold (a sample whose top-level rows the per-sample optimiser
+        meets only on another branch, beyond max_step), the next optima's branches are followed
+        up to the first that reaches the end regularly, and the plan takes the branch of least
+        criterion summed over the samples (a folded branch's sum with its jump made, which the
+        NLP then spreads), in the unbound problem's scales: the optimum at s_0 no longer settles
+        which start is best. A note says which."""
         best = search.candidates[0]
         first_error: UnreachablePathError | None = None
+        reached: list[tuple[Candidate, Planner, _Branch, float]] = []
+        ended = ""  # how the global optimum's branch ended
+        one_branch = self.problem.options.search == "global"  # the branch does not follow the start
+        max_step = self.problem.options.max_step
         for cand in search.candidates:
-            text = "initial configuration: global optimum at s_0 over the self-motion manifold"
-            if first_error is not None:
-                text = (f"initial configuration: the best optimum at s_0 whose branch reaches the path's end "
-                        f"(objective {cand.value:.6g}); the branch of the global optimum ({best.value:.6g}) "
-                        f"leaves the reachable set at sample {first_error.sample} (t = {first_error.time or 0:.6g} s)")
-            notes = [Note(NoteKind.INITIAL_OPTIMAL, text, (), {"value": cand.value, "global_value": best.value})]
+            planner = self.rebound(cand.q)  # scales and targets refer to the initial configuration
             t0 = time.perf_counter()
             try:
-                # scales and targets refer to the initial configuration
-                return self.rebound(cand.q)._plan_from(cand.q, settings, times, notes, progress)
+                branch = planner._branch(cand.q, [Note(NoteKind.INITIAL_OPTIMAL, "")], progress)
             except UnreachablePathError as exc:
                 first_error = first_error or exc
+                ended = ended or f"leaves the reachable set at sample {exc.sample} (t = {exc.time or 0:.6g} s)"
                 times.initial += time.perf_counter() - t0  # choosing the start
-        assert first_error is not None
-        raise first_error
+                continue
+            reached.append((cand, planner, branch, time.perf_counter() - t0))
+            folded = bool(branch.fallback) and not one_branch
+            if folded and len(reached) == 1:
+                k = branch.fold(max_step)
+                ended = ended or (f"ends in a fold at sample {k} (t = {self.problem.samples.t[k]:.6g} s): the "
+                                  "per-sample optimum lies on another branch there, or the criterion has no "
+                                  "strict minimum on the self-motion manifold")
+            if not folded:
+                break  # the first branch that reaches the end regularly
+        if not reached:
+            assert first_error is not None
+            raise first_error
+        sums = [float(np.sum(self.formulation.top_costs(b.cont.Q, self.problem.params))) for _, _, b, _ in reached]
+        i = int(np.argmin(sums)) if len(reached) > 1 else 0
+        cand, planner, branch, spent = reached[i]
+        times.initial += sum(r[3] for r in reached) - spent
+        times.continuation = spent
+        text = "initial configuration: global optimum at s_0 over the self-motion manifold"
+        if cand is not best:
+            text = (f"initial configuration: the optimum at s_0 of objective {cand.value:.6g}; the branch of the "
+                    f"global optimum ({best.value:.6g}) {ended}")
+        elif ended:
+            text += f"; its branch {ended}"
+        if len(reached) > 1:
+            others = min(x for j, x in enumerate(sums) if j != i)
+            text += (f"; of the {len(reached)} branches that reach the path's end, this one has the least criterion "
+                     f"summed over the samples ({sums[i]:.6g}; next {others:.6g})")
+        branch.notes[0] = Note(NoteKind.INITIAL_OPTIMAL, text, (), {"value": cand.value, "global_value": best.value})
+        return planner._plan_branch(branch, settings, times)
 
     def _plan_repeated(self, settings: PlanSettings, progress: Progress | None) -> PlanResult:
         """`path.repeat: k`: the first run planned, then run k times; it must end where it starts."""
@@ -226,6 +264,10 @@ class Planner:
         t0 = time.perf_counter()
         branch = self._branch(q_first, notes, progress)
         times.continuation = time.perf_counter() - t0
+        return self._plan_branch(branch, settings, times)
+
+    def _plan_branch(self, branch: _Branch, settings: PlanSettings, times: StageTimes) -> PlanResult:
+        """Stages 3 and on: the NLP and the report."""
         solved = self._solve(branch, settings, times)
         t0 = time.perf_counter()
         form = self.formulation

@@ -43,6 +43,7 @@ from planner.numerics.codegen import NumpyFunction, numpy_function
 from planner.solve.conditions import least_squares_multipliers
 from planner.solve.manifold import Trace, is_one_dimensional, on_curve, representative, rows_at, trace
 from planner.solve.sample import SampleSolver
+from planner.task.problem import Problem
 
 DESCENT_ITERATIONS = 40  # batched reduced-Newton iterations (most starts stop within 10)
 PROJECTION_ITERATIONS = 40  # batched Levenberg-Marquardt iterations onto the constraints
@@ -190,6 +191,11 @@ def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             break
         Qa, La = Q[idx], L[idx]
         F, J = batch.kkt(Qa, mu[idx])
+        fin = np.isfinite(F).all(axis=1) & np.isfinite(J).all(axis=(1, 2))
+        if not fin.all():  # a start where the criterion is singular stays where it is
+            idx, Qa, La, F, J = idx[fin], Qa[fin], La[fin], F[fin], J[fin]
+            if not len(idx):
+                break
         C = J[:, n:, :n]
         g = F[:, :n] + np.einsum("sji,sj->si", C, mu[idx])  # F[:n] = dL/dq - C^T mu
         H = J[:, :n, :n]  # the Lagrangian Hessian at the previous multipliers
@@ -250,6 +256,8 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     L = batch.values(Q) if len(Q) else np.zeros(0)
     if len(Q) and solver.form.z_size > solver.form.n:  # a free direction: descend along it
         Q, L = _descend(batch, Q)
+    reached = len(Q) > 0
+    Q, L = Q[np.isfinite(L)], L[np.isfinite(L)]  # not where the criterion is singular
     candidates = _distinct(Q, L)
     if not candidates:  # no start reached the path: Ipopt, from the first few starts
         candidates = list(X0[:POLISHED])
@@ -258,10 +266,10 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     for q0 in candidates:
         q, ipopt = _polish(solver, q0, p0)
         by_ipopt += ipopt
-        if q is not None:
+        if q is not None and np.isfinite(solver.optimiser.objective(q, p0)):
             polished.append((_centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0), ipopt))
     if not polished:
-        raise _no_start(problem)
+        raise _no_start(problem, singular=reached)
     polished.sort(key=lambda p: p[0].value)
     certificate = None
     if is_one_dimensional(solver.form):
@@ -382,7 +390,12 @@ def _on_path(problem, q: np.ndarray) -> np.ndarray | None:
     return q if max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH else None
 
 
-def _no_start(problem) -> PlanningError:
+def _no_start(problem: Problem, singular: bool = False) -> PlanningError:
+    """`singular`: configurations reach the point, but the top criterion is not finite at them."""
+    if singular:
+        return PlanningError("the top criterion is not finite at the configurations that reach the path's first "
+                             "point (a singular configuration); move the path or choose another criterion",
+                             sample=0, time=float(problem.samples.t[0]))
     return PlanningError("no configuration reaches the path's first point within the joint limits",
                          sample=0, time=float(problem.samples.t[0]))
 

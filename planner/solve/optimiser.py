@@ -157,8 +157,9 @@ class SampleOptimiser:
         unique = [x for i, x in enumerate(starts) if not any(np.array_equal(x, y) for y in starts[:i])]
         for x0 in unique:  # the same start twice would give the same optimum twice
             q, ok = self.optimise(self.onto_path(x0, p), p, q_prev, wreg, expect=expect)
-            if ok:
-                cands.append((self.objective(q, p), float(np.abs(q - q_prev).max()), q))
+            value = self.objective(q, p) if ok else np.nan
+            if np.isfinite(value):  # not where the criterion is singular
+                cands.append((value, float(np.abs(q - q_prev).max()), q))
         if not cands:
             return self.optimise(q_prev, p, q_prev, wreg)[0], False
         best = min(c[0] for c in cands)

@@ -53,6 +53,7 @@ class SampleSolver:
         pr = form.problem
         self.n = form.n
         self.k = form.k
+        self.free = form.n - form.m - form.k  # directions a held joint can take
         self.kkt = KKTSystem(form)
         self.optimiser = SampleOptimiser(form)
         self.bounds = pr.robot.bounds
@@ -72,13 +73,19 @@ class SampleSolver:
         if regular and (not check_step or self._step_ok(q, q_prev)):
             return SampleSolution(q, z, SampleStatus.NEWTON)
         if self.form.has_L:
-            # a joint limit may hold the optimum: Newton with the active bounds as equalities
-            side = self.bounds.side(q_prev)
-            if ok:
-                side = np.where(q < self.bounds.lower, -1, np.where(q > self.bounds.upper, 1, side))
-            held = self.solve_held(z0, p, q_prev, side, check_step)
-            if held is not None:
-                return held
+            # a joint limit may hold the optimum: Newton with the active bounds as equalities,
+            # those of the previous sample and those Newton's point crosses; where together they
+            # are more than the free directions (one limit taking over from another), each alone
+            prev = self.bounds.side(q_prev)
+            crossed = np.where(q < self.bounds.lower, -1, np.where(q > self.bounds.upper, 1, 0)) if ok else 0 * prev
+            tried: list[np.ndarray] = []
+            for side in (np.where(crossed != 0, crossed, prev), crossed, prev):
+                if not 0 < np.count_nonzero(side) <= self.free or any(np.array_equal(side, t) for t in tried):
+                    continue
+                tried.append(side)
+                held = self.solve_held(z0, p, q_prev, side, check_step)
+                if held is not None:
+                    return held
         return self._optimise(guess, z, z0, p, q_prev, check_step, expect=q if regular else None)
 
     def _optimise(self, guess: np.ndarray, z: np.ndarray, z0: np.ndarray, p: np.ndarray, q_prev: np.ndarray,

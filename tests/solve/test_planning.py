@@ -212,6 +212,23 @@ def test_classes_of_samples_held_at_a_joint_limit_come_from_the_sweeps():
     assert len(set(r.sample_class)) > 1  # the classes differ along the path: the test can tell them apart
 
 
+def test_one_joint_limit_taking_over_from_another_stays_on_newton():
+    """Minimising the Panda's M_11 along the pose line holds joint 1 at its lower limit, then
+    joint 3 at its upper one. Where the hand-over happens Newton's free point crosses joint 3's
+    limit while joint 1 is still held: both together are more than the one free direction, so
+    the active-set Newton tries each alone, and the per-sample optimiser is needed at most at
+    the hand-over sample (it took 14 samples after it before)."""
+    from planner.studies.bench import PANDA_POSE
+
+    task = {k: v for k, v in PANDA_POSE.items() if k not in ("name", "initial")}
+    task = {**task, "initial": "optimal", "redundancy": {"tasks": [{"criterion": "joint_inertia", "sense": "min"}]},
+            "path": {**task["path"], "samples": 200}}
+    r = plan(problem_from(task))
+    held = r.active_limits
+    assert held[:, 0].sum() > 50 and held[:, 2].sum() > 50 and not (held[:, 0] & held[:, 2]).any()
+    assert len(r.switched) <= 1 and r.status.value == "optimal"
+
+
 def _xarm7_circle_under_gravity():
     from planner.api import load_problem
     from tests.helpers import ROOT
@@ -483,3 +500,47 @@ def test_the_manifold_sweep_leaves_out_reversed_orientations():
     (nodes,) = sweep_manifold(Planner(sub, planner_for(pr).formulation).formulation, grid=60, seeds=2)
     e_pos, e_rot = pr.task_errors(nodes, np.zeros(len(nodes), dtype=int))
     assert len(nodes) > 5 and max(e_pos.max(), e_rot.max()) < 1e-9
+
+
+@pytest.mark.parametrize("samples", [100, 200])
+def test_where_the_global_optimums_branch_folds_the_plan_follows_the_branch_of_least_summed_criterion(samples):
+    """The Panda pose line under payload_gravity: the branch of the global optimum at s_0 ends
+    in a fold near t = 0.7 s (the per-sample optimum lies on another branch, beyond max_step);
+    the next optimum's branch reaches the end regularly with less criterion summed over the
+    samples. The plan follows that branch at every sampling, and says why. Checked against the
+    plan from the global optimum given as the start (its jump spread by the window NLP), in the
+    same scales."""
+    import functools
+
+    from planner.studies.endtoend import _with_criterion
+    from planner.task.load import load_problem
+    from planner.task.schema import Initial
+    from tests.helpers import ROOT
+
+    task = ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml"
+    over = functools.partial(_with_criterion, criterion="payload_gravity")
+    pr = load_problem(task, samples=samples, overrides=over)
+    r = plan(pr)
+    note = next(n for n in r.notes if n.kind is NoteKind.INITIAL_OPTIMAL)
+    assert "ends in a fold" in note.text and note.data["value"] > note.data["global_value"], note.text
+    fold_time = float(note.text.split("(t = ")[1].split(" s)")[0])
+    assert 0.6 < fold_time < 0.8
+    assert r.status.value == "optimal" and not r.switched and r.worst_task_error < 1e-9
+    best = planner_for(pr).initial_search().q
+    start = Initial(angles=np.degrees(best).tolist(), tolerance=1e-6)
+    folded = plan(load_problem(task, samples=samples,
+                               overrides=lambda t: over(t).model_copy(update={"initial": start})))
+    assert np.abs(folded.Q[0] - best).max() < 1e-6 and folded.status.value != "optimal"  # the jump spread
+    form = planner_for(pr).formulation
+    assert form.top_costs(r.Q, pr.params).sum() < form.top_costs(folded.Q, pr.params).sum()
+
+
+def test_a_start_where_the_criterion_is_singular_everywhere_is_a_planning_error():
+    """The planar arm's tip at its base: every configuration that reaches it folds the arm, where
+    the end-effector mass (J M^-1 J^T)^-1 is not finite; the search says so instead of failing
+    inside an eigen-decomposition (found by the CLI property test)."""
+    d = {"robot": {"model": "planar3r", "joint_coordinates": "relative"},
+         "path": {"coordinates": ["x", "z"], "time": [0, 1], "samples": 1, "point": [0.0, 0.0]},
+         "initial": "optimal", "redundancy": {"tasks": [{"criterion": "ee_mass"}]}, "timing": {"method": "none"}}
+    with pytest.raises(PlanningError, match="not finite"):
+        plan(problem_from(d))
