@@ -105,6 +105,9 @@ class PlanSettings:
             raise InputError("the whole-path stage must be among the stages (it always applies)", field="stages")
 
 
+FOLDED_BRANCHES = 3  # branches followed, the global optimum's first, where it ends in a fold
+
+
 @dataclass
 class _Branch:
     """The continuation and what the solve stage adds to it."""
@@ -197,10 +200,10 @@ class Planner:
         global optimum's branch leaves the reachable set (within the limits), the next best is
         tried. Where it ends in a fold (a sample whose top-level rows the per-sample optimiser
         meets only on another branch, beyond max_step), the next optima's branches are followed
-        up to the first that reaches the end regularly, and the plan takes the branch of least
-        criterion summed over the samples (a folded branch's sum with its jump made, which the
-        NLP then spreads), in the unbound problem's scales: the optimum at s_0 no longer settles
-        which start is best. A note says which."""
+        up to the first that reaches the end regularly (FOLDED_BRANCHES in all at most), and the
+        plan takes the branch of least criterion summed over the samples (a folded branch's sum
+        with its jump made, which the NLP then spreads), in the unbound problem's scales: the
+        optimum at s_0 no longer settles which start is best. A note says which."""
         best = search.candidates[0]
         first_error: UnreachablePathError | None = None
         reached: list[tuple[Candidate, Planner, _Branch, float]] = []
@@ -224,8 +227,8 @@ class Planner:
                 ended = ended or (f"ends in a fold at sample {k} (t = {self.problem.samples.t[k]:.6g} s): the "
                                   "per-sample optimum lies on another branch there, or the criterion has no "
                                   "strict minimum on the self-motion manifold")
-            if not folded:
-                break  # the first branch that reaches the end regularly
+            if not folded or len(reached) == FOLDED_BRANCHES:
+                break  # the first branch that reaches the end regularly, or enough followed
         if not reached:
             assert first_error is not None
             raise first_error
