@@ -50,6 +50,7 @@ class NoteKind(str, Enum):
     TIMING_LIMITS = "timing_limits"  # the path's own time law exceeds a limit
     CYCLIC = "cyclic"  # samples re-solved so that a closed path's plan ends where it starts
     OBSTACLE_HELD = "obstacle_held"  # a clearance constraint holds the optimum at these samples
+    OBSTACLE_DETOUR = "obstacle_detour"  # keeping clear raised the criterion much: a global search may do better
     REPEATED = "repeated"  # the plan of one run of a repeated path, run every cycle
     REFINED = "refined"  # planned again with more samples: the timed trajectory cut into the margin
 

@@ -106,6 +106,7 @@ class PlanSettings:
 
 
 FOLDED_BRANCHES = 3  # branches followed, the global optimum's first, where it ends in a fold
+DETOUR_HINT = 0.05  # relative rise of the summed criterion that keeping clear may cost before a note
 
 
 @dataclass
@@ -309,7 +310,10 @@ class Planner:
         situation = Situation(self, branch, bool(e_cont.max() <= tolerances.TASK))
         stage = next(SOLVE_STAGES[name] for name in settings.stages if SOLVE_STAGES[name].applies(situation))
         sol = CycleCloser(self).close(branch, stage.run(situation, settings, times), settings, times)
+        free_sol = sol
         sol = ObstacleAvoider(self).avoid(branch, sol, settings, times)
+        if sol is not free_sol:
+            self._note_detour(branch, free_sol.Q, sol.Q)
         self._note_windows(branch)
         Q, e = sol.Q, (e_cont if sol.Q is cont.Q else self._task_error(sol.Q))
         if not sol.success or e.max() > tolerances.TASK:
@@ -320,6 +324,22 @@ class Planner:
                 raise SolverError(f"the whole-path NLP failed ({sol.status}); task error {e[k]:.3g} (m or rad)",
                                   status=sol.status, sample=k, time=float(pr.samples.t[k]))
         return Solved(Q, e, sol, sol.integrals, cont, branch.fallback, list(branch.held_by_obstacle))
+
+    def _note_detour(self, branch: _Branch, Q_free: np.ndarray, Q: np.ndarray) -> None:
+        """One free direction, local search: where keeping clear of the obstacles raises the top
+        criterion summed over the samples by more than DETOUR_HINT over the obstacle-free plan,
+        a note points to `redundancy.search: global`, which chooses among every branch that keeps
+        the margin (a local plan follows the obstacle along the branch it starts on)."""
+        pr = self.problem
+        if pr.r != 1 or pr.options.search == "global" or not branch.held_by_obstacle:
+            return
+        free = float(np.sum(self.formulation.top_costs(Q_free, pr.params)))
+        rise = (float(np.sum(self.formulation.top_costs(Q, pr.params))) - free) / max(abs(free), 1e-300)
+        if rise > DETOUR_HINT:
+            branch.notes.append(Note(NoteKind.OBSTACLE_DETOUR, (
+                f"keeping clear of the obstacles raises the criterion summed over the samples by {100 * rise:.3g} % "
+                "over the obstacle-free plan; redundancy.search: global chooses among every branch that keeps the "
+                "margin and may find a cheaper way around"), tuple(branch.held_by_obstacle), {"rise": rise}))
 
     def _skip(self, branch: _Branch) -> NLPSolution:
         branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "

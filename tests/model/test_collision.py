@@ -215,6 +215,26 @@ def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_wher
         assert best <= got <= 1.01 * best, (k, got, best)
 
 
+def test_a_local_plan_that_follows_a_post_at_a_high_cost_points_to_the_global_search():
+    """Case 3.2 with its post, local search from the patent's start: the post holds link 1 along
+    its branch and the summed criterion rises 21 % over the obstacle-free plan; the note says so
+    and points to `search: global`, whose plan of the same task is indeed cheaper (by more than
+    the 5 % the hint needs), in the same scales."""
+    from planner.diagnostics import NoteKind
+    from planner.planning import plan, planner_for
+    from planner.task.load import load_problem
+
+    local = load_problem(PATENT.parent / "obstacles" / "case_3_2_post.yaml")
+    r = plan(local)
+    (note,) = r.notes_of(NoteKind.OBSTACLE_DETOUR)
+    assert 0.15 < note.data["rise"] < 0.3 and "search: global" in note.text
+    g = plan(load_problem(PATENT.parent / "obstacles" / "case_3_2_post_global.yaml"))
+    assert not g.notes_of(NoteKind.OBSTACLE_DETOUR)
+    form = planner_for(local).formulation
+    cost, cost_global = (float(np.sum(form.top_costs(Q, local.params))) for Q in (r.Q, g.Q))
+    assert cost_global < (1 - 0.05) * cost
+
+
 def test_a_post_the_tip_circles_cannot_be_avoided_and_is_exit_1(tmp_path):
     # the tip's path winds around (0.7, 0.3): the chain from the fixed base must cross it
     code, text = invoke(tmp_path, _task([{"name": "post", "shape": "sphere", "center": [0.7, 0.3], "radius": 0.1}]))

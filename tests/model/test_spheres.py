@@ -113,6 +113,9 @@ def test_the_panda_goes_around_the_post_and_the_post_holds_its_optimum():
     assert pr.scene.clearance(timed.q).distance.min() >= pr.margin - 0.005
     held = np.asarray(r.held_by_obstacle)
     assert held.size >= 10
+    from planner.diagnostics import NoteKind
+
+    assert not r.notes_of(NoteKind.OBSTACLE_DETOUR)  # holding it costs 0.45 %: no hint
     from planner.planning import planner_for
 
     form = planner_for(pr).formulation
