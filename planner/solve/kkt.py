@@ -25,8 +25,6 @@ Residual2 = Callable[[np.ndarray], tuple[float, np.ndarray, np.ndarray]]  # valu
 
 SHORT_STEP = 1.0 / 16  # a Newton step halved to this or less is "short"
 MAX_SHORT = 3  # consecutive short steps after which Newton gives up
-HUGE_STEP = 1e6  # a Newton step this many times the iterate: J is singular to working precision
-SINGULAR_RCOND = 1e-12  # singular values below this fraction of the largest count as zero
 
 
 def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWTON,
@@ -42,8 +40,11 @@ def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWT
     for _ in range(max_iterations):
         if norm < tol:
             return w, True
-        dw = _newton_step(J, F, w)
-        if dw is None:
+        try:
+            dw = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            return w, False
+        if not np.all(np.isfinite(dw)):
             return w, False
         step = 1.0
         for _ in range(12):
@@ -60,21 +61,6 @@ def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWT
             return wt, False
         w, F, J, norm = wt, Ft, Jt, nt
     return w, norm < tol * 10
-
-
-def _newton_step(J: np.ndarray, F: np.ndarray, w: np.ndarray) -> np.ndarray | None:
-    """dw with J dw = -F; where J is singular to working precision (a direction the criterion
-    does not determine: the solutions form a manifold), the least-norm least-squares step,
-    which moves the iterate onto it along its normal only (None: J or F not finite)."""
-    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(F))):
-        return None
-    try:
-        dw = np.linalg.solve(J, -F)
-    except np.linalg.LinAlgError:
-        dw = None
-    if dw is None or not np.all(np.isfinite(dw)) or np.abs(dw).max() > HUGE_STEP * max(1.0, np.abs(w).max()):
-        dw = np.linalg.lstsq(J, -F, rcond=SINGULAR_RCOND)[0]
-    return dw if np.all(np.isfinite(dw)) else None
 
 
 class KKTSystem:

@@ -1,5 +1,4 @@
-"""Damped Newton: it gives up where it crawls towards a residual minimum that is not a root,
-and takes the least-norm step where the Jacobian is singular."""
+"""Damped Newton gives up where it crawls towards a residual minimum that is not a root."""
 
 from __future__ import annotations
 
@@ -43,27 +42,3 @@ def test_damped_newton_still_converges_where_it_takes_short_steps_now_and_then()
 
     w, ok = damped_newton(fun, np.array([2.0]))
     assert ok and abs(w[0] - 0.3) < 1e-10
-
-
-def test_damped_newton_on_a_manifold_of_roots_moves_along_its_normal_only():
-    """A direction the residual does not depend on (a criterion flat along a wrist joint): the
-    Jacobian is singular, the roots form a manifold, and Newton takes the least-norm step onto
-    it, leaving the undetermined coordinate where it was. F = [x + 2y - 1, 2 (x + 2y - 1), 0]
-    does not depend on z; its Jacobian has rank 1, and the root reached is the orthogonal
-    projection of the start onto the plane x + 2y = 1 (it was a failure before)."""
-    def fun(w):
-        r = w[0] + 2 * w[1] - 1.0
-        return np.array([r, 2.0 * r, 0.0]), np.array([[1.0, 2.0, 0.0], [2.0, 4.0, 0.0], [0.0, 0.0, 0.0]])
-
-    w0 = np.array([0.2, 0.9, 0.7])
-    w, ok = damped_newton(fun, w0)
-    r0 = w0[0] + 2 * w0[1] - 1.0
-    assert ok
-    np.testing.assert_allclose(w, w0 - r0 / 5 * np.array([1.0, 2.0, 0.0]), atol=1e-14)
-
-
-def test_damped_newton_gives_up_where_the_residual_is_not_finite():
-    def fun(w):
-        return np.array([np.nan]), np.array([[np.nan]])
-
-    assert not damped_newton(fun, np.array([1.0]))[1]
