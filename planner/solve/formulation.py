@@ -140,6 +140,11 @@ class Formulation:
         return len(self.top.directs)
 
     @property
+    def r_left(self) -> int:
+        """Free directions the top level's optimisation acts on (a held joint takes one)."""
+        return self.n - self.m - self.k
+
+    @property
     def has_L(self) -> bool:
         return bool(self.top.objectives)
 
@@ -148,7 +153,7 @@ class Formulation:
         f = self.problem.options.form
         if not self.has_L:
             return "none"
-        r_left = self.n - self.m - self.k
+        r_left = self.r_left
         if f == "auto":
             return "cofactor" if r_left == 1 else "multiplier"
         if f == "cofactor" and r_left != 1:
@@ -251,7 +256,7 @@ class Formulation:
     @property
     def kkt_has_multipliers(self) -> bool:
         """z = [q; mu] in `kkt`: the level has an objective or a free direction (else z = q)."""
-        return self.has_L or self.n - self.m - self.k > 0
+        return self.has_L or self.r_left > 0
 
     @property
     def z_size(self) -> int:

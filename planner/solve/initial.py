@@ -266,8 +266,11 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     for q0 in candidates:
         q, ipopt = _polish(solver, q0, p0)
         by_ipopt += ipopt
-        if q is not None and np.isfinite(solver.optimiser.objective(q, p0)):
-            polished.append((_centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0), ipopt))
+        if q is None:
+            continue
+        value = solver.optimiser.objective(q, p0)
+        if np.isfinite(value):  # not where the criterion is singular
+            polished.append((_centred(solver, Candidate(q, value), p0), ipopt))
     if not polished:
         raise _no_start(problem, singular=reached)
     polished.sort(key=lambda p: p[0].value)

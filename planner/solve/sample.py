@@ -53,7 +53,6 @@ class SampleSolver:
         pr = form.problem
         self.n = form.n
         self.k = form.k
-        self.free = form.n - form.m - form.k  # directions a held joint can take
         self.kkt = KKTSystem(form)
         self.optimiser = SampleOptimiser(form)
         self.bounds = pr.robot.bounds
@@ -80,7 +79,7 @@ class SampleSolver:
             crossed = np.where(q < self.bounds.lower, -1, np.where(q > self.bounds.upper, 1, 0)) if ok else 0 * prev
             tried: list[np.ndarray] = []
             for side in (np.where(crossed != 0, crossed, prev), crossed, prev):
-                if not 0 < np.count_nonzero(side) <= self.free or any(np.array_equal(side, t) for t in tried):
+                if not 0 < np.count_nonzero(side) <= self.form.r_left or any(np.array_equal(side, t) for t in tried):
                     continue
                 tried.append(side)
                 held = self.solve_held(z0, p, q_prev, side, check_step)
