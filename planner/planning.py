@@ -106,7 +106,7 @@ class PlanSettings:
 
 
 FOLDED_BRANCHES = 3  # branches followed, the global optimum's first, where it ends in a fold
-DETOUR_HINT = 0.05  # relative rise of the summed criterion that keeping clear may cost before a note
+DETOUR_HINT = 0.05  # relative rise of the summed criterion keeping clear may cost before the global search is tried
 
 
 @dataclass
@@ -187,13 +187,56 @@ class Planner:
             return self._plan_repeated(settings, progress)
         times = StageTimes()
         if self.problem.q_start is not None:
-            return checked_clearance(self._plan_from(self.problem.q_start, settings, times, [], progress))
+            result = self._plan_from(self.problem.q_start, settings, times, [], progress)
+        else:
+            t0 = time.perf_counter()
+            search = self.initial_search()
+            if self.problem.scene is not None:
+                search = ObstacleAvoider(self).clear_search(search)
+            times.initial = time.perf_counter() - t0
+            result = self._plan_from_optimum(search, settings, times, progress)
+        return checked_clearance(self._against_global(result, settings, progress))
+
+    def _against_global(self, local: PlanResult, settings: PlanSettings, progress: Progress | None) -> PlanResult:
+        """A local plan that keeps clear at a cost (an OBSTACLE_DETOUR note: one free direction,
+        the summed criterion more than DETOUR_HINT above the obstacle-free plan's) is compared
+        with the global branch search's plan of the same task (from the same start where the task
+        gives one; design.md §6): the local plan follows the obstacle along the branch it starts
+        on, while a cheaper way around may leave that branch before the obstacle. The plan of
+        least top-level criterion summed over the samples, in this problem's scales, is returned;
+        the time spent on the other counts as choosing the start and branch (`times.initial`)."""
+        detours = local.notes_of(NoteKind.OBSTACLE_DETOUR)
+        if not detours or self.problem.options.search != "local":
+            return local
+        note = detours[0]
         t0 = time.perf_counter()
-        search = self.initial_search()
-        if self.problem.scene is not None:
-            search = ObstacleAvoider(self).clear_search(search)
-        times.initial = time.perf_counter() - t0
-        return checked_clearance(self._plan_from_optimum(search, settings, times, progress))
+        try:
+            other = self._global_planner.plan(settings, progress=progress)
+        except PlanningError as exc:
+            local.times.initial += time.perf_counter() - t0
+            _replace_note(local, note, f"{note.text}; the global branch search found no plan: {exc}", {"global": None})
+            return local
+        spent = time.perf_counter() - t0
+        cost_local, cost_global = (float(np.sum(self.formulation.top_costs(r.Q, self.problem.params)))
+                                   for r in (local, other))
+        data = {"local": cost_local, "global": cost_global}
+        if cost_global >= cost_local * (1 - tolerances.SAME_OPTIMUM_RTOL):  # a tie keeps the local plan
+            local.times.initial += spent
+            _replace_note(local, note, (f"{note.text}; the global branch search's plan is not cheaper (criterion "
+                                        f"summed over the samples {cost_global:.6g} against {cost_local:.6g})"), data)
+            return local
+        other.times.initial += local.times.total
+        other.notes.append(Note(NoteKind.OBSTACLE_DETOUR, (
+            f"the local plan: {note.text}; the global branch search's plan "
+            f"(this one) sums {cost_global:.6g} against the local plan's {cost_local:.6g}, "
+            f"{100 * (1 - cost_global / cost_local):.3g} % less"), note.samples, {**note.data, **data}))
+        return other
+
+    @cached_property
+    def _global_planner(self) -> Planner:
+        """This problem under `redundancy.search: global`, sharing its functions."""
+        options = dataclasses.replace(self.problem.options, search="global")
+        return Planner(dataclasses.replace(self.problem, options=options), self.formulation)
 
     def _plan_from_optimum(self, search: StartSearch, settings: PlanSettings, times: StageTimes,
                            progress: Progress | None) -> PlanResult:
@@ -327,9 +370,9 @@ class Planner:
 
     def _note_detour(self, branch: _Branch, Q_free: np.ndarray, Q: np.ndarray) -> None:
         """One free direction, local search: where keeping clear of the obstacles raises the top
-        criterion summed over the samples by more than DETOUR_HINT over the obstacle-free plan,
-        a note points to `redundancy.search: global`, which chooses among every branch that keeps
-        the margin (a local plan follows the obstacle along the branch it starts on)."""
+        criterion summed over the samples by more than DETOUR_HINT over the obstacle-free plan, a
+        note says so, and under `search: local` `plan` compares the plan with the global branch
+        search's (`_against_global`; `search: branch` keeps to the start's branch)."""
         pr = self.problem
         if pr.r != 1 or pr.options.search == "global" or not branch.held_by_obstacle:
             return
@@ -338,8 +381,9 @@ class Planner:
         if rise > DETOUR_HINT:
             branch.notes.append(Note(NoteKind.OBSTACLE_DETOUR, (
                 f"keeping clear of the obstacles raises the criterion summed over the samples by {100 * rise:.3g} % "
-                "over the obstacle-free plan; redundancy.search: global chooses among every branch that keeps the "
-                "margin and may find a cheaper way around"), tuple(branch.held_by_obstacle), {"rise": rise}))
+                "over the obstacle-free plan" + ("; redundancy.search: local or global compares it with the global "
+                                                 "branch search's plan" if pr.options.search == "branch" else "")),
+                tuple(branch.held_by_obstacle), {"rise": rise}))
 
     def _skip(self, branch: _Branch) -> NLPSolution:
         branch.notes.append(Note(NoteKind.NLP_SKIPPED, "whole-path NLP not solved: it is square and the "
@@ -495,6 +539,10 @@ class WholePathClearKey(NamedTuple):
 
 class ClearanceDerivativesKey(NamedTuple):
     rows: Any  # as ClearanceFunctionKey
+
+
+def _replace_note(result: PlanResult, note: Note, text: str, data: dict[str, Any]) -> None:
+    result.notes[result.notes.index(note)] = Note(note.kind, text, note.samples, {**note.data, **data})
 
 
 def _with_derivatives(f: ca.Function) -> ca.Function:

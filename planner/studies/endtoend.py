@@ -36,6 +36,7 @@ The targets are stated next to the measured figures; nothing here asserts them.
 from __future__ import annotations
 
 import functools
+import math
 import os
 import statistics
 import subprocess
@@ -129,6 +130,7 @@ PANDA_CRITERIA: dict[str, Sense | None] = {
     "manipulability": None, "joint_limits": None, "posture": None}
 PANDA_SAMPLES = (1000, 5000)
 REFERENCE_GRID = 180  # values per joint of the collision cases' sweep references
+FINE_NODES_PER_STEP = 10  # sweep nodes to a joint step of max_step, for the continuous reference
 DENSE = 10  # the dense reference draws this many times a problem's starts
 BATCH_CRITERIA = "gravity,manipulability,joint_limits"
 # obstacle tasks and the same task without its environment (None: the task itself without it), at
@@ -208,14 +210,38 @@ def _constrained_reference(result: Any) -> tuple[float, float, float, int]:
     steps = np.abs(np.diff(pr.robot.wrap(np.array(minimisers)), axis=0))
     steps = np.where(pr.robot.periodic, np.minimum(steps, 2 * np.pi - steps), steps)
     jumps = int((steps.max(axis=1) > pr.options.max_step).sum())
+    return clear_total, total, _continuous(result, nodes, costs), jumps
+
+
+def _continuous(result: Any, nodes: list[np.ndarray], costs: list[np.ndarray]) -> float:
+    """The least summed top-level objective over sweep nodes that keep the margin (`costs`: inf
+    where not), neighbouring samples' nodes at most max_step apart, from the task's start where
+    it gives one: a motion, so an upper bound on the best one, to within the sweep's resolution
+    (the steps between nodes are restricted to the nodes: a coarse sweep lags a branch that moves
+    at max_step). NaN where no such motion joins the samples."""
+    pr = result.problem
     if pr.q_start is not None:  # the task gives its start: the reference starts there too
-        nodes[0], costs[0] = result.Q[:1], form.top_costs(result.Q[:1], pr.params[0])
+        nodes, costs = [result.Q[:1], *nodes[1:]], [planner_for(pr).formulation.top_costs(result.Q[:1], pr.params[0]),
+                                                     *costs[1:]]
     try:
         choice = dynamic_programming(nodes, costs, pr.options.max_step, pr.robot.periodic)
-        continuous = float(sum(costs[k][i] for k, i in enumerate(choice)))
     except PlanningError:
-        continuous = float("nan")
-    return clear_total, total, continuous, jumps
+        return float("nan")
+    return float(sum(costs[k][i] for k, i in enumerate(choice)))
+
+
+def _fine_grid(problem: Any) -> int:
+    """Values per joint of a sweep whose nodes are FINE_NODES_PER_STEP to a step of max_step."""
+    return max(REFERENCE_GRID, math.ceil(2 * np.pi * FINE_NODES_PER_STEP / problem.options.max_step))
+
+
+def _fine_continuous_reference(result: Any) -> float:
+    """`_continuous` over a sweep at `fine_grid` values per joint: where the per-sample
+    reference cannot be followed, the continuous one is the measure, and a coarse sweep would
+    make it easy to meet."""
+    form = planner_for(result.problem).formulation
+    nodes = sweep_manifold(form, grid=_fine_grid(result.problem), seeds=4)
+    return _continuous(result, nodes, node_costs(form, nodes))
 
 
 def _polished(planner: Any, q0: np.ndarray, k: int) -> float:
@@ -301,9 +327,14 @@ def _collision_case(with_env: Path, without: Path | None, samples: int | None) -
     reference, free_reference, continuous, jumps = (_constrained_reference(result) if one
                                                     else (float("nan"), float("nan"), float("nan"), 0))
     branch = _branch_reference(result) if one else float("nan")
+    summed = _summed_cost(result)
+    fine = float("nan")
+    if one and not summed <= 1.01 * reference:  # the per-sample reference missed: measure the continuous one
+        fine = _fine_continuous_reference(result)
     return {"with": t_with, "without": t_without, "check_per_sample": per_sample, "reference": reference,
             "branch_reference": branch, "continuous_reference": continuous, "reference_jumps": jumps,
-            "summed": _summed_cost(result), "free_reference": free_reference,
+            "fine_continuous_reference": fine, "fine_grid": _fine_grid(result.problem),
+            "summed": summed, "free_reference": free_reference,
             "free_summed": _summed_cost(result, free.Q),
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
@@ -537,15 +568,20 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
         if np.isfinite(c.get("reference", np.nan)):
             ratio = c["summed"] / c["reference"]
             jumps = c.get("reference_jumps", 0)
-            rows.append((f"(issue 16) {name}: integrated criterion at most 1 % above the per-sample constrained "
-                         "reference",
-                         f"{ratio:.4f}" + (f" (the reference jumps between branches at {jumps} steps)" if jumps
-                                           else ""), ratio <= 1.01))
-            if np.isfinite(c.get("continuous_reference", np.nan)):
-                cont = c["summed"] / c["continuous_reference"]
-                rows.append((f"(issue 16) {name}: at most 1 % above the continuous constrained reference (steps at "
-                             "most max_step; below it: a better path than the dynamic programming over the sweep "
-                             "found)", f"{cont:.4f}", cont <= 1.01))
+            text = f"per sample {ratio:.4f}" + (f" (its minimisers jump at {jumps} steps)" if jumps else "")
+            met = ratio <= 1.01
+            fine = c.get("fine_continuous_reference", np.nan)
+            if not met and np.isfinite(fine):
+                # no motion follows the per-sample reference where the best one found is above it
+                followable = fine <= 1.01 * c["reference"]
+                cont = c["summed"] / fine
+                text += (f"; continuous {cont:.4f} ({c['fine_grid']} values per joint; the best motion found is "
+                         f"{fine / c['reference']:.3g}x the per-sample reference)")
+                met = not followable and cont <= 1.01
+            rows.append((f"(issue 16) {name}: integrated criterion within 1 % of the constrained reference: per "
+                         "sample (a bound below every plan), or where no motion comes within 1 % of that, the "
+                         "continuous one (the least over motions of steps at most max_step through a fine sweep)",
+                         text, met))
         if name.startswith("panda"):
             rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
                          f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "
@@ -613,7 +649,9 @@ def markdown(e2e: dict[str, Any]) -> str:
                   f"{c['free_clearance']:.4f} / {c['clearance']:.4f} ({c['margin']:g}) | "
                   f"{c['integral'] / c['free_integral']:.4f} | {c['summed'] / c['reference']:.4f} "
                   f"({c.get('reference_jumps', 0)}) | "
-                  f"{c['summed'] / c.get('continuous_reference', np.nan):.4f} | "
+                  f"{c['summed'] / c.get('continuous_reference', np.nan):.4f}"
+                  + (f" ({c['summed'] / c['fine_continuous_reference']:.4f} at {c['fine_grid']} values per joint)"
+                     if np.isfinite(c.get("fine_continuous_reference", np.nan)) else "") + " | "
                   f"{c['summed'] / c.get('branch_reference', np.nan):.4f} | "
                   f"{c['free_summed'] / c['free_reference']:.4f} |"
                   for name, c in e2e["collision"].items()]

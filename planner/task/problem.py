@@ -36,7 +36,7 @@ class PlanOptions:
 
     method: str = "stationarity"  # or "minimize"
     form: str = "auto"  # cofactor | multiplier | auto
-    search: str = "local"  # or "global"
+    search: str = "local"  # global | branch (local without the global search on a costly detour)
     slack: float = 1e-6
     smoothness: float = 1e-3
     max_step: float = np.radians(5.0)  # rad per sample (auto: 995 deg over the path's N - 1 steps)

@@ -158,7 +158,7 @@ class TaskEntry(BaseModel):
 class Redundancy(Strict):
     method: Literal["stationarity", "minimize"] = "stationarity"
     form: Literal["auto", "cofactor", "multiplier"] = "auto"
-    search: Literal["local", "global"] = "local"
+    search: Literal["local", "global", "branch"] = "local"  # branch: local, never the global search
     slack: Num = Field(1e-6, ge=0)
     smoothness: Num = Field(1e-3, ge=0)
     max_step: Num | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto

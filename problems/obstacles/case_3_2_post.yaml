@@ -2,8 +2,11 @@
 # Planned without it, the arm sweeps link 1 through the post (clearance -0.15 m at
 # t ~ 10.9 s); with it, the samples near the post are solved again under clearance
 # constraints and the post holds the optimum where the criterion would pull the link
-# into it (design.md §13). A post inside the tip's circle could not be avoided at all:
-# the tip winds around it, so the chain from the fixed base must cross it.
+# into it (design.md §13). Following the post along the start's branch costs 21 % of
+# the summed criterion, so the global branch search plans the task too, and its plan,
+# which leaves that branch before the post, is the plan (search: branch keeps the
+# first). A post inside the tip's circle could not be avoided at all: the tip winds
+# around it, so the chain from the fixed base must cross it.
 name: case-3.2-gravity-post
 robot:
   model: planar3r

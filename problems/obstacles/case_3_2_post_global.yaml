@@ -1,8 +1,9 @@
 # case_3_2_post.yaml with the global branch search (design.md §6): from the same start, the
 # cheapest continuous branch among the swept configurations that keep the margin, found by
-# dynamic programming and polished by the NLP. The local plan follows the post along its
-# branch where the criterion pulls link 1 into it; this one changes branch before it gets
-# there and keeps well clear.
+# dynamic programming and polished by the NLP. The plan on the start's branch follows the
+# post where the criterion pulls link 1 into it; this one changes branch before it gets
+# there and keeps well clear. case_3_2_post.yaml (search: local) gets this plan too, after
+# its local plan: here the global search runs alone.
 name: case-3.2-gravity-post-global
 robot:
   model: planar3r

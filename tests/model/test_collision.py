@@ -149,9 +149,13 @@ def _tangent(robot, q: np.ndarray, eps: float = 1e-6) -> np.ndarray:
 
 
 def test_a_planar_plan_goes_around_a_post_and_the_post_holds_its_optimum(tmp_path):
-    # the unconstrained plan sweeps link 1 through this post (min clearance -0.15 m)
+    # the unconstrained plan sweeps link 1 through this post (min clearance -0.15 m); on the
+    # start's branch (`search: branch`: no global search, which would find a way around that
+    # the post does not hold)
     post = {"name": "post", "shape": "sphere", "center": [-0.2, -0.4], "radius": 0.1}
-    code, text = invoke(tmp_path, _task([post]))
+    d = _task([post])
+    d["redundancy"]["search"] = "branch"
+    code, text = invoke(tmp_path, d)
     assert code == 0, text
     from planner.api import load_problem
     from planner.io.planfile import read_plan as read
@@ -161,7 +165,7 @@ def test_a_planar_plan_goes_around_a_post_and_the_post_holds_its_optimum(tmp_pat
     assert p["path/clearance"].min() >= 0.02 - 1e-9
     assert p["trajectory/clearance"].min() >= 0.02 - 0.005  # the timed spline between samples
     assert p["path/task_error"].max() < 1e-9
-    assert "post holds the optimum" in text
+    assert "post holds the optimum" in text and "compares it with the global branch search" in text
     # at the samples the obstacle holds, the criterion would fall only by moving towards it:
     # along the self-motion direction, dL and d(clearance) have the same sign (KKT, mu > 0)
     pr = load_problem(tmp_path / "t.yaml")
@@ -195,6 +199,8 @@ def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_wher
     code, text = invoke(tmp_path, d)
     assert code == 0, text
     assert "post holds the optimum" in text
+    # keeping clear costs 6 %: the global search plans it too and finds the same plan (a tie keeps this one)
+    assert "the global branch search's plan is not cheaper" in text
     from planner.io.planfile import read_plan as read
 
     p = read(tmp_path / "p.h5")
@@ -215,11 +221,11 @@ def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_wher
         assert best <= got <= 1.01 * best, (k, got, best)
 
 
-def test_a_local_plan_that_follows_a_post_at_a_high_cost_points_to_the_global_search():
+def test_a_local_plan_that_follows_a_post_at_a_high_cost_gives_way_to_the_global_search():
     """Case 3.2 with its post, local search from the patent's start: the post holds link 1 along
-    its branch and the summed criterion rises 21 % over the obstacle-free plan; the note says so
-    and points to `search: global`, whose plan of the same task is indeed cheaper (by more than
-    the 5 % the hint needs), in the same scales."""
+    its branch and the summed criterion rises 21 % over the obstacle-free plan, so the global
+    branch search plans the task too; its plan, more than 5 % cheaper in the same scales, is
+    the plan (the one the task with `search: global` gets), and the note gives both sums."""
     from planner.diagnostics import NoteKind
     from planner.planning import plan, planner_for
     from planner.task.load import load_problem
@@ -227,12 +233,15 @@ def test_a_local_plan_that_follows_a_post_at_a_high_cost_points_to_the_global_se
     local = load_problem(PATENT.parent / "obstacles" / "case_3_2_post.yaml")
     r = plan(local)
     (note,) = r.notes_of(NoteKind.OBSTACLE_DETOUR)
-    assert 0.15 < note.data["rise"] < 0.3 and "search: global" in note.text
+    assert 0.15 < note.data["rise"] < 0.3 and "global branch search" in note.text
+    assert r.notes_of(NoteKind.GLOBAL_SEARCH)
     g = plan(load_problem(PATENT.parent / "obstacles" / "case_3_2_post_global.yaml"))
     assert not g.notes_of(NoteKind.OBSTACLE_DETOUR)
+    np.testing.assert_allclose(r.Q, g.Q, atol=1e-9)
     form = planner_for(local).formulation
-    cost, cost_global = (float(np.sum(form.top_costs(Q, local.params))) for Q in (r.Q, g.Q))
-    assert cost_global < (1 - 0.05) * cost
+    assert note.data["global"] == pytest.approx(float(np.sum(form.top_costs(r.Q, local.params))), rel=1e-12)
+    assert note.data["global"] < (1 - 0.05) * note.data["local"]
+    assert r.clearance is not None and r.clearance.min() >= local.margin - 1e-9
 
 
 def test_a_post_the_tip_circles_cannot_be_avoided_and_is_exit_1(tmp_path):
@@ -298,7 +307,9 @@ def test_a_trajectory_that_cuts_into_the_margin_between_samples_is_planned_again
 def test_a_planar_plan_goes_around_a_box(tmp_path):
     """Boxes and meshes: the rows are the spheres covering the link capsules against the shape."""
     crate = {"name": "crate", "shape": "box", "center": [-0.2, -0.4], "size": [0.2, 0.2, 0.2], "rpy": [0, 0, 20]}
-    code, text = invoke(tmp_path, _task([crate]))
+    d = _task([crate])
+    d["redundancy"]["search"] = "branch"  # the crate holds the start's branch (the global search goes around)
+    code, text = invoke(tmp_path, d)
     assert code == 0, text
     from planner.io.planfile import read_plan as read
 

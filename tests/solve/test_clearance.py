@@ -18,10 +18,12 @@ ROBOTS = ROOT / "problems" / "robots"
 
 
 def _planar_post_task() -> dict:
-    """Case 3.2 at 60 samples with a post its unconstrained plan sweeps link 1 through."""
+    """Case 3.2 at 60 samples with a post its unconstrained plan sweeps link 1 through, on the
+    start's branch (`search: branch`: the global search's plan goes around elsewhere)."""
     d = yaml.safe_load((PATENT / "case_3_2_gravity.yaml").read_text())
     d.pop("output")
     d["path"]["samples"] = 60
+    d["redundancy"]["search"] = "branch"
     d["environment"] = {"margin": 0.02,
                         "obstacles": [{"name": "post", "shape": "sphere", "center": [-0.2, -0.4], "radius": 0.1}]}
     return d
