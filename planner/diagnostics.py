@@ -100,14 +100,15 @@ class StageTimes:
     build: float = 0.0
     solve: float = 0.0
     report: float = 0.0
+    compared: float = 0.0  # planning the plan compared with and not taken (a costly detour's other search)
 
     @property
     def total(self) -> float:
-        return self.initial + self.continuation + self.build + self.solve + self.report
+        return self.initial + self.continuation + self.build + self.solve + self.report + self.compared
 
     def as_dict(self) -> dict[str, float]:
         return {"initial": self.initial, "continuation": self.continuation, "build": self.build,
-                "solve": self.solve, "report": self.report, "total": self.total}
+                "solve": self.solve, "report": self.report, "compared": self.compared, "total": self.total}
 
 
 @dataclass

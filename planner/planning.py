@@ -204,7 +204,7 @@ class Planner:
         gives one; design.md §6): the local plan follows the obstacle along the branch it starts
         on, while a cheaper way around may leave that branch before the obstacle. The plan of
         least top-level criterion summed over the samples, in this problem's scales, is returned;
-        the time spent on the other counts as choosing the start and branch (`times.initial`)."""
+        the time spent on the other is `times.compared`."""
         detours = local.notes_of(NoteKind.OBSTACLE_DETOUR)
         if not detours or self.problem.options.search != "local":
             return local
@@ -213,7 +213,7 @@ class Planner:
         try:
             other = self._global_planner.plan(settings, progress=progress)
         except PlanningError as exc:
-            local.times.initial += time.perf_counter() - t0
+            local.times.compared += time.perf_counter() - t0
             _replace_note(local, note, f"{note.text}; the global branch search found no plan: {exc}", {"global": None})
             return local
         spent = time.perf_counter() - t0
@@ -221,11 +221,11 @@ class Planner:
                                    for r in (local, other))
         data = {"local": cost_local, "global": cost_global}
         if cost_global >= cost_local * (1 - tolerances.SAME_OPTIMUM_RTOL):  # a tie keeps the local plan
-            local.times.initial += spent
+            local.times.compared += spent
             _replace_note(local, note, (f"{note.text}; the global branch search's plan is not cheaper (criterion "
                                         f"summed over the samples {cost_global:.6g} against {cost_local:.6g})"), data)
             return local
-        other.times.initial += local.times.total
+        other.times.compared += local.times.total
         other.notes.append(Note(NoteKind.OBSTACLE_DETOUR, (
             f"the local plan: {note.text}; the global branch search's plan "
             f"(this one) sums {cost_global:.6g} against the local plan's {cost_local:.6g}, "

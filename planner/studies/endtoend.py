@@ -2,7 +2,8 @@
 
 - every problem in problems/robots (`initial: optimal` mostly) and
   problems/obstacles as written, in one process, per stage: load (task file to problem), initial optimum,
-  continuation, NLP (build and solve), timing, write;
+  continuation, NLP (build and solve), report, the plan compared with and not taken (a costly
+  detour's other search), timing, write;
 - whole processes: `redplan check` and `redplan plan` of case 3.2 with a warm
   compile cache and with an empty one, against a bare
   `python -c "import casadi, pinocchio"`; `redplan plan` of every problem in
@@ -82,7 +83,7 @@ def _stages(task: Path, samples: int | None = None) -> dict[str, float]:
         write = time.perf_counter() - t0
     s = result.times
     return {"load": load, "initial": s.initial, "continuation": s.continuation, "nlp": s.build + s.solve,
-            "report": s.report, "timing": timing, "write": write,
+            "report": s.report, "compared": s.compared, "timing": timing, "write": write,
             "total": load + s.total + timing + write}
 
 
@@ -603,11 +604,12 @@ def markdown(e2e: dict[str, Any]) -> str:
     lines = ["## End to end (what users run)", "",
              "Robot and obstacle problems as written, in one process, after a first plan built their functions "
              "(median of two) [s]:", "",
-             "| problem | load | initial optimum | continuation | NLP | report | timing | write | total |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| problem | load | initial optimum | continuation | NLP | report | compared plan | timing | write "
+             "| total |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, p in e2e["problems"].items():
-        lines.append(f"| {name} | " + " | ".join(f"{p[k]:.3f}" for k in ("load", "initial", "continuation", "nlp",
-                                                                          "report", "timing", "write", "total")) + " |")
+        lines.append(f"| {name} | " + " | ".join(f"{p.get(k, 0.0):.3f}" for k in (
+            "load", "initial", "continuation", "nlp", "report", "compared", "timing", "write", "total")) + " |")
     lines += ["", "Whole processes [s]:", "", "| command | wall time |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in e2e["process"].items()]
     if e2e.get("whole"):

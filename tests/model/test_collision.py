@@ -235,6 +235,7 @@ def test_a_local_plan_that_follows_a_post_at_a_high_cost_gives_way_to_the_global
     (note,) = r.notes_of(NoteKind.OBSTACLE_DETOUR)
     assert 0.15 < note.data["rise"] < 0.3 and "global branch search" in note.text
     assert r.notes_of(NoteKind.GLOBAL_SEARCH)
+    assert r.times.compared > 0  # the local plan's time, not the start's or the branch's
     g = plan(load_problem(PATENT.parent / "obstacles" / "case_3_2_post_global.yaml"))
     assert not g.notes_of(NoteKind.OBSTACLE_DETOUR)
     np.testing.assert_allclose(r.Q, g.Q, atol=1e-9)
