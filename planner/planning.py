@@ -229,7 +229,7 @@ class Planner:
         other.notes.append(Note(NoteKind.OBSTACLE_DETOUR, (
             f"the local plan: {note.text}; the global branch search's plan "
             f"(this one) sums {cost_global:.6g} against the local plan's {cost_local:.6g}, "
-            f"{100 * (1 - cost_global / cost_local):.3g} % less"), note.samples, {**note.data, **data}))
+            f"{100 * (1 - cost_global / cost_local):.3g} % less"), (), {**note.data, **data}))
         return other
 
     @cached_property

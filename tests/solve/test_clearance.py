@@ -201,3 +201,25 @@ def test_a_planar_arm_keeps_clear_of_its_own_links(tmp_path):
     assert r.clearance.min() >= pr.margin
     assert len(r.held_by_obstacle) >= 10 and {r.clearance_pair[k] for k in r.held_by_obstacle} == {"link1|link3"}
     assert r.worst_task_error <= 1e-9
+
+
+def test_a_costly_detour_keeps_its_local_plan_where_the_global_search_fails(tmp_path, monkeypatch):
+    """`search: local`: the post holds the start's branch at a cost, the global search is tried,
+    and where it fails (a PlanningError) the local plan stands, the note saying why."""
+    from planner.diagnostics import NoteKind
+    from planner.errors import PlanningError
+    from planner.planning import Planner
+
+    class Failing:
+        def plan(self, *args, **kwargs):
+            raise PlanningError("global search: no continuous branch connects the path's samples")
+
+    monkeypatch.setattr(Planner, "_global_planner", property(lambda self: Failing()))
+    d = _planar_post_task()
+    d["redundancy"]["search"] = "local"
+    pr = _load(tmp_path, d)
+    r = planner_for(pr).plan()
+    (note,) = r.notes_of(NoteKind.OBSTACLE_DETOUR)
+    assert "the global branch search found no plan: global search: no continuous branch" in note.text
+    assert note.data["global"] is None and note.data["rise"] > 0.05
+    assert r.held_by_obstacle and r.clearance.min() >= pr.margin - 1e-9
