@@ -132,6 +132,7 @@ PANDA_CRITERIA: dict[str, Sense | None] = {
 PANDA_SAMPLES = (1000, 5000)
 REFERENCE_GRID = 180  # values per joint of the collision cases' sweep references
 FINE_NODES_PER_STEP = 10  # sweep nodes to a joint step of max_step, for the continuous reference
+WITHIN_REFERENCE = 1.01  # issue 16: a plan's summed criterion at most this times its constrained reference
 DENSE = 10  # the dense reference draws this many times a problem's starts
 BATCH_CRITERIA = "gravity,manipulability,joint_limits"
 # obstacle tasks and the same task without its environment (None: the task itself without it), at
@@ -211,10 +212,10 @@ def _constrained_reference(result: Any) -> tuple[float, float, float, int]:
     steps = np.abs(np.diff(pr.robot.wrap(np.array(minimisers)), axis=0))
     steps = np.where(pr.robot.periodic, np.minimum(steps, 2 * np.pi - steps), steps)
     jumps = int((steps.max(axis=1) > pr.options.max_step).sum())
-    return clear_total, total, _continuous(result, nodes, costs), jumps
+    return clear_total, total, _continuous(result, form, nodes, costs), jumps
 
 
-def _continuous(result: Any, nodes: list[np.ndarray], costs: list[np.ndarray]) -> float:
+def _continuous(result: Any, form: Any, nodes: list[np.ndarray], costs: list[np.ndarray]) -> float:
     """The least summed top-level objective over sweep nodes that keep the margin (`costs`: inf
     where not), neighbouring samples' nodes at most max_step apart, from the task's start where
     it gives one: a motion, so an upper bound on the best one, to within the sweep's resolution
@@ -222,8 +223,7 @@ def _continuous(result: Any, nodes: list[np.ndarray], costs: list[np.ndarray]) -
     at max_step). NaN where no such motion joins the samples."""
     pr = result.problem
     if pr.q_start is not None:  # the task gives its start: the reference starts there too
-        nodes, costs = [result.Q[:1], *nodes[1:]], [planner_for(pr).formulation.top_costs(result.Q[:1], pr.params[0]),
-                                                     *costs[1:]]
+        nodes, costs = [result.Q[:1], *nodes[1:]], [form.top_costs(result.Q[:1], pr.params[0]), *costs[1:]]
     try:
         choice = dynamic_programming(nodes, costs, pr.options.max_step, pr.robot.periodic)
     except PlanningError:
@@ -237,12 +237,12 @@ def _fine_grid(problem: Any) -> int:
 
 
 def _fine_continuous_reference(result: Any) -> float:
-    """`_continuous` over a sweep at `fine_grid` values per joint: where the per-sample
+    """`_continuous` over a sweep at `_fine_grid` values per joint: where the per-sample
     reference cannot be followed, the continuous one is the measure, and a coarse sweep would
     make it easy to meet."""
     form = planner_for(result.problem).formulation
     nodes = sweep_manifold(form, grid=_fine_grid(result.problem), seeds=4)
-    return _continuous(result, nodes, node_costs(form, nodes))
+    return _continuous(result, form, nodes, node_costs(form, nodes))
 
 
 def _polished(planner: Any, q0: np.ndarray, k: int) -> float:
@@ -330,7 +330,7 @@ def _collision_case(with_env: Path, without: Path | None, samples: int | None) -
     branch = _branch_reference(result) if one else float("nan")
     summed = _summed_cost(result)
     fine = float("nan")
-    if one and not summed <= 1.01 * reference:  # the per-sample reference missed: measure the continuous one
+    if one and not summed <= WITHIN_REFERENCE * reference:  # missed: measure the continuous reference
         fine = _fine_continuous_reference(result)
     return {"with": t_with, "without": t_without, "check_per_sample": per_sample, "reference": reference,
             "branch_reference": branch, "continuous_reference": continuous, "reference_jumps": jumps,
@@ -570,15 +570,15 @@ def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
             ratio = c["summed"] / c["reference"]
             jumps = c.get("reference_jumps", 0)
             text = f"per sample {ratio:.4f}" + (f" (its minimisers jump at {jumps} steps)" if jumps else "")
-            met = ratio <= 1.01
+            met = ratio <= WITHIN_REFERENCE
             fine = c.get("fine_continuous_reference", np.nan)
             if not met and np.isfinite(fine):
                 # no motion follows the per-sample reference where the best one found is above it
-                followable = fine <= 1.01 * c["reference"]
+                followable = fine <= WITHIN_REFERENCE * c["reference"]
                 cont = c["summed"] / fine
                 text += (f"; continuous {cont:.4f} ({c['fine_grid']} values per joint; the best motion found is "
                          f"{fine / c['reference']:.3g}x the per-sample reference)")
-                met = not followable and cont <= 1.01
+                met = not followable and cont <= WITHIN_REFERENCE
             rows.append((f"(issue 16) {name}: integrated criterion within 1 % of the constrained reference: per "
                          "sample (a bound below every plan), or where no motion comes within 1 % of that, the "
                          "continuous one (the least over motions of steps at most max_step through a fine sweep)",
@@ -608,7 +608,7 @@ def markdown(e2e: dict[str, Any]) -> str:
              "| total |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, p in e2e["problems"].items():
-        lines.append(f"| {name} | " + " | ".join(f"{p.get(k, 0.0):.3f}" for k in (
+        lines.append(f"| {name} | " + " | ".join(f"{p[k]:.3f}" for k in (
             "load", "initial", "continuation", "nlp", "report", "compared", "timing", "write", "total")) + " |")
     lines += ["", "Whole processes [s]:", "", "| command | wall time |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in e2e["process"].items()]

@@ -88,8 +88,8 @@ def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value()
 def test_end_to_end_report_states_every_target_with_its_measurement():
     from planner.studies.endtoend import markdown, targets
 
-    stage = {"load": 0.1, "initial": 0.6, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "timing": 0.1,
-             "write": 0.01, "total": 0.87}
+    stage = {"load": 0.1, "initial": 0.6, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "compared": 0.0,
+             "timing": 0.1, "write": 0.01, "total": 0.87}
     e2e = {"problems": {"a": stage, "b": {**stage, "initial": 0.05, "total": 0.32}},
            "process": {"import casadi, pinocchio": 0.2, "redplan check 3.2": 0.35,
                        "redplan plan 3.2 (warm cache)": 1.3, "redplan plan 3.2 (empty cache)": 4.0},
@@ -114,8 +114,8 @@ def test_end_to_end_report_states_every_target_with_its_measurement():
 def test_the_batch_target_compares_the_baseline_revision_with_this_code():
     from planner.studies.endtoend import BASELINE_REVISION, markdown, targets
 
-    stage = {"load": 0.1, "initial": 0.05, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "timing": 0.1,
-             "write": 0.01, "total": 0.32}
+    stage = {"load": 0.1, "initial": 0.05, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "compared": 0.0,
+             "timing": 0.1, "write": 0.01, "total": 0.32}
     e2e = {"problems": {"a": stage}, "process": {"import casadi, pinocchio": 0.2, "redplan check 3.2": 0.35,
                                                  "redplan plan 3.2 (warm cache)": 0.7,
                                                  "redplan plan 3.2 (empty cache)": 1.0},
@@ -130,3 +130,30 @@ def test_the_batch_target_compares_the_baseline_revision_with_this_code():
     assert [r for r in targets(e2e) if "redplan batch" in r[0]][0][2] is False
     assert f"| {BASELINE_REVISION} | 42.0 |" in markdown(e2e)
     assert "| panda_pose_line_gravity | 0.68 | 1.85 |" in markdown(e2e)
+
+
+def test_the_obstacle_target_takes_the_continuous_reference_only_where_no_motion_follows_the_per_sample_one():
+    """Issue 16's row: within 1 % of the per-sample constrained reference; where that is missed
+    and the best motion found (the fine continuous reference) is more than 1 % above it, within
+    1 % of that motion; a missed per-sample reference that a motion does follow stays missed."""
+    from planner.studies.endtoend import targets
+
+    stage = {"load": 0.1, "initial": 0.05, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "compared": 0.0,
+             "timing": 0.1, "write": 0.01, "total": 0.32}
+    case = {"reference": 1.0, "summed": 3.2, "reference_jumps": 49, "fine_continuous_reference": 3.22,
+            "fine_grid": 720, "with": 1.5, "without": 0.04, "samples": 200}
+    e2e = {"problems": {"a": stage}, "process": {"import casadi, pinocchio": 0.2, "redplan check 3.2": 0.35,
+                                                 "redplan plan 3.2 (warm cache)": 0.7,
+                                                 "redplan plan 3.2 (empty cache)": 1.0},
+           "panda": {"gravity": [{"samples": 1000, "total": 0.1, "initial": 0.05},
+                                 {"samples": 5000, "total": 0.4, "initial": 0.05}]},
+           "collision": {"jumping": case, "close": {**case, "summed": 1.005},
+                         "followable": {**case, "fine_continuous_reference": 1.005},
+                         "worse": {**case, "summed": 3.3}}}
+    rows = {r[0].split(":")[0]: r for r in targets(e2e) if r[0].startswith("(issue 16)")}
+    jumping = rows["(issue 16) jumping"]
+    assert jumping[2] is True and "per sample 3.2000 (its minimisers jump at 49 steps)" in jumping[1]
+    assert "continuous 0.9938 (720 values per joint; the best motion found is 3.22x" in jumping[1]
+    assert rows["(issue 16) close"][2] is True and "continuous" not in rows["(issue 16) close"][1]
+    assert rows["(issue 16) followable"][2] is False
+    assert rows["(issue 16) worse"][2] is False  # 3.3 / 3.22 = 1.025
