@@ -41,14 +41,13 @@ def default_output(problem: Problem, task_path: Path) -> Path:
 REFINEMENTS = 2  # at most this many times the samples are doubled for the trajectory's clearance
 
 
-def plan_and_time(problem: Problem, reload: Callable[[int], Problem], *,
-                  progress: Callable[[str, int, int], None] | None = None,
+def plan_and_time(problem: Problem, *, progress: Callable[[str, int, int], None] | None = None,
                   verbose: bool = False) -> tuple[PlanResult, TimedTrajectory | None]:
     """The plan and its timed trajectory. Among obstacles, where the trajectory passes more than
     `tolerances.TRAJECTORY_CLEARANCE` inside the margin between two path samples, the path is
-    planned again with twice the samples (`reload(N)`: the same task with N samples; at most
-    `REFINEMENTS` times; a note says so), and a trajectory that still does is a ClearanceError:
-    the samples alone are not the plan's safety."""
+    planned again with twice the samples (`Problem.resampled`: the same task with N samples; at
+    most `REFINEMENTS` times; a note says so), and a trajectory that still does is a
+    ClearanceError: the samples alone are not the plan's safety."""
     result = plan(problem, progress=progress, verbose=verbose)
     timed = time_plan(result)
     for _ in range(REFINEMENTS):
@@ -57,7 +56,7 @@ def plan_and_time(problem: Problem, reload: Callable[[int], Problem], *,
             return result, timed
         N = 2 * problem.samples.N - 1
         log.info("the timed trajectory comes to %.4g m at t = %.4g s; planning again with %d samples", *dip, N)
-        problem = reload(N)
+        problem = problem.resampled(N)
         result = plan(problem, progress=progress, verbose=verbose)
         note = Note(NoteKind.REFINED, f"planned with {N} samples: with half as many the timed trajectory came to "
                     f"{dip[0]:.4g} m at t = {dip[1]:.4g} s, more than {tolerances.TRAJECTORY_CLEARANCE:g} m inside "
@@ -87,8 +86,7 @@ def run(task_path: str | Path, *, output: str | Path | None = None, samples: int
                       field="--output" if output is not None else "output")
     if plot is not None:
         check_destination(plot, kind="figure", protect=[task_path, out], field="--plot")
-    result, timed = plan_and_time(problem, lambda N: load_problem(task_path, samples=N), progress=progress,
-                                  verbose=verbose)
+    result, timed = plan_and_time(problem, progress=progress, verbose=verbose)
     write_plan(out, result, timed, force=force)
     fig = None
     if plot is not None:

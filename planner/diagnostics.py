@@ -290,7 +290,7 @@ def check_start_clearance(problem: Problem) -> None:
 
 def checked_clearance(result: PlanResult) -> PlanResult:
     """The plan's clearance along the path, measured on the collision geometry; a plan that
-    comes closer than the margin is not returned. Avoidance (`planning.ObstacleAvoider`) plans on
+    comes closer than the margin is not returned. Avoidance (step `obstacles` of `planner.planning`) plans on
     a cover of the links; this check, on the collision geometry itself, keeps any unsafe plan
     from leaving redplan."""
     pr = result.problem

@@ -200,7 +200,7 @@ def run_job(job: Job) -> dict[str, Any]:
     t0 = time.perf_counter()
     try:
         problem = load_problem(job.task, overrides=_override(job))
-        result, timed = plan_and_time(problem, lambda N: load_problem(job.task, samples=N, overrides=_override(job)))
+        result, timed = plan_and_time(problem)
         row = {
             **base, "status": result.status.value, "error": "", "samples": len(result.Q),
             "duration_s": timed.duration if timed else 0.0,

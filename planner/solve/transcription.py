@@ -32,13 +32,14 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
 from planner.numerics.codegen import compiled_nlpsol
+from planner.solve.constraints import Inequality, stacked_rows
 from planner.solve.formulation import Formulation
 
 log = logging.getLogger(__name__)
@@ -75,6 +76,7 @@ class WholePathNLP:
     stage: ca.Function
     options: dict = field(default_factory=dict)
     n_clear: int = 0  # clearance rows per configuration checked (every sample and step midpoint)
+    box: tuple[np.ndarray, np.ndarray] | None = None  # the joints' bounds (`box_of`); None: the robot's
 
     @property
     def n(self) -> int:
@@ -108,7 +110,7 @@ class WholePathNLP:
     def bounds(self, fallback: np.ndarray, sides: dict[int, np.ndarray] | None = None
                ) -> tuple[np.ndarray, np.ndarray]:
         """Variable bounds; joints held at a limit on sample k (sides[k] = -1 / +1) are fixed there."""
-        LO, HI = _joint_bounds(self.form, np.arange(self.N), sides)
+        LO, HI = _joint_bounds(self.form, self.box, np.arange(self.N), sides)
         free = np.zeros((self.N, self.n_rows), dtype=bool)
         free[np.asarray(fallback, dtype=int)] = True
         lbx = self.pack(LO, np.full((self.N, self.n_lam), -np.inf), np.where(free, -np.inf, 0.0))
@@ -147,10 +149,12 @@ class WholePathNLP:
 
 
 def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbose: bool = False,
-              clearance: ca.Function | None = None) -> WholePathNLP:
-    """Build the whole-path NLP for N samples (no solve). `clearance`: q -> distances that must
-    stay >= 0 at every sample and at the midpoint of every step (obstacles)."""
+              inequalities: Sequence[Inequality] = ()) -> WholePathNLP:
+    """Build the whole-path NLP for N samples (no solve). `inequalities`: their rows must stay
+    >= 0 at every sample and at the midpoint of every step (obstacles); joint limits are the
+    variables' bounds."""
     t0 = time.perf_counter()
+    clearance = stacked_rows(inequalities)
     pr = form.problem
     n = form.n
     stage, n_rows, n_lam, n_p, n_h = _stage_function(form, method)
@@ -191,16 +195,27 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
                              pieces=graph)
     out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
                        time.perf_counter() - t0, stage, opts,
-                       int(clearance.size1_out(0)) if clearance is not None else 0)
+                       int(clearance.size1_out(0)) if clearance is not None else 0, box_of(form, inequalities))
     log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
     return out
 
 
-def _joint_bounds(form: Formulation, samples: np.ndarray, sides: dict[int, np.ndarray] | None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def box_of(form: Formulation, inequalities: Sequence[Inequality]) -> tuple[np.ndarray, np.ndarray]:
+    """The joints' bounds: the intersection of the boxes of `inequalities` (the robot's own
+    limits where none has a box); -inf / +inf where unbounded."""
+    lo, hi = form.problem.robot.lower.copy(), form.problem.robot.upper.copy()
+    boxes = [b for b in (c.box() for c in inequalities) if b is not None]
+    if boxes:
+        lo = np.max([b[0] for b in boxes], axis=0)
+        hi = np.min([b[1] for b in boxes], axis=0)
+    return lo, hi
+
+
+def _joint_bounds(form: Formulation, box: tuple[np.ndarray, np.ndarray] | None, samples: np.ndarray,
+                  sides: dict[int, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
     """Joint bounds of the given (sorted) samples, len(samples) x n; joints held at a limit on
     sample k (sides[k] = -1 / +1) are fixed there."""
-    lo, hi = form.problem.robot.lower, form.problem.robot.upper  # -inf / +inf where unbounded
+    lo, hi = box if box is not None else (form.problem.robot.lower, form.problem.robot.upper)
     LO, HI = np.tile(lo, (len(samples), 1)), np.tile(hi, (len(samples), 1))
     for k, side in (sides or {}).items():
         i = int(np.searchsorted(samples, k))
@@ -286,6 +301,7 @@ class WindowNLP:
     n_rows: int
     build_time: float
     n_clear: int = 0  # clearance rows per configuration checked (distance - required >= 0)
+    box: tuple[np.ndarray, np.ndarray] | None = None  # the joints' bounds (`box_of`); None: the robot's
 
     def solve(self, Q: np.ndarray, free: np.ndarray, sides: dict[int, np.ndarray] | None = None,
               floor: np.ndarray | None = None) -> NLPSolution:
@@ -302,7 +318,7 @@ class WindowNLP:
         next_fixed = (free < N - 1) & ~is_free[np.minimum(free + 1, N - 1)]
         adjacent = np.diff(free) == 1
         step = pr.options.max_step
-        LO, HI = _joint_bounds(form, free, sides)
+        LO, HI = _joint_bounds(form, self.box, free, sides)
         Qprev = Q[np.maximum(free - 1, 0)]
         Qnext = Q[np.minimum(free + 1, N - 1)]
         # the step bound to a held neighbour is a bound on the sample itself
@@ -347,11 +363,12 @@ class WindowNLP:
 
 
 def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
-                     clearance: ca.Function | None = None) -> WindowNLP:
+                     inequalities: Sequence[Inequality] = ()) -> WindowNLP:
     """Build the NLP over M free samples of a one-level stationarity plan (no solve).
-    `clearance`: q -> distances that must stay >= 0 at every free sample and at the midpoint
-    of every step from one (obstacles)."""
+    `inequalities`: their rows must stay >= 0 at every free sample and at the midpoint of
+    every step from one (obstacles); joint limits are the variables' bounds."""
     t0 = time.perf_counter()
+    clearance = stacked_rows(inequalities)
     n = form.n
     # every sample of a window is free: its stationarity rows would be met by free slacks, so
     # they are left out (they would only give Ipopt's filter a nonlinear violation to track)
@@ -386,6 +403,7 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
     solver = compiled_nlpsol("window" if clearance is None else "window_clear", "ipopt", nlp,
                              {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4}, pieces=graph)
-    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_clear)
+    out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_clear,
+                    box_of(form, inequalities))
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

@@ -175,6 +175,19 @@ class Problem:
             levels.append(new)
         return dataclasses.replace(self, ctx=ctx, levels=levels)
 
+    def take(self, idx: slice | np.ndarray) -> Problem:
+        """The same problem on the samples `idx` of its path (a stretch, or the path backwards)."""
+        return dataclasses.replace(self, samples=self.samples.take(idx))
+
+    def with_search(self, search: str) -> Problem:
+        """The same problem under `redundancy.search: search`."""
+        return dataclasses.replace(self, options=dataclasses.replace(self.options, search=search))
+
+    def resampled(self, N: int) -> Problem:
+        """The same task with N path samples, built again from this problem's task."""
+        task = self.task.model_copy(update={"path": self.task.path.model_copy(update={"samples": N})})
+        return build_problem(task, self.text, self.base_dir)
+
     def first_cycle(self) -> Problem:
         """The problem of the first run of a repeated path (itself when it runs once)."""
         if self.options.repeat == 1:

@@ -213,7 +213,7 @@ def test_the_xarm7_keeps_the_margin_on_its_links_not_on_its_cover(monkeypatch):
     relax each sample's cover row by a share of that excess: the exact clearance at the held
     samples comes within 5 mm of the margin and never below it, on the samples and (within 5 mm)
     on the timed trajectory, and the summed criterion falls."""
-    import planner.planning as planning
+    import planner.planning.obstacle_nlps as planning
     from planner.planning import plan
     from planner.timing import time_plan
 

@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 from planner.api import load_problem
-from planner.planning import ObstacleAvoider, planner_for
+from planner.planning import plan, planner_for
+from planner.planning.avoidance import clearance_function
 from tests.helpers import PATENT, ROOT
 
 ROBOTS = ROOT / "problems" / "robots"
@@ -44,12 +45,12 @@ def test_a_followed_sample_is_the_per_sample_constrained_optimum(tmp_path):
     the same configuration: min L s.t. the task and the clearance row >= 0."""
     pr = _planar_post(tmp_path)
     planner = planner_for(pr)
-    r = planner.plan()
+    r = plan(pr)
     held = np.asarray(r.held_by_obstacle)
     assert held.size >= 5
     assert any("followed by the continuation" in n.text for n in r.notes)
     form = planner.formulation
-    g = ObstacleAvoider(planner)._function(None)  # the planar rows' smooth minimum
+    g = clearance_function(planner, None)  # the planar rows' smooth minimum
     x, p, hd = form.q, ca.SX.sym("p", form.p.shape[0]), form.hd
     c = ca.Function("c", [form.q, form.p, form.hd], [form.constraints])(x, p, hd)
     cost = form.top_cost(x, p)
@@ -69,7 +70,7 @@ def test_the_constraint_lets_go_and_the_continuation_goes_on():
     multiplier would turn negative the plan leaves the constraint, and every sample after is the
     continuation's (stationary: the plan is optimal, no sample on the fallback list)."""
     pr = load_problem(ROBOTS / "panda_self_collision.yaml")
-    r = planner_for(pr).plan()
+    r = plan(pr)
     held = np.asarray(r.held_by_obstacle)
     assert held.size >= 5 and held[0] == 1 and held[-1] < len(r.Q) - 10
     assert np.array_equal(held, np.arange(held[0], held[-1] + 1))  # one stretch
@@ -96,8 +97,8 @@ def test_priorities_and_direct_minimisation_keep_the_clearance_in_the_whole_path
     free = dict(d)
     free.pop("environment")
     assert pr.scene is not None
-    assert pr.scene.clearance(planner_for(_load(tmp_path, free)).plan().Q).distance.min() < 0  # through the post
-    r = planner_for(pr).plan()
+    assert pr.scene.clearance(plan(_load(tmp_path, free)).Q).distance.min() < 0  # through the post
+    r = plan(pr)
     assert r.clearance.min() >= pr.margin - 1e-9
     assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
     assert r.held_by_obstacle
@@ -114,9 +115,9 @@ def test_the_per_sample_optimiser_keeps_the_clearance(tmp_path):
     free_task.pop("environment")
     free = _load(tmp_path, free_task)
     assert pr.scene is not None
-    Q_free = planner_for(free).plan().Q
+    Q_free = plan(free).Q
     k = int(np.argmin(pr.scene.clearance(Q_free).distance))
-    Q_clear = planner_for(pr).plan().Q
+    Q_clear = plan(pr).Q
     assert pr.scene.clearance(Q_clear[k - 1 : k]).distance[0] >= pr.margin - 1e-9
     opt = planner_for(pr).solver.optimiser
     q, ok = opt.optimise(Q_free[k], pr.params[k], Q_clear[k - 1], 1e-6)
@@ -163,7 +164,7 @@ def test_an_optimal_start_next_to_an_obstacle_moves_onto_the_constraint(tmp_path
     d["environment"]["obstacles"] = [{"name": "post", "shape": "cylinder", "start": [-0.1, -0.25, 0.0],
                                       "end": [-0.1, -0.25, 1.0], "radius": 0.05}]
     pr = _load(tmp_path, d)
-    r = planner_for(pr).plan()
+    r = plan(pr)
     assert r.clearance.min() >= pr.margin - 1e-9
     assert 0 in r.held_by_obstacle
     assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
@@ -187,7 +188,7 @@ def test_a_planar_arm_keeps_clear_of_its_own_links(tmp_path):
     """Self-collision rows of a built-in planar arm (spheres covering one link against the other's
     axis) are at most the exact capsule distance less the margin, and they hold the plan off
     its own links where the obstacle-free plan folds link 3 over link 1."""
-    free = planner_for(_load(tmp_path, _planar_fold_task([0, 1, 0], False))).plan()
+    free = plan(_load(tmp_path, _planar_fold_task([0, 1, 0], False)))
     pr = _load(tmp_path, _planar_fold_task([0, 1, 0], True))
     assert pr.scene.pairs == [(0, 2)]
     assert pr.scene.clearance(free.Q).distance.min() < 0  # the links cross
@@ -197,7 +198,7 @@ def test_a_planar_arm_keeps_clear_of_its_own_links(tmp_path):
     apart = exact > 0  # coal's penetration depths are estimates
     assert apart.sum() > 100
     assert np.all(np.asarray(rows.map(len(Q))(Q.T)).min(axis=0)[apart] <= exact[apart] - pr.margin + 1e-12)
-    r = planner_for(pr).plan()
+    r = plan(pr)
     assert r.clearance.min() >= pr.margin
     assert len(r.held_by_obstacle) >= 10 and {r.clearance_pair[k] for k in r.held_by_obstacle} == {"link1|link3"}
     assert r.worst_task_error <= 1e-9
@@ -206,19 +207,18 @@ def test_a_planar_arm_keeps_clear_of_its_own_links(tmp_path):
 def test_a_costly_detour_keeps_its_local_plan_where_the_global_search_fails(tmp_path, monkeypatch):
     """`search: local`: the post holds the start's branch at a cost, the global search is tried,
     and where it fails (a PlanningError) the local plan stands, the note saying why."""
+    import planner.planning.branch as branch
     from planner.diagnostics import NoteKind
     from planner.errors import PlanningError
-    from planner.planning import Planner
 
-    class Failing:
-        def plan(self, *args, **kwargs):
-            raise PlanningError("global search: no continuous branch connects the path's samples")
+    def failing(*args, **kwargs):
+        raise PlanningError("global search: no continuous branch connects the path's samples")
 
-    monkeypatch.setattr(Planner, "_global_planner", property(lambda self: Failing()))
+    monkeypatch.setattr(branch, "global_continuation", failing)
     d = _planar_post_task()
     d["redundancy"]["search"] = "local"
     pr = _load(tmp_path, d)
-    r = planner_for(pr).plan()
+    r = plan(pr)
     (note,) = r.notes_of(NoteKind.OBSTACLE_DETOUR)
     assert "the global branch search found no plan: global search: no continuous branch" in note.text
     assert note.data["global"] is None and note.data["rise"] > 0.05

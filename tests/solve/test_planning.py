@@ -8,7 +8,7 @@ from scipy.optimize import minimize_scalar
 
 from planner.diagnostics import NoteKind
 from planner.errors import InputError, PlanningError, StepBoundError, UnreachablePathError
-from planner.planning import Planner, plan, planner_for
+from planner.planning import Planner, PlanSettings, plan, planner_for, run_pipeline
 from planner.studies.bench import PANDA_POS
 from tests.helpers import patent, planar_task, problem_from
 
@@ -244,7 +244,7 @@ def _failing_windows(monkeypatch, first: int | None = None) -> list[int]:
     """Window NLP solves fail (the first `first` of them; all with None); returns the sizes built."""
     import dataclasses
 
-    import planner.planning as planning
+    import planner.planning.planner as planning
 
     build = planning.build_window_nlp
     sizes: list[int] = []
@@ -396,7 +396,7 @@ def test_the_optimal_start_rebinds_numbers_and_shares_every_function():
 
     pr = load_problem(ROOT / "problems" / "robots" / "panda_payload_line.yaml", samples=20)
     planner = Planner(pr)
-    r = planner.plan()
+    r = run_pipeline(planner, PlanSettings())
     q0 = planner.initial_optimum()
     rebound = planner.rebound(q0)
     assert rebound.formulation is not planner.formulation
@@ -408,7 +408,7 @@ def test_the_optimal_start_rebinds_numbers_and_shares_every_function():
 
     given = build_problem(task, pr.text, pr.base_dir)
     np.testing.assert_allclose(rebound.problem.coefficients, given.coefficients, rtol=1e-12)
-    again = planner.plan()
+    again = run_pipeline(planner, PlanSettings())
     np.testing.assert_array_equal(again.Q, r.Q)
 
 

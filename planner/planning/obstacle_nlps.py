@@ -1,0 +1,143 @@
+"""The obstacle pass's NLP strategies: the window NLP and the whole-path NLP with the
+clearance constraint at every free sample and step midpoint.
+
+- one level, stationarity, where a stretch cannot be followed (`follow`): its
+  samples, with their neighbours, in the window NLP; a URDF robot's cover rows then
+  calibrated against its links (`calibrated`);
+- priorities or direct minimisation: the whole-path NLP, level by level, the
+  samples near the too-close ones giving their top-level optimality rows up under
+  the stationarity method (fallback: the top criterion minimised there).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from planner import tolerances
+from planner.diagnostics import Note, NoteKind, sample_ranges
+from planner.errors import PlanningError
+from planner.planning.avoidance import holding
+from planner.planning.clear_start import clear_start
+from planner.planning.obstacle_pass import Avoided, ObstaclePass
+from planner.planning.solve import solve_levels
+from planner.solve.constraints import Clearance
+from planner.solve.transcription import NLPSolution, WindowNLP
+
+log = logging.getLogger(__name__)
+
+CALIBRATION_ROUNDS = 1  # window solves again with the cover rows relaxed towards the exact margin
+CALIBRATION_GAIN = 0.7  # share of the cover's excess over the exact clearance given up per round
+
+
+def window(ob: ObstaclePass) -> Avoided | None:
+    """The free and too-close samples (GROW neighbours; an optimal start may move, a given one
+    is held) solved again in the window NLP with the clearance constraint; None where it fails
+    (the verification that follows reports the obstacle)."""
+    planner, branch = ob.planner, ob.branch
+    pr = planner.problem
+    scene = pr.scene
+    assert scene is not None
+    free = set(branch.free.tolist()) | ob.around(0 if pr.q_start is None else 1)
+    idx = np.array(sorted(free), dtype=int)
+    t0 = time.perf_counter()
+    try:
+        start = clear_start(planner, ob.nlp.Q, idx, ob.close) if pr.r == 1 and pr.robot.source is None else ob.nlp.Q
+    except PlanningError as exc:
+        log.debug("no collision-free start near the plan: %s", exc)
+        return None
+    nlp = planner.window_nlp(len(idx), ob.settings.verbose, Clearance(ob.function), ob.rows)
+    held = nlp.solve(start, idx, branch.cont.sides)
+    if not held.success or planner.task_error(held.Q).max() > tolerances.TASK:
+        ob.times.solve += time.perf_counter() - t0
+        return None
+    floor = np.zeros(len(idx))
+    if ob.rows is not None:
+        held, floor = calibrated(ob, nlp, held, idx)
+    ob.times.solve += time.perf_counter() - t0
+    full_floor = np.zeros(len(held.Q))
+    full_floor[idx] = floor
+    active = Clearance(ob.function, full_floor).active(held.Q, idx)
+    new = branch.holding(active)
+    again = sample_ranges(idx.tolist())
+    names = holding(planner, scene.clearance(held.Q).pair, active)
+    text = (f"{', '.join(names)} holds the optimum at samples {sample_ranges(new.held_by_obstacle)} (clearance "
+            f"constraints active; samples {again} solved again)" if new.held_by_obstacle else
+            f"samples {again} solved again to clear the obstacles; no clearance constraint is active there")
+    note = Note(NoteKind.OBSTACLE_HELD, text, tuple(new.held_by_obstacle),
+                {"by": names, "how": "window", "solved_again": idx.tolist()})
+    return Avoided(planner.with_integrals(held), new, note)
+
+
+def calibrated(ob: ObstaclePass, nlp: WindowNLP, held: NLPSolution, idx: np.ndarray
+               ) -> tuple[NLPSolution, np.ndarray]:
+    """A URDF robot's cover is larger than its links (by up to centimetres where a link is
+    bulky), so a plan held by cover rows keeps more than the margin on the links themselves.
+    The window is solved again with every free sample's cover row allowed below 0 by
+    CALIBRATION_GAIN of that excess there, gamma_k = (d_exact(q_k) - margin) - s(q_k), s the
+    cover rows' smooth minimum, measured at the last solution (CALIBRATION_ROUNDS times). A
+    round is kept only where every free sample still keeps the exact margin, the task is met
+    and the top level's summed objective over the window is lower. The solution and its
+    free samples' floors."""
+    planner = ob.planner
+    pr, form = planner.problem, planner.formulation
+    scene = pr.scene
+    assert scene is not None
+    floor = np.zeros(len(idx))
+    cost = float(np.sum(form.top_costs(held.Q[idx], pr.params[idx])))
+    for _ in range(CALIBRATION_ROUNDS):
+        exact = scene.clearance(held.Q[idx]).distance - pr.margin
+        cover = np.asarray(ob.function.map(len(idx))(held.Q[idx].T)).ravel()
+        trial_floor = -CALIBRATION_GAIN * np.maximum(exact - cover, 0.0)
+        if trial_floor.min() > -tolerances.CALIBRATION_WORTH:
+            break
+        trial = nlp.solve(held.Q, idx, ob.branch.cont.sides, trial_floor)
+        if not trial.success or planner.task_error(trial.Q).max() > tolerances.TASK:
+            break
+        trial_cost = float(np.sum(form.top_costs(trial.Q[idx], pr.params[idx])))
+        if scene.clearance(trial.Q[idx]).distance.min() < pr.margin or trial_cost >= cost:
+            break
+        held, floor, cost = trial, trial_floor, trial_cost
+    return held, floor
+
+
+def whole_path(ob: ObstaclePass) -> Avoided | None:
+    """Priorities or direct minimisation: the whole-path NLP solved again, level by level, with
+    the clearance >= 0 at every sample and step midpoint. With the stationarity method the
+    samples near the too-close ones (GROW on both sides) give their top-level optimality rows
+    up (fallback), the top criterion minimised there under the clearance constraint."""
+    planner, branch = ob.planner, ob.branch
+    pr = planner.problem
+    scene = pr.scene
+    assert scene is not None
+    N = len(ob.nlp.Q)
+    around = ob.around(1)
+    free = set(branch.free.tolist()) | (around if pr.options.method == "stationarity" else set())
+    start = ob.nlp.Q
+    if pr.r == 1 and pr.robot.source is None:
+        try:
+            start = clear_start(planner, ob.nlp.Q, np.array(sorted(around), dtype=int), ob.close)
+        except PlanningError as exc:
+            log.debug("no collision-free start near the plan: %s", exc)
+            return None
+    t0 = time.perf_counter()
+    nlp = planner.whole_path_nlp(N, pr.options.method, ob.settings.verbose, Clearance(ob.function), ob.rows)
+    ob.times.build += time.perf_counter() - t0
+    t0 = time.perf_counter()
+    lam = ob.nlp.Lam if nlp.n_lam and ob.nlp.Lam.shape[1] and start is ob.nlp.Q else None
+    out = solve_levels(planner, nlp, nlp.pack(start, lam), branch, None, np.array(sorted(free), dtype=int))
+    ob.times.solve += time.perf_counter() - t0
+    if not out.success or planner.task_error(out.Q).max() > tolerances.TASK:
+        log.debug("the whole-path NLP with clearance constraints: %s", out.status)
+        return None
+    active = Clearance(ob.function).active(out.Q, np.arange(N))
+    new = branch.holding(active)
+    names = holding(planner, scene.clearance(out.Q).pair, active)
+    text = (f"{', '.join(names)} holds the optimum at samples "
+            f"{sample_ranges(new.held_by_obstacle)} (clearance constraints active in the whole-path NLP)"
+            if new.held_by_obstacle else "the whole-path NLP solved again with clearance constraints; "
+            "none is active")
+    return Avoided(out, new, Note(NoteKind.OBSTACLE_HELD, text, tuple(new.held_by_obstacle),
+                                  {"by": names, "how": "whole-path"}))

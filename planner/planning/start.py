@@ -1,0 +1,32 @@
+"""Step `start`: the configurations the plan may start from, best first.
+
+A given start (`initial.angles`) is the only candidate; it must not penetrate an
+obstacle or the robot itself. `initial: optimal` searches the top criterion's
+optima at s_0 over the self-motion manifold (`planner.solve.initial`); among
+obstacles the optima that keep the margin, and the constrained optima from those
+that do not (`planner.planning.avoidance.clear_candidates`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+from planner.diagnostics import check_start_clearance
+from planner.planning.avoidance import clear_candidates
+from planner.planning.state import Run, Solution, Stepped
+from planner.solve.initial import Candidate
+
+
+def start(sol: Solution, run: Run) -> Stepped:
+    pr = sol.problem
+    check_start_clearance(pr)
+    if pr.q_start is not None:
+        return Stepped(dataclasses.replace(sol, candidates=(Candidate(pr.q_start, float("nan")),)))
+    t0 = time.perf_counter()
+    search = sol.planner.initial_search()
+    candidates = tuple(search.candidates)
+    if pr.scene is not None:
+        candidates = tuple(clear_candidates(sol.planner, search))
+    sol.times.initial = time.perf_counter() - t0
+    return Stepped(dataclasses.replace(sol, candidates=candidates))

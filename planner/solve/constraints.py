@@ -1,0 +1,112 @@
+"""Inequality constraints on one configuration, behind one protocol.
+
+A constraint is a small object with one job (mink's `limits/` is the model): it
+gives the rows every solve stage imposes and tells at which samples it holds the
+optimum. Two kinds of row exist:
+
+- a *box* on q itself, lower <= q <= upper (joint limits): the NLPs take it as
+  variable bounds, the continuation's active set and the per-sample optimiser as
+  bounds on the joints;
+- *rows* c(q) >= 0 given as a CasADi function of q (clearance): the NLPs impose
+  them at every free sample and at the midpoint of every step, the continuation
+  follows one that becomes active (`planner.solve.clearance`).
+
+Where a constraint is active the stationarity condition holds with respect to it
+(KKT), and `active` names the samples: the plan reports them as held by it. A new
+constraint (a tolerance bound, ...) is one class implementing `Inequality`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+
+from planner import tolerances
+from planner.model.limits import JointBounds
+
+
+class Inequality(Protocol):
+    """A family of inequality rows on one configuration q (n)."""
+
+    @property
+    def name(self) -> str:
+        """What the plan's reports call the constraint."""
+
+    def box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Bounds on q itself (-inf / +inf where none), or None where the constraint has rows."""
+
+    def rows(self) -> ca.Function | None:
+        """q -> rows that must be >= 0, or None where the constraint is a box."""
+
+    def active(self, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """The samples of idx (of the plan Q, N x n) where the constraint holds the optimum."""
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """lower <= q <= upper, the robot's joint bounds (the limits used by the plan)."""
+
+    bounds: JointBounds
+    name: str = "joint_limits"
+
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.bounds.lower, self.bounds.upper
+
+    def rows(self) -> None:
+        return None
+
+    def active(self, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """A joint within `tolerances.AT_LIMIT` of its bound holds the sample."""
+        return idx[(self.bounds.side(Q[idx]) != 0).any(axis=1)]
+
+    def sides(self, Q: np.ndarray) -> np.ndarray:
+        """N x n: -1 / +1 where a joint sits at its lower / upper bound, else 0."""
+        return np.asarray(self.bounds.side(Q))
+
+
+@dataclass(frozen=True)
+class Clearance:
+    """g(q) >= floor: the smooth minimum of the clearance rows (distance minus the margin kept),
+    one row per configuration. `floor` (N, <= 0): where the rows may go below zero (a URDF
+    robot's cover calibrated against its links); None for zero everywhere."""
+
+    function: ca.Function
+    floor: np.ndarray | None = None
+    name: str = "clearance"
+
+    def box(self) -> None:
+        return None
+
+    def rows(self) -> ca.Function:
+        return self.function
+
+    def values(self, Q: np.ndarray) -> np.ndarray:
+        """N: the row's value at every configuration of Q."""
+        return np.asarray(self.function.map(len(Q))(Q.T)).min(axis=0, initial=np.inf)
+
+    def active(self, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """The row active at the sample itself or at the midpoint of a step to or from it
+        (the rows the NLPs impose), within `tolerances.CLEARANCE_ACTIVE` of its floor."""
+        N = len(Q)
+        f = np.zeros(N) if self.floor is None else self.floor
+        at = self.values(Q) - f < tolerances.CLEARANCE_ACTIVE
+        mid = self.values(0.5 * (Q[1:] + Q[:-1])) - np.maximum(f[1:], f[:-1]) < tolerances.CLEARANCE_ACTIVE
+        held = at.copy()
+        held[:-1] |= mid
+        held[1:] |= mid
+        return idx[held[idx]]
+
+
+def stacked_rows(constraints: Sequence[Inequality]) -> ca.Function | None:
+    """q -> the rows of every constraint that has rows, stacked (None where none has)."""
+    functions = [f for f in (c.rows() for c in constraints) if f is not None]
+    if not functions:
+        return None
+    if len(functions) == 1:
+        return functions[0]
+    q = ca.SX.sym("q", functions[0].size1_in(0))
+    return ca.Function("inequalities", [q], [ca.vertcat(*(f(q) for f in functions))])
