@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 import click
-import numpy as np
 
 from planner.errors import MESSAGE_CHARS, InputError, InterruptedRun, PlannerError, escape_controls
 
@@ -194,55 +193,62 @@ def check(task: Path) -> None:
 
 @cli.command()
 @click.argument("plan_file", metavar="PLAN.h5", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object (for scripts).")
 @handle_errors
-def inspect(plan_file: Path) -> None:
+def inspect(plan_file: Path, as_json: bool) -> None:
     """Print the summary of a plan file.
 
     Example: redplan inspect results/patent/case_3_2_gravity.h5
     """
-    from planner.io.planfile import read_plan
+    import json
 
-    p = read_plan(plan_file)
-    a, s, tr = p.attrs, p.group_attrs.get("solver", {}), p.group_attrs.get("trajectory", {})
-    crit = p.criteria
+    from planner.io.planfile import read_plan
+    from planner.io.summary import plan_summary
+
+    summary = plan_summary(read_plan(plan_file))
+    if as_json:
+        click.echo(json.dumps(summary, indent=1))
+        return
+    _echo(_summary_text(plan_file, summary))
+
+
+def _summary_text(plan_file: Path, m: dict[str, Any]) -> str:
+    s, tr, nan = m["solver"], m["trajectory"], float("nan")
+    use = tr["usage"]
     lines = [
-        f"{plan_file}: {a.get('name')} ({a['format']} v{a['format_version']}, redplan {a['redplan_version']}, "
-        f"{a['created']})",
-        f"  robot {a['robot']}, frame {a['frame']}, joints {', '.join(a['joint_names'])} ({a['joint_coordinates']})",
-        f"  status {a['status']}; solver {s.get('status')} in {s.get('iterations')} iterations, "
-        f"{s.get('time_total', float('nan')):.3f} s; form {s.get('form')}, method {s.get('method')}",
-        f"  samples {len(p['path/t'])}, worst task error {s.get('worst_task_error', float('nan')):.2e}, "
-        f"worst residual {s.get('worst_residual', float('nan')):.2e}, "
-        f"fallback samples {len(p['solver/fallback_samples'])}",
-        "  cyclic error |q_N - q_0|: " + _cyclic(p.group_attrs.get("path", {})),
-        "  smallest clearance: " + _clearance(p),
-        "  sample classes: " + ", ".join(f"{c} {n}" for c, n in zip(*np.unique(p['path/sample_class'],
-                                                                                return_counts=True), strict=True)),
-        f"  trajectory: {tr.get('method')}, duration {tr.get('duration', 0.0):.3f} s, "
-        f"{len(p['trajectory/t'])} samples"
-        + (f", peak use velocity {tr['usage_velocity']:.3f} acceleration {tr['usage_acceleration']:.3f} "
-           f"torque {tr['usage_torque']:.3f}" if "usage_torque" in tr else ""),
+        f"{plan_file}: {m['name']} ({m['format']} v{m['format_version']}, redplan {m['redplan_version']}, "
+        f"{m['created']})",
+        f"  robot {m['robot']}, frame {m['frame']}, joints {', '.join(m['joint_names'])} ({m['joint_coordinates']})",
+        f"  status {m['status']}; solver {s['status']} in {s['iterations']} iterations, "
+        f"{s['times'].get('total', nan):.3f} s; form {s['form']}, method {s['method']}",
+        f"  samples {m['samples']}, worst task error {_num(s['worst_task_error']):.2e}, "
+        f"worst residual {_num(s['worst_residual']):.2e}, fallback samples {len(m['fallback_samples'])}",
+        "  cyclic error |q_N - q_0|: " + ("n/a (path not closed)" if m["cyclic_error"] is None
+                                         else f"{m['cyclic_error']:.3g} rad"),
+        "  smallest clearance: " + _clearance(m["clearance"]),
+        "  sample classes: " + ", ".join(f"{c} {n}" for c, n in m["sample_classes"].items()),
+        f"  trajectory: {tr['method']}, duration {tr['duration']:.3f} s, {tr['samples']} samples"
+        + (f", peak use velocity {use['velocity']:.3f} acceleration {use['acceleration']:.3f} "
+           f"torque {use['torque']:.3f}" if "torque" in use else ""),
         "  criteria (start -> end, integral):",
     ]
-    for name, v in crit.items():
-        lines.append(f"    {name:22s} {v[0]:12.6g} -> {v[-1]:12.6g}   sum {v.sum():.6g} "
-                     f"[{p.units[f'path/criteria/{name}']}]")
-    _echo("\n".join(lines))
+    for name, c in m["criteria"].items():
+        lines.append(f"    {name:22s} {c['start']:12.6g} -> {c['end']:12.6g}   sum {c['sum']:.6g} [{c['unit']}]")
+    if m["notes"]:
+        lines.append("  notes:")
+        lines += [f"    {n['kind']}: {n['text']}" for n in m["notes"]]
+    return "\n".join(lines)
 
 
-def _clearance(p: Any) -> str:
-    if "path/clearance" not in p.data:
+def _num(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def _clearance(c: dict[str, Any] | None) -> str:
+    if c is None:
         return "n/a (no environment)"
-    d, pairs = p["path/clearance"], p["path/clearance_pair"]
-    k = int(np.argmin(d))
-    traj = p.data.get("trajectory/clearance")
-    along = f"; {float(np.min(traj)):.4g} m along the trajectory" if traj is not None and len(traj) else ""
-    return f"{d[k]:.4g} m at sample {k} ({pairs[k]}){along}"
-
-
-def _cyclic(path_attrs: dict[str, Any]) -> str:
-    err = path_attrs.get("cyclic_error")
-    return "n/a (path not closed)" if err is None else f"{err:.3g} rad"
+    along = f"; {c['trajectory']:.4g} m along the trajectory" if c["trajectory"] is not None else ""
+    return f"{c['smallest']:.4g} m at sample {c['sample']} ({c['pair']}){along}"
 
 
 @cli.command()
@@ -295,6 +301,20 @@ def view(plan_file: Path, output: Path | None, force: bool) -> None:
     from planner.io.viewer import view_plan
 
     _echo(f"written {view_plan(plan_file, output or plan_file.with_suffix('.html'), force=force)}")
+
+
+@cli.command()
+@handle_errors
+def schema() -> None:
+    """Print the task file's JSON Schema (editors validate YAML task files with it).
+
+    Example: redplan schema > redplan-task.schema.json
+    """
+    import json
+
+    from planner.task.schema import task_schema
+
+    click.echo(json.dumps(task_schema(), indent=1))
 
 
 @cli.command()

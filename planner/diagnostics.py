@@ -55,9 +55,44 @@ class NoteKind(str, Enum):
     REFINED = "refined"  # planned again with more samples: the timed trajectory cut into the margin
 
 
+NOTE_DATA: dict[NoteKind, dict[str, str]] = {
+    # the data each kind of note carries (every key optional), with its meaning; SI units
+    NoteKind.INITIAL_OPTIMAL: {"value": "the start's objective", "global_value": "the global optimum's objective",
+                               "branches": "branches followed to the path's end",
+                               "sums": "their criteria summed over the samples",
+                               "ended": "how the global optimum's branch ended: fold | unreachable",
+                               "ended_sample": "where it ended", "ended_time": "s"},
+    NoteKind.GLOBAL_SEARCH: {},
+    NoteKind.BRANCH_SWITCH: {"count": "samples solved by the per-sample optimiser"},
+    NoteKind.STEP_WINDOWS: {},
+    NoteKind.WINDOW_RETRY: {"status": "the window NLP's Ipopt status"},
+    NoteKind.LIMIT_HELD: {},
+    NoteKind.NLP_SKIPPED: {},
+    NoteKind.NLP_FAILED: {"status": "Ipopt's status", "nlp": "window | whole-path"},
+    NoteKind.RESIDUAL_MISSED: {"count": "samples"},
+    NoteKind.FALLBACK: {"count": "samples"},
+    NoteKind.TASK_ERROR: {"worst": "m | rad"},
+    NoteKind.TIMING_RETRY: {"over": "limit name -> peak use over the limit (ratio)"},
+    NoteKind.TIMING_LIMITS: {"limit": "velocity | acceleration | torque", "ratio": "peak use over the limit"},
+    NoteKind.CYCLIC: {"before": "cyclic error |q_N - q_0| before [rad | m]", "after": "after",
+                      "joined": "[first, last] sample of the join", "closed": "whether it closed"},
+    NoteKind.OBSTACLE_HELD: {"by": "obstacles or link pairs holding the optimum",
+                             "how": "continuation | window | whole-path", "solved_again": "samples re-solved"},
+    NoteKind.OBSTACLE_DETOUR: {"rise": "relative rise of the summed criterion over the obstacle-free plan",
+                               "free": "the obstacle-free plan's summed criterion",
+                               "local": "the local plan's summed criterion",
+                               "global": "the global search's (null: it found no plan)",
+                               "taken": "local | global", "reason": "why the global search found no plan"},
+    NoteKind.REPEATED: {"runs": "times the first run is run"},
+    NoteKind.REFINED: {"clearance": "m, the trajectory's smallest clearance with half the samples",
+                       "time": "s, where", "samples": "samples planned"},
+}
+
+
 @dataclass(frozen=True)
 class Note:
-    """One thing worth telling about a plan: its kind, the samples it concerns, its numbers."""
+    """One thing worth telling about a plan: its kind, the samples it concerns, its numbers
+    (`NOTE_DATA[kind]` names them) and the sentence for a person."""
 
     kind: NoteKind
     text: str
@@ -66,6 +101,25 @@ class Note:
 
     def __str__(self) -> str:
         return self.text
+
+    def record(self) -> dict[str, Any]:
+        """The note as plain data (JSON-ready: numbers, strings, lists; non-finite numbers None)."""
+        return {"kind": self.kind.value, "samples": [int(k) for k in self.samples],
+                "data": {k: _plain(v) for k, v in self.data.items()}, "text": self.text}
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_plain(x) for x in (v.tolist() if isinstance(v, np.ndarray) else v)]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if np.isfinite(v) else None
+    return v if v is None or isinstance(v, str) else str(v)
 
 
 def cyclic_error(problem: Problem, Q: np.ndarray) -> float | None:
@@ -222,12 +276,12 @@ def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name
         if bad:
             fallback |= set(bad)
             notes.append(Note(NoteKind.RESIDUAL_MISSED, f"{len(bad)} sample(s) missed the optimality condition; "
-                              "listed as fallback", tuple(bad)))
+                              "listed as fallback", tuple(bad), {"count": len(bad)}))
     fallback_list = sorted(fallback)
     if fallback_list:
         notes.append(Note(NoteKind.FALLBACK, f"the top-priority kinematic function could not be met exactly on "
                           f"{len(fallback_list)} sample(s) ({sample_ranges(fallback_list)}); met in the "
-                          "least-squares sense there", tuple(fallback_list)))
+                          "least-squares sense there", tuple(fallback_list), {"count": len(fallback_list)}))
     worst = float(solved.task_error.max(initial=0.0))
     if worst > tolerances.TASK:
         notes.append(Note(NoteKind.TASK_ERROR, f"worst task error {worst:.3g} exceeds {tolerances.TASK:g}",

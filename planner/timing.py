@@ -328,9 +328,14 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
             return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, notes)
         for k, v in over.items():
             scale[k] *= 0.995 / v
-        notes.append(Note(NoteKind.TIMING_RETRY, f"verification found {over}; re-solved with tightened limits",
-                          data=dict(over)))
-    raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {over}")
+        notes.append(Note(NoteKind.TIMING_RETRY, f"the timed trajectory's verification found {_uses(over)}; "
+                          "re-solved with tightened limits", data={"over": dict(over)}))
+    raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {_uses(over)}")
+
+
+def _uses(over: dict[str, float]) -> str:
+    """"velocity at 1.02 x its limit, torque at 1.01 x its limit"."""
+    return ", ".join(f"{k} at {v:.4g} x its limit" for k, v in over.items())
 
 
 def _friction_bound(V: np.ndarray, grid: np.ndarray, sd: np.ndarray | None
@@ -387,7 +392,8 @@ def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingL
         t = np.append(t, t_path[-1])
     q, qd, qdd = spline(t), spline(t, 1), spline(t, 2)
     tau, usage = verify(dyn, q, qd, qdd, limits)
-    notes = [Note(NoteKind.TIMING_LIMITS, f"the path's time law uses {k} up to {v:.3g} x its limit", data={k: v})
+    notes = [Note(NoteKind.TIMING_LIMITS, f"the path's time law uses {k} up to {v:.3g} x its limit",
+                  data={"limit": k, "ratio": v})
              for k, v in usage.items() if v > 1 + VERIFY_RTOL]
     return TimedTrajectory("path", t - t[0], q, qd, qdd, tau, limits, usage, notes=notes)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import io
+import json
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,7 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
         _write_path(f, result)
         _write_trajectory(f, result, timed)
         _write_solver(f, result)
+        _write_notes(f, result, timed)
     tmp = temporary_for(path)
     try:
         with tmp.open("wb") as out:
@@ -164,6 +166,16 @@ def _write_solver(f: h5py.File, result: PlanResult) -> None:
     _ds(sg, "fallback_samples", np.array(result.fallback, dtype=np.int64), "-")
     _ds(sg, "switched_samples", np.array(result.switched, dtype=np.int64), "-")
     _ds(sg, "level_integrals", np.asarray(result.level_integrals, dtype=float), "-")
+
+
+def _write_notes(f: h5py.File, result: PlanResult, timed: TimedTrajectory | None) -> None:
+    """`/notes`: one JSON object per note, the plan's then the time law's (kind, samples, data,
+    text; `planner.diagnostics.NOTE_DATA` names each kind's data)."""
+    notes = [*result.notes, *(timed.notes if timed else [])]
+    records = [json.dumps(n.record(), allow_nan=False) for n in notes]
+    d = f.create_dataset("notes", data=np.array(records, dtype=h5py.string_dtype()), shape=(len(records),))
+    d.attrs["unit"] = "-"
+    d.attrs["description"] = "one JSON object per note: kind, samples, data, text"
 
 
 def _joint_units(robot: Robot) -> list[str]:

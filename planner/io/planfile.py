@@ -8,6 +8,7 @@ dataset too large to be a plan.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -50,8 +51,33 @@ class PlanFile:
         return self.data[key.strip("/")]
 
     @property
+    def notes(self) -> list[dict[str, Any]]:
+        """The plan's notes as records (kind, samples, data, text); a plan written before `/notes`
+        existed gives its messages as notes of kind "message"."""
+        if "notes" not in self.data:
+            return [{"kind": "message", "samples": [], "data": {}, "text": m}
+                    for m in self.attrs.get("messages", []) if m]
+        return [_note(self.path, i, raw) for i, raw in enumerate(self.data["notes"].tolist())]
+
+    @property
     def criteria(self) -> dict[str, np.ndarray]:
         return {k.split("/")[-1]: v for k, v in self.data.items() if k.startswith("path/criteria/")}
+
+
+NOTE_KEYS = {"kind": str, "samples": list, "data": dict, "text": str}
+
+
+def _note(path: Path, i: int, raw: Any) -> dict[str, Any]:
+    """Note i of /notes, checked to be a record of the expected keys and types."""
+    try:
+        rec = json.loads(raw)
+    except (TypeError, ValueError):
+        rec = None
+    if not isinstance(rec, dict) or any(not isinstance(rec.get(k), t) for k, t in NOTE_KEYS.items()) or not all(
+            isinstance(k, int) and not isinstance(k, bool) for k in rec["samples"]):
+        raise PlanFileError(f"{shown(str(path))}: dataset notes, entry {i}, is not a note (a JSON object with "
+                            "kind, samples, data and text)", field="PLAN")
+    return rec
 
 
 def _plain(v: Any) -> Any:

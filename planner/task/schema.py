@@ -18,6 +18,7 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    WithJsonSchema,
     field_validator,
     model_validator,
 )
@@ -45,63 +46,98 @@ def _expression_text(v: Any) -> Any:
 
 Num = Annotated[float, BeforeValidator(_not_bool)]
 Int = Annotated[int, BeforeValidator(_not_bool)]
-ExpressionText = Annotated[str, BeforeValidator(_expression_text)]
+ExpressionText = Annotated[str, BeforeValidator(_expression_text),
+                           WithJsonSchema({"anyOf": [{"type": "string"}, {"type": "number"}]})]
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, use_attribute_docstrings=True)
 
 
 class Links(Strict):
     lengths: list[Annotated[Num, Field(gt=0)]] | None = None
+    """Link lengths [m] of a built-in planar arm (one per link; default 1 m each)."""
     masses: list[Annotated[Num, Field(gt=0)]] | None = None
+    """Link masses [kg] of a built-in planar arm (uniform rods; default 10 kg each)."""
 
 
 class RobotSpec(Strict):
     model: str
+    """planar3r or planarNr (built in), an example-robot-data name (panda, ur5, ...), or a path to a URDF file."""
     link_radius: Annotated[Num, Field(gt=0)] = 0.05  # m, the built-in planar arms' link capsules
+    """Radius [m] of a built-in planar arm's link capsules (collision geometry)."""
     frame: str | None = None
+    """The task frame (a frame of the model); default: the robot's end effector."""
     joint_coordinates: Literal["relative", "absolute"] = "relative"
+    """relative (the model's joints) or absolute (each planar link's angle from the base x-axis)."""
     lock: dict[str, Num] = Field(default_factory=dict)
+    """Joints held fixed, name -> value (file angle unit); they are not planned."""
     joint_limits: dict[str, tuple[Num, Num]] = Field(default_factory=dict)
+    """Joint limits that replace the model's, name -> [lower, upper] (file angle unit)."""
     links: Links | None = None
+    """Link lengths and masses of a built-in planar arm."""
 
 
 class Line(Strict):
     start: list[Num]
+    """First point, in the order of path.coordinates."""
     end: list[Num]
+    """Last point, reached at constant speed over path.time."""
 
 
 class Circle(Strict):
     center: list[Num]
+    """Centre [m] (2 or 3 values)."""
     radius: Num
+    """Radius [m]."""
     normal: list[Num] = Field(default_factory=lambda: [0.0, 0.0, 1.0])
+    """Normal of the circle's plane (right-handed sense of travel)."""
     start_angle: Num = 0.0
+    """Angle of the first point (file angle unit), from the plane's first axis."""
     turns: Num = 1.0
+    """Turns travelled over path.time."""
 
 
 class Waypoint(Strict):
     t: Num
+    """Time [s] of the waypoint."""
     position: list[Num]
+    """Position, in the order of path.coordinates."""
     quaternion: list[Num] | None = None
+    """Orientation [w, x, y, z] (with orientation: full; slerp between waypoints)."""
 
 
 class PathSpec(Strict):
     coordinates: list[Literal["x", "y", "z", "phi"]]
+    """Task position rows: any of x, y, z of the task frame's origin (world), or phi for a planar arm."""
     orientation: Literal["none", "full", "axis"] = "none"
+    """none, full (3 rows) or axis (2 rows: the frame's `axis` along `direction`)."""
     axis: Literal["x", "y", "z"] = "z"
+    """The task frame's axis that orientation: axis points along direction."""
     time: tuple[Num, Num] = (0.0, 1.0)
+    """[t0, t1] [s], the path's time range."""
     samples: Int = Field(100, ge=1, le=MAX_SAMPLES)
+    """Samples along the path (the plan's resolution)."""
     repeat: Int = Field(1, ge=1, le=1000)  # the path run this many times (closed paths)
+    """A closed path run this many times."""
     expression: dict[str, ExpressionText] | None = None
+    """Formulas of t per coordinate (x, y, z, phi), e.g. "sqrt(2) + sin(0.5*t)"."""
     line: Line | None = None
+    """A straight line at constant speed."""
     circle: Circle | None = None
+    """A circle (or arc of several turns)."""
     waypoints: list[Waypoint] | None = None
+    """Timed waypoints, interpolated by `interpolation`."""
     point: list[Num] | None = None
+    """One fixed target (a single optimal configuration, no timing)."""
     interpolation: Literal["linear", "cubic"] = "linear"
+    """Between waypoints: linear or cubic (spline)."""
     rotation: list[Num] | None = None
+    """Target orientation [w, x, y, z] for orientation: full."""
     rpy: list[Num] | None = None
+    """Target orientation as roll, pitch, yaw (file angle unit) for orientation: full."""
     direction: list[Num] | None = None
+    """Target direction [dx, dy, dz] (world) of the frame's axis for orientation: axis."""
 
     @field_validator("coordinates")
     @classmethod
@@ -128,10 +164,15 @@ class PathSpec(Strict):
 
 class Initial(Strict):
     angles: list[Num] | None = None
+    """The initial configuration (file angle unit; absolute link angles with joint_coordinates: absolute)."""
     optimal: bool = False
+    """Start at the top criterion's best optimum at the path's first point (initial: optimal is short for it)."""
     tolerance: Num = Field(1e-6, gt=0)
+    """How far [m or rad] the given start may be from the path's first point."""
     starts: Int = Field(48, ge=1, le=MAX_STARTS)
+    """Random starts of the optimal-start search."""
     search: Literal["batched", "per-start"] = "batched"  # per-start: one Ipopt solve per start (reference)
+    """batched (all starts at once) or per-start (one Ipopt solve per start, the reference)."""
 
     @model_validator(mode="after")
     def _one(self) -> Initial:
@@ -143,12 +184,17 @@ class Initial(Strict):
 class TaskEntry(BaseModel):
     """One additional task; keys other than the listed ones are criterion parameters."""
 
-    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False, use_attribute_docstrings=True)
     criterion: str
+    """The criterion's name (redplan criteria lists them with their parameters)."""
     priority: Int = Field(1, ge=1)
+    """Priority level (1 = highest); levels are optimised lexicographically."""
     weight: Num = Field(1.0, gt=0)
+    """Weight within its level."""
     scale: Num | None = Field(None, gt=0)
+    """Divides the criterion (default: its value at the start, 1 where that is 0)."""
     sense: Literal["min", "max", "track"] | None = None
+    """min, max or track (the criterion's default where omitted)."""
 
     @property
     def params(self) -> dict[str, Any]:
@@ -157,23 +203,38 @@ class TaskEntry(BaseModel):
 
 class Redundancy(Strict):
     method: Literal["stationarity", "minimize"] = "stationarity"
+    """stationarity (configuration control, N_e dL/dq = 0) or minimize (the integral of the criteria)."""
     form: Literal["auto", "cofactor", "multiplier"] = "auto"
+    """auto, cofactor (r = 1) or multiplier: how stationarity is written."""
     search: Literal["local", "global", "branch"] = "local"  # branch: local, never the global search
+    """local (the start's branch; a costly detour compared with global), global (dynamic programming, r = 1) or branch (the start's branch only)."""
     slack: Num = Field(1e-6, ge=0)
+    """Relative slack a lower priority level may cost a higher one's optimum."""
     smoothness: Num = Field(1e-3, ge=0)
+    """Weight of the smoothness term sum |dq/ds|^2."""
     max_step: Num | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto
+    """Largest joint step between neighbouring samples (file angle unit); default 995 deg over the path."""
     cyclic: bool = False  # a closed path's plan ends where it starts (design.md §15)
+    """A closed path's plan ends where it starts."""
     tasks: list[TaskEntry] = Field(min_length=1)
+    """The additional tasks: criteria to keep optimal or track, with priorities and weights."""
 
 
 class Timing(Strict):
     method: Literal["toppra", "path", "none"] = "toppra"
+    """toppra (time-optimal under the limits), path (the path's own time law) or none."""
     velocity_limit: list[Num] | None = None
+    """Joint velocity limits [rad/s or m/s], one per model joint; default: the robot file's."""
     acceleration_limit: list[Num] | None = None
+    """Joint acceleration limits [rad/s^2 or m/s^2], one per model joint."""
     torque_limit: list[Num] | None = None
+    """Joint torque limits [N m or N], one per model joint; default: the robot file's."""
     dt: Num = Field(0.01, gt=0)
+    """Sampling period [s] of the exported trajectory."""
     payload: Num | None = Field(None, ge=0)  # kg at the task frame origin
+    """Point mass [kg] at the task frame for the inverse dynamics."""
     gridpoints: Int | None = Field(None, ge=10, le=MAX_GRIDPOINTS)
+    """TOPP-RA grid points (default: from the path's samples)."""
 
 
 Positive = Annotated[Num, Field(gt=0)]
@@ -183,16 +244,27 @@ SHAPE_KEYS = {"sphere": ("center", "radius"), "box": ("center", "size"), "capsul
 
 class Obstacle(Strict):
     name: str
+    """The obstacle's name (distinct), used in reports."""
     shape: Literal["sphere", "box", "capsule", "cylinder", "mesh"]
+    """sphere, box, capsule, cylinder or mesh."""
     center: list[Num] | None = None
+    """Centre [m] of a sphere or box (2 values: z = 0)."""
     radius: Positive | None = None
+    """Radius [m] of a sphere, capsule or cylinder."""
     size: list[Positive] | None = None
+    """Edge lengths [m] of a box."""
     start: list[Num] | None = None
+    """First end [m] of a capsule's or cylinder's axis."""
     end: list[Num] | None = None
+    """Second end [m] of a capsule's or cylinder's axis."""
     file: str | None = None
+    """Mesh file of a mesh obstacle (STL, OBJ, DAE, ...: what coal's mesh loader reads), relative to the task file."""
     position: list[Num] | None = None
+    """Position [m] of a mesh obstacle's origin."""
     rotation: list[Num] | None = None
+    """Orientation [w, x, y, z] of a box or mesh."""
     rpy: list[Num] | None = None
+    """Orientation as roll, pitch, yaw (file angle unit) of a box."""
 
     @model_validator(mode="after")
     def _keys_of_the_shape(self) -> Obstacle:
@@ -209,8 +281,11 @@ class Obstacle(Strict):
 
 class Environment(Strict):
     margin: Annotated[Num, Field(ge=0)] = 0.01  # m, the clearance kept
+    """Clearance [m] kept from every obstacle and between the robot's links."""
     self_collision: bool | None = None  # default: where the robot has link geometry
+    """Keep the robot's links apart (default: where the robot has link geometry)."""
     obstacles: list[Obstacle] = Field(default_factory=list)
+    """The obstacles."""
 
     @field_validator("obstacles")
     @classmethod
@@ -224,15 +299,25 @@ class Environment(Strict):
 
 class TaskFile(Strict):
     name: str | None = None
+    """The task's name (plan files and reports)."""
     description: str | None = None
+    """Free text."""
     angle_unit: Literal["deg", "rad"] = "deg"
+    """deg or rad: the unit of every angle in the file (timing limits are always SI)."""
     robot: RobotSpec
+    """The robot."""
     path: PathSpec
+    """The end-effector path."""
     initial: Initial
+    """The initial configuration: angles, or optimal."""
     redundancy: Redundancy
+    """What the spare degrees of freedom achieve."""
     timing: Timing = Field(default_factory=lambda: Timing())
+    """The time law and its limits."""
     environment: Environment | None = None
+    """Obstacles and the clearance kept."""
     output: str | None = None
+    """The plan file (.h5), relative to the task file."""
 
     @field_validator("initial", mode="before")
     @classmethod
@@ -246,6 +331,22 @@ class TaskFile(Strict):
         if v is not None and not v.lower().endswith(PLAN_SUFFIXES):
             raise ValueError(f"must name a plan file ending in {' or '.join(PLAN_SUFFIXES)}, got {shown(v)}")
         return v
+
+
+def task_schema() -> dict[str, Any]:
+    """The task file's JSON Schema (draft 2020-12), from the pydantic model: what `redplan schema`
+    prints, for editors that validate YAML. It also admits the shorthand `initial: optimal` and
+    a criterion's own parameters beside `criterion` in `redundancy.tasks`."""
+    schema = TaskFile.model_json_schema()
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "redplan task file"
+    initial = schema["properties"]["initial"]
+    schema["properties"]["initial"] = {"description": initial.pop("description", ""),
+                                       "anyOf": [initial, {"const": "optimal"}]}
+    entry = schema["$defs"]["TaskEntry"]
+    entry["description"] = ("One additional task; keys other than the listed ones are the criterion's parameters "
+                            "(redplan criteria lists them).")
+    return schema
 
 
 # ---------------------------------------------------------------------------

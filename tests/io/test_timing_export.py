@@ -136,8 +136,8 @@ def test_path_timing_keeps_time_law_and_reports_violations(tmp_path):
     assert tm.method == "path" and tm.duration == pytest.approx(4 * np.pi)
     from planner.diagnostics import NoteKind
 
-    (note,) = [n for n in tm.notes if n.kind is NoteKind.TIMING_LIMITS and "velocity" in n.data]
-    assert note.data["velocity"] > 1
+    (note,) = [n for n in tm.notes if n.kind is NoteKind.TIMING_LIMITS and n.data["limit"] == "velocity"]
+    assert note.data["ratio"] > 1
 
 
 @pytest.mark.parametrize("task", [PATENT / "case_3_2_gravity.yaml",

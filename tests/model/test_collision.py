@@ -233,7 +233,7 @@ def test_a_local_plan_that_follows_a_post_at_a_high_cost_gives_way_to_the_global
     local = load_problem(PATENT.parent / "obstacles" / "case_3_2_post.yaml")
     r = plan(local)
     (note,) = r.notes_of(NoteKind.OBSTACLE_DETOUR)
-    assert 0.15 < note.data["rise"] < 0.3 and "global branch search" in note.text
+    assert 0.15 < note.data["rise"] < 0.3 and note.data["taken"] == "global"
     assert r.notes_of(NoteKind.GLOBAL_SEARCH)
     assert r.times.compared > 0  # the local plan's time, not the start's or the branch's
     g = plan(load_problem(PATENT.parent / "obstacles" / "case_3_2_post_global.yaml"))
@@ -297,7 +297,7 @@ def test_a_trajectory_that_cuts_into_the_margin_between_samples_is_planned_again
     out = api.run(task, output=tmp_path / "p.h5")
     assert calls[:2] == [60, 119] and len(out.result.Q) == 119
     (note,) = out.result.notes_of(NoteKind.REFINED)
-    assert note.data["samples"] == 119 and "0.001 m" in note.text
+    assert note.data["samples"] == 119 and note.data["clearance"] == 0.001
     assert out.timed.clearance.min() >= 0.02 - 0.005
 
     monkeypatch.setattr(api, "trajectory_dip", lambda result, timed: (0.001, 1.0))

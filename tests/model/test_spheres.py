@@ -202,7 +202,7 @@ def test_the_panda_keeps_its_own_links_apart():
     r = plan(pr)
     assert r.clearance.min() >= pr.margin - 1e-9 and r.worst_task_error < 1e-9
     (note,) = r.notes_of(NoteKind.OBSTACLE_HELD)
-    assert "panda_link1_0 against panda_link5_0 holds the optimum" in note.text
+    assert note.data["by"] == ["panda_link1_0 against panda_link5_0"]
     free = plan(load_problem(ROOT / "problems" / "robots" / "panda_joint_inertia.yaml"))
     assert pr.scene.clearance(free.Q).distance.min() < pr.margin
 

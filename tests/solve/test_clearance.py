@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from planner.api import load_problem
+from planner.diagnostics import NoteKind
 from planner.planning import plan, planner_for
 from planner.planning.avoidance import clearance_function
 from tests.helpers import PATENT, ROOT
@@ -48,7 +49,7 @@ def test_a_followed_sample_is_the_per_sample_constrained_optimum(tmp_path):
     r = plan(pr)
     held = np.asarray(r.held_by_obstacle)
     assert held.size >= 5
-    assert any("followed by the continuation" in n.text for n in r.notes)
+    assert any(n.data.get("how") == "continuation" for n in r.notes_of(NoteKind.OBSTACLE_HELD))
     form = planner.formulation
     g = clearance_function(planner, None)  # the planar rows' smooth minimum
     x, p, hd = form.q, ca.SX.sym("p", form.p.shape[0]), form.hd
@@ -77,7 +78,7 @@ def test_the_constraint_lets_go_and_the_continuation_goes_on():
     assert r.clearance.min() >= pr.margin - 1e-9
     assert r.status.value == "optimal" and not r.fallback
     assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
-    assert any("followed by the continuation" in n.text for n in r.notes)
+    assert any(n.data.get("how") == "continuation" for n in r.notes_of(NoteKind.OBSTACLE_HELD))
 
 
 @pytest.mark.parametrize(("variant", "samples"), [("minimize", 60), ("priorities", 60), ("minimize", 100)])
@@ -102,7 +103,7 @@ def test_priorities_and_direct_minimisation_keep_the_clearance_in_the_whole_path
     assert r.clearance.min() >= pr.margin - 1e-9
     assert r.worst_task_error < 1e-9 and pr.robot.bounds.contains(r.Q).all()
     assert r.held_by_obstacle
-    assert any("whole-path NLP" in n.text for n in r.notes)
+    assert any(n.data.get("how") == "whole-path" for n in r.notes_of(NoteKind.OBSTACLE_HELD))
 
 
 def test_the_per_sample_optimiser_keeps_the_clearance(tmp_path):
@@ -220,6 +221,6 @@ def test_a_costly_detour_keeps_its_local_plan_where_the_global_search_fails(tmp_
     pr = _load(tmp_path, d)
     r = plan(pr)
     (note,) = r.notes_of(NoteKind.OBSTACLE_DETOUR)
-    assert "the global branch search found no plan: global search: no continuous branch" in note.text
+    assert note.data["taken"] == "local" and "no continuous branch" in note.data["reason"]
     assert note.data["global"] is None and note.data["rise"] > 0.05
     assert r.held_by_obstacle and r.clearance.min() >= pr.margin - 1e-9

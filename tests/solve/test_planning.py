@@ -522,8 +522,8 @@ def test_where_the_global_optimums_branch_folds_the_plan_follows_the_branch_of_l
     pr = load_problem(task, samples=samples, overrides=over)
     r = plan(pr)
     note = next(n for n in r.notes if n.kind is NoteKind.INITIAL_OPTIMAL)
-    assert "ends in a fold" in note.text and note.data["value"] > note.data["global_value"], note.text
-    fold_time = float(note.text.split("(t = ")[1].split(" s)")[0])
+    assert note.data["ended"] == "fold" and note.data["value"] > note.data["global_value"], note.text
+    fold_time = note.data["ended_time"]
     assert 0.6 < fold_time < 0.8
     assert r.status.value == "optimal" and not r.switched and r.worst_task_error < 1e-9
     best = planner_for(pr).initial_search().q
