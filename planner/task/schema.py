@@ -207,7 +207,8 @@ class Redundancy(Strict):
     form: Literal["auto", "cofactor", "multiplier"] = "auto"
     """auto, cofactor (r = 1) or multiplier: how stationarity is written."""
     search: Literal["local", "global", "branch"] = "local"  # branch: local, never the global search
-    """local (the start's branch; a costly detour compared with global), global (dynamic programming, r = 1) or branch (the start's branch only)."""
+    """local (the start's branch; a costly detour compared with global), global (dynamic programming,
+    r = 1) or branch (the start's branch only)."""
     slack: Num = Field(1e-6, ge=0)
     """Relative slack a lower priority level may cost a higher one's optimum."""
     smoothness: Num = Field(1e-3, ge=0)
