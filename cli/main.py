@@ -1,4 +1,4 @@
-"""The `redplan` command line (design.md §9). Thin: parse, call the library, map errors.
+"""The `redplan` command line. Thin: parse, call the library, map errors.
 
 Exit codes: 0 success; 1 planning failed; 2 bad input (task file, arguments,
 output destination); 3 internal error (a bug: please report it, --debug shows
@@ -277,7 +277,7 @@ def plot(plan_file: Path, output: Path) -> None:
 @click.option("--force", is_flag=True, help="Replace an existing file that is not an earlier export.")
 @handle_errors
 def export(plan_file: Path, output: Path, fmt: str | None, force: bool) -> None:
-    """Export a plan's timed trajectory for execution (design.md §14).
+    """Export a plan's timed trajectory for execution.
 
     Example: redplan export results/patent/case_3_2_gravity.h5 -o out/case_3_2.csv
     """

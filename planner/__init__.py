@@ -1,6 +1,6 @@
 """redplan: offline configuration-control motion planning for redundant arms.
 
-Scripting (design.md §9 does the same from the command line)::
+Scripting (the `redplan` command does the same from the command line)::
 
     from planner import load_problem, plan, time_plan, write_plan
 
@@ -28,7 +28,8 @@ _EXPORTS = {
     "load_problem": "planner.task.load", "run": "planner.api",
     "write_plan": "planner.io.hdf5", "PlanFile": "planner.io.planfile", "read_plan": "planner.io.planfile",
     "export_plan": "planner.io.exporters", "view_plan": "planner.io.viewer",
-    "Planner": "planner.planning", "plan": "planner.planning",
+    "Planner": "planner.planning", "plan": "planner.planning", "PlanSettings": "planner.planning",
+    "PIPELINES": "planner.planning", "run_pipeline": "planner.planning", "plan_summary": "planner.io.summary",
     "Problem": "planner.task.problem",
     "TimedTrajectory": "planner.timing", "time_plan": "planner.timing",
 }

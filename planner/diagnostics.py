@@ -1,6 +1,6 @@
 """A plan's outcome as data: its status, its notes and its per-sample diagnostics.
 
-`PlanResult` carries the joint path and everything design.md §6 asks to report
+`PlanResult` carries the joint path and everything a plan reports
 (solver status, iterations, stage times, task errors, stationarity residuals,
 sample classes, active limits, fallback samples). What happened on the way is a
 list of `Note`s, each with a `NoteKind`, the samples it concerns and its
@@ -28,7 +28,7 @@ from planner.task.problem import Problem
 
 class PlanStatus(str, Enum):
     OPTIMAL = "optimal"  # every sample meets the top level's conditions
-    FALLBACK = "fallback"  # some samples meet them in the least-squares sense (design.md §5)
+    FALLBACK = "fallback"  # some samples meet them in the least-squares sense
 
     def __str__(self) -> str:
         return self.value
@@ -167,7 +167,7 @@ class StageTimes:
 
 @dataclass
 class PlanResult:
-    """A planned joint path with its diagnostics (design.md §6)."""
+    """A planned joint path with its diagnostics."""
 
     problem: Problem
     Q: np.ndarray  # N x n model coordinates
@@ -220,7 +220,7 @@ class PlanResult:
     @property
     def cyclic_error(self) -> float | None:
         """|q_N - q_0| [rad | m; Euclidean, model coordinates, unbounded revolute joints modulo a
-        turn] of a closed path (design.md §15); None when the path is not closed."""
+        turn] of a closed path; None when the path is not closed."""
         return cyclic_error(self.problem, self.Q)
 
     @property

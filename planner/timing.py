@@ -1,4 +1,4 @@
-"""Time parameterisation of a planned joint path (design.md §7).
+"""Time parameterisation of a planned joint path.
 
 `toppra`: time-optimal under joint velocity, acceleration and torque limits
 with TOPP-RA. Torques come from Pinocchio's inverse dynamics (`rnea`, with the

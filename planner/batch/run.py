@@ -1,4 +1,4 @@
-"""Batch comparison of criteria (design.md §9 `redplan batch`).
+"""Batch comparison of criteria (`redplan batch`).
 
 Every task is planned as written and once per listed criterion (the criterion
 replacing the task's top-priority additional tasks); every plan is scored on

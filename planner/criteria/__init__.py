@@ -1,4 +1,4 @@
-"""Criteria catalogue (design.md §4) and the registry used by task files."""
+"""Criteria catalogue and the registry used by task files."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """What every criterion shares: parameters, validation, binding to a task.
 
 A criterion is a function L(q) to minimise or maximise, or a function h(q) to
-track (design.md §3-§4). It is written once, as a CasADi expression of the
+track. It is written once, as a CasADi expression of the
 quantities in `Context` (all in the user's coordinates theta); numeric values
 and gradients come from the same expression, so they cannot disagree.
 """

@@ -1,8 +1,8 @@
-"""The criteria catalogue of design.md §4 (names and parameters are the contract).
+"""The criteria catalogue (names and parameters are the task file's contract; the README lists them).
 
-Every quantity is in the user's coordinates theta (design.md §1): J is the m x n
+Every quantity is in the user's coordinates theta: J is the m x n
 task Jacobian, M the joint inertia matrix, G the gravity torque, all with
-respect to theta. Equation numbers refer to design.md §4's table.
+respect to theta.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def sym_eig_extreme(A: ca.SX, which: str) -> ca.SX:
 
 
 class Gravity(Criterion):
-    """Weighted gravity torque, L = G(theta)^T W G(theta)  (design.md §4, `gravity`).
+    """Weighted gravity torque, L = G(theta)^T W G(theta)  (`gravity`).
 
     G [N m] is the gravity torque in user coordinates (G_theta = S^T G_q);
     W = diag(weights) [dimensionless]. Minimising it keeps the arm's static
@@ -69,7 +69,7 @@ class Gravity(Criterion):
 
 
 class PayloadGravity(Criterion):
-    """Payload torque, L = tau_p^T W tau_p with tau_p = -p J_v^T g  (design.md §4).
+    """Payload torque, L = tau_p^T W tau_p with tau_p = -p J_v^T g .
 
     p [kg] is a point payload at the task frame's origin, J_v the 3 x n linear
     Jacobian of that origin, g [m/s^2] the model's gravity vector; tau_p [N m].
@@ -92,11 +92,11 @@ class PayloadGravity(Criterion):
 
 
 class JointInertia(Criterion):
-    """Diagonal entry of the joint inertia matrix, h = M_ii(theta), tracked (design.md §3, §4).
+    """Diagonal entry of the joint inertia matrix, h = M_ii(theta), tracked.
 
     h [kg m^2]; `value` defaults to M_ii at the initial configuration. On the
     planar arm in relative joints M_11 = 40 + 30 cos(th2-th1) + 10 cos(th3-th2)
-    + 10 cos(th3-th1) (design.md §11, case 3.3).
+    + 10 cos(th3-th1) (case 3.3).
     """
 
     name = "joint_inertia"
@@ -116,7 +116,7 @@ class JointInertia(Criterion):
 
 
 class InertiaCoupling(Criterion):
-    """Dynamic coupling between joints, L = sum_{i != j} M_ij^2  (design.md §4).
+    """Dynamic coupling between joints, L = sum_{i != j} M_ij^2 .
 
     M [kg m^2] in user coordinates; small coupling decouples the joints' dynamics.
     """
@@ -132,7 +132,7 @@ class InertiaCoupling(Criterion):
 
 
 class EEMass(Criterion):
-    """Effective end-effector mass (design.md §4, `ee_mass`).
+    """Effective end-effector mass (`ee_mass`).
 
     Lambda = (J M^-1 J^T)^-1 is the end-effector mass matrix [kg, kg m^2].
     - spectral: L = sigma_1(J) / lambda_min(J M^-1 J^T) = sigma_1(J) lambda_max(Lambda);
@@ -161,7 +161,7 @@ class EEMass(Criterion):
 
 
 class MechanicalAdvantage(Criterion):
-    """Joint torque needed per unit task force (design.md §4, `mechanical_advantage`).
+    """Joint torque needed per unit task force (`mechanical_advantage`).
 
     With a task force direction u (m, unit-free): L = (J^T u)^T W (J^T u), the
     weighted squared joint torques [N^2 m^2 per N^2] that balance a unit force
@@ -191,7 +191,7 @@ class MechanicalAdvantage(Criterion):
 
 
 class VelocityRatio(Criterion):
-    """Task speed per unit joint speed (design.md §4, `velocity_ratio`).
+    """Task speed per unit joint speed (`velocity_ratio`).
 
     With a joint-velocity direction e (n): L = e^T J^T J e [m^2/rad^2]; without:
     ||J||_F^2. Sense is stated: `max` (default, a fast arm) or `min` (fine motion).
@@ -216,7 +216,7 @@ class VelocityRatio(Criterion):
 
 
 class Sensitivity(Criterion):
-    """Task error caused by joint errors (design.md §4, `sensitivity`).
+    """Task error caused by joint errors (`sensitivity`).
 
     With joint errors d (n, in the file's angle unit): dY = J d and
     L = d^T J^T W J d [m^2]; without: the bound tr(J^T W J). W = diag(weights)
@@ -243,7 +243,7 @@ class Sensitivity(Criterion):
 
 
 class Compliance(Criterion):
-    """Task compliance of joint springs, C = J K^-1 J^T (design.md §4, `compliance`).
+    """Task compliance of joint springs, C = J K^-1 J^T (`compliance`).
 
     K = diag(stiffness) [N m/rad] acts on the user's joint coordinates. Without
     `entry`: L = ||C||_F^2 [m^2/N^2], minimised; with `entry` [i, j] (1-based):
@@ -277,7 +277,7 @@ class Compliance(Criterion):
 
 
 class Impact(Criterion):
-    """Impulse of an impact along a surface normal (design.md §4, `impact`).
+    """Impulse of an impact along a surface normal (`impact`).
 
     For a unit normal n (m), restitution e and approach velocity v [m/s]:
     L = (1 + e) |n^T v| / (n^T J M^-1 J^T n) [N s]; the denominator is the
@@ -315,7 +315,7 @@ class Impact(Criterion):
 
 
 class Manipulability(Criterion):
-    """Yoshikawa's manipulability, L = sqrt(det(J J^T))  (design.md §4), maximised.
+    """Yoshikawa's manipulability, L = sqrt(det(J J^T)) , maximised.
 
     J J^T [m^2 per rad^2 on position rows] is factored as L D L^T (`planner.numerics.spd`),
     det = prod D: O(m^3) operations where a cofactor expansion takes O(m!), which the
@@ -335,7 +335,7 @@ class Manipulability(Criterion):
 
 
 class JointLimits(Criterion):
-    """Distance from mid-range, L = sum_i ((q_i - mid_i) / range_i)^2  (design.md §4).
+    """Distance from mid-range, L = sum_i ((q_i - mid_i) / range_i)^2 .
 
     Over the model joints with finite limits [rad or m, normalised to 1].
     """
@@ -386,7 +386,7 @@ class Posture(Criterion):
 
 
 class Clearance(Criterion):
-    """The seed's collision-avoidance additional task (design.md §13): a smooth minimum of the
+    """The seed's collision-avoidance additional task: a smooth minimum of the
     distances between the links and the obstacles,
 
         L = -s log sum_i exp(-min(d_i, influence) / s)    [m], sense max,

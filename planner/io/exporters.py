@@ -1,4 +1,4 @@
-"""Execution exports of a plan file (design.md §14): a registry of formats.
+"""Execution exports of a plan file: a registry of formats.
 
 - `csv`: header `t,q.<joint>...,qd.<joint>...,qdd.<joint>...,tau.<joint>...`
   (model joint names), one row per `/trajectory` sample, SI units;
@@ -181,7 +181,7 @@ def format_for(out: Path, fmt: str | None) -> Exporter:
 
 
 def export_plan(plan_path: str | Path, out: str | Path, *, format: str | None = None, force: bool = False) -> Path:
-    """Export the plan file at `plan_path` to `out` (design.md §14); returns `out`."""
+    """Export the plan file at `plan_path` to `out`; returns `out`."""
     out = Path(out)
     exporter = format_for(out, format)
     plan = read_plan(plan_path)

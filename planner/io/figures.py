@@ -29,7 +29,7 @@ def _mpl():
 
 
 def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
-    """The standard figure (design.md §9): snapshots, tracking, kinematic function, joints,
+    """The standard figure: snapshots, tracking, kinematic function, joints,
     limits, path speed."""
     plt = _mpl()
     out = Path(out)

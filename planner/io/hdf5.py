@@ -1,4 +1,4 @@
-"""Writing the HDF5 plan file (design.md §8, a contract; read back by `planner.io.planfile`).
+"""Writing the HDF5 plan file (a contract; read back by `planner.io.planfile`).
 
 Writing goes to a temporary file in the destination folder, renamed over the
 destination only when complete (`planner.io.destination`): a failed or
@@ -98,7 +98,7 @@ def _write_path(f: h5py.File, result: PlanResult) -> None:
         held[result.held_by_obstacle] = True
         _ds(g, "held_by_obstacle", held, "-", description="a clearance constraint holds the optimum "
             "(the obstacle is clearance_pair's second name)")
-    if result.cyclic_error is not None:  # a closed path (design.md §15), model coordinates
+    if result.cyclic_error is not None:  # a closed path, model coordinates
         g.attrs["cyclic_error"] = result.cyclic_error
     _ds(g, "s", pr.samples.s, "-")
     _ds(g, "t", pr.samples.t, "s")

@@ -1,4 +1,4 @@
-"""The HDF5 plan file's format (design.md §8, a contract) and its reader.
+"""The HDF5 plan file's format (a contract) and its reader.
 
 `read_plan` reads only complete, current plans and fails with a `PlanFileError`
 (exit 2) on anything else: not HDF5, another format, a newer format version,

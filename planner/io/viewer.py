@@ -1,4 +1,4 @@
-"""`redplan view`: a plan as one self-contained HTML page (design.md §14).
+"""`redplan view`: a plan as one self-contained HTML page.
 
 The page is MeshCat's viewer (three.js, shipped inside the `meshcat` package as
 `main.min.js`) with the scene embedded: the robot's visual meshes loaded by
@@ -249,7 +249,7 @@ def _camera(vis: Any, points: np.ndarray) -> None:
 
 
 def _obstacles(task: Any, plan: PlanFile) -> list[Any]:
-    """The task's obstacles (design.md §13), mesh files relative to the plan's folder."""
+    """The task's obstacles, mesh files relative to the plan's folder."""
     from planner.task.problem import task_obstacles
 
     return task_obstacles(task, np.pi / 180 if task.angle_unit == "deg" else 1.0, Path(str(plan.path)).resolve().parent)

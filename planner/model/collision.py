@@ -1,4 +1,4 @@
-"""The robot among its obstacles: collision geometry and exact clearances (design.md §13).
+"""The robot among its obstacles: collision geometry and exact clearances.
 
 Robot geometry is the URDF's `<collision>` elements (meshes included) read with
 Pinocchio's geometry model, locked joints removed as the robot's model was; the

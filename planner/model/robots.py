@@ -5,7 +5,7 @@ plain angles in radians, converted to Pinocchio's (cos, sin) pair by
 `Robot.pin_q`. Locked joints (grippers, fingers) are removed with Pinocchio's
 reduced model.
 
-User angles theta (design.md §1): theta = q, or for planar serial chains with
+User angles theta: theta = q, or for planar serial chains with
 `joint_coordinates: absolute`, theta_i = q_1 + ... + q_i, i.e. q = S theta.
 """
 

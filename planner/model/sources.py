@@ -1,4 +1,4 @@
-"""Where robots come from: a registry of robot sources (design.md §10 `robot.model`).
+"""Where robots come from: a registry of robot sources (`robot.model`).
 
 - `planar`: the patent's planar arms, built in (`planar3r`, `planarNr`);
 - `example-robot-data`: robots of that package by name (the optional `[robots]` extra);
@@ -53,7 +53,7 @@ ERD_ROBOTS: dict[str, tuple[str, str, dict[str, float]]] = {
 
 _PLANAR = re.compile(r"^planar(\d+)r?$")
 
-#: the patent's reference arm (design.md §11)
+#: the patent's reference arm
 PLANAR_LINK_LENGTH = 1.0  # m
 PLANAR_LINK_MASS = 10.0  # kg
 PLANAR_FRICTION = 30.0  # N m s / rad
@@ -96,7 +96,7 @@ def planar_arm(
     masses: Sequence[float] | None = None,
     friction: float = PLANAR_FRICTION,
 ) -> Robot:
-    """The patent's planar arm family (design.md §11).
+    """The patent's planar arm family.
 
     Revolute joints about z in the vertical x-y plane, link i a thin uniform rod
     of length l_i [m] and mass m_i [kg] along its x axis (centre of mass at

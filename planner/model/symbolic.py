@@ -14,7 +14,7 @@ inertias, and tested against Pinocchio numerics (tests/test_symbolic.py):
 
 Everything is in model joint coordinates q; `UserQuantities` turns them into the
 user's coordinates theta (q = S theta): J_theta = J S, M_theta = S^T M S,
-G_theta = S^T G (design.md §1).
+G_theta = S^T G.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Task coordinates Y = f(q) of design.md §2: the rows the path prescribes.
+"""Task coordinates Y = f(q): the rows the path prescribes.
 
 Rows, in this order:
 - position components of the task frame's origin in the world, any subset of x, y, z [m];

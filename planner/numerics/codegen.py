@@ -1,8 +1,8 @@
 """Per-sample CasADi functions and NLP functions as compiled C, cached on disk.
 
 CasADi evaluates SX functions in a virtual machine; the generated C code of the same
-function runs faster, and per-sample evaluations are the cost of a plan (design.md
-§12). `compiled(f)` generates the code, compiles it with the system's C compiler into
+function runs faster, and per-sample evaluations are the cost of a plan.
+`compiled(f)` generates the code, compiles it with the system's C compiler into
 a shared library named after the hash of the serialised function (of what it is derived
 from, for the large functions symbolic differentiation builds: `derived_key`), the
 compiler, the flags and the CasADi version, and loads it with `casadi.external`; `compiled_nlpsol`

@@ -1,4 +1,4 @@
-"""The plan kept optimal along an active clearance constraint (design.md §13).
+"""The plan kept optimal along an active clearance constraint.
 
 Where a plan's configuration would come closer to an obstacle, or to the robot itself,
 than the margin, the top criterion is kept optimal on the self-motion manifold among

@@ -1,4 +1,4 @@
-"""Kinematic functions of design.md §3: optimality conditions and direct functions.
+"""Kinematic functions: optimality conditions and direct functions.
 
 For a criterion L(q) the additional task is its stationarity on the self-motion
 manifold {q : f(q) = Y_d}:

@@ -1,4 +1,4 @@
-"""Initial guess by continuation along the path (design.md §6, §12).
+"""Initial guess by continuation along the path.
 
 Every sample in order, warm-started from the previous ones: runs of samples by
 `NewtonSweep` (one compiled call per run, validated afterwards in one vectorised

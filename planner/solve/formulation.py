@@ -4,7 +4,7 @@ Symbols: q (n), p (per-sample task parameters), hd (targets of the top level's
 direct functions), lam (multipliers). The top level's hard rows are
 - cofactor form:   [h - hd; Phi],  Phi = N([J; dh/dq]) dL/dtheta      (k + 1 rows)
 - multiplier form: [h - hd; dL/dq - [de/dq; dh/dq]^T lam]             (k + n rows)
-(design.md §3). The continuation always uses the multiplier (KKT) form, whose
+. The continuation always uses the multiplier (KKT) form, whose
 solutions are exactly the stationary points of either form.
 """
 

@@ -1,4 +1,4 @@
-"""Global branch search for r = 1 (design.md §6, `search: global`).
+"""Global branch search for r = 1 (`search: global`).
 
 1. Sample the self-motion manifold at every path sample: fix one joint at `grid`
    values and solve the square system [e(q; p_k); q_j - v] = 0 by Newton,

@@ -1,4 +1,4 @@
-"""`initial: optimal`: the top criterion's global optimum at s_0 (design.md §6).
+"""`initial: optimal`: the top criterion's global optimum at s_0.
 
 A multi-start search over the self-motion manifold at the path's first point,
 batched over the starts: each step below is one mapped, compiled call for all

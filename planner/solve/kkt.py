@@ -6,7 +6,7 @@ and F = [e; h - h_d] with z = q when the level has no objective and no free
 direction. `KKTSystem` gives F and dF/dz, least-squares multipliers, and the
 second-order test: the reduced Hessian Z^T (d2L/dq2 - sum mu_i d2c_i/dq2) Z (Z
 an orthonormal null basis of C and of the joints held at a bound) has no
-negative eigenvalue at a minimum (design.md §3).
+negative eigenvalue at a minimum.
 """
 
 from __future__ import annotations
@@ -113,7 +113,7 @@ class KKTSystem:
     def newton_clear(self, w0: np.ndarray, p: np.ndarray, q_prev: np.ndarray, clearance: Residual2
                      ) -> tuple[np.ndarray, bool]:
         """Newton on the KKT system with the clearance constraint g(q) >= 0 active, unknowns
-        w = [q; mu; nu]: [dL/dq - C^T mu - nu dg/dq; c; g] = 0 (design.md §13), L the objective or,
+        w = [q; mu; nu]: [dL/dq - C^T mu - nu dg/dq; c; g] = 0, L the objective or,
         without one, |q - q_prev|^2 / 2. `clearance`: q -> (g, dg/dq, d2g/dq2)."""
         n, nz = self.n, self.z_size
         kkt = self.at(p, q_prev)

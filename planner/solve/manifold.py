@@ -2,7 +2,7 @@
 
 Where the task leaves one free direction, the configurations of sample 0 that meet the
 constraints c(q) = 0 (n - 1 rows, `Formulation.constraints`) form closed curves on the
-torus of the revolute joints (design.md §6). Predictor-corrector continuation by arc
+torus of the revolute joints. Predictor-corrector continuation by arc
 length follows the curve through a seed, STEPS steps of length h in one compiled call:
 
     t_k    solves [C(q_k); t_{k-1}^T] t = [0; 1], normalised (C = dc/dq; the orientation kept)

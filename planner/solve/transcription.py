@@ -1,11 +1,11 @@
-"""The whole-path NLP (design.md §6): build once, inspect, then solve.
+"""The whole-path NLP: build once, inspect, then solve.
 
 Decision variables per sample k: q_k (n), multipliers lam_k (multiplier form
 only) and slacks s_k of the top level's hard rows. Constraints per sample:
 e(q_k; p_k) = 0 (the path, always exact) and hard_rows(q_k, lam_k) - s_k = 0.
 The slacks are fixed to zero by their bounds except on fallback samples, where
 they are free and penalised, so the hard rows are met in the weighted
-least-squares sense exactly there (design.md §5). Joint limits are bounds.
+least-squares sense exactly there. Joint limits are bounds.
 One integral constraint per level, I_j <= ub_j, carries the lexicographic
 priorities (ub_j = inf until level j has been optimised).
 

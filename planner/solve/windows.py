@@ -1,4 +1,4 @@
-"""Windows of samples around joint steps above max_step (design.md §5 fallback).
+"""Windows of samples around joint steps above max_step (fallback).
 
 Where a criterion's stationary branch ends (a fold) or the joints would move
 faster than `max_step` (a square-root singularity), the continuation jumps. The

@@ -398,7 +398,7 @@ def planar_dp_path(problem: Problem, grid: int = 3600) -> np.ndarray:
 
 def refine_planar(problem: Problem, Q0: np.ndarray) -> np.ndarray:
     """The continuous optimum next to a DP path: min sum_k L(q_k) s.t. f(q_k) = Y_d(s_k) and
-    |q_{k+1} - q_k| <= max_step, from Q0, on the closed-form model of design.md §11 (unit links,
+    |q_{k+1} - q_k| <= max_step, from Q0, on the closed-form model of the patent's arm (unit links,
     absolute angles th, gravity G_th = dV/dth = g [25 cos th1, 15 cos th2, 5 cos th3], whose partial
     sums from the tip are the joint torques listed there) and Ipopt.
 

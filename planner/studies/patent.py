@@ -2,7 +2,7 @@
 
 Every number of the patent's text is set against redplan's, computed from the
 plan files `redplan results` writes and from closed forms of the patent's arm
-(design.md §11: unit links of 10 kg, absolute angles theta). Case 3.6's figures
+(unit links of 10 kg, absolute angles theta). Case 3.6's figures
 are reproduced by a side computation that mixes coordinates as the patent's
 numbers imply; redplan's criteria stay physically consistent.
 """

@@ -215,7 +215,7 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
         "In the patent's case 3.2 the arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); "
         "the optimum then moves onto the branch where links 1 and 2 are aligned (th1 = th2), which is a "
         "square-root singularity of the joint motion at both ends, and returns to th3 = 90 deg for the "
-        "second half of the circle (design.md §12). Around both switches the joints would have to move "
+        "second half of the circle. Around both switches the joints would have to move "
         "faster than `max_step` per sample, so there the criterion is minimised directly under the joint "
         "step bound: those are the fallback samples, marked with red crosses in the figure's kinematic-"
         "function panel. Case 3.1 has the same structure when link 1 can no longer stay vertical.",

@@ -1,4 +1,4 @@
-"""Formulas of t in task files, evaluated safely (design.md §2: no `eval`).
+"""Formulas of t in task files, evaluated safely (no `eval`).
 
 Expressions are parsed with `ast` and evaluated by a small interpreter over
 numpy arrays: numbers, t, pi, e, + - * / **, unary minus, and the functions

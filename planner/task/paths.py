@@ -1,4 +1,4 @@
-"""End-effector paths (design.md §2, §10): a registry of path kinds.
+"""End-effector paths: a registry of path kinds.
 
 A path maps time t in [t0, t1] to the desired task coordinates. `sample_path`
 evaluates it at N points and returns `PathSamples` in SI units. Each kind
@@ -50,7 +50,7 @@ class PathSamples:
 
     @property
     def closed(self) -> bool:
-        """The last sample's task values equal the first's (design.md §15)."""
+        """The last sample's task values equal the first's."""
         if self.N < 2:
             return False
         pairs = [(self.positions[0], self.positions[-1])]

@@ -49,7 +49,7 @@ class PlanOptions:
 
 @dataclass(frozen=True)
 class Term:
-    """One criterion of a level with its weight and scale (design.md §5)."""
+    """One criterion of a level with its weight and scale."""
 
     bound: BoundCriterion
     weight: float
@@ -264,7 +264,7 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
 
 def _turns_as_runs(task: TaskFile) -> TaskFile:
     """A cyclic plan of a circle of k whole turns is one turn run k times (its samples per
-    turn), so that the joints return to the same values every turn (design.md §15)."""
+    turn), so that the joints return to the same values every turn."""
     pth = task.path
     c = pth.circle
     if not task.redundancy.cyclic or c is None or c.turns <= 1 or not float(c.turns).is_integer():
@@ -379,7 +379,7 @@ def auto_max_step(N: int) -> float:
 
 
 def _scale(given: float | None, ctx: Context, bound: BoundCriterion) -> float:
-    """A term's scale: as given, else |L(q0)|, or 1 where that is zero (design.md §5)."""
+    """A term's scale: as given, else |L(q0)|, or 1 where that is zero."""
     if given is not None:
         return given
     value0 = abs(ctx.value_at_q0(bound.expr))

@@ -1,4 +1,4 @@
-"""The task file (design.md §10): YAML validated by pydantic.
+"""The task file: YAML validated by pydantic.
 
 `load_task(path)` returns a `TaskFile`; every mistake becomes an `InputError`
 whose field is the dotted path of the key (``redundancy.tasks[0].weights``) and
@@ -215,7 +215,7 @@ class Redundancy(Strict):
     """Weight of the smoothness term sum |dq/ds|^2."""
     max_step: Num | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto
     """Largest joint step between neighbouring samples (file angle unit); default 995 deg over the path."""
-    cyclic: bool = False  # a closed path's plan ends where it starts (design.md §15)
+    cyclic: bool = False  # a closed path's plan ends where it starts
     """A closed path's plan ends where it starts."""
     tasks: list[TaskEntry] = Field(min_length=1)
     """The additional tasks: criteria to keep optimal or track, with priorities and weights."""

@@ -3,7 +3,7 @@
 # wherever the tip's reach allows; planned without the post, link 1 then cuts into it.
 # With it, link 1 leans just far enough away to keep the margin: the post holds the
 # optimum on the first and last parts of the path, and lets go where the tip's reach
-# leans link 1 away by itself (design.md §13).
+# leans link 1 away by itself.
 name: case-3.1-mechanical-advantage-post
 robot:
   model: planar3r

@@ -2,7 +2,7 @@
 # Planned without it, the arm sweeps link 1 through the post (clearance -0.15 m at
 # t ~ 10.9 s); with it, the samples near the post are solved again under clearance
 # constraints and the post holds the optimum where the criterion would pull the link
-# into it (design.md §13). Following the post along the start's branch costs 21 % of
+# into it. Following the post along the start's branch costs 21 % of
 # the summed criterion, so the global branch search plans the task too, and its plan,
 # which leaves that branch before the post, is the plan (search: branch keeps the
 # first). A post inside the tip's circle could not be avoided at all: the tip winds

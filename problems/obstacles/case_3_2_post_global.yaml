@@ -1,4 +1,4 @@
-# case_3_2_post.yaml with the global branch search (design.md §6): from the same start, the
+# case_3_2_post.yaml with the global branch search: from the same start, the
 # cheapest continuous branch among the swept configurations that keep the margin, found by
 # dynamic programming and polished by the NLP. The plan on the start's branch follows the
 # post where the criterion pulls link 1 into it; this one changes branch before it gets

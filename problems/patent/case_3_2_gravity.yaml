@@ -4,7 +4,7 @@
 # manifold: Phi = sin(th2 - th1) sin(2 th3) = 0. From th0 = [45, -45, 90] the
 # arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); it then
 # follows the constrained optimum with links 1 and 2 aligned (th1 = th2) and
-# returns to th3 = 90 deg for the second half of the circle (design.md §12).
+# returns to th3 = 90 deg for the second half of the circle.
 name: patent-3.2-gravity
 robot:
   model: planar3r

@@ -3,7 +3,7 @@
 # post, link 4 passes into it. With it (margin 0.01 m), the samples near the post are solved
 # again under clearance constraints on a sphere cover of the links, the elbow swings out
 # around the post on the self-motion manifold, and the post holds the optimum where the
-# criterion would pull the elbow back into it (design.md §13; numbers in results/README.md).
+# criterion would pull the elbow back into it (numbers in results/README.md).
 name: panda-pose-line-post
 robot:
   model: panda

@@ -2,7 +2,7 @@
 # r = 4) with self-collision kept 4.5 cm apart: planned without it, link 5 comes to
 # 4.2 cm of link 1. With it, the samples where the cover of the two links comes
 # within the margin are solved again under self-collision constraints, and link 1
-# against link 5 holds the optimum there (design.md §13).
+# against link 5 holds the optimum there.
 name: panda-self-collision
 robot:
   model: panda

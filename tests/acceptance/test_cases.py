@@ -62,7 +62,7 @@ def test_case_3_2_close_to_per_sample_reference(plans):
     got = r.integrated("gravity")
     assert got <= 1.02 * ref
     assert np.degrees(r.max_joint_step) <= 5 + 1e-6
-    # the fold of design.md §12 is reported, not hidden
+    # the fold where links 1 and 2 align is reported, not hidden
     assert r.status == "fallback" and r.fallback
 
 

@@ -1,4 +1,4 @@
-"""Every patent case file's numbers equal the closed forms its comment (design.md §11) states:
+"""Every patent case file's numbers equal the closed forms its comment states:
 tip points from the initial angles, initial criterion values, the case 3.5 / 3.6 point."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def test_initial_angles_put_the_tip_on_the_stated_point(case, theta0, tip0):
     np.testing.assert_allclose(planar_tip(th), tip0, atol=1e-12)
     np.testing.assert_allclose(np.cumsum(pr.q_start), th, atol=1e-12)  # absolute angles of the file's start
     first = pr.samples.positions[0]
-    tol = 0.0100001 if case == "3_1" else 1e-12  # 3.1: y_d = 1.01, the pressed surface (design.md §11)
+    tol = 0.0100001 if case == "3_1" else 1e-12  # 3.1: y_d = 1.01, the pressed surface
     np.testing.assert_allclose(first, tip0, atol=tol)
 
 

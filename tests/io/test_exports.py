@@ -1,4 +1,4 @@
-"""Execution exports (CSV, JSON, ROS 2 bag) and the 3-D viewer page (issue 19, design.md §14)."""
+"""Execution exports (CSV, JSON, ROS 2 bag) and the 3-D viewer page ."""
 
 from __future__ import annotations
 

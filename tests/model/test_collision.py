@@ -1,4 +1,4 @@
-"""Environments (design.md §13, issue 16): obstacles validated, clearance measured with coal on
+"""Environments (issue 16): obstacles validated, clearance measured with coal on
 the collision geometry, planar arms planned around spheres (the optimum held by the obstacle
 where it is active), and no plan that comes closer than the margin leaves redplan."""
 

@@ -1,4 +1,4 @@
-"""The continuation along an active clearance constraint (design.md §13): every sample it holds
+"""The continuation along an active clearance constraint: every sample it holds
 is the per-sample constrained optimum Ipopt finds from elsewhere, with a non-negative
 multiplier; where the multiplier would turn negative the constraint lets go and the
 continuation goes on."""

@@ -171,7 +171,7 @@ def test_sqp_confirmation_leaves_the_continuation_unchanged():
     np.testing.assert_allclose(fast.Q[regular], ref.Q[regular], rtol=0, atol=1e-9)
     # a fallback sample keeps the optimiser's point (only the window NLP's start): Newton's KKT
     # point with the SQP, Ipopt's without. At the fold of 3.2 the optimum lies where links 1
-    # and 2 align (q2 = 0, design.md §12), ill-conditioned: Newton stops at q2 = -2e-10,
+    # and 2 align (q2 = 0), ill-conditioned: Newton stops at q2 = -2e-10,
     # Ipopt at -1.1e-7
     np.testing.assert_allclose(fast.Q[fallback], ref.Q[fallback], rtol=0, atol=1e-6)
 
@@ -415,7 +415,7 @@ def test_the_optimal_start_rebinds_numbers_and_shares_every_function():
 def test_a_closed_path_reports_its_cyclic_error_and_an_open_one_none(plans):
     r = plans["3_2"]
     assert r.problem.samples.closed
-    # case 3.2 ends at the mirror elbow: th1 and th2 swap (design.md §12)
+    # case 3.2 ends at the mirror elbow: th1 and th2 swap
     np.testing.assert_allclose(np.degrees(r.theta[-1]), [-45, 45, 90], atol=1e-6)
     assert r.cyclic_error == pytest.approx(np.linalg.norm(r.Q[-1] - r.Q[0]))
     assert r.cyclic_error > 1.0
