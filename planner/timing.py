@@ -47,7 +47,7 @@ from planner.numerics.spline import natural_cubic_spline
 log = logging.getLogger(__name__)
 logging.getLogger("toppra").setLevel(logging.WARNING)
 
-VERIFY_RTOL = 1e-3
+VERIFY_RTOL = tolerances.VERIFY_RTOL
 MAX_TRAJECTORY_SAMPLES = 500_000  # K x n x 5 float arrays in memory and in the plan file
 
 
@@ -319,7 +319,7 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
         duration = float(traj.duration)
         check_trajectory_size(duration, dt)
         t = np.arange(0.0, duration, dt)
-        if duration - t[-1] > 1e-9:
+        if duration - t[-1] > tolerances.SAME_TIME:
             t = np.append(t, duration)
         q, qd, qdd = traj(t), traj(t, 1), traj(t, 2)
         tau, usage = verify(dyn, q, qd, qdd, limits)
@@ -371,7 +371,7 @@ def _infeasible(data, constraints: list, path, grid: np.ndarray, s: np.ndarray, 
             which, data = kinds[i - 1], trial.problem_data
             break
     K = data.K if data.K is not None else np.full((len(grid), 2), np.nan)
-    bad = np.flatnonzero(~np.isfinite(K).all(axis=1) | (K[:, 0] > K[:, 1] + 1e-9))
+    bad = np.flatnonzero(~np.isfinite(K).all(axis=1) | (K[:, 0] > K[:, 1] + tolerances.SAME_TIME))
     i = int(bad[-1]) if bad.size else len(grid) - 1  # the backward pass fails from the end
     k = int(np.argmin(np.abs(s - grid[min(i, len(grid) - 1)])))
     return TimingError(f"TOPP-RA found no feasible time law ({data.return_code.value}): the {which} limits admit "
@@ -388,7 +388,7 @@ def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingL
     check_trajectory_size(float(t_path[-1] - t_path[0]), dt)
     spline = CubicSpline(t_path, Q, axis=0)
     t = np.arange(t_path[0], t_path[-1], dt)
-    if t_path[-1] - t[-1] > 1e-9:
+    if t_path[-1] - t[-1] > tolerances.SAME_TIME:
         t = np.append(t, t_path[-1])
     q, qd, qdd = spline(t), spline(t, 1), spline(t, 2)
     tau, usage = verify(dyn, q, qd, qdd, limits)

@@ -36,3 +36,59 @@ LEVEL_BOUND_FLOOR = 1e-12  # a level's optimum this small counts as this much fo
 CLEARANCE_KEPT = 1e-4  # m: the clearance rows keep the margin plus this
 CALIBRATION_WORTH = 1e-3  # m: a cover calibration round is solved where it relaxes some sample's row by this much
 CLEAR_START_IPOPT = 1e-10  # Ipopt's tol for the constrained optimal start among obstacles
+
+# ---- defaults of task-file keys ------------------------------------------------------------
+DEFAULT_START_TOLERANCE = 1e-6  # m|rad: initial.tolerance, how far a given start may be from the path
+DEFAULT_SLACK = 1e-6  # redundancy.slack: relative rise of a higher level's optimum a lower level may cost
+DEFAULT_SMOOTHNESS = 1e-3  # redundancy.smoothness: the weight of sum |dq/ds|^2 (a cost weight, not a tolerance)
+
+# ---- the path and time ----------------------------------------------------------------------
+CLOSED_PATH = 1e-9  # m|rad: a path whose last task values are this close to its first is closed
+SAME_TIME = 1e-9  # s: times this close are the same instant (grids, ends of time laws)
+VERIFY_RTOL = 1e-3  # a timed trajectory may use its limits up to 1 + this before it is re-solved
+AXIS_ALIGNED = 1e-9  # |cos| of a joint axis this close to 1 is along a coordinate axis
+
+# ---- geometry and clearance -----------------------------------------------------------------
+CLEARANCE_SOFTNESS = 1e-3  # m: softness of the smooth minimum that stands for a configuration's clearance rows
+AXIS_SPHERES_INSIDE = 0.008  # m: the spheres along a capsule's axis lie this far inside its surface
+ROW_RELAX_SPARE = 1e-3  # m: a relaxed cover row sits this much below its value at the held configuration
+BOUND_SKIP = 1e-3  # m: a pair whose lower bound is this far above the best is not measured exactly
+SMALLEST_SPHERE = 1e-6  # m: a cover sphere's smallest radius
+KMEANS_MOVED = 1e-6  # m: k-means of a mesh surface has converged when no centre moves more
+NODE_EXTRA_MARGIN = 1e-3  # m: a swept node must keep the margin plus this (exact clearance, self-collision too)
+CLEARANCE_SPARE = 1e-3  # m: in an obstacle, the per-sample optimum may come this much deeper than q_prev
+
+# ---- optimality and the searches ------------------------------------------------------------
+GRADIENT_FLOOR = 1e-8  # relative: the stationarity residual's denominator is at least this times 1 + |L|
+SWEEP_CONVERGED = 1e-11  # max |[e; q_j - v]| of a converged node of the manifold sweep
+ON_CURVE = 1e-8  # max |c| of a node the self-motion trace accepts; the trace ends before the first worse one
+START_REACHED = 1e-10  # the optimal start's reach rows below this: near the path, the constraints take over
+START_NEAR_BOUND = 1e-4  # rad|m: a start end point this close to a joint limit is polished by Ipopt
+LM_DAMPING = 1e-3  # the start projection's initial Levenberg-Marquardt damping
+LM_DAMPING_FLOOR = 1e-15  # its smallest damping
+LM_DAMPING_OFFSET = 1e-9  # added to the trace that scales the damping (an all-zero Jacobian)
+WEIGHT_RTOL = 1e-8  # reflected row weights at least this times the largest
+DESCENT_RTOL = 1e-14  # a slope below -this x max(1, |L|) still descends
+DECREASE_RTOL = 1e-12  # an objective this much below another (x max(1, |L|)) is lower
+RANK_RTOL = 1e-9  # singular values below this times the largest span the null space
+ARMIJO = 1e-4  # the sufficient-decrease constant of the start descent's line search
+BEST_IN_COLUMN_RTOL = 1e-6  # batch summaries: plans this close to a column's best are marked best too
+PIVOT_FLOOR = 1e-14  # relative to tr(A): the symbolic LDL^T's smallest pivot
+KKT_REGULARISATION = 1e-8  # the per-sample Newton step's regularisation with a criterion
+TRACKING_REGULARISATION = 1e-6  # and with tracked functions only
+
+# ---- solver options (the planner's choices of Ipopt's own tolerances) -----------------------
+SAMPLE_IPOPT = 1e-12  # the per-sample optimiser's Ipopt (and SQP) tolerances
+NLP_IPOPT = 1e-10  # the window and whole-path NLPs' Ipopt tol
+NLP_CONSTR_VIOL = 1e-11  # and constr_viol_tol
+NLP_MU_INIT = 1e-6  # the whole-path NLP's initial barrier parameter (started next to its optimum)
+NLP_WARM_PUSH = 1e-9  # Ipopt's warm-start bound pushes
+WINDOW_MU_INIT = 1e-4  # the window NLP's initial barrier parameter (started at the continuation's jumps)
+
+# ---- numerical guards (not decisions: keep expressions finite) ------------------------------
+TINY = 1e-12  # a floor for norms and scales, and a regularisation of small systems
+SQRT_GUARD = 1e-12  # added under a square root so that it and its derivative stay finite at 0
+DIVISION_GUARD = 1e-300  # the smallest divisor
+ACOS_CLAMP = 1e-15  # cosines clamped to [-1 + this, 1 - this] before acos
+DET_FLOOR = 1e-16  # a determinant's floor before its square root
+LOG_PLOT_FLOOR = 1e-17  # values below this are drawn at it on a log axis

@@ -39,6 +39,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from planner import tolerances
 from planner.api import load_problem, plan_and_time
 from planner.criteria import CATALOGUE, make_criterion
 from planner.errors import InputError, MissingExtraError, NotApplicableError, PlannerError, UnknownNameError, shown
@@ -438,7 +439,7 @@ def _best_marks(rows: list[dict[str, Any]], scored: Sequence[str]) -> set[tuple[
             if not vals:
                 continue
             best = max(v for v, _ in vals) if _sense(c) == "max" else min(v for v, _ in vals)
-            tol = 1e-6 * max(abs(best), 1e-12)
+            tol = tolerances.BEST_IN_COLUMN_RTOL * max(abs(best), tolerances.TINY)
             marks.update((j, col) for v, j in vals if abs(v - best) <= tol)
         for col in ("duration_s", "peak_torque_ratio"):  # both: lower is better
             vals = [(float(r[col]), r["job"]) for r in group if r.get(col) not in ("", None)]

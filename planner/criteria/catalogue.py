@@ -10,6 +10,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from planner import tolerances
 from planner.criteria.base import Context, Criterion, Param, Sense, as_entry
 from planner.errors import CriterionParameterError, NotApplicableError
 from planner.model.spheres import smooth_min
@@ -40,7 +41,7 @@ def sym_eig_extreme(A: ca.SX, which: str) -> ca.SX:
         q = ca.trace(A) / 3
         B = A - q * ca.SX.eye(3)
         p = ca.sqrt(ca.sumsqr(B) / 6)
-        r = ca.fmin(ca.fmax(ca.det(B / p) / 2, -1 + 1e-15), 1 - 1e-15)
+        r = ca.fmin(ca.fmax(ca.det(B / p) / 2, -1 + tolerances.ACOS_CLAMP), 1 - tolerances.ACOS_CLAMP)
         ang = ca.acos(r) / 3
         if which == "max":
             return q + 2 * p * ca.cos(ang)
@@ -331,7 +332,7 @@ class Manipulability(Criterion):
     senses = ("max", "min")
 
     def expression(self, ctx: Context) -> ca.SX:
-        return ca.sqrt(ca.fmax(spd.det(spd.ldl(ctx.J @ ctx.J.T)), 1e-16))
+        return ca.sqrt(ca.fmax(spd.det(spd.ldl(ctx.J @ ctx.J.T)), tolerances.DET_FLOOR))
 
 
 class JointLimits(Criterion):

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from planner import tolerances
 from planner.io.planfile import PlanFile
 
 
@@ -140,7 +141,7 @@ def draw_obstacles(ax: Any, plan: PlanFile, plt: Any) -> int:
         elif spec.kind in ("capsule", "cylinder"):
             ends = np.array([c - 0.5 * spec.length * R[:, 2], c + 0.5 * spec.length * R[:, 2]])[:, :2]
             (x0, y0), (x1, y1) = ends
-            d = np.array([y0 - y1, x1 - x0]) / max(np.hypot(x1 - x0, y1 - y0), 1e-12) * spec.radius
+            d = np.array([y0 - y1, x1 - x0]) / max(np.hypot(x1 - x0, y1 - y0), tolerances.TINY) * spec.radius
             ax.add_patch(plt.Polygon(np.array([ends[0], ends[1], ends[1], ends[0]]) + np.array([d, d, -d, -d]),
                                      **style))
             if spec.kind == "capsule":
@@ -162,7 +163,7 @@ def _tracking(ax: Any, plan: PlanFile) -> None:
         (line,) = ax.plot(t, y[:, i], label=f"{labels[i]}")
         ax.plot(t, yd[:, i], "--", color=line.get_color(), lw=1)
     ax2 = ax.twinx()
-    ax2.semilogy(t, np.maximum(d["path/task_error"], 1e-17), "k:", lw=0.8)
+    ax2.semilogy(t, np.maximum(d["path/task_error"], tolerances.LOG_PLOT_FLOOR), "k:", lw=0.8)
     ax2.set_ylabel("task error [m | rad]")
     ax.set_title("task tracking (dashed: desired)")
     ax.set_xlabel("t [s]")

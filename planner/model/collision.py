@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from planner import tolerances
 from planner.errors import InputError, MissingExtraError, UnknownNameError
 from planner.model.robots import Robot
 from planner.model.spheres import (
@@ -39,7 +40,7 @@ _COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a 
 INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
 # spheres a quarter radius apart along an axis (`ObstacleSpec.spheres`) fall short of the capsule
 # or cylinder side round them by at most 1 - sqrt(1 - 1/64) of its radius
-AXIS_SPHERES_INSIDE = 0.008
+AXIS_SPHERES_INSIDE = tolerances.AXIS_SPHERES_INSIDE
 LOWER_CHUNK = 1024  # configurations per call of a planar arm's lower bound
 
 
@@ -68,7 +69,7 @@ class ObstacleSpec:
         """Distance [m] from the point c to this obstacle, never more than to the shape itself
         (a cylinder as the capsule around it, a mesh as its covering spheres)."""
         if self.kind == "sphere":
-            return ca.sqrt(ca.sumsqr(c - ca.DM(self.placement.translation)) + 1e-12) - self.radius
+            return ca.sqrt(ca.sumsqr(c - ca.DM(self.placement.translation)) + tolerances.SQRT_GUARD) - self.radius
         if self.kind in ("capsule", "cylinder"):
             z = self.placement.rotation[:, 2] * self.length / 2
             p = self.placement.translation
@@ -76,7 +77,7 @@ class ObstacleSpec:
         if self.kind == "box":
             return point_box(c, self.placement, np.asarray(self.shape.halfSide))
         cover = shape_spheres(self.shape, self.placement)
-        return ca.mmin(ca.vertcat(*[ca.sqrt(ca.sumsqr(c - ca.DM(x)) + 1e-12) - r
+        return ca.mmin(ca.vertcat(*[ca.sqrt(ca.sumsqr(c - ca.DM(x)) + tolerances.SQRT_GUARD) - r
                                     for x, r in zip(cover.centres, cover.radii, strict=True)]))
 
 
@@ -98,7 +99,7 @@ class CoverRows:
         """These rows allowed down to min(0, values) per row, less 1 mm (a midpoint of a step
         from a held sample may dip below both ends)."""
         low = np.minimum(0.0, np.asarray(values, dtype=float))
-        low = np.where(low < 0.0, low - 1e-3, 0.0)
+        low = np.where(low < 0.0, low - tolerances.ROW_RELAX_SPARE, 0.0)
         return CoverRows(self.obstacle, self.self_pairs, tuple(float(v) for v in np.round(low, 6)))
 
 
@@ -303,7 +304,7 @@ class CollisionScene:
         world = dict(zip(used, RobotSpheres(sp.geometry[used], sp.joint[used], sp.local[used],
                                             sp.radii[used]).world(joint_poses), strict=True))
         out = [self.specs[o].distance_from(world[k]) - (sp.radii[k] + margin) for k, o in rows.obstacle]
-        out += [ca.sqrt(ca.sumsqr(world[a] - world[b]) + 1e-12) - (sp.radii[a] + sp.radii[b] + margin)
+        out += [ca.sqrt(ca.sumsqr(world[a] - world[b]) + tolerances.SQRT_GUARD) - (sp.radii[a] + sp.radii[b] + margin)
                 for a, b in rows.self_pairs]
         if not out:
             return None
@@ -385,7 +386,7 @@ class CollisionScene:
             pin.updateGeometryPlacements(self.robot.model, self.data, self.geom, self.gdata, self.robot.pin_q(q))
             best, arg = np.inf, -1
             for m in np.argsort(lower[k], kind="stable"):
-                if lower[k, m] >= best + 1e-3:
+                if lower[k, m] >= best + tolerances.BOUND_SKIP:
                     break
                 d = pin.computeDistance(self.geom, self.gdata, int(m)).min_distance
                 if d < best:

@@ -23,6 +23,7 @@ from typing import Literal
 import numpy as np
 import pinocchio as pin
 
+from planner import tolerances
 from planner.errors import InputError, UnknownNameError
 from planner.model.limits import JointBounds
 
@@ -213,7 +214,7 @@ class Robot:
             i = self.joint_index(name, field=f"{field}.{name}")
             if not lo < hi:
                 raise InputError(f"lower limit {lo} must be below upper {hi}", field=f"{field}.{name}")
-            tol = 1e-9
+            tol = tolerances.IN_LIMITS
             if lo < self.lower[i] - tol or hi > self.upper[i] + tol:
                 raise InputError(
                     f"[{lo:.6g}, {hi:.6g}] lies outside the model's own limits "
@@ -274,7 +275,7 @@ def _is_planar_chain(model: pin.Model, joints: Sequence[Joint]) -> bool:
                     qq[j.idx_q] = 3.0 * np.sin(1.7 * trial + 2.3 * k + 0.4)  # spread over (-3, 3)
         pin.forwardKinematics(model, data, qq)
         axes = [data.oMi[j.pin_id].rotation @ j.axis for j in joints]
-        if any(abs(abs(float(a @ axes[0])) - 1.0) > 1e-9 for a in axes):
+        if any(abs(abs(float(a @ axes[0])) - 1.0) > tolerances.AXIS_ALIGNED for a in axes):
             return False
     return True
 

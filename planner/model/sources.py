@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from planner import tolerances
 from planner.errors import InputError, MissingExtraError, UnknownNameError
 from planner.model.robots import Coordinates, Robot, joint_kind, robot_from_model
 
@@ -180,7 +181,8 @@ def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str, angle_scale
         unit = angle_scale if jname in scaled and joint_kind(jm)[0] != "prismatic" else 1.0
         value = float(value) * unit
         lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
-        if lo < hi and not lo - 1e-9 <= value <= hi + 1e-9:  # a URDF without limits has lo >= hi
+        # a URDF without limits has lo >= hi
+        if lo < hi and not lo - tolerances.IN_LIMITS <= value <= hi + tolerances.IN_LIMITS:
             raise InputError(f"{jname} locked at {value / unit:.6g} lies outside its limits "
                              f"[{lo / unit:.6g}, {hi / unit:.6g}]", field=f"robot.lock.{jname}")
         ref[jm.idx_q] = float(value)

@@ -33,6 +33,8 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from planner import tolerances
+
 SPACING = 0.5  # sphere centres this many radii apart along a capsule's segment
 SURFACE_STEP = 0.01  # m: points on every mesh triangle at most this far apart
 PARTS = 4  # a mesh is split into at most this many capsules
@@ -71,7 +73,7 @@ def cover_points(points: np.ndarray) -> Spheres:
             best = (volume, a, b, r)
     assert best is not None
     _, a, b, r = best
-    return capsule_spheres(centre + a * axis, centre + b * axis, max(r, 1e-6))
+    return capsule_spheres(centre + a * axis, centre + b * axis, max(r, tolerances.SMALLEST_SPHERE))
 
 
 def mesh_surface(shape: object) -> np.ndarray:
@@ -102,7 +104,7 @@ def kmeans(points: np.ndarray, k: int, iterations: int = 20, fit: int = 1500) ->
     for _ in range(iterations):
         label = np.argmin(np.linalg.norm(sub[:, None, :] - centres[None], axis=2), axis=1)
         moved = np.array([sub[label == i].mean(axis=0) if (label == i).any() else centres[i] for i in range(k)])
-        if np.allclose(moved, centres, atol=1e-6):
+        if np.allclose(moved, centres, atol=tolerances.KMEANS_MOVED):
             break
         centres = moved
     return np.argmin(np.linalg.norm(points[:, None, :] - centres[None], axis=2), axis=1)
@@ -188,7 +190,7 @@ class RobotSpheres:
         return out
 
 
-CLEARANCE_SOFTNESS = 1e-3  # m: softness of the smooth minimum that stands for a configuration's clearance rows
+CLEARANCE_SOFTNESS = tolerances.CLEARANCE_SOFTNESS  # m: the clearance rows' smooth minimum
 
 
 def smooth_min(d: ca.SX, s: float) -> ca.SX:
@@ -201,15 +203,15 @@ def smooth_min(d: ca.SX, s: float) -> ca.SX:
 def point_segment(c: ca.SX | ca.DM, a: ca.SX | ca.DM, b: ca.SX | ca.DM) -> ca.SX:
     """Distance [m] from point c to the segment a-b (smooth where the nearest point is inside)."""
     ab = b - a
-    t = ca.fmin(ca.fmax(ca.dot(c - a, ab) / (ca.dot(ab, ab) + 1e-12), 0.0), 1.0)
+    t = ca.fmin(ca.fmax(ca.dot(c - a, ab) / (ca.dot(ab, ab) + tolerances.SQRT_GUARD), 0.0), 1.0)
     d = c - (a + t * ab)
-    return ca.sqrt(ca.dot(d, d) + 1e-12)
+    return ca.sqrt(ca.dot(d, d) + tolerances.SQRT_GUARD)
 
 
 def point_box(c: ca.SX | ca.DM, placement: pin.SE3, half: np.ndarray) -> ca.SX:
     """Signed distance [m] from point c to a box (half sizes `half`) at `placement`."""
     local = ca.DM(placement.rotation.T) @ (c - ca.DM(placement.translation))
     d = ca.fabs(local) - ca.DM(half)
-    outside = ca.sqrt(ca.sumsqr(ca.fmax(d, 0.0)) + 1e-12)
+    outside = ca.sqrt(ca.sumsqr(ca.fmax(d, 0.0)) + tolerances.SQRT_GUARD)
     inside = ca.fmin(ca.mmax(d), 0.0)
     return outside + inside

@@ -17,7 +17,9 @@ from typing import NamedTuple
 
 import casadi as ca
 
-PIVOT_FLOOR = 1e-14  # relative to tr(A)
+from planner import tolerances
+
+PIVOT_FLOOR = tolerances.PIVOT_FLOOR  # relative to tr(A)
 
 
 class LDL(NamedTuple):

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner import tolerances
 from planner.errors import PlanningError
 from planner.planning.planner import Planner
 from planner.solve.globalsearch import dynamic_programming, node_costs, sweep_manifold
 
 SWEEP_GRID = 90  # manifold sweep resolution of a run's samples
 SWEEP_SEEDS = 4
-NODE_EXTRA_MARGIN = 1e-3  # m: a node must keep the margin plus this (exact clearance, self-collision too)
+NODE_EXTRA_MARGIN = tolerances.NODE_EXTRA_MARGIN  # m: a node keeps the margin plus this
 
 
 def clear_start(planner: Planner, Q: np.ndarray, idx: np.ndarray, close: np.ndarray) -> np.ndarray:

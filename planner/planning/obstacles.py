@@ -20,6 +20,7 @@ import dataclasses
 
 import numpy as np
 
+from planner import tolerances
 from planner.diagnostics import Note, NoteKind
 from planner.planning.avoidance import clearance_function, relaxed
 from planner.planning.follow import follow
@@ -80,7 +81,7 @@ def _detour_note(sol: Solution, Q: np.ndarray, held: list[int]) -> tuple[Note, .
     if pr.r != 1 or pr.options.search == "global" or not held:
         return ()
     free = planner.top_sum(free_nlp.Q)
-    rise = (planner.top_sum(Q) - free) / max(abs(free), 1e-300)
+    rise = (planner.top_sum(Q) - free) / max(abs(free), tolerances.DIVISION_GUARD)
     if rise <= DETOUR_HINT:
         return ()
     hint = ("; redundancy.search: local or global compares it with the global branch search's plan"

@@ -28,6 +28,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
+from planner import tolerances
 from planner.numerics.cache import FunctionCache
 from planner.numerics.codegen import compiled_lazily, derived_key
 
@@ -111,10 +112,10 @@ def reduced_eigenvalues(H: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(Z.transpose(0, 2, 1) @ H @ Z)
 
 
-def classes_from(ev: np.ndarray, H: np.ndarray, rtol: float = 1e-7) -> list[SampleClass]:
+def classes_from(ev: np.ndarray, H: np.ndarray, rtol: float = tolerances.MINIMUM_RTOL) -> list[SampleClass]:
     """Sample classes from reduced-Hessian eigenvalues, zero within rtol |H|_2."""
     # |H|_2 of the symmetric Hessians from their eigenvalues
-    tol = rtol * np.maximum(np.abs(np.linalg.eigvalsh(H)).max(axis=1), 1e-12)[:, None]
+    tol = rtol * np.maximum(np.abs(np.linalg.eigvalsh(H)).max(axis=1), tolerances.TINY)[:, None]
     # first match wins: min, max, degenerate, saddle
     cls = np.where((ev > tol).all(axis=1), "min",
                    np.where((ev < -tol).all(axis=1), "max",
@@ -256,10 +257,10 @@ class StationarityModel:
         out = np.einsum("kir,ki->kr", Z, g)
         # floor: where the criterion sits at an unconstrained optimum everywhere, its gradient
         # is zero and so is any meaningful residual
-        denom = max(np.linalg.norm(g, axis=1).max(), 1e-8 * (1.0 + np.abs(L).max()))
+        denom = max(np.linalg.norm(g, axis=1).max(), tolerances.GRADIENT_FLOOR * (1.0 + np.abs(L).max()))
         return out, np.linalg.norm(out, axis=1) / denom
 
-    def classify(self, Q: np.ndarray, P: np.ndarray, *, rtol: float = 1e-7) -> list[SampleClass]:
+    def classify(self, Q: np.ndarray, P: np.ndarray, *, rtol: float = tolerances.MINIMUM_RTOL) -> list[SampleClass]:
         """Class of every sample from the reduced Hessian of the Lagrangian."""
         N = len(Q)
         if self.L is None or self.r_left <= 0:

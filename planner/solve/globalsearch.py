@@ -76,7 +76,7 @@ class NewtonKey(NamedTuple):
 
 NEWTON_ROUND = 6  # Newton iterations per compiled call of the sweep
 NEWTON_ROUNDS = 5  # calls for random starts (30 iterations); continued nodes converge in the first
-CONVERGED = 1e-11  # max |[e; q_j - v]| of a converged node
+CONVERGED = tolerances.SWEEP_CONVERGED  # max |[e; q_j - v]| of a converged node
 
 
 def _newton_round(form: Formulation) -> ca.Function:
@@ -146,7 +146,7 @@ def _sweep_joint(form: Formulation, jsw: int, *, grid: int, seeds: int, rng_seed
     P = pr.params
     N = len(P)
     lo, hi = robot.bounds.start_box()
-    values = np.linspace(lo[jsw], hi[jsw], grid, endpoint=not (hi[jsw] - lo[jsw] >= 2 * np.pi - 1e-9))
+    values = np.linspace(lo[jsw], hi[jsw], grid, endpoint=not (hi[jsw] - lo[jsw] >= 2 * np.pi - tolerances.IN_LIMITS))
     rng = np.random.default_rng(rng_seed)
 
     newton = _BatchedNewton(form, jsw)

@@ -47,14 +47,14 @@ from planner.task.problem import Problem
 
 DESCENT_ITERATIONS = 40  # batched reduced-Newton iterations (most starts stop within 10)
 PROJECTION_ITERATIONS = 40  # batched Levenberg-Marquardt iterations onto the constraints
-REACHED = 1e-10  # reach rows below this: near the path itself, the constraints take over
+REACHED = tolerances.START_REACHED  # reach rows below this: near the path itself, the constraints take over
 TRIAL_PROJECTION_ITERATIONS = 8  # the same, for a descent step's trial points (near the constraints)
 STEP_FRACTIONS = (1.0, 0.5, 0.25, 0.1, 0.03)  # backtracking, all tried in the same mapped calls
 MAX_STEP = 0.5  # rad|m: the largest joint change of one descent step
 POLISHED = 4  # distinct best end points polished (and local minima along traced curves)
 TRACE_ROUNDS = 6  # r = 1: rounds of curve tracing (one compiled call each)
 TRACED_PER_ROUND = 4  # seeds traced together after the first round
-NEAR_BOUND = 1e-4  # rad|m: an end point this close to a joint limit is polished by Ipopt
+NEAR_BOUND = tolerances.START_NEAR_BOUND  # rad|m: an end point this close to a joint limit is polished by Ipopt
 
 
 class BuiltKey(NamedTuple):
@@ -158,21 +158,21 @@ class StartBatch:
 
         U = np.where(two, np.arcsin(np.clip((Q - mid) / half, -1.0, 1.0)), Q)
         Qu, c, C, r = at(U)
-        lam = np.full(len(U), 1e-3)
+        lam = np.full(len(U), tolerances.LM_DAMPING)
         eye = np.eye(self.n)
         for _ in range(iterations):
             todo = r >= tol
             if not todo.any():
                 break
             A = C.transpose(0, 2, 1) @ C
-            A += (lam * (1e-9 + np.einsum("sii->s", A)))[:, None, None] * eye
+            A += (lam * (tolerances.LM_DAMPING_OFFSET + np.einsum("sii->s", A)))[:, None, None] * eye
             step = -np.linalg.solve(A, np.einsum("sri,sr->si", C, c)[..., None])[..., 0]
             T = np.where(todo[:, None], U + step, U)
             QT, cT, CT, rT = at(T)
             better = todo & (rT < r)
             U[better], Qu[better], r[better] = T[better], QT[better], rT[better]
             c[better], C[better] = cT[better], CT[better]
-            lam = np.where(better, np.maximum(lam / 10, 1e-15), np.where(todo, lam * 10, lam))
+            lam = np.where(better, np.maximum(lam / 10, tolerances.LM_DAMPING_FLOOR), np.where(todo, lam * 10, lam))
         return Qu, r
 
 
@@ -205,9 +205,9 @@ def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         for _ in range(2):  # joints at a bound the step would leave by are held there
             dq = _reduced_step(C, held, g, H)
             held = (at_lo & (dq < 0)) | (at_hi & (dq > 0))
-        dq *= np.minimum(1.0, MAX_STEP / np.maximum(np.abs(dq).max(axis=1, keepdims=True), 1e-300))
+        dq *= np.minimum(1.0, MAX_STEP / np.maximum(np.abs(dq).max(axis=1, keepdims=True), tolerances.DIVISION_GUARD))
         slope = np.einsum("sn,sn->s", g, dq)
-        going = slope < -1e-14 * np.maximum(1.0, np.abs(La))
+        going = slope < -tolerances.DESCENT_RTOL * np.maximum(1.0, np.abs(La))
         idx, Qa, La, dq, slope = idx[going], Qa[going], La[going], dq[going], slope[going]
         if not len(idx):
             break
@@ -215,14 +215,16 @@ def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Qt, res = batch.onto_path((Qa[None] + fr[:, None, None] * dq[None]).reshape(-1, n), far=False,
                                   iterations=TRIAL_PROJECTION_ITERATIONS)  # fraction-major
         Lt = batch.values(Qt).reshape(len(fr), A)
-        ok = (res.reshape(len(fr), A) < tolerances.PROJECTION) & (Lt < La[None] + 1e-4 * fr[:, None] * slope)
+        ok = ((res.reshape(len(fr), A) < tolerances.PROJECTION)
+              & (Lt < La[None] + tolerances.ARMIJO * fr[:, None] * slope))
         first = ok.argmax(axis=0)
         took = ok.any(axis=0)
         cols = np.flatnonzero(took)
         L_new = Lt[first[cols], cols]
         Q[idx[cols]] = Qt.reshape(len(fr), A, n)[first[cols], cols]
         L[idx[cols]] = L_new
-        idx = idx[cols][La[cols] - L_new > 1e-12 * np.maximum(1.0, np.abs(La[cols]))]  # still descending
+        # still descending
+        idx = idx[cols][La[cols] - L_new > tolerances.DECREASE_RTOL * np.maximum(1.0, np.abs(La[cols]))]
     return Q, L
 
 
@@ -231,11 +233,12 @@ def _reduced_step(C: np.ndarray, held: np.ndarray, g: np.ndarray, H: np.ndarray)
     the held joints' unit rows (columns outside it zeroed, so every start has n columns)."""
     A = np.concatenate([C, held[:, :, None] * np.eye(C.shape[2])], axis=1)
     _, s, Vt = np.linalg.svd(A, full_matrices=True)
-    Z = Vt.transpose(0, 2, 1) * (s < 1e-9 * s.max(axis=1, keepdims=True))[:, None, :]
+    Z = Vt.transpose(0, 2, 1) * (s < tolerances.RANK_RTOL * s.max(axis=1, keepdims=True))[:, None, :]
     gr = np.einsum("sni,sn->si", Z, g)
     Hr = Z.transpose(0, 2, 1) @ H @ Z
     w, V = np.linalg.eigh(0.5 * (Hr + Hr.transpose(0, 2, 1)))
-    w = np.maximum(np.abs(w), 1e-8 * np.abs(w).max(axis=1, keepdims=True) + 1e-12)  # reflected, floored
+    # reflected, floored
+    w = np.maximum(np.abs(w), tolerances.WEIGHT_RTOL * np.abs(w).max(axis=1, keepdims=True) + tolerances.TINY)
     return -np.einsum("sni,sij,sj,skj,sk->sn", Z, V, 1.0 / w, V, gr)
 
 
@@ -286,7 +289,7 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
         q = _ipopt_optimum(solver, found[0].q, p0)
         if q is not None and solver.optimiser.objective(q, p0) < found[0].value:
             found[0] = _centred(solver, Candidate(q, solver.optimiser.objective(q, p0)), p0)
-    kept = [c for i, c in enumerate(found) if i == 0 or c.value > found[i - 1].value + 1e-12]
+    kept = [c for i, c in enumerate(found) if i == 0 or c.value > found[i - 1].value + tolerances.DECREASE_RTOL]
     return StartSearch(tuple(kept), starts, int(on.sum()), by_ipopt, certificate)
 
 

@@ -194,5 +194,5 @@ class KKTSystem:
             if C.shape[1] >= n:
                 return np.ones(N, dtype=bool), None
         ev = reduced_eigenvalues(H, C)
-        ok = ev.min(axis=1) >= -tolerances.MINIMUM_RTOL * np.maximum(np.abs(ev).max(axis=1), 1e-12)
+        ok = ev.min(axis=1) >= -tolerances.MINIMUM_RTOL * np.maximum(np.abs(ev).max(axis=1), tolerances.TINY)
         return ok, (None if side.any() or not classes else classes_from(ev, H))

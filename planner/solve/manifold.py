@@ -21,13 +21,14 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from planner import tolerances
 from planner.numerics.codegen import NumpyFunction, compiled_lazily
 from planner.solve.formulation import Formulation
 
 STEP = 0.05  # rad|m: arc length between nodes (2-norm in q)
 STEPS = 400  # nodes per trace: STEP * STEPS of arc in each direction
 CORRECTOR_ITERATIONS = 3  # Newton steps per node (the predictor is O(STEP^2) off the curve)
-ON_CURVE = 1e-8  # max |c| of a node the trace accepts; the trace ends before the first worse one
+ON_CURVE = tolerances.ON_CURVE  # max |c| of a node the trace accepts; the trace ends before the first worse one
 
 
 class TraceKey(NamedTuple):

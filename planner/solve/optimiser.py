@@ -30,7 +30,7 @@ class BuiltKey(NamedTuple):
 
 
 PROJECTION_STEPS = 8  # Gauss-Newton steps of an optimiser start onto the task constraints
-CLEARANCE_SPARE = 1e-3  # m: in an obstacle, the optimum may come this much deeper than q_prev
+CLEARANCE_SPARE = tolerances.CLEARANCE_SPARE  # m: in an obstacle, the optimum may come this much deeper than q_prev
 TRACKING_PENALTY = 1e3  # weight of tracked rows in the per-sample objective
 
 
@@ -89,7 +89,8 @@ class SampleOptimiser:
     @cached_property
     def _ipopt(self) -> ca.Function:
         opts = {"ipopt.print_level": 0, "print_time": False, "show_eval_warnings": False, "ipopt.sb": "yes",
-                "calc_lam_p": False, "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 300}
+                "calc_lam_p": False, "ipopt.tol": tolerances.SAMPLE_IPOPT,
+                "ipopt.constr_viol_tol": tolerances.SAMPLE_IPOPT, "ipopt.max_iter": 300}
         return self.form.built(BuiltKey("sample_ipopt"), lambda: compiled_nlpsol("sample", "ipopt", self._nlp(), opts))
 
     @cached_property
@@ -99,7 +100,8 @@ class SampleOptimiser:
         quiet = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
         opts = {"print_time": False, "print_header": False, "print_iteration": False, "print_status": False,
                 "qpsol": "qrqp", "qpsol_options": quiet, "convexify_strategy": "eigen-reflect",
-                "max_iter": 100, "tol_pr": 1e-12, "tol_du": 1e-12, "error_on_fail": False}
+                "max_iter": 100, "tol_pr": tolerances.SAMPLE_IPOPT, "tol_du": tolerances.SAMPLE_IPOPT,
+                "error_on_fail": False}
         return self.form.built(BuiltKey("sample_sqp"),
                                lambda: compiled_nlpsol("sample_sqp", "sqpmethod", self._nlp(), opts))
 
@@ -200,7 +202,7 @@ class SampleOptimiser:
         q = q0
         for _ in range(PROJECTION_STEPS):
             c, C = fc(q, form.p, form.hd)
-            q = q - C.T @ ca.solve(C @ C.T + 1e-12 * ca.DM.eye(rows), c)
+            q = q - C.T @ ca.solve(C @ C.T + tolerances.TINY * ca.DM.eye(rows), c)
         return ca.Function("onto_path", [q0, form.p, form.hd], [q, ca.mmax(ca.fabs(fc(q, form.p, form.hd)[0]))])
 
     def onto_path(self, q0: np.ndarray, p: np.ndarray) -> np.ndarray:

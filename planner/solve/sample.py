@@ -92,7 +92,7 @@ class SampleSolver:
         """The constrained optimum near the previous sample, its stationarity polished by Newton.
         `expect`: a minimum within the limits rejected for its step only, which the SQP may confirm."""
         kkt = self.kkt
-        wreg = 1e-8 if self.form.has_L else 1e-6
+        wreg = tolerances.KKT_REGULARISATION if self.form.has_L else tolerances.TRACKING_REGULARISATION
         q_opt, feasible = self.optimiser.best_of([guess, q_prev], p, q_prev, wreg, expect=expect)
         if not feasible:
             return SampleSolution(q_opt, np.concatenate([q_opt, z0[self.n :]]), SampleStatus.UNMET)

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from planner import tolerances
 from planner.numerics.codegen import compiled_nlpsol
 from planner.solve.constraints import Inequality, stacked_rows
 from planner.solve.formulation import Formulation
@@ -231,13 +232,13 @@ def _ipopt_options(verbose: bool) -> dict:
         "print_time": False,
         "show_eval_warnings": verbose,
         "ipopt.sb": "yes", "calc_lam_p": False,
-        "ipopt.tol": 1e-10,
-        "ipopt.constr_viol_tol": 1e-11,
+        "ipopt.tol": tolerances.NLP_IPOPT,
+        "ipopt.constr_viol_tol": tolerances.NLP_CONSTR_VIOL,
         "ipopt.max_iter": 500,
         "ipopt.warm_start_init_point": "yes",
-        "ipopt.mu_init": 1e-6,
-        "ipopt.warm_start_bound_push": 1e-9,
-        "ipopt.warm_start_mult_bound_push": 1e-9,
+        "ipopt.mu_init": tolerances.NLP_MU_INIT,
+        "ipopt.warm_start_bound_push": tolerances.NLP_WARM_PUSH,
+        "ipopt.warm_start_mult_bound_push": tolerances.NLP_WARM_PUSH,
         "ipopt.bound_relax_factor": 0.0,
     }
 
@@ -274,7 +275,7 @@ def _stage_function(form: Formulation, method: str, *, optimality_rows: bool = T
     stage = ca.Function(
         "stage", [q, lam, sl, p, hd],
         [ca.vertcat(form.e, rows - sl), ca.vertcat(*lev),
-         (ca.sumsqr(ca.DM(np.sqrt(w_rows)) * sl / scale) if n_rows else ca.SX(0)) + 1e-12 * ca.sumsqr(lam),
+         (ca.sumsqr(ca.DM(np.sqrt(w_rows)) * sl / scale) if n_rows else ca.SX(0)) + tolerances.TINY * ca.sumsqr(lam),
          top_L],
     )
     return stage, n_rows, int(lam.shape[0]), int(p.shape[0]), int(hd.shape[0])
@@ -402,7 +403,7 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
     solver = compiled_nlpsol("window" if clearance is None else "window_clear", "ipopt", nlp,
-                             {**_ipopt_options(verbose), "ipopt.mu_init": 1e-4}, pieces=graph)
+                             {**_ipopt_options(verbose), "ipopt.mu_init": tolerances.WINDOW_MU_INIT}, pieces=graph)
     out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_clear,
                     box_of(form, inequalities))
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)

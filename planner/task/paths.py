@@ -18,10 +18,11 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from planner import tolerances
 from planner.errors import InputError, UnknownNameError
 from planner.task.expressions import Expression
 
-CLOSED_TOL = 1e-9  # m|rad: a path whose last task values are this close to its first is closed
+CLOSED_TOL = tolerances.CLOSED_PATH  # m|rad: a path whose last task values are this close to its first is closed
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ class PathSamples:
 
 def quat_wxyz_to_matrix(quaternion: Sequence[float], *, field: str) -> np.ndarray:
     q = np.asarray(quaternion, dtype=float)
-    if q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < 1e-12:
+    if q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < tolerances.TINY:
         raise InputError("a quaternion is four numbers [w, x, y, z], not all zero", field=field)
     return pin.Quaternion(q[0], q[1], q[2], q[3]).normalized().toRotationMatrix()
 
@@ -192,7 +193,7 @@ def _waypoints(path: Mapping[str, Any], g: PathGrid) -> KindResult:
     tw = np.array([float(w["t"]) for w in wps])
     if len(wps) < 2 or np.any(np.diff(tw) <= 0):
         raise InputError("needs at least two waypoints with strictly increasing t", field=field)
-    if tw[0] > t0 + 1e-12 or tw[-1] < t1 - 1e-12:
+    if tw[0] > t0 + tolerances.TINY or tw[-1] < t1 - tolerances.TINY:
         raise InputError(f"waypoints span [{tw[0]}, {tw[-1]}] but path.time is [{t0}, {t1}]", field=field)
     P = np.stack([g.vector(w["position"], f"{field}[{i}].position") for i, w in enumerate(wps)])
     if path.get("interpolation", "linear") == "cubic" and len(wps) >= 3:

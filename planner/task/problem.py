@@ -16,6 +16,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from planner import tolerances
 from planner.criteria import CATALOGUE, BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
 from planner.errors import CriterionParameterError, InputError, NotApplicableError
@@ -37,8 +38,8 @@ class PlanOptions:
     method: str = "stationarity"  # or "minimize"
     form: str = "auto"  # cofactor | multiplier | auto
     search: str = "local"  # global | branch (local without the global search on a costly detour)
-    slack: float = 1e-6
-    smoothness: float = 1e-3
+    slack: float = tolerances.DEFAULT_SLACK
+    smoothness: float = tolerances.DEFAULT_SMOOTHNESS
     max_step: float = np.radians(5.0)  # rad per sample (auto: 995 deg over the path's N - 1 steps)
     starts: int = 48
     start_search: str = "batched"  # `initial.search`: batched | per-start
@@ -383,7 +384,7 @@ def _scale(given: float | None, ctx: Context, bound: BoundCriterion) -> float:
     if given is not None:
         return given
     value0 = abs(ctx.value_at_q0(bound.expr))
-    return value0 if value0 > 1e-12 else 1.0
+    return value0 if value0 > tolerances.TINY else 1.0
 
 
 def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]:

@@ -23,6 +23,7 @@ from pydantic import (
     model_validator,
 )
 
+from planner import tolerances
 from planner.errors import InputError, close_matches, shown
 from planner.task.yamlsafe import MAX_BYTES, check_values, load_yaml
 
@@ -167,7 +168,7 @@ class Initial(Strict):
     """The initial configuration (file angle unit; absolute link angles with joint_coordinates: absolute)."""
     optimal: bool = False
     """Start at the top criterion's best optimum at the path's first point (initial: optimal is short for it)."""
-    tolerance: Num = Field(1e-6, gt=0)
+    tolerance: Num = Field(tolerances.DEFAULT_START_TOLERANCE, gt=0)
     """How far [m or rad] the given start may be from the path's first point."""
     starts: Int = Field(48, ge=1, le=MAX_STARTS)
     """Random starts of the optimal-start search."""
@@ -209,9 +210,9 @@ class Redundancy(Strict):
     search: Literal["local", "global", "branch"] = "local"  # branch: local, never the global search
     """local (the start's branch; a costly detour compared with global), global (dynamic programming,
     r = 1) or branch (the start's branch only)."""
-    slack: Num = Field(1e-6, ge=0)
+    slack: Num = Field(tolerances.DEFAULT_SLACK, ge=0)
     """Relative slack a lower priority level may cost a higher one's optimum."""
-    smoothness: Num = Field(1e-3, ge=0)
+    smoothness: Num = Field(tolerances.DEFAULT_SMOOTHNESS, ge=0)
     """Weight of the smoothness term sum |dq/ds|^2."""
     max_step: Num | None = Field(None, gt=0)  # file's angle unit, per sample; None: auto
     """Largest joint step between neighbouring samples (file angle unit); default 995 deg over the path."""
