@@ -154,12 +154,11 @@ _DEFERRED_FOR_TOPPRA = ("matplotlib", "matplotlib.pyplot", "scipy.interpolate", 
 
 
 @functools.cache
-def _toppra() -> Any:
-    """TOPP-RA, the torque constraint class and the spline path, imported on first timing.
-
-    While toppra is imported, the modules of `_DEFERRED_FOR_TOPPRA` not imported yet are
-    stand-ins; they leave `sys.modules` as soon as toppra is in, so any later import of them
-    is the real one, and toppra's own references import the real module on first use."""
+def _import_toppra() -> None:
+    """toppra's modules, imported on first timing. While toppra is imported, the modules of
+    `_DEFERRED_FOR_TOPPRA` not imported yet are stand-ins; they leave `sys.modules` as soon as
+    toppra is in, so any later import of them is the real one, and toppra's own references
+    import the real module on first use."""
     stand_ins = {name: _ModuleOnFirstUse(name) for name in _DEFERRED_FOR_TOPPRA if name not in sys.modules}
     for name, module in stand_ins.items():
         module.__spec__ = importlib.machinery.ModuleSpec(name, None)
@@ -168,17 +167,24 @@ def _toppra() -> Any:
             setattr(stand_ins[parent], child, module)
     sys.modules.update(stand_ins)
     try:
-        import toppra as ta
-        import toppra.algorithm as ta_algo
-        import toppra.constraint as ta_con
-        from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
-        from toppra.interpolator import AbstractGeometricPath
+        for name in ("toppra", "toppra.algorithm", "toppra.constraint", "toppra.constraint.linear_constraint",
+                     "toppra.interpolator"):
+            importlib.import_module(name)
     finally:
         for name, module in stand_ins.items():
             if sys.modules.get(name) is module:
                 del sys.modules[name]
+    sys.modules["toppra"].setup_logging("WARNING")
 
-    ta.setup_logging("WARNING")
+
+def _toppra() -> Any:
+    """TOPP-RA, the torque constraint class and the spline path, built on first timing (toppra's
+    modules are in `sys.modules` once `_import_toppra` has run: these imports find them there)."""
+    _import_toppra()
+    import toppra.algorithm as ta_algo
+    import toppra.constraint as ta_con
+    from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
+    from toppra.interpolator import AbstractGeometricPath
 
     class _TorqueConstraint(ta_con.SecondOrderConstraint):
         """Two-sided torque limits, tightened pointwise by a friction bound."""

@@ -26,11 +26,12 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from planner.errors import MissingExtraError, OutputError, shown
+from planner.errors import OutputError, shown
 from planner.io.destination import check_destination, commit, temporary_for
 from planner.io.planfile import PlanFile, read_plan
+from planner.model.collision import planar_link_geometry, urdf_geometry
 from planner.model.robots import Robot
-from planner.model.sources import erd_root, load_robot
+from planner.model.sources import load_robot
 
 GENERATOR = "redplan view"  # the page's marker: an existing page is replaced only when it has it
 MAX_FRAMES = 400  # animation frames (the trajectory is resampled to at most this many)
@@ -102,37 +103,15 @@ def _geometry(robot: Robot) -> pin.GeometryModel:
     cylinder per link of a built-in planar arm."""
     if robot.source is None:
         return _planar_links(robot)
-    full = pin.buildModelFromUrdf(str(robot.source))
-    dirs = [str(robot.source.parent)]
-    try:
-        root = erd_root()
-        dirs += [str(root), str(root.parent), str(root.parent.parent)]
-    except MissingExtraError:  # a plain URDF: its own folder is enough
-        pass
-    geom = pin.buildGeomFromUrdf(full, str(robot.source), pin.GeometryType.VISUAL, package_dirs=dirs)
-    if not robot.locked:
-        return geom
-    q = pin.neutral(full)
-    for name, value in robot.locked.items():
-        q[full.joints[full.getJointId(name)].idx_q] = value
-    _, reduced = pin.buildReducedModel(full, geom, [full.getJointId(n) for n in robot.locked], q)
-    return reduced
+    return urdf_geometry(robot, pin.GeometryType.VISUAL)
 
 
 def _planar_links(robot: Robot) -> pin.GeometryModel:
     import coal
 
-    model = robot.model
-    geom = pin.GeometryModel()
-    tip = model.frames[robot.frame_id()].placement.translation
-    for jid in range(1, model.njoints):
-        end = model.jointPlacements[jid + 1].translation if jid + 1 < model.njoints else tip
-        length = float(np.linalg.norm(end))
-        # a cylinder's axis is its z axis: turn it onto the link's x axis, centred on the link
-        place = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([length / 2, 0.0, 0.0]))
-        obj = pin.GeometryObject(f"link{jid}", jid, place, coal.Cylinder(LINK_RADIUS, length))
+    geom = planar_link_geometry(robot, lambda length: coal.Cylinder(LINK_RADIUS, length))
+    for jid, obj in enumerate(geom.geometryObjects, start=1):
         obj.meshColor = np.array([0.2 + 0.2 * (jid % 3), 0.45, 0.8, 1.0])
-        geom.addGeometryObject(obj)
     return geom
 
 

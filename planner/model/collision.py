@@ -13,6 +13,7 @@ at every row of Q, measured on the collision geometry itself, with the pair.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -24,6 +25,7 @@ import pinocchio as pin
 
 from planner import tolerances
 from planner.errors import InputError, MissingExtraError, UnknownNameError
+from planner.model.cover import CoverRows, SphereCover
 from planner.model.robots import Robot
 from planner.model.spheres import (
     RobotSpheres,
@@ -36,8 +38,6 @@ from planner.model.spheres import (
 from planner.model.symbolic import SymbolicModel
 from planner.numerics.codegen import NumpyFunction, compiled
 
-_COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a cover takes a fraction of a second
-INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
 # spheres a quarter radius apart along an axis (`ObstacleSpec.spheres`) fall short of the capsule
 # or cylinder side round them by at most 1 - sqrt(1 - 1/64) of its radius
 AXIS_SPHERES_INSIDE = tolerances.AXIS_SPHERES_INSIDE
@@ -79,28 +79,6 @@ class ObstacleSpec:
         cover = shape_spheres(self.shape, self.placement)
         return ca.mmin(ca.vertcat(*[ca.sqrt(ca.sumsqr(c - ca.DM(x)) + tolerances.SQRT_GUARD) - r
                                     for x, r in zip(cover.centres, cover.radii, strict=True)]))
-
-
-@dataclass(frozen=True)
-class CoverRows:
-    """Which avoidance rows a clearance function has: (sphere, obstacle) and (sphere, sphere),
-    and how far below 0 each may go (`relaxed`, m, <= 0; empty: none may). A cover row that is
-    negative where the plan is held (or where the exact pair keeps the margin) is relaxed to that
-    value: the cover is larger than the link, and the exact clearance decides."""
-
-    obstacle: tuple[tuple[int, int], ...]
-    self_pairs: tuple[tuple[int, int], ...]
-    relaxed: tuple[float, ...] = ()
-
-    def __len__(self) -> int:
-        return len(self.obstacle) + len(self.self_pairs)
-
-    def relax(self, values: np.ndarray) -> CoverRows:
-        """These rows allowed down to min(0, values) per row, less 1 mm (a midpoint of a step
-        from a held sample may dip below both ends)."""
-        low = np.minimum(0.0, np.asarray(values, dtype=float))
-        low = np.where(low < 0.0, low - tolerances.ROW_RELAX_SPARE, 0.0)
-        return CoverRows(self.obstacle, self.self_pairs, tuple(float(v) for v in np.round(low, 6)))
 
 
 @dataclass(frozen=True)
@@ -234,93 +212,39 @@ class CollisionScene:
                 raise UnknownNameError("obstacle", name, have, field=field)
         return [have.index(n) for n in names]
 
-    # ---- the sphere cover of a URDF robot (planner.model.spheres) ------------------------
-    @cached_property
-    def spheres(self) -> RobotSpheres:
-        """The sphere cover of the robot's links (built once per robot model and process)."""
-        key = (str(self.robot.source), tuple(sorted(self.robot.locked.items())))
-        if key not in _COVERS:
-            _COVERS[key] = RobotSpheres.of(self.geom, self.link_count)
-        return _COVERS[key]
-
-    @cached_property
-    def sphere_pairs(self) -> np.ndarray:
-        """Sphere index pairs (P x 2) of the link pairs checked for self-collision."""
-        g = self.spheres.geometry
-        out = [(a, b) for i, j in self.pairs if j < self.link_count
-               for a in np.flatnonzero(g == i) for b in np.flatnonzero(g == j)]
-        return np.array(out, dtype=int).reshape(-1, 2)
-
+    # ---- the sphere cover of a URDF robot (`planner.model.cover`) ---------------------------
     @cached_property
     def sym(self) -> SymbolicModel:
         return self._sym if self._sym is not None else SymbolicModel(self.robot)
 
     @cached_property
-    def _centres(self) -> ca.Function:
-        """q -> (the world centres of the cover's spheres, 3 x K; their distances to the
-        obstacles less their radii, K x O), in m, compiled."""
-        sp = self.spheres
-        world = sp.world(self.sym.joint_poses)
-        obst = ca.SX(len(world), len(self.specs))
-        for o, ob in enumerate(self.specs):
-            for k, c in enumerate(world):
-                obst[k, o] = ob.distance_from(c) - sp.radii[k]
-        return compiled(ca.Function("sphere_centres", [self.sym.q], [ca.horzcat(*world), obst]))
+    def cover(self) -> SphereCover:
+        return SphereCover(self.robot, self.geom, self.link_count, self.pairs, self.specs, lambda: self.sym)
 
-    def _cover(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """`_centres` at every row of Q: N x K x 3 and N x K x O, in one mapped call."""
-        Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        N, K, O = len(Q), len(self.spheres.radii), len(self.specs)
-        if not N:
-            return np.zeros((0, K, 3)), np.zeros((0, K, O))
-        C, obst = (np.asarray(v) for v in self._centres.map(N)(Q.T))
-        return C.T.reshape(N, K, 3), obst.reshape(K, N, O).transpose(1, 0, 2)
+    @property
+    def spheres(self) -> RobotSpheres:
+        return self.cover.spheres
 
-    def sphere_centres(self, Q: np.ndarray) -> np.ndarray:
-        """World centres of the cover's spheres at every row of Q (N x K x 3, m)."""
-        return self._cover(Q)[0]
+    @property
+    def sphere_pairs(self) -> np.ndarray:
+        return self.cover.sphere_pairs
 
     def cover_distances(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Cover distances [m] at every row of Q: spheres to obstacles (N x K x O) and the
-        self-collision sphere pairs (N x P)."""
-        C, obst = self._cover(Q)
-        r = self.spheres.radii
-        a, b = self.sphere_pairs.T
-        return obst, np.linalg.norm(C[:, a] - C[:, b], axis=2) - r[a] - r[b]
+        return self.cover.cover_distances(Q)
 
     def cover_rows(self, Q: np.ndarray, margin: float) -> CoverRows:
-        """The rows worth a constraint along the configurations Q: pairs that come within
-        margin + INFLUENCE of each other on the cover there."""
-        obst, pairs = self.cover_distances(Q)
-        near_o = np.argwhere(obst.min(axis=0) < margin + INFLUENCE)
-        near_s = np.flatnonzero(pairs.min(axis=0) < margin + INFLUENCE) if pairs.size else np.zeros(0, dtype=int)
-        return CoverRows(tuple((int(k), int(o)) for k, o in near_o),
-                         tuple((int(a), int(b)) for a, b in self.sphere_pairs[near_s]))
+        return self.cover.cover_rows(Q, margin)
 
     def cover_function(self, joint_poses: list, q: ca.SX, rows: CoverRows, margin: float) -> ca.Function | None:
-        """q -> cover distance - margin for the given rows (None: no rows)."""
-        sp = self.spheres
-        used = sorted({k for k, _ in rows.obstacle} | {k for pair in rows.self_pairs for k in pair})
-        world = dict(zip(used, RobotSpheres(sp.geometry[used], sp.joint[used], sp.local[used],
-                                            sp.radii[used]).world(joint_poses), strict=True))
-        out = [self.specs[o].distance_from(world[k]) - (sp.radii[k] + margin) for k, o in rows.obstacle]
-        out += [ca.sqrt(ca.sumsqr(world[a] - world[b]) + tolerances.SQRT_GUARD) - (sp.radii[a] + sp.radii[b] + margin)
-                for a, b in rows.self_pairs]
-        if not out:
-            return None
-        low = ca.DM(list(rows.relaxed)) if rows.relaxed else ca.DM.zeros(len(out))
-        return ca.Function("clearance", [q], [ca.vertcat(*out) - low])
+        return self.cover.cover_function(joint_poses, q, rows, margin)
+
+    def row_pairs(self, rows: CoverRows) -> list[tuple[int, int]]:
+        return self.cover.row_pairs(rows)
 
     def pair_distances(self, q: np.ndarray) -> dict[tuple[int, int], float]:
         """Exact distance [m] of every checked geometry pair at q."""
         pin.computeDistances(self.robot.model, self.data, self.geom, self.gdata, self.robot.pin_q(q))
         return {pair: r.min_distance for pair, r in zip(self.pairs, self.gdata.distanceResults, strict=True)}
-
-    def row_pairs(self, rows: CoverRows) -> list[tuple[int, int]]:
-        """The geometry pair (link, obstacle or link) of every cover row."""
-        g = self.spheres.geometry
-        return ([(int(g[k]), self.link_count + o) for k, o in rows.obstacle]
-                + [tuple(sorted((int(g[a]), int(g[b])))) for a, b in rows.self_pairs])  # type: ignore[misc]
 
     def clearance(self, Q: np.ndarray, *, remembered: bool = True) -> Clearance:
         """The smallest pair distance [m] at every row of Q (model coordinates), and its pair,
@@ -357,7 +281,7 @@ class CollisionScene:
         if not len(Q) or not self.pairs:
             return np.full(len(Q), np.inf)
         if self.robot.source is not None:
-            return self._pair_lower_bounds(Q).min(axis=1)
+            return self.cover.pair_lower_bounds(Q).min(axis=1)
         f = self._planar_lower
         if f is None:
             return np.full(len(Q), np.inf)
@@ -379,7 +303,7 @@ class CollisionScene:
         return NumpyFunction(compiled(least).map(LOWER_CHUNK))
 
     def _clearance_ordered(self, Q: np.ndarray) -> Clearance:
-        lower = self._pair_lower_bounds(Q)
+        lower = self.cover.pair_lower_bounds(Q)
         dist = np.full(len(Q), np.inf)
         which: list[str] = []
         for k, q in enumerate(Q):
@@ -399,24 +323,6 @@ class CollisionScene:
         """'link|obstacle' or 'link|link' of checked pair m."""
         i, j = self.pairs[m]
         return f"{self.names[i]}|{self.names[j]}"
-
-    @cached_property
-    def _pair_rows(self) -> list[tuple[bool, np.ndarray]]:
-        """Per checked pair: whether it is link-obstacle, and the cover columns that bound it
-        (the link's spheres, or the self-collision sphere pairs between the two links)."""
-        g = self.spheres.geometry
-        a, b = (self.sphere_pairs.T if self.sphere_pairs.size else (np.zeros(0, int), np.zeros(0, int)))
-        return [(True, np.flatnonzero(g == i)) if j >= self.link_count else
-                (False, np.flatnonzero((g[a] == i) & (g[b] == j))) for i, j in self.pairs]
-
-    def _pair_lower_bounds(self, Q: np.ndarray) -> np.ndarray:
-        """Cover distances of every checked pair at every row of Q (N x pairs), at most coal's."""
-        obst, pairs = self.cover_distances(Q)
-        out = np.empty((len(Q), len(self.pairs)))
-        for m, ((_, j), (to_obstacle, cols)) in enumerate(zip(self.pairs, self._pair_rows, strict=True)):
-            values = obst[:, cols, j - self.link_count] if to_obstacle else pairs[:, cols]
-            out[:, m] = values.min(axis=1) if values.shape[1] else -np.inf
-        return out
 
     def _clearance_all(self, Q: np.ndarray) -> Clearance:
         dist = np.full(len(Q), np.inf)
@@ -445,16 +351,23 @@ def _srdf(robot: Robot) -> Path | None:
 def _robot_geometry(robot: Robot, link_radius: float) -> pin.GeometryModel:
     if robot.source is None:
         return _planar_capsules(robot, link_radius)
+    return urdf_geometry(robot, pin.GeometryType.COLLISION)
+
+
+def urdf_geometry(robot: Robot, kind: pin.GeometryType) -> pin.GeometryModel:
+    """A URDF robot's collision or visual geometry (`kind`), locked joints removed as its model
+    was; meshes found beside the URDF and in example-robot-data's folders."""
     from planner.model.sources import erd_root
 
+    assert robot.source is not None
     full = pin.buildModelFromUrdf(str(robot.source))
     dirs = [str(robot.source.parent)]
     try:
         root = erd_root()
         dirs += [str(root), str(root.parent), str(root.parent.parent)]
-    except MissingExtraError:
+    except MissingExtraError:  # a plain URDF: its own folder is enough
         pass
-    geom = pin.buildGeomFromUrdf(full, str(robot.source), pin.GeometryType.COLLISION, package_dirs=dirs)
+    geom = pin.buildGeomFromUrdf(full, str(robot.source), kind, package_dirs=dirs)
     if not robot.locked:
         return geom
     q = pin.neutral(full)
@@ -468,6 +381,12 @@ def _planar_capsules(robot: Robot, radius: float) -> pin.GeometryModel:
     """A capsule of `radius` along every link of a built-in planar arm."""
     import coal
 
+    return planar_link_geometry(robot, lambda length: coal.Capsule(radius, length))
+
+
+def planar_link_geometry(robot: Robot, shape: Callable[[float], Any]) -> pin.GeometryModel:
+    """One `shape(length)` (a capsule or cylinder along its z axis) per link of a built-in planar
+    arm, turned onto the link's x axis and centred on it, named link1, link2, ..."""
     model = robot.model
     geom = pin.GeometryModel()
     tip = model.frames[robot.frame_id()].placement.translation
@@ -475,7 +394,7 @@ def _planar_capsules(robot: Robot, radius: float) -> pin.GeometryModel:
         end = model.jointPlacements[jid + 1].translation if jid + 1 < model.njoints else tip
         length = float(np.linalg.norm(end))
         place = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([length / 2, 0.0, 0.0]))
-        geom.addGeometryObject(pin.GeometryObject(f"link{jid}", jid, place, coal.Capsule(radius, length)))
+        geom.addGeometryObject(pin.GeometryObject(f"link{jid}", jid, place, shape(length)))
     return geom
 
 

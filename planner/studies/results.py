@@ -226,7 +226,11 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
     for name, folder in batches.items():
         parts += [f"### {name}", "", f"[summary table]({folder.name}/summary.md), "
                   f"[csv]({folder.name}/summary.csv)", "", f"![{name} cross-evaluation]({folder.name}/summary.png)", ""]
-    parts += ["## Figures and 3-D pages", "",
+    return "\n".join(parts + _figures_section(rows))
+
+
+def _figures_section(rows: Sequence[ProblemRow]) -> list[str]:
+    parts = ["## Figures and 3-D pages", "",
               f"Each problem has its figure and a 3-D page (`redplan view`: the robot, its path and the timed "
               f"trajectory animated; open it from disk, no network needed). Pages larger than "
               f"{MAX_COMMITTED_PAGE // 2**20} MB (robots with visual meshes) are not committed: `redplan results` "
@@ -237,7 +241,7 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
             link = f"[3-D page]({r.page}){big}" if r.page else ""
             parts += [f"### {r.group}/{r.name}", "", link, "", f"![{r.name}]({r.figure})", ""]
     parts += ["## Benchmarks", "", "See [bench/bench.md](bench/bench.md) (produced by `redplan bench`).", ""]
-    return "\n".join(parts)
+    return parts
 
 
 def regenerate(problems: Path = Path("problems"), out: Path = Path("results"), *, only: Sequence[str] | None = None,

@@ -68,8 +68,8 @@ def test_the_schema_command_prints_a_schema_every_problem_meets():
 
 
 def test_no_file_points_at_a_document_outside_the_repository():
-    out = subprocess.run(["git", "grep", "-n", "-E", r"\.\./shared|shared/design|design\.md", "--", "."],
-                         cwd=ROOT, capture_output=True, text=True)
+    outside = "|".join([r"\.\./shared", "shared" + "/design", "design" + r"\.md"])  # not this file's own text
+    out = subprocess.run(["git", "grep", "-n", "-E", outside, "--", "."], cwd=ROOT, capture_output=True, text=True)
     if out.returncode not in (0, 1):
         pytest.skip("not a git checkout")
     assert not out.stdout, out.stdout

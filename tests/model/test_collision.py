@@ -190,7 +190,7 @@ def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_wher
     is within 1 % of the per-sample optimum under every exact capsule row (Ipopt from the
     obstacle-free plan's configuration, inside the post)."""
     from planner.planning import plan, planner_for
-    from planner.studies.endtoend import ExactPolisher, PolishKey
+    from planner.studies.e2e_references import ExactPolisher, PolishKey
     from planner.task.load import load_problem
 
     d = yaml.safe_load((PATENT.parent / "obstacles" / "case_3_1_post.yaml").read_text())

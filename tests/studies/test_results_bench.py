@@ -66,13 +66,13 @@ def test_bench_quick_report_structure(tmp_path, monkeypatch):
 
 
 def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value():
-    from planner.studies import bench
+    from planner.studies import baselines, bench
 
     task = bench.with_samples(bench.PLANAR_BRANCH, 30)
     task.pop("name")
     pr = build_problem(parse_task(task))
-    Q_dp = bench.planar_dp_path(pr, grid=720)
-    Q = bench.refine_planar(pr, Q_dp)
+    Q_dp = baselines.planar_dp_path(pr, grid=720)
+    Q = baselines.refine_planar(pr, Q_dp)
     L = pr.levels[0].objectives[0].bound.values  # redplan's criterion; the refinement uses the closed form
     assert L(Q).sum() <= L(Q_dp).sum()
     e_pos, _ = pr.task_errors(Q)
@@ -86,7 +86,7 @@ def test_dp_reference_refinement_keeps_the_constraints_and_lowers_the_dp_value()
 
 
 def test_end_to_end_report_states_every_target_with_its_measurement():
-    from planner.studies.endtoend import markdown, targets
+    from planner.studies.e2e_report import markdown, targets
 
     stage = {"load": 0.1, "initial": 0.6, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "compared": 0.0,
              "timing": 0.1, "write": 0.01, "total": 0.87}
@@ -112,7 +112,8 @@ def test_end_to_end_report_states_every_target_with_its_measurement():
 
 
 def test_the_batch_target_compares_the_baseline_revision_with_this_code():
-    from planner.studies.endtoend import BASELINE_REVISION, markdown, targets
+    from planner.studies.e2e_report import markdown, targets
+    from planner.studies.endtoend import BASELINE_REVISION
 
     stage = {"load": 0.1, "initial": 0.05, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "compared": 0.0,
              "timing": 0.1, "write": 0.01, "total": 0.32}
@@ -136,7 +137,7 @@ def test_the_obstacle_target_takes_the_continuous_reference_only_where_no_motion
     """Issue 16's row: within 1 % of the per-sample constrained reference; where that is missed
     and the best motion found (the fine continuous reference) is more than 1 % above it, within
     1 % of that motion; a missed per-sample reference that a motion does follow stays missed."""
-    from planner.studies.endtoend import targets
+    from planner.studies.e2e_report import targets
 
     stage = {"load": 0.1, "initial": 0.05, "continuation": 0.05, "nlp": 0.0, "report": 0.01, "compared": 0.0,
              "timing": 0.1, "write": 0.01, "total": 0.32}
