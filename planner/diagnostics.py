@@ -21,6 +21,7 @@ import numpy as np
 from planner import tolerances
 from planner.errors import ClearanceError
 from planner.solve.conditions import SampleClass, StationarityModel
+from planner.solve.constraints import JointLimits
 from planner.solve.continuation import ContinuationResult
 from planner.solve.transcription import NLPSolution
 from planner.task.problem import Problem
@@ -263,7 +264,7 @@ def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name
     track = np.zeros((len(Q), len(top.directs)))
     for i, t in enumerate(top.directs):
         track[:, i] = t.bound.values(Q) - t.bound.target
-    active = problem.robot.bounds.side(Q) != 0
+    active = JointLimits(problem.robot.bounds).sides(Q) != 0  # the samples the joint limits hold
     fallback = set(solved.fallback)
     if top.directs:
         tol = tolerances.TRACKING_RTOL * np.maximum(1.0, np.abs(top.h_target))

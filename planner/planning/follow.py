@@ -50,7 +50,7 @@ def follow(ob: ObstaclePass) -> Avoided | None:
     def values(Q: np.ndarray) -> np.ndarray:
         return form.mapped(d2, len(Q))(Q.T)[0].ravel()
 
-    track = follow_clearance(planner.solver.kkt, clearance, values, ob.nlp.Q, pr.params, pr.robot.bounds,
+    track = follow_clearance(planner.solver.kkt, clearance, values, ob.nlp.Q, pr.params, planner.joint_limits.bounds,
                              pr.options.max_step, lambda j, q: _resume(ob, j, q), movable_start=pr.q_start is None)
     ob.times.solve += time.perf_counter() - t0
     if track.lost is not None or not track.held:

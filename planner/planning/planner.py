@@ -23,7 +23,7 @@ import numpy as np
 
 from planner.errors import InputError, UnknownNameError
 from planner.numerics.codegen import compiled
-from planner.solve.constraints import Clearance, Inequality, JointLimits
+from planner.solve.constraints import Clearance, Inequality, JointLimits, constraints_of, joint_limits_of
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.initial import START_SEARCHES, StartSearch
@@ -118,8 +118,13 @@ class Planner:
         return form.built(SweepKey(), lambda: NewtonSweep(form))
 
     @cached_property
+    def constraints(self) -> tuple[Inequality, ...]:
+        """The problem's inequality constraints (`planner.solve.constraints.constraints_of`)."""
+        return constraints_of(self.problem)
+
+    @property
     def joint_limits(self) -> JointLimits:
-        return JointLimits(self.problem.robot.bounds)
+        return joint_limits_of(self.constraints)
 
     def window_nlp(self, samples: int, verbose: bool = False, clearance: Clearance | None = None,
                    rows: object = None) -> WindowNLP:
@@ -140,8 +145,10 @@ class Planner:
         return nlp if nlp.form is form else dataclasses.replace(nlp, form=form)
 
     def _inequalities(self, clearance: Clearance | None) -> tuple[Inequality, ...]:
-        out: tuple[Inequality, ...] = (self.joint_limits,)
-        return out if clearance is None else (*out, clearance)
+        """The NLPs' constraints: the problem's boxes (joint limits), and the obstacle pass's
+        clearance rows where given (the obstacle-free NLPs have no rows)."""
+        boxes = tuple(c for c in self.constraints if c.box() is not None)
+        return boxes if clearance is None else (*boxes, clearance)
 
     def compiled(self, key: object, build: Callable[[], ca.Function]) -> ca.Function:
         """A function compiled once per structure (`Formulation.built`)."""

@@ -13,12 +13,17 @@ optimum. Two kinds of row exist:
 
 Where a constraint is active the stationarity condition holds with respect to it
 (KKT), and `active` names the samples: the plan reports them as held by it. A new
-constraint (a tolerance bound, ...) is one class implementing `Inequality`.
+constraint (a tolerance bound, ...) is one class implementing `Inequality` and one
+`register_constraint` of the factory that makes it for a problem: `constraints_of(problem)`
+is what the per-sample optimiser, the continuation's active set and the NLPs start from.
+The obstacle pass refines the clearance rows along a plan (a URDF robot's cover rows near
+it) into a `Clearance` of its own.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -27,6 +32,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.model.limits import JointBounds
+from planner.task.problem import Problem
 
 
 class Inequality(Protocol):
@@ -110,3 +116,53 @@ def stacked_rows(constraints: Sequence[Inequality]) -> ca.Function | None:
         return functions[0]
     q = ca.SX.sym("q", functions[0].size1_in(0))
     return ca.Function("inequalities", [q], [ca.vertcat(*(f(q) for f in functions))])
+
+
+ConstraintFactory = Callable[[Problem], "Inequality | None"]
+CONSTRAINTS: dict[str, ConstraintFactory] = {}
+
+
+def register_constraint(name: str, factory: ConstraintFactory) -> None:
+    """Constraints of kind `name`: `factory(problem)` makes them (None where they do not apply)."""
+    CONSTRAINTS[name] = factory
+
+
+def constraints_of(problem: Problem) -> tuple[Inequality, ...]:
+    """The inequality constraints of `problem`, in registration order."""
+    return tuple(c for c in (make(problem) for make in CONSTRAINTS.values()) if c is not None)
+
+
+def joint_limits_of(constraints: Sequence[Inequality]) -> JointLimits:
+    """The joint limits among `constraints`."""
+    return next(c for c in constraints if isinstance(c, JointLimits))
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleClearance:
+    """The links' cover against every obstacle, one smooth minimum per configuration, less the
+    margin (`CollisionScene.obstacle_function`, built on first use): the per-sample optimiser's
+    clearance row, which it keeps no lower than at the previous sample."""
+
+    problem: Problem
+    name: str = "clearance"
+
+    def box(self) -> None:
+        return None
+
+    @functools.cache  # noqa: B019 - one function per constraint object, which lives with its problem
+    def rows(self) -> ca.Function | None:
+        pr = self.problem
+        assert pr.scene is not None
+        return pr.scene.obstacle_function(pr.sym, pr.margin, tolerances.CLEARANCE_SOFTNESS)
+
+    def active(self, Q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        f = self.rows()
+        return idx[:0] if f is None else Clearance(f).active(Q, idx)
+
+
+def _obstacle_clearance(problem: Problem) -> ObstacleClearance | None:
+    return None if problem.scene is None or not problem.scene.specs else ObstacleClearance(problem)
+
+
+register_constraint("joint_limits", lambda problem: JointLimits(problem.robot.bounds))
+register_constraint("clearance", _obstacle_clearance)

@@ -20,8 +20,8 @@ import casadi as ca
 import numpy as np
 
 from planner import tolerances
-from planner.model.spheres import CLEARANCE_SOFTNESS
 from planner.numerics.codegen import NumpyFunction, compiled_nlpsol, numpy_function
+from planner.solve.constraints import constraints_of, joint_limits_of, stacked_rows
 from planner.solve.formulation import Formulation
 
 
@@ -42,7 +42,8 @@ class SampleOptimiser:
         self.form = form
         self.n = form.n
         robot = form.problem.robot
-        self.bounds = robot.bounds
+        self.constraints = constraints_of(form.problem)
+        self.bounds = joint_limits_of(self.constraints).bounds
         self.wrap = robot.wrap
         self.hd = form.problem.levels[0].h_target
         self.use_sqp = True  # off: Ipopt alone, the reference the SQP confirmation is tested against
@@ -64,22 +65,18 @@ class SampleOptimiser:
 
     @cached_property
     def clearance(self) -> ca.Function | None:
-        """q -> g, the obstacles' clearance row (None without obstacles)."""
-        pr = self.form.problem
-        scene = pr.scene
-        if scene is None:
-            return None
-        return self.form.built(BuiltKey("obstacle_clearance"),
-                               lambda: scene.obstacle_function(pr.sym, pr.margin, CLEARANCE_SOFTNESS))
+        """q -> g, the rows of the problem's constraints that have rows (the obstacles' clearance
+        row; None without)."""
+        return self.form.built(BuiltKey("obstacle_clearance"), lambda: stacked_rows(self.constraints))
 
     def _g_bounds(self, q_prev: np.ndarray) -> tuple[Any, Any]:
-        """lbg, ubg: the task rows equalities; the clearance row no lower than at q_prev (or 0)."""
+        """lbg, ubg: the task rows equalities; each inequality row no lower than at q_prev (or 0)."""
         if self.clearance is None:
             return 0, 0
         m = self.form.e.shape[0]
-        at = float(self._clearance_value(q_prev)[0][0, 0])
-        low = 0.0 if at >= 0.0 else at - CLEARANCE_SPARE
-        return np.concatenate([np.zeros(m), [low]]), np.concatenate([np.zeros(m), [np.inf]])
+        at = np.asarray(self._clearance_value(q_prev)[0]).ravel()
+        low = np.where(at >= 0.0, 0.0, at - CLEARANCE_SPARE)
+        return np.concatenate([np.zeros(m), low]), np.concatenate([np.zeros(m), np.full(len(low), np.inf)])
 
     @cached_property
     def _clearance_value(self) -> NumpyFunction:

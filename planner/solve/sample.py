@@ -55,7 +55,7 @@ class SampleSolver:
         self.k = form.k
         self.kkt = KKTSystem(form)
         self.optimiser = SampleOptimiser(form)
-        self.bounds = pr.robot.bounds
+        self.bounds = self.optimiser.bounds  # the joint limits of the problem's constraints
         self.max_step = pr.options.max_step
         self.sense_min = form.has_L
 
