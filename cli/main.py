@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import click
+import numpy as np
 
 from planner.errors import MESSAGE_CHARS, InputError, InterruptedRun, PlannerError, escape_controls
 
@@ -183,12 +184,33 @@ def check(task: Path) -> None:
 
     Example: redplan check problems/patent/case_3_2_gravity.yaml
     """
-    from planner.task.load import load_problem
+    from planner.api import check as check_task
 
-    pr = load_problem(task)
+    rep = check_task(task)
+    pr = rep.problem
     levels = "; ".join(f"priority {lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
     _echo(f"ok: {pr.name}: robot {pr.robot.name} (n = {pr.n}), task rows {pr.taskspace.spec.labels} "
-          f"(m = {pr.m}, r = {pr.r}), {pr.samples.N} samples; {levels}")
+          f"(m = {pr.m}, r = {pr.r}), {pr.samples.N} samples; {levels}\n" + "\n".join(_derived(rep)))
+
+
+def _derived(rep: Any) -> list[str]:
+    """What `check` derived: the chain, the locks, the limits and their sources, the geometry."""
+    robot = rep.problem.robot
+    sources = robot.limit_sources or ("file",) * robot.n
+    lines = [f"  frame {robot.frame}; planned joints {', '.join(robot.joint_names)}",
+             "  locked: " + (", ".join(f"{k} = {v:.6g}" for k, v in robot.locked.items()) or "none"),
+             "  position limits [SI]: " + ", ".join(
+                 f"{j.name} [{lo:.6g}, {hi:.6g}] ({src if np.isfinite(lo) else 'none'})" for j, lo, hi, src in
+                 zip(robot.joints, robot.lower, robot.upper, sources, strict=True))]
+    if rep.timing is not None:
+        for what, v in (("velocity", rep.timing.velocity), ("acceleration", rep.timing.acceleration),
+                        ("torque", rep.timing.torque)):
+            lines.append(f"  {what} limits [SI]: " + ", ".join(f"{x:.6g}" if np.isfinite(x) else "none" for x in v))
+    if robot.massless_links:
+        lines.append(f"  links without mass: {', '.join(robot.massless_links)}")
+    lines.append("  collision geometry: " + ("; ".join(f"{k}: {', '.join(v)}" for k, v in rep.geometry.items())
+                                            or "none"))
+    return lines
 
 
 @cli.command()

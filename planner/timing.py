@@ -43,6 +43,7 @@ from planner.diagnostics import Note, NoteKind, PlanResult
 from planner.errors import InputError, TimingError
 from planner.model.robots import Robot
 from planner.numerics.spline import natural_cubic_spline
+from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
 logging.getLogger("toppra").setLevel(logging.WARNING)
@@ -258,6 +259,13 @@ def resolve_limits(robot: Robot, velocity, acceleration, torque, *, need_acceler
     vel = vec(velocity, "velocity_limit", robot.velocity_limit)
     acc = vec(acceleration, "acceleration_limit", np.full(n, np.inf))
     tau = vec(torque, "torque_limit", robot.effort_limit)
+    if robot.massless_links and np.isfinite(tau).any():
+        links = ", ".join(robot.massless_links)
+        if torque is not None:
+            raise InputError(f"torque limits need the links' masses, and the robot file gives none for {links} "
+                             "(no <inertial>): add them, or leave timing.torque_limit out", field="timing.torque_limit")
+        log.warning("%s: the robot file's effort limits are not checked: it gives no masses for %s", robot.name, links)
+        tau = np.full(n, np.inf)
     if need_acceleration and not np.all(np.isfinite(acc)):
         raise InputError("TOPP-RA timing needs acceleration limits (the model has none): give "
                          f"{n} values", field="timing.acceleration_limit")
@@ -425,17 +433,26 @@ def trajectory_dip(result: PlanResult, timed: TimedTrajectory | None) -> tuple[f
     return float(timed.clearance[k]), float(timed.t[k])
 
 
+def timing_limits(problem: Problem) -> TimingLimits | None:
+    """The limits the problem's time law keeps (None where it has none), checked: what `redplan
+    check` and `redplan plan` (before planning) validate."""
+    tm = problem.task.timing
+    if tm.method == "none" or problem.samples.N < 2:
+        return None
+    return resolve_limits(problem.robot, tm.velocity_limit, tm.acceleration_limit, tm.torque_limit,
+                          need_acceleration=tm.method == "toppra")
+
+
 def _time_plan(result: PlanResult) -> TimedTrajectory | None:
     pr = result.problem
     tm = pr.task.timing
-    if tm.method == "none" or pr.samples.N < 2:
+    limits = timing_limits(pr)
+    if limits is None:
         return None
     payload = tm.payload
     if payload is None:
         payload = next((float(t.bound.criterion.values["mass"]) for lv in pr.levels for t in lv.objectives
                         if t.bound.name == "payload_gravity"), 0.0)
-    limits = resolve_limits(pr.robot, tm.velocity_limit, tm.acceleration_limit, tm.torque_limit,
-                            need_acceleration=tm.method == "toppra")
     if tm.method == "path":
         return path_timing(pr.robot, result.Q, pr.samples.t, limits, dt=tm.dt, payload=payload)
     return toppra_timing(pr.robot, result.Q, pr.samples.s, pr.samples.t, limits, dt=tm.dt, payload=payload,

@@ -17,7 +17,7 @@ from typing import Any, ClassVar, Literal
 import casadi as ca
 import numpy as np
 
-from planner.errors import CriterionParameterError, UnknownNameError, shown
+from planner.errors import CriterionParameterError, NotApplicableError, UnknownNameError, shown
 from planner.model.collision import CollisionScene
 from planner.model.robots import Robot
 from planner.model.symbolic import SymbolicModel, UserQuantities
@@ -110,6 +110,7 @@ class Criterion(ABC):
     params: ClassVar[tuple[Param, ...]] = ()
     default_sense: ClassVar[Sense] = "min"
     senses: ClassVar[tuple[Sense, ...]] = ("min",)
+    needs_masses: ClassVar[bool] = False  # its formula has M(q) or G(q): the robot must have link masses
 
     def __init__(self, **values: Any) -> None:
         known = {p.name for p in self.params}
@@ -188,6 +189,12 @@ class Criterion(ABC):
         return False
 
     def bind(self, ctx: Context) -> BoundCriterion:
+        if self.needs_masses and ctx.robot.massless_links:
+            links = ctx.robot.massless_links
+            raise NotApplicableError(self.name, "criterion", (
+                f"it needs the links' masses, and the robot file gives none for {', '.join(links)} (no <inertial>): "
+                "add them to the file, or choose a criterion that needs no masses (manipulability, "
+                "mechanical_advantage, velocity_ratio, sensitivity, compliance, joint_limits, posture)"))
         expr = self.expression(ctx)
         return BoundCriterion(self, expr, ctx)
 

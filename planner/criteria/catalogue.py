@@ -59,6 +59,7 @@ class Gravity(Criterion):
     """
 
     name = "gravity"
+    needs_masses = True
     summary = "weighted squared gravity torque of the arm's own weight"
     formula = "G^T W G"
     unit = "N^2 m^2"
@@ -101,6 +102,7 @@ class JointInertia(Criterion):
     """
 
     name = "joint_inertia"
+    needs_masses = True
     summary = "hold one diagonal entry M_ii of the joint inertia matrix at a value"
     formula = "h = M_ii"
     unit = "kg m^2"
@@ -123,6 +125,7 @@ class InertiaCoupling(Criterion):
     """
 
     name = "inertia_coupling"
+    needs_masses = True
     summary = "sum of squared off-diagonal joint inertia entries"
     formula = "sum_{i!=j} M_ij^2"
     unit = "kg^2 m^4"
@@ -143,6 +146,7 @@ class EEMass(Criterion):
     """
 
     name = "ee_mass"
+    needs_masses = True
     summary = "effective mass felt at the end effector (times the Jacobian's gain)"
     formula = "sigma_1(J) / lambda_min(J M^-1 J^T)  |  sqrt(tr JJ^T) tr((J M^-1 J^T)^-1)"
     unit = "kg m"
@@ -287,6 +291,7 @@ class Impact(Criterion):
     """
 
     name = "impact"
+    needs_masses = True
     summary = "impulse of an impact along a surface normal"
     formula = "(1+e) |n^T v| / (n^T J M^-1 J^T n)"
     unit = "N s"

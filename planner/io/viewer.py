@@ -29,7 +29,8 @@ import pinocchio as pin
 from planner.errors import OutputError, shown
 from planner.io.destination import check_destination, commit, temporary_for
 from planner.io.planfile import PlanFile, read_plan
-from planner.model.collision import planar_link_geometry, urdf_geometry
+from planner.model.collision import planar_link_geometry
+from planner.model.robotfile import file_geometry
 from planner.model.robots import Robot
 from planner.model.sources import load_robot
 
@@ -103,7 +104,7 @@ def _geometry(robot: Robot) -> pin.GeometryModel:
     cylinder per link of a built-in planar arm."""
     if robot.source is None:
         return _planar_links(robot)
-    return urdf_geometry(robot, pin.GeometryType.VISUAL)
+    return file_geometry(robot, pin.GeometryType.VISUAL)
 
 
 def _planar_links(robot: Robot) -> pin.GeometryModel:

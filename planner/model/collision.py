@@ -24,8 +24,9 @@ import numpy as np
 import pinocchio as pin
 
 from planner import tolerances
-from planner.errors import InputError, MissingExtraError, UnknownNameError
+from planner.errors import InputError, UnknownNameError
 from planner.model.cover import CoverRows, SphereCover
+from planner.model.robotfile import file_geometry
 from planner.model.robots import Robot
 from planner.model.spheres import (
     RobotSpheres,
@@ -340,7 +341,12 @@ class CollisionScene:
 
 
 def _srdf(robot: Robot) -> Path | None:
-    """The SRDF next to a robot's URDF (example-robot-data: ../srdf/<name>.srdf)."""
+    """The robot's SRDF: the one given (`robot.srdf`), else the one next to its file
+    (example-robot-data: ../srdf/<name>.srdf)."""
+    if robot.srdf is not None:
+        if not robot.srdf.is_file():
+            raise InputError(f"SRDF file {str(robot.srdf)!r} does not exist", field="robot.srdf")
+        return robot.srdf
     if robot.source is None:
         return None
     folder = robot.source.parent.parent / "srdf"
@@ -351,30 +357,11 @@ def _srdf(robot: Robot) -> Path | None:
 def _robot_geometry(robot: Robot, link_radius: float) -> pin.GeometryModel:
     if robot.source is None:
         return _planar_capsules(robot, link_radius)
-    return urdf_geometry(robot, pin.GeometryType.COLLISION)
-
-
-def urdf_geometry(robot: Robot, kind: pin.GeometryType) -> pin.GeometryModel:
-    """A URDF robot's collision or visual geometry (`kind`), locked joints removed as its model
-    was; meshes found beside the URDF and in example-robot-data's folders."""
-    from planner.model.sources import erd_root
-
-    assert robot.source is not None
-    full = pin.buildModelFromUrdf(str(robot.source))
-    dirs = [str(robot.source.parent)]
-    try:
-        root = erd_root()
-        dirs += [str(root), str(root.parent), str(root.parent.parent)]
-    except MissingExtraError:  # a plain URDF: its own folder is enough
-        pass
-    geom = pin.buildGeomFromUrdf(full, str(robot.source), kind, package_dirs=dirs)
-    if not robot.locked:
-        return geom
-    q = pin.neutral(full)
-    for name, value in robot.locked.items():
-        q[full.joints[full.getJointId(name)].idx_q] = value
-    _, reduced = pin.buildReducedModel(full, geom, [full.getJointId(n) for n in robot.locked], q)
-    return reduced
+    geom = file_geometry(robot, pin.GeometryType.COLLISION)
+    if not geom.geometryObjects:
+        raise InputError(f"robot {robot.name!r} has no collision geometry (<collision> elements): an environment "
+                         "needs it to keep clear of obstacles", field="environment")
+    return geom
 
 
 def _planar_capsules(robot: Robot, radius: float) -> pin.GeometryModel:

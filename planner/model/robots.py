@@ -66,6 +66,11 @@ class Robot:
     sha256: str | None = None
     planar_chain: bool = False
     locked: Mapping[str, float] = field(default_factory=dict)
+    file_format: str | None = None  # "urdf" or "mjcf" for a robot read from a file
+    package_dirs: tuple[str, ...] = ()  # where the file's package:// meshes resolve
+    srdf: Path | None = None  # the SRDF given with it (None: looked for beside the file)
+    chain: tuple[str, ...] = ()  # the joints planned, from the base to the task frame
+    limit_sources: tuple[str, ...] = ()  # per joint: where its position limits come from (file, soft, task, none)
 
     # ---- sizes and names -------------------------------------------------
     @property
@@ -99,6 +104,18 @@ class Robot:
         if joint not in self.joint_names:
             raise UnknownNameError("joint", str(joint), self.joint_names, field=field)
         return self.joint_names.index(joint)
+
+    @cached_property
+    def massless_links(self) -> list[str]:
+        """The links (bodies) moved by a joint that carry no mass: the robot file has no
+        `<inertial>` for them (nor for anything fixed to them)."""
+        out = []
+        for j in self.joints:
+            if self.model.inertias[j.pin_id].mass <= 0.0:
+                body = next((f.name for f in self.model.frames if f.parentJoint == j.pin_id
+                             and f.type == pin.FrameType.BODY), self.model.names[j.pin_id])
+                out.append(body)
+        return out
 
     @cached_property
     def bounds(self) -> JointBounds:
@@ -222,7 +239,10 @@ class Robot:
                     field=f"{field}.{name}",
                 )
             lower[i], upper[i] = lo, hi
-        return replace(self, lower=lower, upper=upper)
+        sources = list(self.limit_sources or ["file"] * self.n)
+        for name in position:
+            sources[self.joint_index(name)] = "task"
+        return replace(self, lower=lower, upper=upper, limit_sources=tuple(sources))
 
     # ---- numerics (Pinocchio) ---------------------------------------------
     def frame_placement(self, q: np.ndarray, frame: str | None = None) -> pin.SE3:

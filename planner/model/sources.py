@@ -2,7 +2,7 @@
 
 - `planar`: the patent's planar arms, built in (`planar3r`, `planarNr`);
 - `example-robot-data`: robots of that package by name (the optional `[robots]` extra);
-- `urdf`: any URDF file, by path.
+- `file`: any URDF or MJCF file, by path (`planner.model.robotfile`).
 
 `load_robot(spec)` asks each source in order whether `spec` is its own; an unknown
 name is answered with the names that exist. Adding a source is one `RobotSource`
@@ -14,15 +14,16 @@ from __future__ import annotations
 import logging
 import re
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from planner import tolerances
 from planner.errors import InputError, MissingExtraError, UnknownNameError
-from planner.model.robots import Coordinates, Robot, joint_kind, robot_from_model
+from planner.model.robotfile import FileOptions, FileRequest, load_file_robot
+from planner.model.robots import Coordinates, Robot, robot_from_model
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +72,8 @@ class LoadRequest:
     masses: Sequence[float] | None
     base_dir: Path | None
     lock_angle_scale: float
+    frame: str | None = None
+    file_options: FileOptions = FileOptions()
 
 
 @dataclass(frozen=True)
@@ -157,40 +160,6 @@ def erd_root() -> Path:
     return root
 
 
-def _load_urdf(path: Path, lock: Mapping[str, float], *, field: str, angle_scale: float = 1.0,
-               scaled: frozenset[str] = frozenset()) -> tuple[pin.Model, dict[str, float]]:
-    """Model of a URDF with `lock` joints removed; values of the `scaled` revolute joints are
-    multiplied by `angle_scale` (a task file's angle unit), the others are SI."""
-    try:
-        model = pin.buildModelFromUrdf(str(path))
-    except (RuntimeError, ValueError) as exc:
-        raise InputError(f"cannot read URDF {path}: {exc}", field=field) from exc
-    if not lock:
-        return model, {}
-    ids = []
-    locked: dict[str, float] = {}
-    ref = pin.neutral(model)
-    names = list(model.names)
-    for jname, value in lock.items():
-        if jname not in names:
-            raise UnknownNameError("joint", jname, names[1:], field="robot.lock")
-        jid = model.getJointId(jname)
-        jm = model.joints[jid]
-        if jm.nq != 1:
-            raise InputError(f"only single-DOF joints can be locked, not {jname!r}", field="robot.lock")
-        unit = angle_scale if jname in scaled and joint_kind(jm)[0] != "prismatic" else 1.0
-        value = float(value) * unit
-        lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
-        # a URDF without limits has lo >= hi
-        if lo < hi and not lo - tolerances.IN_LIMITS <= value <= hi + tolerances.IN_LIMITS:
-            raise InputError(f"{jname} locked at {value / unit:.6g} lies outside its limits "
-                             f"[{lo / unit:.6g}, {hi / unit:.6g}]", field=f"robot.lock.{jname}")
-        ref[jm.idx_q] = float(value)
-        locked[jname] = float(value)
-        ids.append(jid)
-    return pin.buildReducedModel(model, ids, ref), locked
-
-
 def _load_planar(req: LoadRequest) -> Robot:
     if req.lock:
         raise InputError("planar arms have no joints to lock", field="robot.lock")
@@ -199,60 +168,57 @@ def _load_planar(req: LoadRequest) -> Robot:
     return planar_arm(int(m.group(1)), req.lengths, req.masses)
 
 
+def _file_request(req: LoadRequest, path: Path, name: str, **defaults: Any) -> FileRequest:
+    return FileRequest(path=path, name=name, lock=dict(req.lock), lock_angle_scale=req.lock_angle_scale,
+                       frame=req.frame, options=req.file_options, **defaults)
+
+
 def _load_erd(req: LoadRequest) -> Robot:
     rel, default_frame, default_lock = ERD_ROBOTS[req.spec]
-    path = erd_root() / rel
-    merged = {**default_lock, **dict(req.lock)}
-    model, locked = _load_urdf(path, merged, field="robot.model", angle_scale=req.lock_angle_scale,
-                               scaled=frozenset(req.lock))
-    return robot_from_model(model, name=req.spec, frame=default_frame, source=path, locked=locked)
+    root = erd_root()
+    opt = req.file_options
+    opt = replace(opt, package_paths=(*opt.package_paths, root, root.parent, root.parent.parent))
+    file = _file_request(replace(req, file_options=opt), root / rel, req.spec, default_frame=default_frame,
+                         default_lock=default_lock)
+    return load_file_robot(file)
 
 
-def _load_urdf_file(req: LoadRequest) -> Robot:
+def _load_robot_file(req: LoadRequest) -> Robot:
     path = Path(req.spec)
     if not path.is_absolute() and req.base_dir is not None:
         path = req.base_dir / path
-    if not path.is_file():
-        raise InputError(f"URDF file {str(path)!r} does not exist", field="robot.model")
-    model, locked = _load_urdf(path, dict(req.lock), field="robot.model", angle_scale=req.lock_angle_scale,
-                               scaled=frozenset(req.lock))
-    # default task frame: the last frame of the model (usually the tool)
-    return robot_from_model(model, name=path.stem, frame=model.frames[len(model.frames) - 1].name, source=path,
-                            locked=locked)
+    return load_file_robot(_file_request(req, path, path.stem))
 
 
 register_robot_source(RobotSource("planar", lambda: ["planar3r", "planar<N>r"], lambda s: bool(_PLANAR.match(s)),
                                   _load_planar))
 register_robot_source(RobotSource("example-robot-data", lambda: list(ERD_ROBOTS), lambda s: s in ERD_ROBOTS,
                                   _load_erd))
-register_robot_source(RobotSource("urdf", lambda: ["path/to/robot.urdf"],
-                                  lambda s: s.endswith(".urdf") or "/" in s, _load_urdf_file))
+register_robot_source(RobotSource("file", lambda: ["path/to/robot.urdf", "path/to/robot.xml (MJCF)"],
+                                  lambda s: s.lower().endswith((".urdf", ".xml", ".mjcf")) or "/" in s,
+                                  _load_robot_file))
 
 
 def robot_names() -> list[str]:
     return ["planar3r", "planarNr (N >= 1)", *ERD_ROBOTS]
 
 
-def load_robot(
-    spec: str,
-    *,
-    frame: str | None = None,
-    lock: Mapping[str, float] | None = None,
-    coordinates: Coordinates = "relative",
-    lengths: Sequence[float] | None = None,
-    masses: Sequence[float] | None = None,
-    base_dir: Path | None = None,
-    lock_angle_scale: float = 1.0,
-) -> Robot:
-    """Load a robot by built-in name, example-robot-data name or URDF path.
+def load_robot(spec: str, *, frame: str | None = None, lock: Mapping[str, float] | None = None,
+               coordinates: Coordinates = "relative", lengths: Sequence[float] | None = None,
+               masses: Sequence[float] | None = None, base_dir: Path | None = None, lock_angle_scale: float = 1.0,
+               **file_options: Any) -> Robot:
+    """Load a robot by built-in name, example-robot-data name or robot file (URDF, MJCF).
 
     `lock` values are in SI units (rad or m), except that revolute ones are multiplied by
     `lock_angle_scale` (pi / 180 for a task file in degrees). Default locks of example-robot-data
-    robots (grippers, fingers) are kept unless overridden by name.
+    robots (grippers, fingers) are kept unless overridden by name. `file_options`: `base`,
+    `tool`, `limits`, `payload`, `package_paths`, `srdf` of a robot file
+    (`planner.model.robotfile`).
     """
-    req = LoadRequest(spec, dict(lock or {}), lengths, masses, base_dir, lock_angle_scale)
+    req = LoadRequest(spec, dict(lock or {}), lengths, masses, base_dir, lock_angle_scale, frame,
+                      FileOptions(**file_options))
     source = next((s for s in ROBOT_SOURCES if s.claims(spec)), None)
     if source is None:
-        valid = [n for s in ROBOT_SOURCES if s.name != "urdf" for n in s.names()]
+        valid = [n for s in ROBOT_SOURCES if s.name != "file" for n in s.names()]
         raise UnknownNameError("robot", spec, valid, field="robot.model")
     return source.load(req).with_frame(frame).with_coordinates(coordinates)

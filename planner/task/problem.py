@@ -12,6 +12,7 @@ import logging
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -21,12 +22,13 @@ from planner.criteria import CATALOGUE, BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
 from planner.errors import CriterionParameterError, InputError, NotApplicableError
 from planner.model.collision import CollisionScene, ObstacleSpec, obstacle
+from planner.model.robotfile import Payload, Tool
 from planner.model.robots import Robot
 from planner.model.sources import load_robot
 from planner.model.symbolic import SymbolicModel
 from planner.model.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
 from planner.task.paths import PathSamples, sample_path
-from planner.task.schema import TaskFile
+from planner.task.schema import RobotSpec, TaskFile
 
 log = logging.getLogger(__name__)
 
@@ -305,7 +307,7 @@ def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:
         rs.model, frame=rs.frame, lock=rs.lock or None,
         lock_angle_scale=a,  # lock values of revolute joints are in the file's angle unit
         lengths=rs.links.lengths if rs.links else None, masses=rs.links.masses if rs.links else None,
-        base_dir=base_dir,
+        base_dir=base_dir, **_file_options(rs, a, base_dir),
     ).with_coordinates(rs.joint_coordinates)
     if not rs.joint_limits:
         return robot
@@ -315,6 +317,18 @@ def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:
         s = a if kinds.get(k, "revolute") != "prismatic" else 1.0
         lim[k] = (lo * s, hi * s)
     return robot.with_limits(lim)
+
+
+def _file_options(rs: RobotSpec, a: float, base_dir: Path) -> dict[str, Any]:
+    """The robot-file keys of `robot` for `load_robot` (SI; paths relative to the task file)."""
+    if not (rs.base or rs.tool or rs.payload or rs.package_paths or rs.srdf or rs.limits != "soft"):
+        return {}
+    tool = None if rs.tool is None else Tool(rs.tool.parent, rs.tool.position,
+                                            (rs.tool.rpy[0] * a, rs.tool.rpy[1] * a, rs.tool.rpy[2] * a), rs.tool.name)
+    payload = None if rs.payload is None else Payload(rs.payload.mass, rs.payload.com, rs.payload.inertia)
+    return {"base": rs.base, "tool": tool, "limits": rs.limits, "payload": payload,
+            "package_paths": tuple(base_dir / p for p in rs.package_paths),
+            "srdf": None if rs.srdf is None else base_dir / rs.srdf}
 
 
 def _start(task: TaskFile, robot: Robot, a: float) -> np.ndarray | None:

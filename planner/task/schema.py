@@ -62,6 +62,26 @@ class Links(Strict):
     """Link masses [kg] of a built-in planar arm (uniform rods; default 10 kg each)."""
 
 
+class ToolSpec(Strict):
+    parent: str
+    """The frame the tool is fixed to."""
+    position: tuple[Num, Num, Num] = (0.0, 0.0, 0.0)
+    """The tool frame's origin [m] in the parent frame."""
+    rpy: tuple[Num, Num, Num] = (0.0, 0.0, 0.0)
+    """The tool frame's orientation in the parent frame as roll, pitch, yaw (file angle unit)."""
+    name: str = "tool"
+    """The tool frame's name (robot.frame names it; the default task frame)."""
+
+
+class PayloadSpec(Strict):
+    mass: Annotated[Num, Field(gt=0)]
+    """Mass [kg] of a rigid body fixed to the task frame."""
+    com: tuple[Num, Num, Num] = (0.0, 0.0, 0.0)
+    """Its centre of mass [m] in the task frame."""
+    inertia: tuple[Num, Num, Num, Num, Num, Num] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    """Its inertia about the centre of mass [kg m^2]: ixx, iyy, izz, ixy, ixz, iyz in the task frame's axes."""
+
+
 class RobotSpec(Strict):
     model: str
     """planar3r or planarNr (built in), an example-robot-data name (panda, ur5, ...), or a path to a URDF file."""
@@ -77,6 +97,18 @@ class RobotSpec(Strict):
     """Joint limits that replace the model's, name -> [lower, upper] (file angle unit)."""
     links: Links | None = None
     """Link lengths and masses of a built-in planar arm."""
+    package_paths: list[str] = Field(default_factory=list)
+    """Folders that hold the packages a robot file's package://NAME/... meshes name (relative to the task file)."""
+    base: str | None = None
+    """The frame the planned chain starts from; the joints above it are locked (default: the model's root)."""
+    tool: ToolSpec | None = None
+    """A fixed tool frame added to the robot."""
+    srdf: str | None = None
+    """The SRDF whose disabled collision pairs are not checked (default: found beside the robot file)."""
+    limits: Literal["soft", "hard"] = "soft"
+    """soft: a URDF joint's safety_controller soft limits where given; hard: its limit tags."""
+    payload: PayloadSpec | None = None
+    """A rigid body fixed to the task frame (dynamics, gravity and torques)."""
 
 
 class Line(Strict):
@@ -354,7 +386,8 @@ def task_schema() -> dict[str, Any]:
 # ---------------------------------------------------------------------------
 
 _MODELS: dict[str, type[BaseModel]] = {
-    "": TaskFile, "robot": RobotSpec, "robot.links": Links, "path": PathSpec, "path.line": Line,
+    "": TaskFile, "robot": RobotSpec, "robot.links": Links, "robot.tool": ToolSpec, "robot.payload": PayloadSpec,
+    "path": PathSpec, "path.line": Line,
     "path.circle": Circle, "path.waypoints": Waypoint, "initial": Initial, "redundancy": Redundancy,
     "redundancy.tasks": TaskEntry, "timing": Timing, "environment": Environment, "environment.obstacles": Obstacle,
 }
