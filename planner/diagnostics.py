@@ -54,6 +54,7 @@ class NoteKind(str, Enum):
     OBSTACLE_DETOUR = "obstacle_detour"  # keeping clear raised the criterion much: a global search may do better
     REPEATED = "repeated"  # the plan of one run of a repeated path, run every cycle
     REFINED = "refined"  # planned again with more samples: the timed trajectory cut into the margin
+    HELD_AT_LIMIT = "held_at_limit"  # the interpolated trajectory passed a joint limit: held at the limit there
 
 
 NOTE_DATA: dict[NoteKind, dict[str, str]] = {
@@ -87,6 +88,8 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
     NoteKind.REPEATED: {"runs": "times the first run is run"},
     NoteKind.REFINED: {"clearance": "m, the trajectory's smallest clearance with half the samples",
                        "time": "s, where", "samples": "samples planned"},
+    NoteKind.HELD_AT_LIMIT: {"largest": "rad | m, the largest overshoot", "samples": "trajectory samples held",
+                             "joints": "the joints held"},
 }
 
 

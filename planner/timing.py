@@ -335,16 +335,34 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
         t = np.arange(0.0, duration, dt)
         if duration - t[-1] > tolerances.SAME_TIME:
             t = np.append(t, duration)
-        q, qd, qdd = traj(t), traj(t, 1), traj(t, 2)
+        q, qd, qdd, held = within_bounds(robot, traj(t), traj(t, 1), traj(t, 2))
         tau, usage = verify(dyn, q, qd, qdd, limits)
         over = {k: v for k, v in usage.items() if v > 1 + VERIFY_RTOL}
         if not over:
-            return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, notes)
+            return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, notes + held)
         for k, v in over.items():
             scale[k] *= 0.995 / v
         notes.append(Note(NoteKind.TIMING_RETRY, f"the timed trajectory's verification found {_uses(over)}; "
                           "re-solved with tightened limits", data={"over": dict(over)}))
     raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {_uses(over)}")
+
+
+def within_bounds(robot: Robot, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Note]]:
+    """The trajectory's samples within the joint limits: the interpolating spline through path
+    samples held at a limit overshoots it between them (by up to about 1e-3 rad); there the
+    joint is held at the limit (q the bound, qd = qdd = 0). A note gives the largest overshoot."""
+    lo, hi = robot.bounds.lower, robot.bounds.upper
+    over = np.maximum(q - hi, lo - q)
+    bad = over > 0
+    if not bad.any():
+        return q, qd, qdd, []
+    q, qd, qdd = np.clip(q, lo, hi), np.where(bad, 0.0, qd), np.where(bad, 0.0, qdd)
+    joints = [robot.joint_names[j] for j in np.flatnonzero(bad.any(axis=0))]
+    note = Note(NoteKind.HELD_AT_LIMIT, f"the interpolated trajectory passed the limits of {', '.join(joints)} by up "
+                f"to {float(over.max()):.3g} (rad|m) between path samples; held at the limit there",
+                (), {"largest": float(over.max()), "samples": int(bad.any(axis=1).sum()), "joints": joints})
+    return q, qd, qdd, [note]
 
 
 def _uses(over: dict[str, float]) -> str:
@@ -404,12 +422,12 @@ def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingL
     t = np.arange(t_path[0], t_path[-1], dt)
     if t_path[-1] - t[-1] > tolerances.SAME_TIME:
         t = np.append(t, t_path[-1])
-    q, qd, qdd = spline(t), spline(t, 1), spline(t, 2)
+    q, qd, qdd, held = within_bounds(robot, spline(t), spline(t, 1), spline(t, 2))
     tau, usage = verify(dyn, q, qd, qdd, limits)
     notes = [Note(NoteKind.TIMING_LIMITS, f"the path's time law uses {k} up to {v:.3g} x its limit",
                   data={"limit": k, "ratio": v})
              for k, v in usage.items() if v > 1 + VERIFY_RTOL]
-    return TimedTrajectory("path", t - t[0], q, qd, qdd, tau, limits, usage, notes=notes)
+    return TimedTrajectory("path", t - t[0], q, qd, qdd, tau, limits, usage, notes=notes + held)
 
 
 def time_plan(result: PlanResult) -> TimedTrajectory | None:

@@ -5,9 +5,10 @@
 - `json`: the same samples plus the plan's metadata (robot, frame, joint names,
   the limits used, status, the source task);
 - `ros2-bag`: a ROS 2 bag folder, MCAP storage, written with `rosbags`:
-  `/joint_trajectory` (trajectory_msgs/msg/JointTrajectory, one message, one
-  point per sample) and `/joint_states` (sensor_msgs/msg/JointState, one message
-  per sample, header stamps t0 + t with t0 the plan's creation time).
+  `/joint_trajectory` (trajectory_msgs/msg/JointTrajectory, one message, header
+  stamp 0 — "start on receipt" for a ros2_control trajectory controller — one point
+  per sample, time_from_start from 0) and `/joint_states` (sensor_msgs/msg/JointState,
+  one message per sample, header stamps t0 + t with t0 the plan's creation time).
 
 Every export is written under a temporary name next to its destination and
 renamed when complete. An existing destination is replaced only when it is an
@@ -142,10 +143,13 @@ def _write_bag(plan: PlanFile, out: Path) -> None:
     def header_at(t: float) -> Any:
         return T["std_msgs/msg/Header"](stamp=stamp(t), frame_id="")
 
+    first = float(rows[0][0]) if len(rows) else 0.0
     points = [T["trajectory_msgs/msg/JointTrajectoryPoint"](
         positions=r[1 : 1 + n], velocities=r[1 + n : 1 + 2 * n], accelerations=r[1 + 2 * n : 1 + 3 * n],
-        effort=r[1 + 3 * n :], time_from_start=duration(float(r[0]))) for r in rows]
-    traj = T["trajectory_msgs/msg/JointTrajectory"](header=header_at(0.0), joint_names=names, points=points)
+        effort=r[1 + 3 * n :], time_from_start=duration(float(r[0]) - first)) for r in rows]
+    # stamp 0: a trajectory controller starts it on receipt (a stamp in the past reads as "started late")
+    now = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
+    traj = T["trajectory_msgs/msg/JointTrajectory"](header=now, joint_names=names, points=points)
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c_traj = w.add_connection("/joint_trajectory", traj.__msgtype__, typestore=ts)
         w.write(c_traj, t0, ts.serialize_cdr(traj, traj.__msgtype__))

@@ -10,7 +10,8 @@ What the file leaves to interpretation is decided here, and said:
   position limits; `hard` keeps the `<limit>` ones. Each limit's source is recorded;
 - missing or placeholder data is never used as if given: an effort or velocity limit of 0
   (or none) is "not given" (a warning where the file writes 0), a free joint whose lower and
-  upper limits are equal is an error, a velocity limit above `PLAUSIBLE_SPEED` a warning;
+  upper limits are equal has placeholder limits (a task must give its range or lock it), a
+  velocity limit above `PLAUSIBLE_SPEED` a warning;
   links without mass are listed (`Robot.massless_links`) for the criteria that need them;
 - `payload`: a rigid body fixed to the task frame, part of the model's dynamics.
 """
@@ -92,6 +93,7 @@ class JointFacts:
     mimic: tuple[str, float, float] | None = None  # leader, multiplier, offset
     effort_zero: bool = False  # effort="0" written
     velocity_zero: bool = False  # velocity="0" written
+    range_given: bool = False  # lower and upper written (a URDF without them means no limits)
 
 
 def file_format(path: Path) -> str:
@@ -132,7 +134,8 @@ def joint_facts(path: Path, kind: str) -> dict[str, JointFacts]:
         if mimic is not None and mimic.get("joint"):
             leader = (str(mimic.get("joint")), _number(mimic.get("multiplier", "1"), name),
                       _number(mimic.get("offset", "0"), name))
-        out[name] = JointFacts(soft, leader, _is_zero(limit, "effort"), _is_zero(limit, "velocity"))
+        given = limit is not None and limit.get("lower") is not None and limit.get("upper") is not None
+        out[name] = JointFacts(soft, leader, _is_zero(limit, "effort"), _is_zero(limit, "velocity"), given)
     return out
 
 
@@ -299,11 +302,10 @@ def _checked_limits(robot: Robot, facts: Mapping[str, JointFacts], limits: str) 
     sources = []
     for i, j in enumerate(robot.joints):
         lo, hi = robot.model.lowerPositionLimit[j.idx_q], robot.model.upperPositionLimit[j.idx_q]
-        if j.kind != "continuous" and np.isfinite(lo) and lo == hi:
-            raise InputError(f"joint {j.name!r} has equal lower and upper limits ({lo:.6g}): it cannot move; lock "
-                             f"it (robot.lock.{j.name}) or give its range (robot.joint_limits.{j.name})",
-                             field="robot.model")
         fact = facts.get(j.name, JointFacts())
+        if j.kind != "continuous" and fact.range_given and lo == hi:
+            sources.append("placeholder")  # equal limits: not a range (`Robot.placeholder_limits`)
+            continue
         source = "file" if np.isfinite(lower[i]) else "none"
         if limits == "soft" and fact.soft is not None and np.isfinite(lower[i]):
             lower[i], upper[i] = max(lower[i], fact.soft[0]), min(upper[i], fact.soft[1])

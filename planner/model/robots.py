@@ -105,6 +105,11 @@ class Robot:
             raise UnknownNameError("joint", str(joint), self.joint_names, field=field)
         return self.joint_names.index(joint)
 
+    @property
+    def placeholder_limits(self) -> list[str]:
+        """The joints whose file gives equal lower and upper limits: no range (a placeholder)."""
+        return [j.name for j, src in zip(self.joints, self.limit_sources, strict=False) if src == "placeholder"]
+
     @cached_property
     def massless_links(self) -> list[str]:
         """The links (bodies) moved by a joint that carry no mass: the robot file has no

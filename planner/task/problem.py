@@ -309,6 +309,17 @@ def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:
         lengths=rs.links.lengths if rs.links else None, masses=rs.links.masses if rs.links else None,
         base_dir=base_dir, **_file_options(rs, a, base_dir),
     ).with_coordinates(rs.joint_coordinates)
+    robot = _task_limits(robot, rs, a)
+    if robot.placeholder_limits:
+        name = robot.placeholder_limits[0]
+        raise InputError(f"the robot file gives {', '.join(robot.placeholder_limits)} equal lower and upper limits, "
+                         f"a placeholder, not a range: give the range (robot.joint_limits.{name}, the file's angle "
+                         f"unit) or lock the joint (robot.lock.{name})", field=f"robot.joint_limits.{name}")
+    return robot
+
+
+def _task_limits(robot: Robot, rs: RobotSpec, a: float) -> Robot:
+    """The robot with the task's `joint_limits` (`a`: radians per file angle unit)."""
     if not rs.joint_limits:
         return robot
     kinds = {j.name: j.kind for j in robot.joints}

@@ -83,6 +83,9 @@ def test_ros2_bag_read_back_by_rosbags(plan_file, tmp_path):
             msg = ts.deserialize_cdr(raw, con.msgtype)
             if con.topic == "/joint_trajectory":
                 assert list(msg.joint_names) == ["q1", "q2", "q3"]
+                assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (0, 0)  # start on receipt
+                first = msg.points[0].time_from_start
+                assert (first.sec, first.nanosec) == (0, 0)
                 got = np.array([[p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec, *p.positions,
                                  *p.velocities, *p.accelerations, *p.effort] for p in msg.points])
                 np.testing.assert_allclose(got, traj, rtol=0, atol=1e-9)

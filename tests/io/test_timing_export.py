@@ -176,3 +176,22 @@ def test_urdf_limits_are_the_defaults(tmp_path):
     lim = out.timed.limits
     np.testing.assert_allclose(lim.velocity, load_robot("panda").velocity_limit)
     np.testing.assert_allclose(lim.torque, [87, 87, 87, 87, 12, 12, 12])
+
+
+def test_the_timed_trajectory_never_passes_a_joint_limit():
+    """Talos's left arm: a joint limit holds the optimum over the path's end, and the cubic
+    spline through those samples overshoots the limit between them by about 1e-4 rad. The
+    written trajectory holds the joint at its limit there (and says so)."""
+    from planner.api import plan_and_time
+    from planner.diagnostics import NoteKind
+    from planner.task.load import load_problem
+    from tests.helpers import ROOT
+
+    pr = load_problem(ROOT / "problems" / "robots" / "talos_manipulability.yaml")
+    _, tm = plan_and_time(pr)
+    assert pr.robot.bounds.contains(tm.q, 0.0).all()
+    (note,) = [n for n in tm.notes if n.kind is NoteKind.HELD_AT_LIMIT]
+    assert 1e-6 < note.data["largest"] < 1e-3 and note.data["joints"] == ["arm_left_2_joint"]
+    i = pr.robot.joint_index("arm_left_2_joint")
+    at = np.isclose(tm.q[:, i], pr.robot.upper[i], atol=1e-12) | np.isclose(tm.q[:, i], pr.robot.lower[i], atol=1e-12)
+    assert (at & (tm.qd[:, i] == 0.0) & (tm.qdd[:, i] == 0.0)).sum() >= note.data["samples"]

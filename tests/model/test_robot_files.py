@@ -166,10 +166,14 @@ def test_zero_and_implausible_drive_limits_are_not_given_and_said(tmp_path, capl
     assert res.exit_code == 2 and "timing.velocity_limit" in res.output, res.output
 
 
-def test_a_free_joint_with_equal_limits_is_refused_unless_locked(tmp_path):
+def test_a_free_joint_with_equal_limits_is_refused_unless_given_a_range_or_locked(tmp_path):
     path = _write(tmp_path, arm_urdf(lower4="0"))
-    with pytest.raises(InputError, match="equal lower and upper limits"):
-        load_robot(str(path), frame="hand")
+    assert load_robot(str(path), frame="hand").placeholder_limits == ["j4"]  # listed, not used as a range
+    res = _run(tmp_path, _task("arm4.urdf", frame="hand"), "check")
+    assert res.exit_code == 2 and "robot.joint_limits.j4" in res.output and "placeholder" in res.output, res.output
+    given = _task("arm4.urdf", frame="hand", joint_limits={"j4": [-90, 90]})
+    res = _run(tmp_path, given, "check")
+    assert res.exit_code == 0 and "j4 [-1.5708, 1.5708] (task)" in res.output, res.output
     assert load_robot(str(path), frame="hand", lock={"j4": 0.0}).joint_names == ["j1", "j2", "j3"]
 
 

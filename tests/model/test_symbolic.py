@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from planner.model.robots import robot_from_model
 from planner.model.sources import load_robot
 from planner.model.symbolic import SymbolicModel
 from tests.conftest import random_q
@@ -68,7 +69,8 @@ def test_mass_matrix_of_a_branched_tree_matches_pinocchio(tmp_path):
     composite-rigid-body entries across the branches are zero, the rest Pinocchio's."""
     path = tmp_path / "branched.urdf"
     path.write_text(BRANCHED)
-    robot = load_robot(str(path), frame="left_hand")
+    # the whole tree (load_robot would lock the branch off the task frame's chain)
+    robot = robot_from_model(pin.buildModelFromUrdf(str(path)), name="branched", frame="left_hand")
     f = SymbolicModel(robot).functions
     data = robot.model.createData()
     for q in random_q(robot, np.random.default_rng(8), 30):
