@@ -54,6 +54,7 @@ class NoteKind(str, Enum):
     OBSTACLE_DETOUR = "obstacle_detour"  # keeping clear raised the criterion much: a global search may do better
     REPEATED = "repeated"  # the plan of one run of a repeated path, run every cycle
     REFINED = "refined"  # planned again with more samples: the timed trajectory cut into the margin
+    BRANCH_BLOCKED = "branch_blocked"  # the start's branch could not keep the margin: the global search's plan
     HELD_AT_LIMIT = "held_at_limit"  # the interpolated trajectory passed a joint limit: held at the limit there
 
 
@@ -63,7 +64,10 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
                                "branches": "branches followed to the path's end",
                                "sums": "their criteria summed over the samples",
                                "ended": "how the global optimum's branch ended: fold | unreachable",
-                               "ended_sample": "where it ended", "ended_time": "s"},
+                               "ended_sample": "where it ended", "ended_time": "s",
+                               "penetrated": "link|obstacle the global optimum comes too close to",
+                               "global_clearance": "m, its clearance", "cost": "objective given up to keep clear",
+                               "sampled": "configurations sampled on the self-motion manifold"},
     NoteKind.GLOBAL_SEARCH: {},
     NoteKind.BRANCH_SWITCH: {"count": "samples solved by the per-sample optimiser"},
     NoteKind.STEP_WINDOWS: {},
@@ -88,6 +92,8 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
     NoteKind.REPEATED: {"runs": "times the first run is run"},
     NoteKind.REFINED: {"clearance": "m, the trajectory's smallest clearance with half the samples",
                        "time": "s, where", "samples": "samples planned"},
+    NoteKind.BRANCH_BLOCKED: {"clearance": "m, the local plan's smallest", "pair": "link|obstacle there",
+                              "sample": "where", "taken": "local | global", "reason": "why the global search failed"},
     NoteKind.HELD_AT_LIMIT: {"largest": "rad | m, the largest overshoot", "samples": "trajectory samples held",
                              "joints": "the joints held"},
 }

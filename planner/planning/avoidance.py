@@ -18,11 +18,9 @@ import casadi as ca
 import numpy as np
 
 from planner import tolerances
-from planner.errors import ClearanceError
 from planner.model.collision import CoverRows
 from planner.model.spheres import CLEARANCE_SOFTNESS, smooth_min
 from planner.planning.planner import Planner
-from planner.solve.initial import Candidate, StartSearch
 
 
 class ClearanceFunctionKey(NamedTuple):
@@ -77,31 +75,6 @@ def holding(planner: Planner, pairs: list[str], held: np.ndarray) -> list[str]:
     obstacle_names = {o.name for o in scene.specs}
     return sorted({b if b in obstacle_names else f"{a} against {b}"
                    for a, b in (pairs[k].split("|") for k in held.tolist())})
-
-
-def clear_candidates(planner: Planner, search: StartSearch) -> list[Candidate]:
-    """`initial: optimal` among obstacles: the optima at s_0 that keep the margin, and for
-    those that do not, the constrained optimum from them (the clearance rows >= 0, Ipopt),
-    best first. ClearanceError (sample 0) where none keeps it."""
-    pr = planner.problem
-    scene = pr.scene
-    assert scene is not None
-    out: list[Candidate] = []
-    for cand in search.candidates:
-        if scene.clearance(cand.q[None]).distance[0] >= pr.margin:
-            out.append(cand)
-            continue
-        q = constrained_start(planner, cand.q)
-        if q is not None and scene.clearance(q[None]).distance[0] >= pr.margin - tolerances.TASK:
-            out.append(Candidate(q, planner.solver.optimiser.objective(q, pr.params[0])))
-    if not out:
-        c = scene.clearance(search.q[None])
-        link, other = c.pair[0].split("|")
-        raise ClearanceError(f"no configuration at the path's first point keeps environment.margin "
-                             f"({pr.margin:g} m)"
-                             f" from {other}: the best optimum there brings {link} within {c.distance[0]:.3g} m",
-                             pair=c.pair[0], distance=float(c.distance[0]), sample=0, time=float(pr.samples.t[0]))
-    return sorted(out, key=lambda c: c.value)
 
 
 def constrained_start(planner: Planner, q0: np.ndarray) -> np.ndarray | None:

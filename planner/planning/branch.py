@@ -23,6 +23,7 @@ import numpy as np
 
 from planner.diagnostics import Note, NoteKind, sample_ranges
 from planner.errors import UnreachablePathError
+from planner.planning.clear_starts import ClearStart
 from planner.planning.planner import Planner, Progress
 from planner.planning.state import Branch, Run, Solution, Stepped
 from planner.solve.globalsearch import global_continuation
@@ -76,6 +77,8 @@ def branch(sol: Solution, run: Run) -> Stepped:
     sol.times.initial += sum(f.seconds for f in reached) - chosen.seconds
     sol.times.continuation = chosen.seconds
     note = _start_note(sol.candidates[0], chosen.candidate, ended, sums, i)
+    if sol.cleared is not None:
+        note = _cleared(note, sol.cleared, chosen.candidate)
     return Stepped(dataclasses.replace(sol, planner=chosen.planner, branch=chosen.branch), (note, *chosen.notes))
 
 
@@ -139,3 +142,20 @@ def _start_note(best: Candidate, cand: Candidate, ended: Ended | None, sums: lis
         text += (f"; of the {len(sums)} branches that reach the path's end, this one has the least criterion "
                  f"summed over the samples ({sums[i]:.6g}; next {others:.6g})")
     return Note(NoteKind.INITIAL_OPTIMAL, text, (), data)
+
+
+def _cleared(note: Note, cleared: ClearStart, cand: Candidate) -> Note:
+    """The start note where the global optimum at s_0 does not keep the margin."""
+    link, other = cleared.pair.split("|")
+    how = (f"penetrates {other} with {link} by {-cleared.clearance:.3g} m" if cleared.clearance < 0
+           else f"comes within {cleared.clearance:.3g} m of {other} with {link}")
+    rise = cand.value - cleared.global_value
+    text = (f"initial configuration: the global optimum at s_0 {how}; the start is the best configuration "
+            f"keeping environment.margin (objective {cand.value:.6g} against {cleared.global_value:.6g})")
+    if cleared.sampled:
+        text += f", found among {cleared.sampled} configurations sampled on the self-motion manifold"
+    head = "over the self-motion manifold"
+    rest = note.text.split(head, 1)[1] if head in note.text else ""
+    data = {**note.data, "penetrated": cleared.pair, "global_clearance": cleared.clearance, "cost": rise,
+            "sampled": cleared.sampled}
+    return Note(NoteKind.INITIAL_OPTIMAL, text + rest, note.samples, data)

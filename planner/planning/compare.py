@@ -16,6 +16,8 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import numpy as np
+
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind
 from planner.errors import PlanningError
@@ -24,6 +26,9 @@ from planner.planning.state import Run, Solution, Stepped
 
 
 def compare(sol: Solution, run: Run) -> Stepped:
+    blocked = _blocked(sol, run)
+    if blocked is not None:
+        return blocked
     detours = [n for n in sol.notes if n.kind is NoteKind.OBSTACLE_DETOUR and n.data["rise"] > DETOUR_HINT]
     if not detours or sol.origin.problem.options.search != "local":
         return Stepped(sol)
@@ -55,3 +60,32 @@ def _revised(sol: Solution, note: Note, text: str, data: dict[str, object]) -> S
     """`sol` with `note` replaced, in place, by one of the given text and more data."""
     notes = tuple(Note(n.kind, text, n.samples, {**n.data, **data}) if n is note else n for n in sol.notes)
     return dataclasses.replace(sol, notes=notes)
+
+
+def _blocked(sol: Solution, run: Run) -> Stepped | None:
+    """One free direction, `search: local`: a local plan that the obstacle pass could not keep
+    clear (its branch blocked) is planned by the global branch search, whose nodes keep the
+    margin; its plan is taken where it keeps the margin (else step `verify` reports the local
+    plan's obstacle). None where the local plan keeps the margin or this does not apply."""
+    pr, local = sol.origin.problem, sol.need_result()
+    if pr.scene is None or pr.r != 1 or pr.options.search != "local":
+        return None
+    c = pr.scene.clearance(local.Q)
+    k = int(np.argmin(c.distance))
+    if c.distance[k] >= pr.margin - tolerances.TASK:
+        return None
+    data = {"clearance": float(c.distance[k]), "pair": c.pair[k], "sample": k}
+    t0 = time.perf_counter()
+    try:
+        other = run.plan(sol.origin.global_planner, run.settings, run.progress)
+    except PlanningError as exc:
+        local.times.compared += time.perf_counter() - t0
+        note = Note(NoteKind.BRANCH_BLOCKED, f"the start's branch comes to {c.distance[k]:.3g} m ({c.pair[k]}) at "
+                    f"sample {k}, and the global branch search found no plan either: {exc}", (k,),
+                    {**data, "taken": "local", "reason": str(exc)})
+        return Stepped(sol, (note,))
+    other.times.compared += local.times.total
+    note = Note(NoteKind.BRANCH_BLOCKED, f"the start's branch comes to {c.distance[k]:.3g} m ({c.pair[k]}) at sample "
+                f"{k}, closer than environment.margin; this plan is the global branch search's, whose nodes keep it",
+                (k,), {**data, "taken": "global"})
+    return Stepped(dataclasses.replace(sol, result=other, notes=tuple(other.notes)), (note,))

@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 
 CALIBRATION_ROUNDS = 1  # window solves again with the cover rows relaxed towards the exact margin
 CALIBRATION_GAIN = 0.7  # share of the cover's excess over the exact clearance given up per round
+FLOOR_ROUNDS = 4  # window solves from the collision-free branch with the floors raised where the links came close
 
 
 def window(ob: ObstaclePass) -> Avoided | None:
@@ -44,18 +45,33 @@ def window(ob: ObstaclePass) -> Avoided | None:
     idx = np.array(sorted(free), dtype=int)
     t0 = time.perf_counter()
     try:
-        start = clear_start(planner, ob.nlp.Q, idx, ob.close) if pr.r == 1 and pr.robot.source is None else ob.nlp.Q
+        start = clear_start(planner, ob.nlp.Q, idx, ob.close) if pr.r == 1 and pr.robot.source is None else \
+            _branch_start(ob, idx)
     except PlanningError as exc:
         log.debug("no collision-free start near the plan: %s", exc)
         return None
     nlp = planner.window_nlp(len(idx), ob.settings.verbose, Clearance(ob.function), ob.rows)
-    held = nlp.solve(start, idx, branch.cont.sides)
+    floor = _start_floor(ob, start, idx)
+    held = nlp.solve(start, idx, branch.cont.sides, floor)
+    for _ in range(FLOOR_ROUNDS):  # from the branch: raise the floors where the links come too close
+        if floor is None or not held.success:
+            break
+        deficit = pr.margin - scene.clearance(held.Q[idx]).distance
+        if deficit.max() <= 0:
+            break
+        floor = np.minimum(0.0, np.where(deficit > 0, floor + deficit + tolerances.ROW_RELAX_SPARE, floor))
+        held = nlp.solve(start, idx, branch.cont.sides, floor)
     if not held.success or planner.task_error(held.Q).max() > tolerances.TASK:
         ob.times.solve += time.perf_counter() - t0
+        log.debug("the window NLP with clearance constraints over %d samples: %s", len(idx), held.status)
         return None
-    floor = np.zeros(len(idx))
+    if floor is not None and scene.clearance(held.Q[idx]).distance.min() < pr.margin:
+        log.debug("the window NLP from the collision-free branch came closer than the margin")
+        ob.times.solve += time.perf_counter() - t0
+        return None
+    floor = np.zeros(len(idx)) if floor is None else floor
     if ob.rows is not None:
-        held, floor = calibrated(ob, nlp, held, idx)
+        held, floor = calibrated(ob, nlp, held, idx, floor)
     ob.times.solve += time.perf_counter() - t0
     full_floor = np.zeros(len(held.Q))
     full_floor[idx] = floor
@@ -71,8 +87,8 @@ def window(ob: ObstaclePass) -> Avoided | None:
     return Avoided(planner.with_integrals(held), new, note)
 
 
-def calibrated(ob: ObstaclePass, nlp: WindowNLP, held: NLPSolution, idx: np.ndarray
-               ) -> tuple[NLPSolution, np.ndarray]:
+def calibrated(ob: ObstaclePass, nlp: WindowNLP, held: NLPSolution, idx: np.ndarray,
+               floor: np.ndarray | None = None) -> tuple[NLPSolution, np.ndarray]:
     """A URDF robot's cover is larger than its links (by up to centimetres where a link is
     bulky), so a plan held by cover rows keeps more than the margin on the links themselves.
     The window is solved again with every free sample's cover row allowed below 0 by
@@ -85,12 +101,12 @@ def calibrated(ob: ObstaclePass, nlp: WindowNLP, held: NLPSolution, idx: np.ndar
     pr, form = planner.problem, planner.formulation
     scene = pr.scene
     assert scene is not None
-    floor = np.zeros(len(idx))
+    floor = np.zeros(len(idx)) if floor is None else floor
     cost = float(np.sum(form.top_costs(held.Q[idx], pr.params[idx])))
     for _ in range(CALIBRATION_ROUNDS):
         exact = scene.clearance(held.Q[idx]).distance - pr.margin
         cover = np.asarray(ob.function.map(len(idx))(held.Q[idx].T)).ravel()
-        trial_floor = -CALIBRATION_GAIN * np.maximum(exact - cover, 0.0)
+        trial_floor = np.minimum(floor, -CALIBRATION_GAIN * np.maximum(exact - cover, 0.0))
         if trial_floor.min() > -tolerances.CALIBRATION_WORTH:
             break
         trial = nlp.solve(held.Q, idx, ob.branch.cont.sides, trial_floor)
@@ -115,7 +131,7 @@ def whole_path(ob: ObstaclePass) -> Avoided | None:
     N = len(ob.nlp.Q)
     around = ob.around(1)
     free = set(branch.free.tolist()) | (around if pr.options.method == "stationarity" else set())
-    start = ob.nlp.Q
+    start = _branch_start(ob, np.arange(N))
     if pr.r == 1 and pr.robot.source is None:
         try:
             start = clear_start(planner, ob.nlp.Q, np.array(sorted(around), dtype=int), ob.close)
@@ -141,3 +157,27 @@ def whole_path(ob: ObstaclePass) -> Avoided | None:
             "none is active")
     return Avoided(out, new, Note(NoteKind.OBSTACLE_HELD, text, tuple(new.held_by_obstacle),
                                   {"by": names, "how": "whole-path"}))
+
+
+def _branch_start(ob: ObstaclePass, idx: np.ndarray) -> np.ndarray:
+    """The plan, its samples idx taken from the branch where the branch keeps the margin at every
+    too-close sample and the plan does not (the global search's collision-free branch, which the
+    obstacle-free solve had left): the NLP starts clear of the obstacles."""
+    scene, Q, B = ob.planner.problem.scene, ob.nlp.Q, ob.branch.cont.Q
+    assert scene is not None
+    if Q is B or not scene.keeps(B[ob.close], ob.planner.problem.margin).all():
+        return Q
+    out = Q.copy()
+    out[idx] = B[idx]
+    return out
+
+
+def _start_floor(ob: ObstaclePass, start: np.ndarray, idx: np.ndarray) -> np.ndarray | None:
+    """A URDF robot's window started on the collision-free branch (`_branch_start`): its cover,
+    larger than the links, may break the rows where the links keep the margin. Each free
+    sample's row may go as low as it is at the start there (less `tolerances.ROW_RELAX_SPARE`),
+    so that the start is feasible; the exact clearance decides afterwards. None elsewhere."""
+    if ob.rows is None or start is ob.nlp.Q:
+        return None
+    cover = np.asarray(ob.function.map(len(idx))(start[idx].T)).ravel()
+    return np.minimum(0.0, cover - tolerances.ROW_RELAX_SPARE) * (cover < 0)

@@ -59,7 +59,12 @@ def _pass(sol: Solution, run: Run) -> ObstaclePass | None:
     if not close.size:
         return None
     rows = None
-    if pr.robot.source is not None:
+    B = sol.need_branch().cont.Q
+    if pr.robot.source is not None and B is not nlp.Q and scene.keeps(B[close], pr.margin).all():
+        # the NLPs start on the collision-free branch (`obstacle_nlps._branch_start`), each sample's
+        # rows as low as they are there: the pairs near either
+        rows = scene.cover_rows(np.vstack([nlp.Q, B]), pr.margin)
+    elif pr.robot.source is not None:
         # the start is held: cover rows negative there are relaxed to their value at it
         rows = relaxed(planner, scene.cover_rows(nlp.Q, pr.margin), nlp.Q[:1])
     function = clearance_function(planner, rows)

@@ -13,7 +13,7 @@ import dataclasses
 import time
 
 from planner.diagnostics import check_start_clearance
-from planner.planning.avoidance import clear_candidates
+from planner.planning.clear_starts import clear_candidates
 from planner.planning.state import Run, Solution, Stepped
 from planner.solve.initial import Candidate
 
@@ -25,8 +25,9 @@ def start(sol: Solution, run: Run) -> Stepped:
         return Stepped(dataclasses.replace(sol, candidates=(Candidate(pr.q_start, float("nan")),)))
     t0 = time.perf_counter()
     search = sol.planner.initial_search()
-    candidates = tuple(search.candidates)
+    candidates, cleared = tuple(search.candidates), None
     if pr.scene is not None:
-        candidates = tuple(clear_candidates(sol.planner, search))
+        found, cleared = clear_candidates(sol.planner, search)
+        candidates = tuple(found)
     sol.times.initial = time.perf_counter() - t0
-    return Stepped(dataclasses.replace(sol, candidates=candidates))
+    return Stepped(dataclasses.replace(sol, candidates=candidates, cleared=cleared))

@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planner.diagnostics import Note, PlanResult, StageTimes
+from planner.planning.clear_starts import ClearStart
 from planner.planning.planner import Planner, PlanSettings, Progress
 from planner.solve.continuation import ContinuationResult
 from planner.solve.initial import Candidate
@@ -66,6 +67,7 @@ class Solution:
     times: StageTimes = field(default_factory=StageTimes)
     notes: tuple[Note, ...] = ()
     candidates: tuple[Candidate, ...] = ()  # the starts, best first (a given start alone)
+    cleared: ClearStart | None = None  # what keeping the margin did to the optimal start
     branch: Branch | None = None
     nlp: NLPSolution | None = None  # the current joint path with its solver's report
     free_nlp: NLPSolution | None = None  # the path before the obstacle pass

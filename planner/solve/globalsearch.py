@@ -27,6 +27,7 @@ from planner.numerics.codegen import compiled_lazily
 from planner.solve.continuation import ContinuationResult
 from planner.solve.formulation import Formulation
 from planner.solve.sample import SampleSolver
+from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +229,10 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
     first = None
     if pr.q_start is not None:
         first = solver.solve(pr.q_start, None, pr.params[0], pr.q_start, check_step=False)
-        nodes[0] = first.q[None]
+        if pr.scene is not None and not pr.scene.keeps(first.q[None], pr.margin)[0] \
+                and pr.scene.keeps(pr.q_start[None], pr.margin)[0]:
+            first = None  # the stationary point next to a clear start is not: the branch starts at the start
+        nodes[0] = (first.q if first is not None else pr.q_start)[None]
     costs = node_costs(form, nodes)
     wrap = robot.periodic
     choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)
@@ -241,5 +245,24 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
         q_prev = res.Q[k - 1] if k else Qdp[0]
         res.record(k, first if k == 0 and first is not None else
                    solver.solve(Qdp[k], None, pr.params[k], q_prev, check_step=False))
+    _keep_clear(res, Qdp, pr)
     log.info("global search: DP cost %.6g over %d samples", sum(c[i] for c, i in zip(costs, choice, strict=True)), N)
     return res
+
+
+def _keep_clear(res: ContinuationResult, Qdp: np.ndarray, pr: Problem) -> None:
+    """Where a sample's polish (the criterion's stationary point near the DP's node) comes closer
+    than the margin, the branch keeps the DP's collision-free node there, as a sample whose top
+    level is not met (the solve stages re-solve it under the clearance constraints)."""
+    if pr.scene is None:
+        return
+    polished = pr.scene.clearance(res.Q, remembered=False).distance
+    nodes = pr.scene.clearance(Qdp, remembered=False).distance
+    n = pr.n
+    for k in np.flatnonzero((polished < pr.margin) & (nodes >= pr.margin)).tolist():
+        res.Q[k], res.Z[k, :n] = Qdp[k], Qdp[k]
+        if k not in res.unmet and (k or pr.q_start is None):  # a given start is held where it is
+            res.unmet.append(k)
+        if k in res.optimiser_samples:
+            res.optimiser_samples.remove(k)
+    res.unmet.sort()
