@@ -4,8 +4,9 @@ The optima of the top criterion at s_0 (`planner.solve.initial`) that keep the m
 candidates as they are. Where the global optimum does not keep it, the self-motion manifold
 at s_0 is sampled for configurations that do (one free direction: the dense sweep of the
 global search, every joint at `SWEEP_GRID` values; more: `MANIFOLD_STARTS` random starts
-projected onto the path's first point), and the criterion's constrained optimum (the
-clearance rows >= 0, Ipopt) is polished from the best of them and from each colliding optimum.
+projected onto the path's first point); they are candidates, and so is the criterion's
+constrained optimum (the clearance rows >= 0, Ipopt) polished from the best of them and
+from each colliding optimum.
 The candidates are the clear ones, best first; the `ClearStart` says what the obstacles cost.
 Where none keeps the margin, a ClearanceError gives the evidence: how many configurations on
 the manifold were tried, the largest clearance found and its pair.
@@ -64,8 +65,9 @@ def clear_candidates(planner: Planner, search: StartSearch) -> tuple[list[Candid
         q = constrained_start(planner, q0)
         if q is not None and scene.clearance(q[None]).distance[0] >= pr.margin - tolerances.TASK:
             out.append(Candidate(q, planner.solver.optimiser.objective(q, pr.params[0])))
-    if not out:  # no constrained optimum converged: the clear configurations themselves
-        out = [Candidate(q, float(v)) for q, v in zip(free, values, strict=True)]
+    # the clear configurations themselves: the cover the constrained optimum keeps is larger than
+    # the links, so one may be better than any polished from
+    out += [Candidate(q, float(v)) for q, v in zip(free, values, strict=True)]
     info = ClearStart(search.value, best.pair[0], float(best.distance[0]), len(nodes))
     if not out:
         raise _no_clear_start(planner, nodes, info)

@@ -23,8 +23,10 @@ from planner.planning.avoidance import holding
 from planner.planning.clear_start import clear_start
 from planner.planning.obstacle_pass import Avoided, ObstaclePass
 from planner.planning.solve import solve_levels
+from planner.planning.state import Branch
 from planner.solve.constraints import Clearance
 from planner.solve.transcription import NLPSolution, WindowNLP
+from planner.task.problem import Problem
 
 log = logging.getLogger(__name__)
 
@@ -159,16 +161,22 @@ def whole_path(ob: ObstaclePass) -> Avoided | None:
                                   {"by": names, "how": "whole-path"}))
 
 
-def _branch_start(ob: ObstaclePass, idx: np.ndarray) -> np.ndarray:
-    """The plan, its samples idx taken from the branch where the branch keeps the margin at every
-    too-close sample and the plan does not (the global search's collision-free branch, which the
-    obstacle-free solve had left): the NLP starts clear of the obstacles."""
-    scene, Q, B = ob.planner.problem.scene, ob.nlp.Q, ob.branch.cont.Q
+def branch_start_applies(branch: Branch, nlp: NLPSolution, pr: Problem, close: np.ndarray) -> bool:
+    """The global search's branch keeps the margin at every sample where the plan, solved from
+    it without the obstacles, does not: the NLPs with clearance start on that branch."""
+    scene = pr.scene
     assert scene is not None
-    if Q is B or not scene.keeps(B[ob.close], ob.planner.problem.margin).all():
-        return Q
-    out = Q.copy()
-    out[idx] = B[idx]
+    return (pr.options.search == "global" and branch.cont.Q is not nlp.Q
+            and bool(scene.keeps(branch.cont.Q[close], pr.margin).all()))
+
+
+def _branch_start(ob: ObstaclePass, idx: np.ndarray) -> np.ndarray:
+    """The plan, its samples idx taken from the global search's collision-free branch where
+    `branch_start_applies`: the NLP starts clear of the obstacles."""
+    if not branch_start_applies(ob.branch, ob.nlp, ob.planner.problem, ob.close):
+        return ob.nlp.Q
+    out = ob.nlp.Q.copy()
+    out[idx] = ob.branch.cont.Q[idx]
     return out
 
 

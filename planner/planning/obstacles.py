@@ -24,7 +24,7 @@ from planner import tolerances
 from planner.diagnostics import Note, NoteKind
 from planner.planning.avoidance import clearance_function, relaxed
 from planner.planning.follow import follow
-from planner.planning.obstacle_nlps import whole_path, window
+from planner.planning.obstacle_nlps import branch_start_applies, whole_path, window
 from planner.planning.obstacle_pass import ObstaclePass
 from planner.planning.state import Run, Solution, Stepped
 
@@ -60,7 +60,7 @@ def _pass(sol: Solution, run: Run) -> ObstaclePass | None:
         return None
     rows = None
     B = sol.need_branch().cont.Q
-    if pr.robot.source is not None and B is not nlp.Q and scene.keeps(B[close], pr.margin).all():
+    if pr.robot.source is not None and branch_start_applies(sol.need_branch(), nlp, pr, close):
         # the NLPs start on the collision-free branch (`obstacle_nlps._branch_start`), each sample's
         # rows as low as they are there: the pairs near either
         rows = scene.cover_rows(np.vstack([nlp.Q, B]), pr.margin)
