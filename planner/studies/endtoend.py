@@ -143,7 +143,8 @@ COLLISION_CASES: tuple[tuple[str, str | None, int | None], ...] = (
     ("robots/panda_self_collision.yaml", "robots/panda_joint_inertia.yaml", None),
     ("obstacles/case_3_2_post.yaml", "patent/case_3_2_gravity.yaml", None),
     ("obstacles/case_3_2_post_global.yaml", "patent/case_3_2_gravity.yaml", None),
-    ("obstacles/case_3_1_post.yaml", None, None))
+    ("obstacles/case_3_1_post.yaml", None, None),
+    ("files/arm7_line_post.yaml", "files/arm7_line.yaml", None))  # a robot from its own file
 
 
 def _with_criterion(task: TaskFile, *, criterion: str, sense: Sense | None = None) -> TaskFile:
@@ -291,7 +292,8 @@ def _baseline_batch(out: Path, rounds: int = 2) -> dict[str, Any] | None:
 def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     say = progress or (lambda _: None)
     out: dict[str, Any] = {"problems": {}, "process": {}, "panda": {}, "starts": {}, "batch": {}}
-    tasks = [t for group in ("robots", "obstacles") for t in sorted((ROOT / "problems" / group).glob("*.yaml"))]
+    groups = ("robots", "obstacles", "files")
+    tasks = [t for group in groups for t in sorted((ROOT / "problems" / group).glob("*.yaml"))]
     for task in tasks:
         say(f"end to end: {task.stem}")
         _stages(task)  # builds the problem's functions (compiled code from the cache)

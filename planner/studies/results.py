@@ -134,7 +134,7 @@ def _against_obstacle_free(task: Path, r: PlanResult) -> str:
 def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
                  progress: Callable[[str], None] | None = None) -> list[ProblemRow]:
     rows = []
-    for group in ("patent", "robots", "obstacles"):
+    for group in ("patent", "robots", "obstacles", "files"):
         folder = problems / group
         for task in sorted(folder.glob("*.yaml")):
             if only and task.stem not in only:

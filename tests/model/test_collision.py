@@ -198,12 +198,13 @@ def test_the_patent_arm_beside_a_post_is_the_per_sample_constrained_optimum_wher
     d["path"]["samples"] = 60
     code, text = invoke(tmp_path, d)
     assert code == 0, text
-    assert "post holds the optimum" in text
-    # keeping clear costs 6 %: the global search plans it too and finds the same plan (a tie keeps this one)
-    assert "the global branch search's plan is not cheaper" in text
     from planner.io.planfile import read_plan as read
 
     p = read(tmp_path / "p.h5")
+    assert any(n["kind"] == "obstacle_held" for n in p.notes)
+    # keeping clear costs 6 %: the global search plans it too and finds the same plan to 0.1 %
+    (detour,) = [n["data"] for n in p.notes if n["kind"] == "obstacle_detour"]
+    assert 0.05 < detour["rise"] < 0.07 and abs(detour["global"] - detour["local"]) <= 1e-3 * detour["local"]
     assert p["path/clearance"].min() >= 0.02 - 1e-9 and p["path/task_error"].max() < 1e-9
     free = plan(load_problem(tmp_path / "t.yaml", overrides=lambda t: t.model_copy(update={"environment": None})))
     pr = load_problem(tmp_path / "t.yaml")
