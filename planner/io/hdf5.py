@@ -76,6 +76,8 @@ def _write_root(f: h5py.File, result: PlanResult, extra_attrs: dict[str, Any]) -
     a["joint_coordinates"] = robot.coordinates
     a["task"] = pr.text
     a["robot_sha256"] = robot.sha256 or ""
+    a["robot_file"] = str(robot.source.resolve()) if robot.source is not None else ""
+    a["task_dir"] = str(pr.base_dir.resolve())  # where the task's relative files resolve
     a["status"] = result.status.value
     a["messages"] = np.array(result.messages or [""], dtype=object)
     for k, v in extra_attrs.items():

@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import itertools
+import tempfile
 import types
 import uuid
 from collections.abc import Iterator
@@ -32,7 +33,6 @@ from planner.io.planfile import PlanFile, read_plan
 from planner.model.collision import planar_link_geometry
 from planner.model.robotfile import file_geometry
 from planner.model.robots import Robot
-from planner.model.sources import load_robot
 
 GENERATOR = "redplan view"  # the page's marker: an existing page is replaced only when it has it
 MAX_FRAMES = 400  # animation frames (the trajectory is resampled to at most this many)
@@ -164,17 +164,49 @@ def _stable_ids() -> Iterator[None]:
 
 
 def _view_plan(plan_path: str | Path, out: Path) -> Path:
-    import meshcat
-    import meshcat.geometry as g
-    from meshcat.animation import Animation
-    from pinocchio.visualize import MeshcatVisualizer
-
     if out.suffix.lower() not in (".html", ".htm"):
         raise OutputError(f"the viewer page must end in .html, got {shown(str(out))}", field="--output")
     check_destination(out, kind="file", protect=[Path(plan_path)], field="--output")
     plan = read_plan(plan_path)
     robot, task = _robot_of(plan)
-    geom = _geometry(robot)
+    with tempfile.TemporaryDirectory() as folder:
+        geom = _without_uvs(_geometry(robot), Path(folder))
+        return _write_page(plan, robot, task, geom, out)
+
+
+def _without_uvs(geom: pin.GeometryModel, folder: Path) -> pin.GeometryModel:
+    """OBJ meshes with their texture coordinates left out (copies in `folder`): three.js cannot
+    merge an OBJ's groups where some have texture coordinates and others not, and the page would
+    draw nothing; the page shows meshes in their colours, without textures."""
+    for i, obj in enumerate(geom.geometryObjects):
+        path = Path(obj.meshPath) if obj.meshPath else None
+        if path is None or path.suffix.lower() != ".obj" or not path.is_file():
+            continue
+        lines = []
+        for line in path.read_text(errors="replace").splitlines():
+            if line.startswith("vt "):
+                continue
+            if line.startswith("f "):
+                line = "f " + " ".join(_vertex_and_normal(v) for v in line.split()[1:])
+            lines.append(line)
+        copy = folder / f"{i}_{path.name}"
+        copy.write_text("\n".join(lines) + "\n")
+        obj.meshPath = str(copy)
+    return geom
+
+
+def _vertex_and_normal(ref: str) -> str:
+    """An OBJ face corner v/vt/vn as v//vn, v/vt as v."""
+    parts = ref.split("/")
+    return parts[0] if len(parts) < 3 or not parts[2] else f"{parts[0]}//{parts[2]}"
+
+
+def _write_page(plan: PlanFile, robot: Robot, task: Any, geom: pin.GeometryModel, out: Path) -> Path:
+    import meshcat
+    import meshcat.geometry as g
+    from meshcat.animation import Animation
+    from pinocchio.visualize import MeshcatVisualizer
+
     for ob in _obstacles(task, plan):  # static: attached to the world, drawn in red
         obj = pin.GeometryObject(f"obstacle_{ob.name}", 0, ob.placement, ob.shape)
         obj.meshColor = np.array([0.85, 0.2, 0.15, 0.8])
@@ -229,24 +261,32 @@ def _camera(vis: Any, points: np.ndarray) -> None:
 
 
 def _obstacles(task: Any, plan: PlanFile) -> list[Any]:
-    """The task's obstacles, mesh files relative to the plan's folder."""
+    """The task's obstacles, mesh files relative to the task's folder (`task_dir`) as when planning."""
     from planner.task.problem import task_obstacles
 
-    return task_obstacles(task, np.pi / 180 if task.angle_unit == "deg" else 1.0, Path(str(plan.path)).resolve().parent)
+    return task_obstacles(task, np.pi / 180 if task.angle_unit == "deg" else 1.0, _task_dir(plan))
+
+
+def _task_dir(plan: PlanFile) -> Path:
+    """Where the plan's task resolved its relative files (plans written before `task_dir`: the
+    plan's own folder)."""
+    return Path(str(plan.attrs.get("task_dir") or Path(str(plan.path)).resolve().parent))
 
 
 def _robot_of(plan: PlanFile) -> tuple[Robot, Any]:
-    """The plan's robot as its task file loaded it (model, locks, coordinates), and the task."""
+    """The plan's robot as its task file loaded it (model, locks, tool, coordinates; relative
+    files from the task's folder, `task_dir`), and the task. A robot file that changed since
+    planning (`robot_sha256`) is refused: the page would show another robot."""
+    from planner.task.problem import task_robot
     from planner.task.schema import parse_task
     from planner.task.yamlsafe import load_yaml
 
     task = parse_task(load_yaml(plan.attrs.get("task", ""), source="the plan's task"), source="the plan's task")
-    a = np.pi / 180 if task.angle_unit == "deg" else 1.0
-    rs = task.robot
-    base = Path(str(plan.path)).resolve().parent
-    robot = load_robot(rs.model, frame=rs.frame, lock=rs.lock or None, lock_angle_scale=a,
-                       lengths=rs.links.lengths if rs.links else None, masses=rs.links.masses if rs.links else None,
-                       base_dir=base)
+    robot = task_robot(task, _task_dir(plan))
+    planned = str(plan.attrs.get("robot_sha256", ""))
+    if planned and robot.sha256 is not None and robot.sha256 != planned:
+        raise OutputError(f"the robot file {shown(str(robot.source))} changed since {shown(str(plan.path))} was "
+                          "planned (robot_sha256 differs): plan the task again", field="PLAN")
     if list(robot.joint_names) != list(plan.attrs["joint_names"]):
         raise OutputError(f"the robot {robot.name} loaded for {shown(str(plan.path))} has joints "
                           f"{robot.joint_names}, the plan {plan.attrs['joint_names']}", field="PLAN")

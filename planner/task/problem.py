@@ -300,6 +300,12 @@ def _scene(task: TaskFile, robot: Robot, a: float, base_dir: Path, sym: Symbolic
                           sym=sym)
 
 
+def task_robot(task: TaskFile, base_dir: Path) -> Robot:
+    """The robot of a task file (files relative to `base_dir`, the task file's folder), as
+    planning loads it."""
+    return _robot(task, np.pi / 180 if task.angle_unit == "deg" else 1.0, base_dir)
+
+
 def _robot(task: TaskFile, a: float, base_dir: Path) -> Robot:
     """The task's robot with its coordinates and joint limits (`a`: radians per file angle unit)."""
     rs = task.robot

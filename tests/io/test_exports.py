@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from click.testing import CliRunner
 
 from cli.main import cli
@@ -204,3 +205,84 @@ def test_the_viewer_page_shows_the_robot_in_a_headless_browser_with_no_network(p
     off_background = np.abs(img - np.median(img, axis=1, keepdims=True)).max(axis=2) > 0.15
     assert off_background.mean() > 0.002, "the page shows no robot"
     assert asked == []
+
+
+MIXED_UV_OBJ = """mtllib link.mtl
+o cube
+v -0.05 -0.05 0
+v 0.05 -0.05 0
+v 0.05 0.05 0
+v -0.05 0.05 0
+v -0.05 -0.05 0.3
+v 0.05 -0.05 0.3
+v 0.05 0.05 0.3
+v -0.05 0.05 0.3
+vt 0 0
+vt 1 0
+vt 1 1
+vn 0 0 1
+o textured
+usemtl white
+f 5/1/1 6/2/1 7/3/1
+f 5/1/1 7/3/1 8/1/1
+o plain
+usemtl grey
+f 1//1 2//1 6//1
+f 1//1 6//1 5//1
+f 2 3 7
+f 2 7 6
+f 3 4 8
+f 3 8 7
+f 4 1 5
+f 4 5 8
+"""
+
+
+@needs_chromium
+def test_a_robot_whose_obj_mixes_textured_and_plain_groups_is_drawn(tmp_path):
+    """three.js cannot merge an OBJ's objects where some have texture coordinates and others not
+    (the pybullet Panda's hand and wrist meshes: its page drew nothing). The page's copies of
+    the meshes leave texture coordinates out, and the robot is drawn."""
+    (tmp_path / "link.obj").write_text(MIXED_UV_OBJ)
+    (tmp_path / "link.mtl").write_text("newmtl white\nKd 0.9 0.9 0.9\nnewmtl grey\nKd 0.5 0.5 0.5\n")
+    visual = '<visual><geometry><mesh filename="link.obj"/></geometry></visual>'
+    joints, links = [], ['<link name="base"/>']
+    for i, axis in enumerate(("0 0 1", "0 1 0", "0 1 0"), start=1):
+        links.append(f'<link name="l{i}"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" '
+                     f'ixy="0" ixz="0" iyz="0"/></inertial>{visual}</link>')
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{"base" if i == 1 else f"l{i - 1}"}"/>'
+                      f'<child link="l{i}"/><origin xyz="0 0 {0 if i == 1 else 0.3}"/><axis xyz="{axis}"/>'
+                      '<limit lower="-2.9" upper="2.9" effort="10" velocity="2"/></joint>')
+    (tmp_path / "arm.urdf").write_text('<robot name="arm">' + "".join(links + joints) + "</robot>")
+    task = {"robot": {"model": "arm.urdf", "tool": {"parent": "l3", "position": [0, 0, 0.3]}},
+            "path": {"coordinates": ["x", "z"], "time": [0, 1], "samples": 20,
+                     "line": {"start": [0.3, 0.4], "end": [0.35, 0.4]}},
+            "initial": "optimal", "redundancy": {"tasks": [{"criterion": "manipulability"}]},
+            "timing": {"acceleration_limit": [5, 5, 5]}}
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(task))
+    assert invoke("plan", tmp_path / "t.yaml", "-o", tmp_path / "p.h5")[0] == 0
+    page = tmp_path / "p.html"
+    assert invoke("view", tmp_path / "p.h5", "-o", page)[0] == 0
+    img, _ = _render(page, tmp_path)
+    off_background = np.abs(img - np.median(img, axis=1, keepdims=True)).max(axis=2) > 0.15
+    assert off_background.mean() > 0.002, "the page shows no robot"
+
+
+def test_the_page_meshes_leave_texture_coordinates_out(tmp_path):
+    import pinocchio as pin
+
+    from planner.io.viewer import _without_uvs
+
+    (tmp_path / "link.obj").write_text(MIXED_UV_OBJ)
+    geom = pin.GeometryModel()
+    import coal
+
+    obj = pin.GeometryObject("l", 0, pin.SE3.Identity(), coal.Box(0.1, 0.1, 0.1))
+    obj.meshPath = str(tmp_path / "link.obj")
+    geom.addGeometryObject(obj)
+    out = tmp_path / "copies"
+    out.mkdir()
+    text = Path(_without_uvs(geom, out).geometryObjects[0].meshPath).read_text()
+    faces = [line for line in text.splitlines() if line.startswith("f ")]
+    assert "vt " not in text and faces[0] == "f 5//1 6//1 7//1" and faces[4] == "f 2 3 7"
+    assert (tmp_path / "link.obj").read_text() == MIXED_UV_OBJ  # the robot's own file untouched

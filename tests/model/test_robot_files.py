@@ -268,3 +268,22 @@ def _cube_stl(h: float) -> str:
         out += [f"facet normal {n[0]} {n[1]} {n[2]}", "outer loop",
                 *[f"vertex {p[0]} {p[1]} {p[2]}" for p in (v[a], v[b], v[c])], "endloop", "endfacet"]
     return "\n".join(out + ["endsolid cube"]) + "\n"
+
+
+def test_the_page_loads_the_planned_robot_from_the_task_folder_and_refuses_a_changed_file(tmp_path):
+    """A plan written to another folder: the page finds the robot file (and its tool) where the
+    task found it; a robot file that changed since planning is refused."""
+    path = _write(tmp_path, arm_urdf())
+    task = _task("arm4.urdf", tool={"parent": "hand", "position": [0, 0, 0.1], "name": "tcp"})
+    task["path"]["line"] = {"start": [0.35, -0.1, 0.65], "end": [0.35, 0.1, 0.6]}
+    (tmp_path / "task.yaml").write_text(yaml.safe_dump(task))
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    run = CliRunner()
+    res = run.invoke(cli, ["plan", str(tmp_path / "task.yaml"), "-o", str(other / "p.h5")])
+    assert res.exit_code == 0, res.output
+    res = run.invoke(cli, ["view", str(other / "p.h5"), "-o", str(other / "p.html")])
+    assert res.exit_code == 0, res.output
+    path.write_text(path.read_text() + "<!-- edited -->\n")
+    res = run.invoke(cli, ["view", str(other / "p.h5"), "-o", str(other / "q.html")])
+    assert res.exit_code == 2 and "changed since" in res.output and not (other / "q.html").exists(), res.output
