@@ -242,6 +242,9 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     sym = SymbolicModel(robot)
     task = _turns_as_runs(task)
     cycle = _samples(task, spec, robot, q_ref if q_start is not None else None, a)
+    if task.redundancy.cyclic and not cycle.closed:
+        raise InputError("a cyclic plan needs a closed path (its last task values equal its first)",
+                         field="redundancy.cyclic")
     if task.path.repeat > 1 and not cycle.closed:
         raise InputError("a path repeats only when it is closed (its last task values equal its first)",
                          field="path.repeat")

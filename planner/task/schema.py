@@ -185,7 +185,10 @@ class PathSpec(Strict):
         if len(given) != 1:
             raise ValueError(f"give exactly one of {', '.join(PATH_KINDS)} (got {given or 'none'})")
         if given[0] != "point" and not self.time[1] > self.time[0]:
-            raise ValueError(f"time range [{self.time[0]}, {self.time[1]}] must be increasing (t1 > t0)")
+            raise InputError(f"time range [{self.time[0]}, {self.time[1]}] must be increasing (t1 > t0)",
+                             field="path.time")
+        if self.rotation is not None and not any(self.rotation):
+            raise InputError("a quaternion [w, x, y, z] must not be zero", field="path.rotation")
         if not self.coordinates and self.orientation == "none":
             raise ValueError("coordinates is empty and orientation is none: nothing to track")
         return self
@@ -274,6 +277,8 @@ class Timing(Strict):
 Positive = Annotated[Num, Field(gt=0)]
 SHAPE_KEYS = {"sphere": ("center", "radius"), "box": ("center", "size"), "capsule": ("start", "end", "radius"),
               "cylinder": ("start", "end", "radius"), "mesh": ("file",)}
+SHAPE_OPTIONAL = {"box": ("rotation", "rpy"), "mesh": ("position", "rotation", "rpy")}
+MAX_LENGTH = 1e6  # m: a coordinate or size beyond this is not a robot cell's
 
 
 class Obstacle(Strict):
@@ -302,6 +307,19 @@ class Obstacle(Strict):
 
     @model_validator(mode="after")
     def _keys_of_the_shape(self) -> Obstacle:
+        allowed = {"name", "shape", *SHAPE_KEYS[self.shape], *SHAPE_OPTIONAL.get(self.shape, ())}
+        extra = [k for k in self.model_fields_set if k not in allowed and getattr(self, k) is not None]
+        if extra:
+            raise ValueError(f"a {self.shape} takes no {', '.join(sorted(extra))} "
+                             f"(it takes {', '.join(sorted(allowed))})")
+        if self.rotation is not None and self.rpy is not None:
+            raise ValueError("give rotation or rpy, not both")
+        if self.rotation is not None and not any(self.rotation):
+            raise ValueError("rotation is a quaternion [w, x, y, z] and must not be zero")
+        for key in ("center", "start", "end", "position", "size", "radius"):
+            v = getattr(self, key)
+            if v is not None and max(abs(x) for x in (v if isinstance(v, list) else [v])) > MAX_LENGTH:
+                raise ValueError(f"{key} lies beyond {MAX_LENGTH:g} m")
         missing = [k for k in SHAPE_KEYS[self.shape] if getattr(self, k) is None]
         if missing:
             raise ValueError(f"a {self.shape} needs {', '.join(missing)}")
