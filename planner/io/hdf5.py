@@ -27,7 +27,11 @@ from planner.timing import TimedTrajectory
 
 
 def _ds(group: h5py.Group, name: str, data: Any, unit: str, **attrs: Any) -> None:
-    d = group.create_dataset(name, data=data)
+    """A dataset with its unit; numeric ones carry HDF5's Fletcher-32 checksum, which h5py
+    verifies on every read (a flipped byte is a read error, not a wrong number)."""
+    arr = np.asarray(data)
+    checked = arr.dtype.kind in "biuf" and arr.size > 0
+    d = group.create_dataset(name, data=data, fletcher32=checked)
     d.attrs["unit"] = unit
     for k, v in attrs.items():
         d.attrs[k] = v

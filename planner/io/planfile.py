@@ -8,7 +8,9 @@ dataset too large to be a plan.
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
+import logging
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -19,8 +21,11 @@ import numpy as np
 
 from planner.errors import PlanFileError, shown
 
+log = logging.getLogger(__name__)
+
 FORMAT = "redplan-plan"
 FORMAT_VERSION = 1
+DATE_SLACK = _dt.timedelta(days=1)  # clocks of the machine that planned and this one may differ
 MAX_DATASET_BYTES = 512 * 2**20  # a 100,000-sample plan of a 64-joint arm is far below
 REQUIRED_ATTRS = ("format_version", "redplan_version", "created", "robot", "frame", "joint_names",
                   "joint_coordinates", "status")
@@ -46,6 +51,7 @@ class PlanFile:
     units: dict[str, str] = field(default_factory=dict)
     dataset_attrs: dict[str, dict[str, Any]] = field(default_factory=dict)
     group_attrs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    unchecked: list[str] = field(default_factory=list)  # numeric datasets written without a checksum
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.data[key.strip("/")]
@@ -105,12 +111,44 @@ def read_plan(path: str | Path) -> PlanFile:
     missing = [d for d in REQUIRED_DATASETS if d not in out.data]
     if missing:
         raise PlanFileError(f"{name} is incomplete: datasets {', '.join(missing)} are missing", field="PLAN")
-    N, K = len(out.data["path/t"]), len(out.data["trajectory/t"])
-    n = len(out.attrs["joint_names"])
-    if out.data["path/q"].shape != (N, n) or out.data["trajectory/q"].shape not in ((K, n), (0, n)):
-        raise PlanFileError(f"{name} is inconsistent: path/q is {out.data['path/q'].shape}, expected ({N}, {n})",
-                            field="PLAN")
+    _check_structure(out, name)
+    if out.unchecked:
+        log.warning("%s was written without checksums (an older redplan): its numbers cannot be verified", name)
     return out
+
+
+def _check_structure(p: PlanFile, name: str) -> None:
+    """The plan's shapes, types, finite numbers and increasing times, checked before any command
+    uses them: a plan damaged or crafted otherwise is a PlanFileError naming the dataset."""
+
+    def bad(what: str) -> PlanFileError:
+        return PlanFileError(f"{name}: {what}", field="PLAN")
+
+    a = p.attrs
+    if not isinstance(a["joint_names"], list) or not a["joint_names"] or \
+            not all(isinstance(j, str) for j in a["joint_names"]):
+        raise bad("root attribute joint_names is not a list of joint names")
+    if isinstance(a["format_version"], bool):
+        raise bad("root attribute format_version is not a version number")
+    try:
+        created = _dt.datetime.fromisoformat(str(a["created"]))
+    except ValueError:
+        raise bad(f"root attribute created is not a date ({shown(a['created'])})") from None
+    if created.replace(tzinfo=created.tzinfo or _dt.timezone.utc) > _dt.datetime.now(_dt.timezone.utc) + DATE_SLACK:
+        raise bad(f"root attribute created lies in the future ({shown(a['created'])})")
+    N, K, n = len(p.data["path/t"]), len(p.data["trajectory/t"]), len(a["joint_names"])
+    shapes = {"path/s": (N,), "path/t": (N,), "path/q": (N, n), "path/theta": (N, n), "path/task_error": (N,),
+              "trajectory/t": (K,)}
+    shapes.update({f"trajectory/{k}": (K, n) for k in ("q", "qd", "qdd", "tau")} if K else {})
+    for key, shape in shapes.items():
+        arr = p.data[key]
+        if arr.shape != shape or arr.dtype.kind not in "iuf":
+            raise bad(f"dataset {key} is {arr.dtype} {arr.shape}, expected numbers of shape {shape}")
+        if not np.isfinite(arr).all():
+            raise bad(f"dataset {key} holds non-finite numbers")
+    for key in ("path/t", "trajectory/t"):
+        if len(p.data[key]) > 1 and not (np.diff(p.data[key]) > 0).all():
+            raise bad(f"dataset {key}: time does not increase")
 
 
 def _read(f: h5py.File, path: Path, name: str) -> PlanFile:
@@ -136,6 +174,8 @@ def _read(f: h5py.File, path: Path, name: str) -> PlanFile:
             if obj.dtype.kind in ("O", "S"):
                 arr = np.array([x.decode() if isinstance(x, bytes) else x for x in np.atleast_1d(arr)])
             out.data[key] = arr
+            if obj.dtype.kind in "biuf" and obj.size and not obj.fletcher32:
+                out.unchecked.append(key)
             out.units[key] = _plain(obj.attrs.get("unit", ""))
             out.dataset_attrs[key] = {k: _plain(v) for k, v in obj.attrs.items()}
         elif isinstance(obj, h5py.Group):
