@@ -92,3 +92,4 @@ DIVISION_GUARD = 1e-300  # the smallest divisor
 ACOS_CLAMP = 1e-15  # cosines clamped to [-1 + this, 1 - this] before acos
 DET_FLOOR = 1e-16  # a determinant's floor before its square root
 LOG_PLOT_FLOOR = 1e-17  # values below this are drawn at it on a log axis
+MESH_EXTENT = 1e-9  # m: a mesh whose vertices span no more than this in every axis is degenerate

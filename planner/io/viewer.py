@@ -17,6 +17,7 @@ from __future__ import annotations
 import base64
 import contextlib
 import itertools
+import logging
 import tempfile
 import types
 import uuid
@@ -37,6 +38,8 @@ from planner.model.robots import Robot
 GENERATOR = "redplan view"  # the page's marker: an existing page is replaced only when it has it
 MAX_FRAMES = 400  # animation frames (the trajectory is resampled to at most this many)
 ROBOT_NODE = "robot"
+log = logging.getLogger(__name__)
+
 LINK_RADIUS = 0.05  # m, the built-in planar arms' links
 
 
@@ -178,6 +181,8 @@ def _without_uvs(geom: pin.GeometryModel, folder: Path) -> pin.GeometryModel:
     """OBJ meshes with their texture coordinates left out (copies in `folder`): three.js cannot
     merge an OBJ's groups where some have texture coordinates and others not, and the page would
     draw nothing; the page shows meshes in their colours, without textures."""
+    for name in _not_meshes(geom):
+        geom.removeGeometryObject(name)
     for i, obj in enumerate(geom.geometryObjects):
         path = Path(obj.meshPath) if obj.meshPath else None
         if path is None or path.suffix.lower() != ".obj" or not path.is_file():
@@ -193,6 +198,25 @@ def _without_uvs(geom: pin.GeometryModel, folder: Path) -> pin.GeometryModel:
         copy.write_text("\n".join(lines) + "\n")
         obj.meshPath = str(copy)
     return geom
+
+
+def _not_meshes(geom: pin.GeometryModel) -> list[str]:
+    """The geometry objects whose file is not mesh data of a known format (a crafted robot file
+    may name any file): left out of the page, which embeds the files it draws, with a warning."""
+    from planner.errors import InputError
+    from planner.model.meshes import check_mesh_file
+
+    out = []
+    for obj in geom.geometryObjects:
+        path = Path(obj.meshPath) if obj.meshPath else None
+        if path is None or not path.exists():  # a primitive shape
+            continue
+        try:
+            check_mesh_file(path, "robot.model")
+        except InputError as exc:
+            log.warning("the page leaves out %s: %s", obj.name, exc.message)
+            out.append(obj.name)
+    return out
 
 
 def _vertex_and_normal(ref: str) -> str:

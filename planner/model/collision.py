@@ -26,6 +26,7 @@ import pinocchio as pin
 from planner import tolerances
 from planner.errors import InputError, UnknownNameError
 from planner.model.cover import CoverRows, SphereCover
+from planner.model.meshes import load_mesh
 from planner.model.robotfile import file_geometry
 from planner.model.robots import Robot
 from planner.model.spheres import (
@@ -426,7 +427,5 @@ def obstacle(spec: dict[str, Any], angle_scale: float, base_dir: Path, field: st
                             length)
     path = Path(spec["file"])
     path = path if path.is_absolute() else base_dir / path
-    if not path.is_file():
-        raise InputError(f"mesh file {str(path)!r} does not exist", field=f"{field}.file")
-    mesh = coal.MeshLoader().load(str(path))
+    mesh = load_mesh(path, f"{field}.file")
     return ObstacleSpec(name, mesh, pin.SE3(rotation, planar3(spec.get("position") or [0, 0, 0])), "mesh")

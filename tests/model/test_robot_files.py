@@ -287,3 +287,20 @@ def test_the_page_loads_the_planned_robot_from_the_task_folder_and_refuses_a_cha
     path.write_text(path.read_text() + "<!-- edited -->\n")
     res = run.invoke(cli, ["view", str(other / "p.h5"), "-o", str(other / "q.html")])
     assert res.exit_code == 2 and "changed since" in res.output and not (other / "q.html").exists(), res.output
+
+
+def test_the_page_embeds_no_file_that_is_not_mesh_data(tmp_path, caplog):
+    """A crafted robot file whose visual mesh names /etc/passwd: the page leaves it out (the page
+    embeds the files it draws, and pages are shared) and says so."""
+    text = arm_urdf().replace('<link name="link2">', '<link name="link2"><visual><geometry>'
+                                                     '<mesh filename="/etc/passwd"/></geometry></visual>')
+    _write(tmp_path, text)
+    res = _run(tmp_path, _task("arm4.urdf", frame="hand"), "plan")
+    assert res.exit_code == 0, res.output
+    with caplog.at_level(logging.WARNING):
+        res = CliRunner().invoke(cli, ["view", str(tmp_path / "p.h5"), "-o", str(tmp_path / "p.html")])
+    page = tmp_path / "p.html"
+    if res.exit_code == 0:  # left out, with a warning
+        assert "root:x:0:0" not in page.read_text() and "leaves out" in caplog.text
+    else:  # or the geometry refused (Pinocchio's loader reads the visual meshes first)
+        assert res.exit_code == 2 and "/etc/passwd" in res.output and not page.exists(), res.output
