@@ -87,6 +87,8 @@ class BatchReport:
 
 
 def expand_tasks(paths: Iterable[str | Path]) -> list[Path]:
+    """The task files of `paths` (files, and the YAML files of folders), each once: the same file
+    given twice, or by two paths, is planned once."""
     out: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
@@ -97,7 +99,10 @@ def expand_tasks(paths: Iterable[str | Path]) -> list[Path]:
             raise InputError(f"{str(p)!r} is neither a task file nor a folder", field="TASK")
     if not out:
         raise InputError("no task files given", field="TASK")
-    return out
+    unique: dict[Path, Path] = {}
+    for p in out:
+        unique.setdefault(p.resolve(), p)
+    return list(unique.values())
 
 
 def _version() -> str:
@@ -360,6 +365,9 @@ def _run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: Pa
             raise InputError(f"cannot read criteria file: {exc}", field="--criteria-file") from None
         if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
             raise InputError("expected a mapping criterion -> {parameter: value}", field="--criteria-file")
+        for name in params:
+            if name not in CATALOGUE:
+                raise UnknownNameError("criterion", str(name), list(CATALOGUE), field="--criteria-file")
     jobs = [dataclasses.replace(j, export=export)
             for j in make_jobs(expand_tasks(tasks), list(criteria), out_dir, params)]
     report = BatchReport(rows=[])
@@ -374,7 +382,10 @@ def _run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: Pa
             target = export_destination(Path(j.output), export) if export else None
             if target is not None and not target.exists() and row.get("status") not in ("error", "n/a"):
                 export_plan(j.output, target, format=export)  # a plan finished before the export was asked
-    workers = workers or os.cpu_count() or 1
+    if workers < 0:
+        raise InputError(f"must be 0 (one per core) or a positive number, got {workers}", field="--workers")
+    cores = os.cpu_count() or 1
+    workers = max(1, min(workers or cores, cores, len(todo)))  # bounded by the jobs and the cores
     new_rows = _execute(todo, workers, scheduler, progress)
     report.planned = sum(1 for r in new_rows if r.get("status") not in ("error", "n/a"))
     report.rows.extend(new_rows)

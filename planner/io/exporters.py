@@ -78,12 +78,23 @@ def _write_csv(plan: PlanFile, out: Path) -> None:
 
 
 def _is_csv_export(path: Path) -> bool:
+    """An earlier CSV export: its header is t, then q., qd., qdd. and tau. of the same joints,
+    and its first row as many numbers (a user's file whose header merely starts alike is not)."""
     try:
         with path.open() as f:
-            first = f.readline()
+            header, row = f.readline().strip().split(","), f.readline().strip().split(",")
     except (OSError, UnicodeDecodeError):
         return False
-    return first.startswith("t,q.")
+    n, rest = divmod(len(header) - 1, 4)
+    if header[0] != "t" or n < 1 or rest or len(row) != len(header):
+        return False
+    joints = [h[2:] for h in header[1 : 1 + n]]
+    expected = ["t"] + [f"{p}.{j}" for p in ("q", "qd", "qdd", "tau") for j in joints]
+    try:
+        [float(x) for x in row]
+    except ValueError:
+        return False
+    return header == expected
 
 
 # ---- JSON --------------------------------------------------------------------------------

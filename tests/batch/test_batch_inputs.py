@@ -1,0 +1,56 @@
+"""Batch inputs: --workers bounded, a misspelt criterion in --criteria-file refused, the same task
+given twice planned once; an export slot holding a user's CSV is not replaced."""
+
+from __future__ import annotations
+
+import pytest
+from click.testing import CliRunner
+
+from cli.main import cli
+from planner.batch.run import expand_tasks
+from tests.helpers import PATENT
+
+
+def test_negative_workers_and_a_misspelt_criterion_are_exit_2(tmp_path):
+    task = str(PATENT / "case_3_3_inertia.yaml")
+    res = CliRunner().invoke(cli, ["batch", task, "-o", str(tmp_path / "b"), "--workers", "-1"])
+    assert res.exit_code == 2 and "--workers" in res.output, res.output
+    crit = tmp_path / "c.yaml"
+    crit.write_text("gravty: {weights: [0, 0, 1]}\n")
+    res = CliRunner().invoke(cli, ["batch", task, "-o", str(tmp_path / "b"), "--criteria-file", str(crit)])
+    assert res.exit_code == 2 and "--criteria-file" in res.output and "gravity" in res.output, res.output
+
+
+def test_the_same_task_by_two_paths_is_one_job(tmp_path):
+    f = PATENT / "case_3_3_inertia.yaml"
+    other = PATENT.parent / "patent" / ".." / "patent" / f.name
+    assert expand_tasks([f, other, PATENT]).count(f) == 1
+    assert len(expand_tasks([f, other])) == 1
+
+
+@pytest.mark.parametrize("text, replaced", [
+    ("t,q.q1,q.q2,q.q3,qd.q1,qd.q2,qd.q3,qdd.q1,qdd.q2,qdd.q3,tau.q1,tau.q2,tau.q3\n" + ",".join(["0.0"] * 13) + "\n",
+     True),
+    ("t,q.left,my notes\n1,2,3\n", False),
+    ("t,q.q1,q.q2,q.q3,qd.q1,qd.q2,qd.q3,qdd.q1,qdd.q2,qdd.q3,tau.q1,tau.q2,tau.q3\nsome,words\n", False),
+])
+def test_an_export_replaces_only_an_earlier_export(tmp_path, text, replaced):
+    plan = tmp_path / "p.h5"
+    res = CliRunner().invoke(cli, ["plan", str(PATENT / "case_3_3_inertia.yaml"), "-o", str(plan)])
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "out.csv"
+    out.write_text(text)
+    res = CliRunner().invoke(cli, ["export", str(plan), "-o", str(out)])
+    assert (res.exit_code == 0) == replaced, res.output
+    assert (out.read_text() == text) != replaced
+
+
+def test_workers_are_bounded_by_the_jobs_and_the_cores(tmp_path, monkeypatch):
+    import os
+
+    import planner.batch.run as run
+
+    seen = []
+    monkeypatch.setattr(run, "_execute", lambda todo, workers, scheduler, progress: seen.append(workers) or [])
+    run.run_batch([PATENT / "case_3_3_inertia.yaml"], ["gravity"], tmp_path / "b", workers=1000)
+    assert seen == [min(2, os.cpu_count() or 1)]  # two jobs: as written and under gravity
