@@ -300,12 +300,30 @@ def _check_static(dyn: Dynamics, Q: np.ndarray, t: np.ndarray, limits: TimingLim
 
 def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray, limits: TimingLimits,
                   *, dt: float, payload: float = 0.0, gridpoints: int | None = None) -> TimedTrajectory:
+    """The time-optimal law under the limits. TOPP-RA's reachability sets on a discretisation grid
+    can come out empty by rounding on one grid and not on its neighbours (case 3.2 at 5,000
+    samples: on 1,500 points, not on 1,499 or 1,501): with the default grid, a grid of one point
+    more is tried before the law is declared infeasible."""
+    if gridpoints is not None:
+        return _toppra_on_grid(robot, Q, s, t_path, limits, dt, payload, gridpoints)
+    n_grid = int(np.clip(3 * len(s), 200, 1500))
+    try:
+        return _toppra_on_grid(robot, Q, s, t_path, limits, dt, payload, n_grid)
+    except TimingError as first:
+        log.info("TOPP-RA on %d grid points: %s; trying %d", n_grid, first, n_grid + 1)
+        try:
+            return _toppra_on_grid(robot, Q, s, t_path, limits, dt, payload, n_grid + 1)
+        except TimingError:
+            raise first from None
+
+
+def _toppra_on_grid(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray, limits: TimingLimits,
+                    dt: float, payload: float, n_grid: int) -> TimedTrajectory:
     tp = _toppra()
     ta_algo, ta_con = tp.algo, tp.con
     dyn = Dynamics(robot, payload)
     _check_static(dyn, Q, t_path, limits)
     path = tp.SplinePath(s, Q)
-    n_grid = gridpoints or int(np.clip(3 * len(s), 200, 1500))
     grid = np.linspace(s[0], s[-1], n_grid)
     V = dyn.V
     scale = {"velocity": 1.0, "acceleration": 1.0, "torque": 1.0}

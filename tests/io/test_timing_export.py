@@ -195,3 +195,15 @@ def test_the_timed_trajectory_never_passes_a_joint_limit():
     i = pr.robot.joint_index("arm_left_2_joint")
     at = np.isclose(tm.q[:, i], pr.robot.upper[i], atol=1e-12) | np.isclose(tm.q[:, i], pr.robot.lower[i], atol=1e-12)
     assert (at & (tm.qd[:, i] == 0.0) & (tm.qdd[:, i] == 0.0)).sum() >= note.data["samples"]
+
+
+def test_case_3_2_at_5000_samples_is_timed():
+    """TOPP-RA's sets came out empty on the default grid of 1,500 points by rounding (not on 1,499
+    or 1,501): the grid of one point more is tried before the law is declared infeasible."""
+    from planner.api import plan_and_time
+    from planner.task.load import load_problem
+    from tests.helpers import PATENT
+
+    pr = load_problem(PATENT / "case_3_2_gravity.yaml", samples=5000)
+    r, tm = plan_and_time(pr)
+    assert tm is not None and tm.duration > 0 and max(tm.usage.values()) <= 1 + 1e-3
