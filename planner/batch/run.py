@@ -249,14 +249,29 @@ def finished_row(job: Job) -> dict[str, Any] | None:
         return None
 
 
-_SCHEDULER = re.compile(r"^((tcp|tls|ws|wss|ucx|inproc)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
+_SCHEDULER = re.compile(r"^((tcp|tls|ws|wss|ucx)://)?[A-Za-z0-9_.\-\[\]:]+:\d{1,5}$")
+SCHEDULER_PROBE_S = 5.0  # s: a scheduler's port must accept a connection within this
 
 
 def check_scheduler(address: str) -> None:
-    """A Dask scheduler address: [protocol://]host:port."""
+    """A Dask scheduler address: [protocol://]host:port of another process (not inproc://)."""
     if not _SCHEDULER.match(address):
         raise InputError(f"expected a Dask scheduler address such as tcp://host:8786, got {shown(address)}",
                          field="--scheduler")
+
+
+def _probe_scheduler(address: str) -> None:
+    """The scheduler's port accepts a TCP connection within SCHEDULER_PROBE_S (an unroutable or
+    closed address fails here at once, not in Dask's connection retries)."""
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, _, port = hostport.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=SCHEDULER_PROBE_S):
+            pass
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot reach the Dask scheduler {shown(address)}: {exc}", field="--scheduler") from None
 
 
 def _execute(jobs: list[Job], workers: int, scheduler: str | None,
@@ -280,10 +295,13 @@ def _execute(jobs: list[Job], workers: int, scheduler: str | None,
             from distributed import as_completed as dask_completed
         except ImportError as exc:
             raise MissingExtraError("dask[distributed]", "dask", "--scheduler") from exc
+        if scheduler.split("://", 1)[0] in ("tcp", scheduler):
+            _probe_scheduler(scheduler)
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise InputError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}", field="--scheduler") from None
+        except Exception as exc:  # noqa: BLE001 - a port that speaks another protocol fails in any way
+            raise InputError(f"cannot reach the Dask scheduler {shown(scheduler)} (is it one?): "
+                             f"{type(exc).__name__}: {shown(str(exc))}", field="--scheduler") from None
         with client:
             futures = client.map(run_job, jobs, pure=False)
             for fut in dask_completed(futures):

@@ -54,3 +54,40 @@ def test_workers_are_bounded_by_the_jobs_and_the_cores(tmp_path, monkeypatch):
     monkeypatch.setattr(run, "_execute", lambda todo, workers, scheduler, progress: seen.append(workers) or [])
     run.run_batch([PATENT / "case_3_3_inertia.yaml"], ["gravity"], tmp_path / "b", workers=1000)
     assert seen == [min(2, os.cpu_count() or 1)]  # two jobs: as written and under gravity
+
+
+def _junk_server():
+    """A local port that answers every connection with bytes that are not Dask's protocol."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    srv.settimeout(30)
+
+    def serve():
+        for _ in range(8):
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            with conn:
+                conn.sendall(b"\xff" * 64 + b"HTTP/1.1 200 OK\r\n\r\nnot dask")
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv
+
+
+@pytest.mark.parametrize("address", ["inproc://x:1", "tcp://127.0.0.1:1", "junk"])
+def test_a_scheduler_address_that_is_not_one_is_exit_2_at_once(tmp_path, address):
+    import time
+
+    if address == "junk":
+        srv = _junk_server()
+        address = f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    t0 = time.perf_counter()
+    res = CliRunner().invoke(cli, ["batch", str(PATENT / "case_3_3_inertia.yaml"), "-o", str(tmp_path / "b"),
+                                   "--scheduler", address])
+    assert res.exit_code == 2 and "--scheduler" in res.output, res.output
+    assert time.perf_counter() - t0 < 60
