@@ -1,4 +1,7 @@
-"""Step `compare`: a costly detour weighed against the global branch search.
+"""Step `compare`: a costly detour, or a blocked branch, weighed against the global branch search.
+
+A local plan (one free direction) whose branch the obstacle pass could not keep clear is
+planned by the global branch search, whose nodes keep the margin (`_blocked`).
 
 A local plan that keeps clear at a cost (an `obstacle_detour` note: one free
 direction, the summed criterion more than `DETOUR_HINT` above the obstacle-free

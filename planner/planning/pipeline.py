@@ -16,7 +16,8 @@ A path is planned by `PIPELINES["path"]`:
 5. `obstacles`: clearance constraints where the plan comes too close;
 6. `accept`: the solution stands, or the continuation is kept, or planning fails;
 7. `report`: per-sample diagnostics, fallback samples and status;
-8. `compare`: a costly detour weighed against the global branch search;
+8. `compare`: a costly detour, or a branch that cannot keep the margin (one free
+   direction), weighed against the global branch search;
 9. `verify`: the clearance measured on the collision geometry.
 
 A repeated path (`path.repeat: k`) is planned by `PIPELINES["repeated"]`:

@@ -3,8 +3,8 @@
 A given start (`initial.angles`) is the only candidate; it must not penetrate an
 obstacle or the robot itself. `initial: optimal` searches the top criterion's
 optima at s_0 over the self-motion manifold (`planner.solve.initial`); among
-obstacles the optima that keep the margin, and the constrained optima from those
-that do not (`planner.planning.avoidance.clear_candidates`).
+obstacles the best configurations that keep the margin
+(`planner.planning.clear_starts.clear_candidates`).
 """
 
 from __future__ import annotations
