@@ -287,7 +287,7 @@ def plot(plan_file: Path, output: Path) -> None:
     from planner.io.planfile import read_plan
 
     p = read_plan(plan_file)
-    check_destination(output, kind="figure")
+    check_destination(output, kind="figure", field="--output")
     _echo(f"figure {plot_plan(p, output)}")
 
 

@@ -36,6 +36,8 @@ PLAN_SUFFIXES = (".h5", ".hdf5")
 # what matplotlib's Agg, PDF, PS, SVG and PGF backends write
 FIGURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".webp", ".pdf", ".svg", ".svgz", ".eps", ".ps",
                    ".pgf", ".raw", ".rgba")
+NAME_MAX = 255  # bytes of a file name where the file system does not say
+TEMPORARY_EXTRA = 32  # bytes the hidden temporary adds to a name (.NAME.PID.XXXXXXXX.tmp)
 SYSTEM_ROOTS = (Path("/proc"), Path("/sys"), Path("/dev"))
 
 
@@ -51,12 +53,28 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
+def _check_name(path: Path, name: str, field: str) -> None:
+    """The name fits the file system (with the hidden temporary's prefix and suffix), and the
+    path can be looked at (exit 2, not an OSError later)."""
+    limit = NAME_MAX
+    with contextlib.suppress(OSError, ValueError):
+        limit = os.pathconf(path.parent if path.parent.exists() else ".", "PC_NAME_MAX")
+    if len(os.fsencode(path.name)) + TEMPORARY_EXTRA > limit:
+        raise OutputError(f"{name}: the file name is longer than this file system allows ({limit} bytes, less "
+                          f"{TEMPORARY_EXTRA} for the temporary written first)", field=field)
+    try:
+        path.exists()
+    except OSError as exc:
+        raise OutputError(f"cannot use {name}: {exc.strerror or exc}", field=field) from None
+
+
 def check_destination(path: str | Path, *, kind: Kind, protect: Iterable[Path] = (), force: bool = False,
                       field: str = "output") -> Path:
     """Fail (`OutputError`, exit 2) before any work when `path` may not be written; create
     missing folders. Returns the path."""
     path = Path(path)
     name = shown(str(path))
+    _check_name(path, name, field)
     if path.is_dir():
         raise OutputError(f"{name} is a folder; give a file name such as plan.h5", field=field)
     if _under_system_root(path):

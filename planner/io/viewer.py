@@ -136,6 +136,7 @@ def view_plan(plan_path: str | Path, out: str | Path, *, force: bool = False) ->
     """Write the 3-D page of the plan file at `plan_path` to `out` (.html); returns `out`. An
     existing file there is replaced only when it is an earlier page (or with `force`)."""
     out = Path(out)
+    check_destination(out, kind="file", protect=[Path(plan_path)], field="--output")
     if out.is_file() and not force and not _is_page(out):
         raise OutputError(f"{shown(str(out))} exists and is not a redplan view page; it is not replaced "
                           "(delete it, choose another name, or pass --force)", field="--output")

@@ -79,3 +79,17 @@ def test_a_dataset_of_the_wrong_width_is_exit_2(plan_file, tmp_path):
         f.create_dataset("trajectory/tau", data=tau[:, :2])
     res = CliRunner().invoke(cli, ["inspect", str(p)])
     assert res.exit_code == 2 and "trajectory/tau" in res.output, res.output
+
+
+@pytest.mark.parametrize("command, suffix", [("export", ".csv"), ("export", ".json"), ("view", ".html"),
+                                             ("plot", ".png")])
+def test_a_file_name_too_long_for_the_file_system_is_exit_2(plan_file, tmp_path, command, suffix):
+    out = tmp_path / ("a" * 300 + suffix)
+    res = CliRunner().invoke(cli, [command, str(plan_file), "-o", str(out)])
+    assert res.exit_code == 2 and "--output" in res.output and "longer than" in res.output, res.output
+
+
+def test_a_plan_name_too_long_is_exit_2_before_planning(tmp_path):
+    res = CliRunner().invoke(cli, ["plan", str(PATENT / "case_3_3_inertia.yaml"), "-o", str(tmp_path / ("a" * 300
+                                                                                                        + ".h5"))])
+    assert res.exit_code == 2 and "longer than" in res.output, res.output
