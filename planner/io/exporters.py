@@ -22,6 +22,7 @@ import csv
 import datetime as _dt
 import io
 import json
+import os
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -223,11 +224,12 @@ def _export_folder(exporter: Exporter, plan: PlanFile, out: Path, force: bool) -
                           "replaced", field="--output")
     if not out.exists():
         check_destination(out, kind="file", field="--output")  # system paths, writable parent
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    remove_stale_work(out)
+    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", dir=out.parent))
     try:
         exporter.write(plan, work / "bag")
         if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old.", dir=out.parent))
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.old.", dir=out.parent))
             out.rename(old / "bag")
             (work / "bag").rename(out)
             shutil.rmtree(old)
@@ -236,3 +238,26 @@ def _export_folder(exporter: Exporter, plan: PlanFile, out: Path, force: bool) -
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return out
+
+
+def remove_stale_work(out: Path) -> list[Path]:
+    """The hidden work folders of earlier exports to `out` whose process is gone (killed with
+    SIGKILL, say): removed, so that they do not pile up next to the destination."""
+    removed = []
+    for d in out.parent.glob(f".{out.name}.*"):
+        pid = d.name[len(out.name) + 2:].split(".", 1)[0]
+        if not d.is_dir() or d.is_symlink() or not pid.isdigit() or _alive(int(pid)):
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed.append(d)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

@@ -286,3 +286,20 @@ def test_the_page_meshes_leave_texture_coordinates_out(tmp_path):
     faces = [line for line in text.splitlines() if line.startswith("f ")]
     assert "vt " not in text and faces[0] == "f 5//1 6//1 7//1" and faces[4] == "f 2 3 7"
     assert (tmp_path / "link.obj").read_text() == MIXED_UV_OBJ  # the robot's own file untouched
+
+
+def test_a_killed_bag_export_leaves_no_work_folder_for_the_next(plan_file, tmp_path):
+    """SIGKILL during a bag export leaves its hidden work folder; the next export to the same
+    destination removes it (its process is gone)."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "bag"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = tmp_path / f".bag.{int(dead.stdout)}.abcd"
+    (stale / "bag").mkdir(parents=True)
+    (tmp_path / ".bag.notapid").mkdir()  # not ours: kept
+    code, text = invoke("export", plan_file, "-o", out, "--format", "ros2-bag")
+    assert code == 0, text
+    assert not stale.exists() and (tmp_path / ".bag.notapid").exists()
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".bag")) == [".bag.notapid"]
