@@ -24,6 +24,7 @@ import csv
 import dataclasses
 import functools
 import hashlib
+import io
 import json
 import logging
 import os
@@ -42,7 +43,15 @@ import numpy as np
 from planner import tolerances
 from planner.api import load_problem, plan_and_time
 from planner.criteria import CATALOGUE, make_criterion
-from planner.errors import InputError, MissingExtraError, NotApplicableError, PlannerError, UnknownNameError, shown
+from planner.errors import (
+    InputError,
+    MissingExtraError,
+    NotApplicableError,
+    OutputError,
+    PlannerError,
+    UnknownNameError,
+    shown,
+)
 from planner.io.destination import check_destination
 from planner.io.exporters import EXPORTERS, export_plan
 from planner.io.hdf5 import write_plan
@@ -344,7 +353,7 @@ def folder_lock(out_dir: Path) -> Iterator[None]:
     """One batch at a time writes into `out_dir` (an advisory lock on DIR/.redplan-batch.lock)."""
     import fcntl
 
-    with (out_dir / ".redplan-batch.lock").open("a") as f:
+    with (out_dir / BATCH_LOCK).open("a") as f:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -367,6 +376,7 @@ def run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: str
     if export is not None and export not in EXPORTERS:
         raise UnknownNameError("export format", export, list(EXPORTERS), field="--export")
     check_destination(out_dir / "summary.csv", kind="file", field="--output")
+    check_batch_folder(out_dir)
     with folder_lock(out_dir):
         return _run_batch(tasks, criteria, out_dir, workers=workers, scheduler=scheduler,
                           criteria_file=criteria_file, progress=progress, export=export)
@@ -425,24 +435,50 @@ def _columns(scored: Sequence[str]) -> list[str]:
     return SUMMARY_FIELDS + [f"{c}_{k}" for c in scored for k in ("int", "max")]
 
 
+SUMMARY_FILES = ("summary.csv", "summary.md", "summary.png", "timings.csv")
+BATCH_LOCK = ".redplan-batch.lock"  # also marks a folder as a batch's
+
+
+def check_batch_folder(out_dir: Path) -> None:
+    """The batch's summaries are written only as regular files of its own folder: never through
+    a link, over a FIFO or device, or over a file of that name in a folder no batch has written."""
+    ours = (out_dir / BATCH_LOCK).is_file()
+    for name in SUMMARY_FILES:
+        p = out_dir / name
+        if p.is_symlink():
+            raise OutputError(f"{shown(str(p))} is a link; a batch writes its summaries only as its own files "
+                              "(remove it or choose another folder)", field="--output")
+        if p.exists() and (not p.is_file() or not ours):
+            raise OutputError(f"{shown(str(p))} exists and is not an earlier batch's {name}; it is not replaced "
+                              "(choose another folder)", field="--output")
+
+
+def _replace_text(path: Path, text: str) -> None:
+    """`path` replaced by a file of `text`, written under a temporary name and renamed (a link or
+    special file put at `path` meanwhile is replaced, not written through)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def write_summaries(report: BatchReport, out_dir: Path, scored: Sequence[str]) -> dict[str, Path]:
     cols = _columns(scored)
     csv_path = out_dir / "summary.csv"
-    tmp = csv_path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
-        w.writeheader()
-        for r in report.rows:
-            w.writerow({c: r.get(c, "") for c in cols})
-    os.replace(tmp, csv_path)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=cols, extrasaction="ignore", lineterminator="\r\n")
+    w.writeheader()
+    for r in report.rows:
+        w.writerow({c: r.get(c, "") for c in cols})
+    _replace_text(csv_path, buf.getvalue())
     md = out_dir / "summary.md"
-    md.write_text(_markdown(report.rows, scored))
+    _replace_text(md, _markdown(report.rows, scored))
     timings = out_dir / "timings.csv"
-    with timings.open("w", newline="") as f:
-        tw = csv.writer(f)
-        tw.writerow(["job", "wall_time_s"])
-        for k, v in sorted(report.timings.items()):
-            tw.writerow([k, f"{v:.3f}"])
+    tbuf = io.StringIO()
+    tw = csv.writer(tbuf, lineterminator="\r\n")
+    tw.writerow(["job", "wall_time_s"])
+    for k, v in sorted(report.timings.items()):
+        tw.writerow([k, f"{v:.3f}"])
+    _replace_text(timings, tbuf.getvalue())
     files = {"csv": csv_path, "md": md, "timings": timings}
     png = out_dir / "summary.png"
     if _heatmap(report.rows, scored, png):

@@ -91,3 +91,23 @@ def test_a_scheduler_address_that_is_not_one_is_exit_2_at_once(tmp_path, address
                                    "--scheduler", address])
     assert res.exit_code == 2 and "--scheduler" in res.output, res.output
     assert time.perf_counter() - t0 < 60
+
+
+@pytest.mark.parametrize("kind", ["link", "fifo", "user's file"])
+def test_a_batch_folder_summary_slot_that_is_not_the_batchs_own_is_refused(tmp_path, kind):
+    import os
+
+    out = tmp_path / "b"
+    out.mkdir()
+    outside = tmp_path / "outside.md"
+    outside.write_text("mine")
+    slot = out / ("timings.csv" if kind == "fifo" else "summary.md")
+    if kind == "link":
+        slot.symlink_to(outside)
+    elif kind == "fifo":
+        os.mkfifo(slot)
+    else:
+        slot.write_text("my summary")
+    res = CliRunner().invoke(cli, ["batch", str(PATENT / "case_3_3_inertia.yaml"), "-o", str(out)])
+    assert res.exit_code == 2 and "--output" in res.output, res.output
+    assert outside.read_text() == "mine" and (kind == "fifo" or slot.read_text() in ("mine", "my summary"))
