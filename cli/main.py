@@ -184,7 +184,7 @@ def check(task: Path) -> None:
 
     Example: redplan check problems/patent/case_3_2_gravity.yaml
     """
-    from planner.api import check as check_task
+    from planner.task.check import check as check_task
 
     rep = check_task(task)
     pr = rep.problem

@@ -14,15 +14,15 @@ from pathlib import Path
 
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind, PlanResult
-from planner.errors import ClearanceError, InputError
+from planner.errors import ClearanceError
 from planner.io.destination import check_destination
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import read_plan
-from planner.model.robots import Robot
 from planner.planning import plan
+from planner.task.check import CheckReport, check, collision_parts  # noqa: F401 - the api's names
 from planner.task.load import load_problem
 from planner.task.problem import Problem
-from planner.timing import TimedTrajectory, TimingLimits, time_plan, timing_limits, trajectory_dip
+from planner.timing import TimedTrajectory, time_plan, timing_limits, trajectory_dip
 
 log = logging.getLogger(__name__)
 
@@ -71,41 +71,6 @@ def plan_and_time(problem: Problem, *, progress: Callable[[str, int, int], None]
                              f"({problem.margin:g} m), also with {problem.samples.N} samples",
                              pair="", distance=dip[0], time=dip[1])
     return result, timed
-
-
-@dataclass(frozen=True)
-class CheckReport:
-    """What `redplan check` derived from a task file: the problem, the limits its time law keeps,
-    and the robot's collision geometry per link (names of its parts; empty for a robot with none)."""
-
-    problem: Problem
-    timing: TimingLimits | None
-    geometry: dict[str, list[str]]
-
-
-def check(task_path: str | Path) -> CheckReport:
-    """Every validation `run` makes before planning, on a task file; raises as `run` would."""
-    problem = load_problem(Path(task_path))
-    return CheckReport(problem, timing_limits(problem), collision_parts(problem.robot))
-
-
-def collision_parts(robot: Robot) -> dict[str, list[str]]:
-    """The robot's collision geometry: link (joint) name -> its geometry objects (built-in arms:
-    their capsules)."""
-    import pinocchio as pin
-
-    from planner.model.robotfile import file_geometry
-
-    if robot.source is None:
-        return {j.name: ["capsule"] for j in robot.joints}
-    try:
-        geom = file_geometry(robot, pin.GeometryType.COLLISION)
-    except InputError as exc:  # needed only among obstacles, where building the problem reports it
-        return {"(unreadable)": [exc.message]}
-    out: dict[str, list[str]] = {}
-    for g in geom.geometryObjects:
-        out.setdefault(robot.model.names[g.parentJoint], []).append(g.name)
-    return out
 
 
 def run(task_path: str | Path, *, output: str | Path | None = None, samples: int | None = None,
