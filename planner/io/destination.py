@@ -132,7 +132,7 @@ def remove_stale_temporaries(path: Path) -> list[Path]:
         if not (entry.startswith(prefix) and entry.endswith(".tmp")):
             continue
         pid_text = entry[len(prefix):].split(".", 1)[0]
-        if not pid_text.isdigit() or _alive(int(pid_text)):
+        if not pid_text.isdigit() or process_alive(int(pid_text)):
             continue
         with contextlib.suppress(OSError):
             (path.parent / entry).unlink()
@@ -140,7 +140,8 @@ def remove_stale_temporaries(path: Path) -> list[Path]:
     return removed
 
 
-def _alive(pid: int) -> bool:
+def process_alive(pid: int) -> bool:
+    """Whether process `pid` runs (this one does)."""
     if pid == os.getpid():
         return True
     try:

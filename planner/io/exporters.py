@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from planner.errors import OutputError, UnknownNameError, shown
-from planner.io.destination import check_destination, commit, temporary_for
+from planner.io.destination import check_destination, commit, process_alive, temporary_for
 from planner.io.planfile import PlanFile, read_plan, redplan_version
 
 EXPORT_FORMAT = "redplan-export"  # the JSON export's and the bag's marker
@@ -246,18 +246,8 @@ def remove_stale_work(out: Path) -> list[Path]:
     removed = []
     for d in out.parent.glob(f".{out.name}.*"):
         pid = d.name[len(out.name) + 2:].split(".", 1)[0]
-        if not d.is_dir() or d.is_symlink() or not pid.isdigit() or _alive(int(pid)):
+        if not d.is_dir() or d.is_symlink() or not pid.isdigit() or process_alive(int(pid)):
             continue
         shutil.rmtree(d, ignore_errors=True)
         removed.append(d)
     return removed
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
