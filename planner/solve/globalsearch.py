@@ -252,14 +252,13 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
 
 def _keep_clear(res: ContinuationResult, Qdp: np.ndarray, pr: Problem) -> None:
     """Where a sample's polish (the criterion's stationary point near the DP's node) comes closer
-    than the margin, the branch keeps the DP's collision-free node there, as a sample whose top
-    level is not met (the solve stages re-solve it under the clearance constraints)."""
+    than the margin, the branch keeps the DP's node there (collision-free: the DP takes only nodes
+    of finite cost, `node_costs`), as a sample whose top level is not met (the solve stages
+    re-solve it under the clearance constraints)."""
     if pr.scene is None:
         return
-    polished = pr.scene.clearance(res.Q, remembered=False).distance
-    nodes = pr.scene.clearance(Qdp, remembered=False).distance
     n = pr.n
-    for k in np.flatnonzero((polished < pr.margin) & (nodes >= pr.margin)).tolist():
+    for k in np.flatnonzero(~pr.scene.keeps(res.Q, pr.margin)).tolist():
         res.Q[k], res.Z[k, :n] = Qdp[k], Qdp[k]
         if k not in res.unmet and (k or pr.q_start is None):  # a given start is held where it is
             res.unmet.append(k)
