@@ -69,6 +69,8 @@ def handle_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with contextlib.suppress(ValueError):  # not the main thread (tests)
+            signal.signal(signal.SIGINT, signal.default_int_handler)  # `cli.entry` ends imports at once
         try:
             return fn(*args, **kwargs)
         except (click.exceptions.Exit, click.ClickException, SystemExit):
@@ -288,7 +290,7 @@ def plot(plan_file: Path, output: Path) -> None:
 
     p = read_plan(plan_file)
     check_destination(output, kind="figure", field="--output")
-    _echo(f"figure {plot_plan(p, output)}")
+    _echo(f"figure {plot_plan(p, output, field='--output')}")
 
 
 @cli.command()

@@ -49,6 +49,7 @@ log = logging.getLogger(__name__)
 logging.getLogger("toppra").setLevel(logging.WARNING)
 
 VERIFY_RTOL = tolerances.VERIFY_RTOL
+MAX_TIMING_ROUNDS = 12  # solves of one time law: grid refinements, then tightened limits
 MAX_TRAJECTORY_SAMPLES = 500_000  # K x n x 5 float arrays in memory and in the plan file
 
 
@@ -275,35 +276,21 @@ def toppra_timing(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray
 
 def _toppra_on_grid(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarray, limits: TimingLimits,
                     dt: float, payload: float, n_grid: int) -> TimedTrajectory:
+    """Solve, sample every `dt` and verify. Where the sampled trajectory breaks a limit, the grid
+    is refined first (TOPP-RA assumes a constant path acceleration between grid points, which a
+    corner of the joint path inside one interval breaks); only where refining adds no point is
+    the offending limit scaled down."""
     tp = _toppra()
-    ta_algo, ta_con = tp.algo, tp.con
     dyn = Dynamics(robot, payload)
     _check_static(dyn, Q, t_path, limits)
     path = tp.SplinePath(s, Q)
     grid = np.linspace(s[0], s[-1], n_grid)
-    V = dyn.V
     scale = {"velocity": 1.0, "acceleration": 1.0, "torque": 1.0}
     notes: list[Note] = []
-    sd_bound = None
-    for _attempt in range(8):
-        vel, acc, tau_lim = (limits.velocity * scale["velocity"], limits.acceleration * scale["acceleration"],
-                             limits.torque * scale["torque"])
-        cons = [ta_con.JointVelocityConstraint(np.column_stack([-vel, vel])),
-                ta_con.JointAccelerationConstraint(np.column_stack([-acc, acc]))]
-        torque_on = bool(np.all(np.isfinite(tau_lim)))
-        sd_grid = np.zeros(0)
-        for stage in ("plain", "tightened") if torque_on and np.any(V > 0) else ("plain",):
-            c_all = list(cons)
-            if torque_on:
-                c_all.append(tp.TorqueConstraint(dyn, tau_lim, _friction_bound(V, grid, sd_bound if stage != "plain"
-                                                                              else None)))
-            inst = ta_algo.TOPPRA(c_all, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
-            traj = inst.compute_trajectory(0, 0)
-            data = inst.problem_data
-            if traj is None or data.sd_vec is None:
-                raise _infeasible(data, c_all, path, grid, s, t_path, robot)
-            sd_grid = np.asarray(data.sd_vec, dtype=float)
-            sd_bound = sd_grid
+    for _attempt in range(MAX_TIMING_ROUNDS):
+        scaled = TimingLimits(limits.velocity * scale["velocity"], limits.acceleration * scale["acceleration"],
+                              limits.torque * scale["torque"])
+        traj, sd_grid = _solve_law(tp, dyn, path, grid, scaled, s, t_path, robot)
         duration = float(traj.duration)
         check_trajectory_size(duration, dt)
         t = np.arange(0.0, duration, dt)
@@ -314,11 +301,69 @@ def _toppra_on_grid(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarr
         over = {k: v for k, v in usage.items() if v > 1 + VERIFY_RTOL}
         if not over:
             return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, notes + held)
+        finer = refined_grid(grid, sd_grid, s, t[_over_at(qd, qdd, tau, limits)], max(4 * n_grid, 2 * len(s)))
+        if finer is not None:
+            notes.append(Note(NoteKind.TIMING_RETRY, f"the timed trajectory's verification found {_uses(over)}; "
+                              f"re-solved on a grid refined there ({len(grid)} -> {len(finer)} points)",
+                              data={"over": dict(over), "grid": len(finer)}))
+            grid = finer
+            continue
         for k, v in over.items():
             scale[k] *= 0.995 / v
         notes.append(Note(NoteKind.TIMING_RETRY, f"the timed trajectory's verification found {_uses(over)}; "
-                          "re-solved with tightened limits", data={"over": dict(over)}))
+                          "re-solved with tightened limits", data={"over": dict(over), "grid": len(grid)}))
     raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {_uses(over)}")
+
+
+def _solve_law(tp: Any, dyn: Dynamics, path: Any, grid: np.ndarray, lim: TimingLimits, s: np.ndarray,
+               t_path: np.ndarray, robot: Robot) -> tuple[Any, np.ndarray]:
+    """TOPP-RA's time-optimal law on `grid` under `lim` (friction by tighten-and-resolve) and its
+    path speed at the grid points."""
+    cons = [tp.con.JointVelocityConstraint(np.column_stack([-lim.velocity, lim.velocity])),
+            tp.con.JointAccelerationConstraint(np.column_stack([-lim.acceleration, lim.acceleration]))]
+    torque_on = bool(np.all(np.isfinite(lim.torque)))
+    sd_bound: np.ndarray | None = None  # the first (friction-free) solve's speed, then the friction bound's
+    traj, sd = None, np.zeros(0)
+    for _stage in ("plain", "tightened") if torque_on and np.any(dyn.V > 0) else ("plain",):
+        c_all = list(cons)
+        if torque_on:
+            c_all.append(tp.TorqueConstraint(dyn, lim.torque, _friction_bound(dyn.V, grid, sd_bound)))
+        inst = tp.algo.TOPPRA(c_all, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        traj = inst.compute_trajectory(0, 0)
+        data = inst.problem_data
+        if traj is None or data.sd_vec is None:
+            raise _infeasible(data, c_all, path, grid, s, t_path, robot)
+        sd = sd_bound = np.asarray(data.sd_vec, dtype=float)
+    return traj, sd
+
+
+def _over_at(qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, limits: TimingLimits) -> np.ndarray:
+    """The time samples where a limit is used beyond 1 + `VERIFY_RTOL`."""
+    ratio = np.maximum.reduce([np.abs(qd) / limits.velocity, np.abs(qdd) / limits.acceleration,
+                               np.abs(tau) / limits.torque])
+    return np.asarray(ratio.max(axis=1) > 1 + VERIFY_RTOL)
+
+
+def refined_grid(grid: np.ndarray, sd: np.ndarray, s: np.ndarray, t_over: np.ndarray, cap: int
+                 ) -> np.ndarray | None:
+    """`grid` with the path samples `s` inside each interval (and its neighbours) that holds a time of
+    `t_over`, or the interval's midpoint where it holds no sample; None when nothing is added or the
+    grid would pass `cap` points. The grid times follow from the law's constant path acceleration
+    per interval: t_{i+1} - t_i = 2 (s_{i+1} - s_i) / (sd_i + sd_{i+1})."""
+    speed = sd[:-1] + sd[1:]
+    step = np.where(speed > 0, 2 * np.diff(grid) / np.where(speed > 0, speed, 1.0), 0.0)
+    ts = np.concatenate([[0.0], np.cumsum(step)])
+    last = len(grid) - 2
+    hit = np.clip(np.searchsorted(ts, t_over, side="right") - 1, 0, last)
+    bad = np.zeros(last + 1, bool)
+    bad[np.unique(np.concatenate([hit - 1, hit, hit + 1]).clip(0, last))] = True
+    inner = s[(s > grid[0]) & (s < grid[-1]) & ~np.isin(s, grid)]
+    where = np.searchsorted(grid, inner, side="right") - 1
+    added = inner[bad[where]]
+    empty = np.flatnonzero(bad & (np.bincount(where, minlength=last + 1) == 0)
+                           & (np.diff(grid) > 2 * tolerances.SAME_TIME))
+    finer = np.union1d(grid, np.concatenate([added, 0.5 * (grid[empty] + grid[empty + 1])]))
+    return finer if len(grid) < len(finer) <= cap else None
 
 
 def within_bounds(robot: Robot, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray

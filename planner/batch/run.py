@@ -52,7 +52,7 @@ from planner.errors import (
     UnknownNameError,
     shown,
 )
-from planner.io.destination import check_destination
+from planner.io.destination import check_destination, written
 from planner.io.exporters import EXPORTERS, export_plan
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import redplan_version
@@ -456,9 +456,8 @@ def check_batch_folder(out_dir: Path) -> None:
 def _replace_text(path: Path, text: str) -> None:
     """`path` replaced by a file of `text`, written under a temporary name and renamed (a link or
     special file put at `path` meanwhile is replaced, not written through)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    with written(path, "--output") as tmp:
+        tmp.write_text(text)
 
 
 def write_summaries(report: BatchReport, out_dir: Path, scored: Sequence[str]) -> dict[str, Path]:
@@ -588,8 +587,11 @@ def _heatmap(rows: list[dict[str, Any]], scored: Sequence[str], out: Path) -> bo
     ax.set_xticks(range(len(scored)), scored, rotation=45, ha="right", fontsize=7)
     ax.set_yticks(range(len(labels)), labels, fontsize=7)
     ax.set_title("criterion optimised (rows) scored on (columns), per task: green = best", fontsize=8)
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
+    try:
+        with written(out, "--output") as tmp:
+            fig.savefig(tmp, dpi=90, format="png")
+    finally:
+        plt.close(fig)
     return True
 
 

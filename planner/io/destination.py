@@ -21,7 +21,7 @@ import contextlib
 import os
 import stat
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Literal
 
@@ -168,6 +168,24 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+@contextlib.contextmanager
+def written(path: Path, field: str = "output") -> Iterator[Path]:
+    """A hidden temporary for `path` to write into; renamed over `path` when the block ends
+    normally. On any exception the temporary is removed and `path` is left as it was; an
+    `OSError` of writing (a full disk, a file size limit, a vanished folder) becomes an
+    `OutputError` naming `field`."""
+    tmp = temporary_for(path)
+    try:
+        yield tmp
+        commit(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"cannot write {shown(str(path))}: {exc.strerror or exc}", field=field) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def commit(tmp: Path, path: Path) -> Path:

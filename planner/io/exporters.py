@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from planner.errors import OutputError, UnknownNameError, shown
-from planner.io.destination import check_destination, commit, process_alive, temporary_for
+from planner.io.destination import check_destination, process_alive, written
 from planner.io.planfile import PlanFile, read_plan, redplan_version
 
 EXPORT_FORMAT = "redplan-export"  # the JSON export's and the bag's marker
@@ -206,13 +206,8 @@ def export_plan(plan_path: str | Path, out: str | Path, *, format: str | None = 
         if out.exists() and not force and not exporter.is_export(out):
             raise OutputError(f"{shown(str(out))} exists and is not an earlier {exporter.name} export; it is not "
                               "replaced (delete it, choose another name, or pass --force)", field="--output")
-        tmp = temporary_for(out)
-        try:
+        with written(out, "--output") as tmp:
             exporter.write(plan, tmp)
-            commit(tmp, out)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
         return out
     return _export_folder(exporter, plan, out, force)
 
@@ -225,19 +220,29 @@ def _export_folder(exporter: Exporter, plan: PlanFile, out: Path, force: bool) -
     if not out.exists():
         check_destination(out, kind="file", field="--output")  # system paths, writable parent
     remove_stale_work(out)
-    work = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", dir=out.parent))
+    try:
+        work = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", dir=out.parent))
+    except OSError as exc:
+        raise OutputError(f"cannot write to {shown(str(out.parent))}: {exc.strerror}", field="--output") from None
     try:
         exporter.write(plan, work / "bag")
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.old.", dir=out.parent))
-            out.rename(old / "bag")
-            (work / "bag").rename(out)
-            shutil.rmtree(old)
-        else:
-            (work / "bag").rename(out)
+        _swap_in(work / "bag", out)
+    except OSError as exc:  # a full disk, a file size limit: the earlier export stays
+        raise OutputError(f"cannot write {shown(str(out))}: {exc.strerror or exc}", field="--output") from None
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return out
+
+
+def _swap_in(new: Path, out: Path) -> None:
+    """Put the finished folder `new` at `out`, the earlier export there removed after the swap."""
+    if not out.exists():
+        new.rename(out)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.old.", dir=out.parent))
+    out.rename(old / "bag")
+    new.rename(out)
+    shutil.rmtree(old)
 
 
 def remove_stale_work(out: Path) -> list[Path]:

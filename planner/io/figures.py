@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from planner import tolerances
+from planner.io.destination import written
 from planner.io.planfile import PlanFile
 
 
@@ -29,7 +30,7 @@ def _mpl():
     return plt
 
 
-def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
+def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9, field: str = "--plot") -> Path:
     """The standard figure: snapshots, tracking, kinematic function, joints,
     limits, path speed."""
     plt = _mpl()
@@ -47,8 +48,11 @@ def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9) -> Path:
     _limits(fig.add_subplot(gs[1, 1]), plan)
     _path_speed(fig.add_subplot(gs[1, 2]), plan)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
+    try:
+        with written(out, field) as tmp:
+            fig.savefig(tmp, dpi=90, format=out.suffix.lstrip(".").lower() or "png")
+    finally:
+        plt.close(fig)
     return out
 
 

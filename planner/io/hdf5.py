@@ -18,8 +18,7 @@ import h5py
 import numpy as np
 
 from planner.diagnostics import PlanResult
-from planner.errors import OutputError, shown
-from planner.io.destination import check_destination, commit, temporary_for
+from planner.io.destination import check_destination, written
 from planner.io.planfile import FORMAT, FORMAT_VERSION, redplan_version
 from planner.io.report import evaluate_catalogue, link_points, task_values
 from planner.model.robots import Robot
@@ -51,17 +50,8 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
         _write_trajectory(f, result, timed)
         _write_solver(f, result)
         _write_notes(f, result, timed)
-    tmp = temporary_for(path)
-    try:
-        with tmp.open("wb") as out:
-            out.write(buffer.getbuffer())
-        commit(tmp, path)
-    except OSError as exc:  # a full disk, a file size limit, a vanished folder
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"cannot write {shown(str(path))}: {exc.strerror or exc}", field="output") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with written(path) as tmp, tmp.open("wb") as out:
+        out.write(buffer.getbuffer())
     return path
 
 

@@ -18,7 +18,6 @@ import base64
 import contextlib
 import itertools
 import logging
-import tempfile
 import types
 import uuid
 from collections.abc import Iterator
@@ -29,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from planner.errors import OutputError, shown
-from planner.io.destination import check_destination, commit, temporary_for
+from planner.io.destination import check_destination, written
 from planner.io.planfile import PlanFile, read_plan
 from planner.model.collision import planar_link_geometry
 from planner.model.robotfile import file_geometry
@@ -173,31 +172,27 @@ def _view_plan(plan_path: str | Path, out: Path) -> Path:
     check_destination(out, kind="file", protect=[Path(plan_path)], field="--output")
     plan = read_plan(plan_path)
     robot, task = _robot_of(plan)
-    with tempfile.TemporaryDirectory() as folder:
-        geom = _without_uvs(_geometry(robot), Path(folder))
-        return _write_page(plan, robot, task, geom, out)
+    return _write_page(plan, robot, task, _page_meshes(_geometry(robot)), out)
 
 
-def _without_uvs(geom: pin.GeometryModel, folder: Path) -> pin.GeometryModel:
-    """OBJ meshes with their texture coordinates left out (copies in `folder`): three.js cannot
-    merge an OBJ's groups where some have texture coordinates and others not, and the page would
-    draw nothing; the page shows meshes in their colours, without textures."""
+def _page_meshes(geom: pin.GeometryModel) -> pin.GeometryModel:
+    """The geometry as the page embeds it: files that are not mesh data left out, and every mesh
+    drawn from the triangles already loaded for the model (pinocchio's MeshcatVisualizer does so
+    for a geometry object without a mesh file; the vertices carry the file's scale, so
+    `meshScale` becomes one). The page thus holds binary triangles only: about a third of the
+    size of OBJ or COLLADA text, no texture coordinates (three.js cannot merge an OBJ's groups
+    where some have them and others not, and draws nothing), no COLLADA up-axis left to
+    interpret (three.js misplaced parts of the UR5), and no file a mesh names (textures, material
+    files: a crafted robot file may name any file of the disk). Meshes show the robot file's
+    material colours."""
+    import coal
+
     for name in _not_meshes(geom):
         geom.removeGeometryObject(name)
-    for i, obj in enumerate(geom.geometryObjects):
-        path = Path(obj.meshPath) if obj.meshPath else None
-        if path is None or path.suffix.lower() != ".obj" or not path.is_file():
-            continue
-        lines = []
-        for line in path.read_text(errors="replace").splitlines():
-            if line.startswith("vt "):
-                continue
-            if line.startswith("f "):
-                line = "f " + " ".join(_vertex_and_normal(v) for v in line.split()[1:])
-            lines.append(line)
-        copy = folder / f"{i}_{path.name}"
-        copy.write_text("\n".join(lines) + "\n")
-        obj.meshPath = str(copy)
+    for obj in geom.geometryObjects:
+        if obj.meshPath and isinstance(obj.geometry, coal.BVHModelBase):
+            obj.meshPath = ""
+            obj.meshScale = np.ones(3)
     return geom
 
 
@@ -220,12 +215,6 @@ def _not_meshes(geom: pin.GeometryModel) -> list[str]:
     return out
 
 
-def _vertex_and_normal(ref: str) -> str:
-    """An OBJ face corner v/vt/vn as v//vn, v/vt as v."""
-    parts = ref.split("/")
-    return parts[0] if len(parts) < 3 or not parts[2] else f"{parts[0]}//{parts[2]}"
-
-
 def _write_page(plan: PlanFile, robot: Robot, task: Any, geom: pin.GeometryModel, out: Path) -> Path:
     import meshcat
     import meshcat.geometry as g
@@ -246,16 +235,17 @@ def _write_page(plan: PlanFile, robot: Robot, task: Any, geom: pin.GeometryModel
     frames, _, rate = _frames(plan)
     data, gdata = robot.model.createData(), geom.createData()
     names = [viz.getViewerNodeName(o, pin.GeometryType.VISUAL) for o in geom.geometryObjects]
+    scales = [np.diag([*o.meshScale, 1.0]) for o in geom.geometryObjects]  # a mesh file's own scale
     anim = Animation(default_framerate=rate)
     for i, q in enumerate(frames):
         pin.forwardKinematics(robot.model, data, robot.pin_q(q))
         pin.updateGeometryPlacements(robot.model, data, geom, gdata)
         with anim.at_frame(vis, i) as frame:
-            for name, M in zip(names, gdata.oMg, strict=True):
-                frame[name].set_transform(M.homogeneous)
+            for name, M, S in zip(names, gdata.oMg, scales, strict=True):
+                frame[name].set_transform(M.homogeneous @ S)
         if i == 0:
-            for name, M in zip(names, gdata.oMg, strict=True):
-                vis[name].set_transform(M.homogeneous)
+            for name, M, S in zip(names, gdata.oMg, scales, strict=True):
+                vis[name].set_transform(M.homogeneous @ S)
     vis.set_animation(anim, play=False)
     points = plan["path/link_points"].reshape(-1, 3)
     if robot.source is None:  # a built-in planar arm moves in the vertical x-y plane: y up on screen
@@ -265,13 +255,8 @@ def _write_page(plan: PlanFile, robot: Robot, task: Any, geom: pin.GeometryModel
         points = points @ up.T
     _camera(vis, points)
     title = f"{plan.attrs.get('name', '')} - {plan.attrs['robot']} ({plan.attrs['status']})"
-    tmp = temporary_for(out)
-    try:
+    with written(out, "--output") as tmp:
         tmp.write_text(window.html(title))
-        commit(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return out
 
 

@@ -431,6 +431,36 @@ def test_pool_workers_exit_when_the_batch_process_is_killed(tmp_path):
     assert not alive
 
 
+def test_a_batch_resumed_after_sigkill_writes_what_a_clean_run_writes(tmp_path):
+    """SIGKILL of a batch (and its workers) after some jobs finished; the rerun plans the rest, and
+    its summaries and plan rows equal a clean run's, byte for byte (timings.csv excepted)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    folder = tmp_path / "tasks"
+    folder.mkdir()
+    for i in range(3):
+        write(folder, task(path__samples=60 + 20 * i), f"t{i}.yaml")
+    args = ["batch", str(folder), "--workers", "2", "--criteria", "gravity,manipulability,joint_limits"]
+    clean, resumed = tmp_path / "clean", tmp_path / "resumed"
+    assert invoke(*args, "-o", clean)[0] == 0
+    proc = subprocess.Popen([sys.executable, "-m", "cli.entry", *args, "-o", str(resumed)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list(resumed.glob("**/*.h5"))) < 3:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the batch and its workers, mid-run
+    proc.wait()
+    assert 0 < len(list(resumed.glob("**/*.h5"))) < 12
+    code, text = invoke(*args, "-o", resumed)
+    assert code == 0, text
+    for name in ("summary.csv", "summary.md"):
+        assert (resumed / name).read_text() == (clean / name).read_text()
+    assert sorted(p.name for p in resumed.glob("**/*.h5")) == sorted(p.name for p in clean.glob("**/*.h5"))
+
+
 # ---- generated hostile YAML -----------------------------------------------------------
 
 NUMERIC_FIELDS = [("path", "samples"), ("path", "time"), ("initial", "angles"), ("redundancy", "smoothness"),

@@ -245,21 +245,7 @@ def test_a_robot_whose_obj_mixes_textured_and_plain_groups_is_drawn(tmp_path):
     the meshes leave texture coordinates out, and the robot is drawn."""
     (tmp_path / "link.obj").write_text(MIXED_UV_OBJ)
     (tmp_path / "link.mtl").write_text("newmtl white\nKd 0.9 0.9 0.9\nnewmtl grey\nKd 0.5 0.5 0.5\n")
-    visual = '<visual><geometry><mesh filename="link.obj"/></geometry></visual>'
-    joints, links = [], ['<link name="base"/>']
-    for i, axis in enumerate(("0 0 1", "0 1 0", "0 1 0"), start=1):
-        links.append(f'<link name="l{i}"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" '
-                     f'ixy="0" ixz="0" iyz="0"/></inertial>{visual}</link>')
-        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{"base" if i == 1 else f"l{i - 1}"}"/>'
-                      f'<child link="l{i}"/><origin xyz="0 0 {0 if i == 1 else 0.3}"/><axis xyz="{axis}"/>'
-                      '<limit lower="-2.9" upper="2.9" effort="10" velocity="2"/></joint>')
-    (tmp_path / "arm.urdf").write_text('<robot name="arm">' + "".join(links + joints) + "</robot>")
-    task = {"robot": {"model": "arm.urdf", "tool": {"parent": "l3", "position": [0, 0, 0.3]}},
-            "path": {"coordinates": ["x", "z"], "time": [0, 1], "samples": 20,
-                     "line": {"start": [0.3, 0.4], "end": [0.35, 0.4]}},
-            "initial": "optimal", "redundancy": {"tasks": [{"criterion": "manipulability"}]},
-            "timing": {"acceleration_limit": [5, 5, 5]}}
-    (tmp_path / "t.yaml").write_text(yaml.safe_dump(task))
+    _three_link_arm(tmp_path, ('<mesh filename="link.obj"/>',) * 3)
     assert invoke("plan", tmp_path / "t.yaml", "-o", tmp_path / "p.h5")[0] == 0
     page = tmp_path / "p.html"
     assert invoke("view", tmp_path / "p.h5", "-o", page)[0] == 0
@@ -268,24 +254,98 @@ def test_a_robot_whose_obj_mixes_textured_and_plain_groups_is_drawn(tmp_path):
     assert off_background.mean() > 0.002, "the page shows no robot"
 
 
-def test_the_page_meshes_leave_texture_coordinates_out(tmp_path):
+CRAFTED_DAE = """<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit name="meter" meter="1"/><up_axis>Z_UP</up_axis></asset>
+  <library_images><image id="a"><init_from>/etc/passwd</init_from></image>
+    <image id="b"><init_from>{secret}</init_from></image></library_images>
+  <library_geometries><geometry id="g"><mesh>
+    <source id="p"><float_array id="pa" count="12">0 0 0 0.1 0 0 0 0.1 0 0 0 0.3</float_array>
+      <technique_common><accessor source="#pa" count="4" stride="3"><param name="X" type="float"/>
+        <param name="Y" type="float"/><param name="Z" type="float"/></accessor></technique_common></source>
+    <vertices id="v"><input semantic="POSITION" source="#p"/></vertices>
+    <triangles count="4"><input semantic="VERTEX" source="#v" offset="0"/><p>0 2 1 0 1 3 0 3 2 1 2 3</p></triangles>
+  </mesh></geometry></library_geometries>
+  <library_visual_scenes><visual_scene id="s"><node id="n"><instance_geometry url="#g"/></node></visual_scene>
+  </library_visual_scenes><scene><instance_visual_scene url="#s"/></scene>
+</COLLADA>
+"""
+
+
+def _page_bytes(page: Path) -> bytes:
+    """Everything the page's commands carry, decoded from their base64."""
+    import base64
+    import re
+
+    return b"".join(base64.b64decode(m) for m in re.findall(r"atob\('([^']*)'\)", page.read_text()))
+
+
+def test_the_page_embeds_only_triangles_never_a_file_a_mesh_names(tmp_path):
+    """A robot whose COLLADA mesh names /etc/passwd and a private file as its textures, whose OBJ
+    names a material file with that file as its map, and whose STL is in millimetres (scale
+    0.001): the page carries none of those files' bytes (raw or base64), draws every link from
+    its loaded triangles, at the file's scale."""
+    import base64
+
     import pinocchio as pin
 
-    from planner.io.viewer import _without_uvs
+    from planner.io.viewer import _page_meshes
+    from planner.model.robotfile import file_geometry
+    from planner.task.load import load_problem
 
-    (tmp_path / "link.obj").write_text(MIXED_UV_OBJ)
-    geom = pin.GeometryModel()
-    import coal
+    secret = tmp_path / "secret.txt"
+    secret.write_text("PRIVATE-KEY-0123456789-do-not-share\n" * 20)
+    (tmp_path / "a.dae").write_text(CRAFTED_DAE.format(secret=secret))
+    (tmp_path / "b.mtl").write_text(f"newmtl m\nKd 0.5 0.5 0.5\nmap_Kd {secret}\n")
+    (tmp_path / "b.obj").write_text("mtllib b.mtl\nusemtl m\n" + MIXED_UV_OBJ.split("o textured")[0]
+                                    + "f 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\n")
+    _stl_mm(tmp_path / "c.stl")
+    meshes = ('<mesh filename="a.dae"/>', '<mesh filename="b.obj"/>',
+              '<mesh filename="c.stl" scale="0.001 0.001 0.001"/>')
+    _three_link_arm(tmp_path, meshes)
+    assert invoke("plan", tmp_path / "t.yaml", "-o", tmp_path / "p.h5")[0] == 0
+    page = tmp_path / "p.html"
+    assert invoke("view", tmp_path / "p.h5", "-o", page)[0] == 0
+    carried = _page_bytes(page) + page.read_bytes()
+    for private in (secret.read_bytes(), Path("/etc/passwd").read_bytes()[:64]):
+        assert private[:32] not in carried and base64.b64encode(private)[:32] not in carried
+    assert b"_meshfile" not in _page_bytes(page)  # no mesh file's text or bytes: triangles only
+    pr = load_problem(tmp_path / "t.yaml")
+    geom = _page_meshes(file_geometry(pr.robot, pin.GeometryType.VISUAL))
+    assert [o.meshPath for o in geom.geometryObjects] == ["", "", ""]
+    assert all(np.array_equal(o.meshScale, np.ones(3)) for o in geom.geometryObjects)
+    extent = np.ptp(np.asarray(geom.geometryObjects[2].geometry.vertices()), axis=0)
+    np.testing.assert_allclose(extent, [0.1, 0.1, 0.3], rtol=1e-6)  # 100 x 100 x 300 mm
 
-    obj = pin.GeometryObject("l", 0, pin.SE3.Identity(), coal.Box(0.1, 0.1, 0.1))
-    obj.meshPath = str(tmp_path / "link.obj")
-    geom.addGeometryObject(obj)
-    out = tmp_path / "copies"
-    out.mkdir()
-    text = Path(_without_uvs(geom, out).geometryObjects[0].meshPath).read_text()
-    faces = [line for line in text.splitlines() if line.startswith("f ")]
-    assert "vt " not in text and faces[0] == "f 5//1 6//1 7//1" and faces[4] == "f 2 3 7"
-    assert (tmp_path / "link.obj").read_text() == MIXED_UV_OBJ  # the robot's own file untouched
+
+def _stl_mm(path: Path) -> None:
+    """A binary STL of a 100 x 100 x 300 mm box, in millimetres."""
+    import itertools
+
+    corners = np.array(list(itertools.product([0, 100], [0, 100], [0, 300])), dtype=np.float32)
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1), (2, 3, 7), (2, 7, 6),
+             (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    rec = np.zeros(len(faces), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    rec["v"] = corners[np.array(faces)]
+    path.write_bytes(b"\0" * 80 + np.uint32(len(faces)).tobytes() + rec.tobytes())
+
+
+def _three_link_arm(folder: Path, visuals: tuple[str, str, str]) -> None:
+    """arm.urdf (three revolute joints, link i drawn by visuals[i]) and a 20-sample task t.yaml."""
+    joints, links = [], ['<link name="base"/>']
+    for i, (axis, mesh) in enumerate(zip(("0 0 1", "0 1 0", "0 1 0"), visuals, strict=True), start=1):
+        links.append(f'<link name="l{i}"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" '
+                     f'ixy="0" ixz="0" iyz="0"/></inertial><visual><geometry>{mesh}</geometry></visual></link>')
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{"base" if i == 1 else f"l{i - 1}"}"/>'
+                      f'<child link="l{i}"/><origin xyz="0 0 {0 if i == 1 else 0.3}"/><axis xyz="{axis}"/>'
+                      '<limit lower="-2.9" upper="2.9" effort="10" velocity="2"/></joint>')
+    (folder / "arm.urdf").write_text('<robot name="arm">' + "".join(links + joints) + "</robot>")
+    task = {"robot": {"model": "arm.urdf", "tool": {"parent": "l3", "position": [0, 0, 0.3]}},
+            "path": {"coordinates": ["x", "z"], "time": [0, 1], "samples": 20,
+                     "line": {"start": [0.3, 0.4], "end": [0.35, 0.4]}},
+            "initial": "optimal", "redundancy": {"tasks": [{"criterion": "manipulability"}]},
+            "timing": {"acceleration_limit": [5, 5, 5]}}
+    (folder / "t.yaml").write_text(yaml.safe_dump(task))
 
 
 def test_a_killed_bag_export_leaves_no_work_folder_for_the_next(plan_file, tmp_path):
@@ -303,3 +363,55 @@ def test_a_killed_bag_export_leaves_no_work_folder_for_the_next(plan_file, tmp_p
     assert code == 0, text
     assert not stale.exists() and (tmp_path / ".bag.notapid").exists()
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".bag")) == [".bag.notapid"]
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("args", [["export", "{plan}", "-o", "{out}/t.csv"],
+                                  ["export", "{plan}", "-o", "{out}/t.json"],
+                                  ["export", "{plan}", "-o", "{out}/bag", "--format", "ros2-bag"],
+                                  ["view", "{plan}", "-o", "{out}/p.html"],
+                                  ["plot", "{plan}", "-o", "{out}/p.png"]],
+                         ids=["csv", "json", "bag", "view", "plot"])
+def test_a_file_size_limit_is_exit_2_and_keeps_the_earlier_file(plan_file, tmp_path, args):
+    """ulimit -f stops the write: exit 2 naming the destination, the earlier output byte for
+    byte as it was, no temporary or work folder left beside it."""
+    import resource
+    import sys
+
+    out = tmp_path / "out"
+    argv = [a.format(plan=plan_file, out=out) for a in args]
+    assert invoke(*argv)[0] == 0
+    before = _snapshot(out)
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2_000, 2_000))
+
+    proc = subprocess.run([sys.executable, "-m", "cli.entry", *argv], preexec_fn=limit, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "cannot write" in proc.stderr and "--output" in proc.stderr and "Traceback" not in proc.stderr
+    assert _snapshot(out) == before and not [p for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_ctrl_c_while_the_command_is_imported_is_exit_130(plan_file, tmp_path):
+    """SIGINT that arrives while `redplan`'s modules are imported (the first half second of every
+    command) ends the command with exit 130 and one line, not a traceback from inside an import."""
+    import sys
+
+    script = ("import builtins, os, signal, sys\n"
+              "real = builtins.__import__\n"
+              "def hook(name, *a, **k):\n"
+              "    if name == 'cli.main':\n"
+              "        os.kill(os.getpid(), signal.SIGINT)\n"
+              "    return real(name, *a, **k)\n"
+              "builtins.__import__ = hook\n"
+              f"sys.argv = ['redplan', 'export', {str(plan_file)!r}, '-o', {str(tmp_path / 't.csv')!r}]\n"
+              "from cli.entry import main\n"
+              "main()\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip() == "error: interrupted; no file was written or replaced"
+    assert not list(tmp_path.iterdir())

@@ -197,6 +197,41 @@ def test_the_timed_trajectory_never_passes_a_joint_limit():
     assert (at & (tm.qd[:, i] == 0.0) & (tm.qdd[:, i] == 0.0)).sum() >= note.data["samples"]
 
 
+@pytest.mark.parametrize("samples", [5000, 20000])
+def test_case_3_2_is_timed_at_any_sample_count(tmp_path, samples):
+    """The gravity plan of case 3.2 has corners where the arm leaves and rejoins th3 = 90 deg. A
+    corner inside one interval of TOPP-RA's grid breaks its constant path acceleration: the
+    verified trajectory used 3-21x its acceleration limit, and scaling the limits down ended in
+    an uncontrollable instance at 20,000 samples. The grid is refined where the trajectory breaks
+    a limit, and the law keeps the task's limits (checked again from the written file)."""
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    out = tmp_path / "p.h5"
+    res = CliRunner().invoke(cli, ["plan", str(PATENT / "case_3_2_gravity.yaml"), "-o", str(out),
+                                    "--samples", str(samples)])
+    assert res.exit_code == 0, res.output
+    assert "refined there" in res.output and "tightened limits" not in res.output
+    use = _recheck(out, load_robot("planar3r"))
+    assert max(use.values()) <= 1 + RTOL
+    assert read_plan(out)["trajectory/t"][-1] < 5.0  # the time-optimal law (7.0 s with scaled limits)
+
+
+def test_refined_grid_adds_the_samples_where_a_limit_broke():
+    from planner.timing import refined_grid
+
+    grid = np.linspace(0.0, 1.0, 11)
+    s = np.linspace(0.0, 1.0, 101)
+    sd = np.ones(11)  # t = s
+    finer = refined_grid(grid, sd, s, np.array([0.55]), cap=1000)
+    added = np.setdiff1d(finer, grid)
+    np.testing.assert_allclose(added, s[41:70][~np.isin(s[41:70], grid)])  # intervals 4, 5, 6
+    assert refined_grid(grid, sd, s, np.array([0.55]), cap=20) is None  # over the cap
+    fine = np.union1d(grid, s)
+    assert len(refined_grid(fine, np.ones(len(fine)), s, np.array([0.555]), cap=1000)) == len(fine) + 3
+
+
 def test_case_3_2_at_5000_samples_is_timed():
     """TOPP-RA's sets came out empty on the default grid of 1,500 points by rounding (not on 1,499
     or 1,501): the grid of one point more is tried before the law is declared infeasible."""
