@@ -105,8 +105,8 @@ def read_plan(path: str | Path) -> PlanFile:
     try:
         with h5py.File(path, "r") as f:
             out = _read(f, path, name)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        # h5py reports a corrupted chunk or a truncated file as one of these
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError, IndexError) as exc:
+        # h5py reports a corrupted chunk, header or B-tree, or a truncated file, as one of these
         raise PlanFileError(f"{name} cannot be read as a redplan plan: {shown(str(exc))}", field="PLAN") from None
     missing = [d for d in REQUIRED_DATASETS if d not in out.data]
     if missing:
