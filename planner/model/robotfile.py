@@ -68,6 +68,7 @@ class FileOptions:
     limits: str = "soft"
     payload: Payload | None = None
     package_paths: tuple[Path, ...] = ()
+    packages: tuple[tuple[str, Path], ...] = ()  # NAME -> the package's own folder
     srdf: Path | None = None
 
 
@@ -182,7 +183,8 @@ def load_file_robot(req: FileRequest) -> Robot:
     if opt.payload is not None:
         _add_payload(reduced, reduced.getFrameId(frame), opt.payload)
     robot = robot_from_model(reduced, name=req.name, frame=frame, source=req.path, locked=locks)
-    robot = replace(robot, file_format=kind, package_dirs=package_dirs(req),
+    robot = replace(robot, file_format=kind, package_dirs=package_dirs(req), packages=tuple(
+                        (name, str(folder)) for name, folder in opt.packages),
                     srdf=opt.srdf, chain=tuple(robot.joint_names))
     return _checked_limits(robot, facts, opt.limits)
 
@@ -338,7 +340,7 @@ def file_geometry(robot: Robot, kind: pin.GeometryType) -> pin.GeometryModel:
         if robot.file_format == "mjcf":
             geom = pin.buildGeomFromMJCF(full, str(robot.source), kind)
         else:
-            geom = pin.buildGeomFromUrdf(full, str(robot.source), kind, package_dirs=list(robot.package_dirs))
+            geom = _urdf_geometry(robot, full, kind)
     except (RuntimeError, ValueError) as exc:
         raise InputError(f"the geometry of {shown(str(robot.source))} cannot be read: {shown(str(exc))}; where a "
                          "mesh is package://NAME/..., give the folder that holds NAME in robot.package_paths "
@@ -349,6 +351,17 @@ def file_geometry(robot: Robot, kind: pin.GeometryType) -> pin.GeometryModel:
     _, reduced = pin.buildReducedModel(full, geom, [full.getJointId(n) for n in robot.locked], q)
     return reduced
 
+
+
+def _urdf_geometry(robot: Robot, full: pin.Model, kind: pin.GeometryType) -> pin.GeometryModel:
+    """The URDF's geometry; `package://NAME/` of a package given as NAME -> folder read from that folder."""
+    assert robot.source is not None
+    if not robot.packages:
+        return pin.buildGeomFromUrdf(full, str(robot.source), kind, package_dirs=list(robot.package_dirs))
+    text = robot.source.read_text()
+    for name, folder in robot.packages:
+        text = text.replace(f"package://{name}/", f"{folder}/")
+    return pin.buildGeomFromUrdfString(full, text, kind, package_dirs=list(robot.package_dirs))
 
 def locked_summary(robot: Robot) -> Sequence[str]:
     """'name = value' of every locked joint (SI)."""

@@ -68,6 +68,7 @@ class Robot:
     locked: Mapping[str, float] = field(default_factory=dict)
     file_format: str | None = None  # "urdf" or "mjcf" for a robot read from a file
     package_dirs: tuple[str, ...] = ()  # where the file's package:// meshes resolve
+    packages: tuple[tuple[str, str], ...] = ()  # package NAME -> its own folder, before package_dirs
     srdf: Path | None = None  # the SRDF given with it (None: looked for beside the file)
     chain: tuple[str, ...] = ()  # the joints planned, from the base to the task frame
     limit_sources: tuple[str, ...] = ()  # per joint: where its position limits come from (file, soft, task, none)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 from planner import tolerances
 from planner.criteria import CATALOGUE, BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
-from planner.errors import CriterionParameterError, InputError, NotApplicableError
+from planner.errors import CriterionParameterError, InputError, NotApplicableError, shown
 from planner.model.collision import CollisionScene, ObstacleSpec, obstacle
 from planner.model.robotfile import Payload, Tool
 from planner.model.robots import Robot
@@ -347,8 +348,24 @@ def _file_options(rs: RobotSpec, a: float, base_dir: Path) -> dict[str, Any]:
                                             (rs.tool.rpy[0] * a, rs.tool.rpy[1] * a, rs.tool.rpy[2] * a), rs.tool.name)
     payload = None if rs.payload is None else Payload(rs.payload.mass, rs.payload.com, rs.payload.inertia)
     return {"base": rs.base, "tool": tool, "limits": rs.limits, "payload": payload,
-            "package_paths": tuple(base_dir / p for p in rs.package_paths),
+            "package_paths": tuple(base_dir / p for p in rs.package_paths) if isinstance(rs.package_paths, list)
+            else (), "packages": _packages(rs, base_dir),
             "srdf": None if rs.srdf is None else base_dir / rs.srdf}
+
+
+def _packages(rs: RobotSpec, base_dir: Path) -> tuple[tuple[str, Path], ...]:
+    """`robot.package_paths` given as NAME -> folder: each folder exists."""
+    if not isinstance(rs.package_paths, dict):
+        return ()
+    out = []
+    for name, folder in rs.package_paths.items():
+        path = base_dir / folder
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or not path.is_dir():
+            raise InputError(f"expected a package name and the folder of that package, got {shown(name)}: "
+                             f"{shown(folder)}" + ("" if path.is_dir() else " (no such folder)"),
+                             field=f"robot.package_paths.{name}")
+        out.append((name, path.resolve()))
+    return tuple(out)
 
 
 def _start(task: TaskFile, robot: Robot, a: float) -> np.ndarray | None:

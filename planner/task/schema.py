@@ -97,8 +97,9 @@ class RobotSpec(Strict):
     """Joint limits that replace the model's, name -> [lower, upper] (file angle unit)."""
     links: Links | None = None
     """Link lengths and masses of a built-in planar arm."""
-    package_paths: list[str] = Field(default_factory=list)
-    """Folders that hold the packages a robot file's package://NAME/... meshes name (relative to the task file)."""
+    package_paths: list[str] | dict[str, str] = Field(default_factory=list)
+    """Folders that hold the packages a robot file's package://NAME/... meshes name; or a mapping
+    NAME -> the package's own folder, where that folder is not named NAME (relative to the task file)."""
     base: str | None = None
     """The frame the planned chain starts from; the joints above it are locked (default: the model's root)."""
     tool: ToolSpec | None = None

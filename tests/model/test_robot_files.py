@@ -206,6 +206,25 @@ def test_package_meshes_resolve_through_package_paths(tmp_path):
     assert res.exit_code == 0 and "j1: link1_0" in res.output, res.output
 
 
+def test_a_package_whose_folder_is_named_otherwise_is_given_by_name(tmp_path):
+    """rtb-data ships kuka_lbr_iiwa_support's meshes in a folder kuka_lbr_iiwa (no package.xml):
+    package_paths as NAME -> folder reads package://NAME/ from that folder, for planning and
+    for the page; a folder that does not exist is exit 2 naming robot.package_paths.NAME."""
+    shipped = tmp_path / "data" / "renamed"
+    shipped.mkdir(parents=True)
+    (shipped / "link1.stl").write_text(_cube_stl(0.03))
+    _write(tmp_path, arm_urdf(mesh="package://arm_meshes/link1.stl"))
+    task = _task("arm4.urdf", frame="hand")
+    task["environment"] = {"obstacles": [{"name": "ball", "shape": "sphere", "center": [0.8, 0.8, 0.2],
+                                          "radius": 0.05}]}
+    task["robot"]["package_paths"] = {"arm_meshes": "data/renamed"}
+    res = _run(tmp_path, task, "check")
+    assert res.exit_code == 0 and "j1: link1_0" in res.output, res.output
+    task["robot"]["package_paths"] = {"arm_meshes": "data/missing"}
+    res = _run(tmp_path, task, "check")
+    assert res.exit_code == 2 and "robot.package_paths.arm_meshes" in res.output, res.output
+
+
 def test_an_environment_needs_collision_geometry(tmp_path):
     text = arm_urdf().replace("<collision>", "<!--").replace("</collision>", "-->")
     _write(tmp_path, text)
