@@ -159,10 +159,11 @@ class Planner:
                      sweeps: bool = True) -> ContinuationResult:
         return continuation(self.solver, self.sweep, q_first, progress=progress, sweeps=sweeps)
 
-    def initial_search(self, *, starts: int | None = None, seed: int = 0) -> StartSearch:
+    def initial_search(self, *, starts: int | None = None, seed: int = 0,
+                       progress: Progress | None = None) -> StartSearch:
         """`initial: optimal`'s multi-start search at s_0 (`planner.solve.initial`)."""
         search = START_SEARCHES[self.problem.options.start_search]
-        return search(self.solver, starts=starts or self.problem.options.starts, seed=seed)
+        return search(self.solver, starts=starts or self.problem.options.starts, seed=seed, progress=progress)
 
     def initial_optimum(self, *, starts: int | None = None, seed: int = 0) -> np.ndarray:
         """The top criterion's best optimum at s_0 (model coordinates)."""

@@ -24,7 +24,7 @@ def start(sol: Solution, run: Run) -> Stepped:
     if pr.q_start is not None:
         return Stepped(dataclasses.replace(sol, candidates=(Candidate(pr.q_start, float("nan")),)))
     t0 = time.perf_counter()
-    search = sol.planner.initial_search()
+    search = sol.planner.initial_search(progress=run.progress)
     candidates, cleared = tuple(search.candidates), None
     if pr.scene is not None:
         found, cleared = clear_candidates(sol.planner, search)

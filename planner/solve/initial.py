@@ -32,6 +32,7 @@ start: the reference the tests and the benchmark compare against.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import casadi as ca
@@ -55,6 +56,9 @@ POLISHED = 4  # distinct best end points polished (and local minima along traced
 TRACE_ROUNDS = 6  # r = 1: rounds of curve tracing (one compiled call each)
 TRACED_PER_ROUND = 4  # seeds traced together after the first round
 NEAR_BOUND = tolerances.START_NEAR_BOUND  # rad|m: an end point this close to a joint limit is polished by Ipopt
+
+
+Progress = Callable[[str, int, int], None]  # (stage, done, total)
 
 
 class BuiltKey(NamedTuple):
@@ -176,7 +180,7 @@ class StartBatch:
         return Qu, r
 
 
-def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _descend(batch: StartBatch, Q: np.ndarray, progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Batched reduced-Newton descent of the rows of Q (on the constraints): end points and objectives.
     Every call evaluates the starts still descending only."""
     n, S = batch.n, len(Q)
@@ -186,7 +190,9 @@ def _descend(batch: StartBatch, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     mu = np.zeros((S, batch.form.z_size - n))  # constraint rows, one multiplier each
     lo, hi = batch.bounds.lower, batch.bounds.upper
     idx = np.arange(S)  # the starts still descending
-    for _ in range(DESCENT_ITERATIONS):
+    for it in range(DESCENT_ITERATIONS):
+        if progress is not None:
+            progress("optimal start: descent", it, DESCENT_ITERATIONS)
         if not len(idx):
             break
         Qa, La = Q[idx], L[idx]
@@ -242,8 +248,10 @@ def _reduced_step(C: np.ndarray, held: np.ndarray, g: np.ndarray, H: np.ndarray)
     return -np.einsum("sni,sij,sj,skj,sk->sn", Z, V, 1.0 / w, V, gr)
 
 
-def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> StartSearch:
-    """The best local optimum of the top level at sample 0 over `starts` random starts."""
+def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0,
+                   progress: Progress | None = None) -> StartSearch:
+    """The best local optimum of the top level at sample 0 over `starts` random starts;
+    `progress(stage, done, total)` hears of the descent and the polish."""
     problem = solver.form.problem
     robot = problem.robot
     lo, hi = robot.bounds.start_box()
@@ -258,7 +266,7 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
     Q = Q[on]
     L = batch.values(Q) if len(Q) else np.zeros(0)
     if len(Q) and solver.form.z_size > solver.form.n:  # a free direction: descend along it
-        Q, L = _descend(batch, Q)
+        Q, L = _descend(batch, Q, progress)
     reached = len(Q) > 0
     Q, L = Q[np.isfinite(L)], L[np.isfinite(L)]  # not where the criterion is singular
     candidates = _distinct(Q, L)
@@ -266,7 +274,9 @@ def initial_search(solver: SampleSolver, *, starts: int, seed: int = 0) -> Start
         candidates = list(X0[:POLISHED])
     polished: list[tuple[Candidate, bool]] = []  # and whether Ipopt polished it
     by_ipopt = 0
-    for q0 in candidates:
+    for i, q0 in enumerate(candidates):
+        if progress is not None:
+            progress("optimal start: polish", i, len(candidates))
         q, ipopt = _polish(solver, q0, p0)
         by_ipopt += ipopt
         if q is None:
@@ -406,7 +416,8 @@ def _no_start(problem: Problem, singular: bool = False) -> PlanningError:
                          sample=0, time=float(problem.samples.t[0]))
 
 
-def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 0) -> StartSearch:
+def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 0,
+                              progress: Progress | None = None) -> StartSearch:
     """The reference search: every start taken to a local optimum by Ipopt, the lowest wins."""
     problem = solver.form.problem
     robot = problem.robot
@@ -414,7 +425,9 @@ def initial_optimum_reference(solver: SampleSolver, *, starts: int, seed: int = 
     rng = np.random.default_rng(seed)
     p0 = problem.params[0]
     found: list[Candidate] = []
-    for x0 in rng.uniform(lo, hi, size=(starts, robot.n)):
+    for i, x0 in enumerate(rng.uniform(lo, hi, size=(starts, robot.n))):
+        if progress is not None:
+            progress("optimal start: per-start Ipopt", i, starts)
         q = _ipopt_optimum(solver, x0, p0)
         if q is not None:
             found.append(Candidate(q, solver.optimiser.objective(q, p0)))

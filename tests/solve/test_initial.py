@@ -83,3 +83,16 @@ def test_a_lower_minimum_along_a_traced_curve_is_found_and_polished():
     more, cert = _traced(batch, solver, worse[0].q[None], worse[0].value)
     assert cert.improved and cert.curves == 1 and cert.closed
     assert min(c.value for c, _ in more) == pytest.approx(full.value, rel=1e-9)
+
+
+def test_the_start_search_reports_its_progress():
+    """A long start search (a planar arm of 64 links took minutes) shows where it is: the
+    descent's iterations and the polish of each candidate reach the progress callback."""
+    from planner.planning import plan
+
+    heard: list[tuple[str, int, int]] = []
+    pr = load_problem(ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml", samples=20)
+    plan(pr, progress=lambda stage, done, total: heard.append((stage, done, total)))
+    stages = {s for s, _, _ in heard}
+    assert {"optimal start: descent", "optimal start: polish", "continuation"} <= stages
+    assert all(0 <= done <= total for _, done, total in heard)
