@@ -201,6 +201,8 @@ def _derived(rep: Any) -> list[str]:
     sources = robot.limit_sources or ("file",) * robot.n
     lines = [f"  frame {robot.frame}; planned joints {', '.join(robot.joint_names)}",
              "  locked: " + (", ".join(f"{k} = {v:.6g}" for k, v in robot.locked.items()) or "none"),
+             "  coupled (mimic): " + (", ".join(f"{c.follower} = {c.multiplier:.6g} {c.leader} + {c.offset:.6g}"
+                                               for c in robot.couplings) or "none"),
              "  position limits [SI]: " + ", ".join(
                  f"{j.name} [{lo:.6g}, {hi:.6g}] ({src if np.isfinite(lo) else 'none'})" for j, lo, hi, src in
                  zip(robot.joints, robot.lower, robot.upper, sources, strict=True))]

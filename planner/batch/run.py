@@ -52,7 +52,7 @@ from planner.errors import (
     UnknownNameError,
     shown,
 )
-from planner.io.destination import check_destination, written
+from planner.io.destination import check_destination, replace_text, written
 from planner.io.exporters import EXPORTERS, export_plan
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import redplan_version
@@ -453,13 +453,6 @@ def check_batch_folder(out_dir: Path) -> None:
                               "(choose another folder)", field="--output")
 
 
-def _replace_text(path: Path, text: str) -> None:
-    """`path` replaced by a file of `text`, written under a temporary name and renamed (a link or
-    special file put at `path` meanwhile is replaced, not written through)."""
-    with written(path, "--output") as tmp:
-        tmp.write_text(text)
-
-
 def write_summaries(report: BatchReport, out_dir: Path, scored: Sequence[str]) -> dict[str, Path]:
     cols = _columns(scored)
     csv_path = out_dir / "summary.csv"
@@ -468,16 +461,16 @@ def write_summaries(report: BatchReport, out_dir: Path, scored: Sequence[str]) -
     w.writeheader()
     for r in report.rows:
         w.writerow({c: r.get(c, "") for c in cols})
-    _replace_text(csv_path, buf.getvalue())
+    replace_text(csv_path, buf.getvalue())
     md = out_dir / "summary.md"
-    _replace_text(md, _markdown(report.rows, scored))
+    replace_text(md, _markdown(report.rows, scored))
     timings = out_dir / "timings.csv"
     tbuf = io.StringIO()
     tw = csv.writer(tbuf, lineterminator="\r\n")
     tw.writerow(["job", "wall_time_s"])
     for k, v in sorted(report.timings.items()):
         tw.writerow([k, f"{v:.3f}"])
-    _replace_text(timings, tbuf.getvalue())
+    replace_text(timings, tbuf.getvalue())
     files = {"csv": csv_path, "md": md, "timings": timings}
     png = out_dir / "summary.png"
     if _heatmap(report.rows, scored, png):

@@ -7,12 +7,15 @@ respect to theta.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import casadi as ca
 import numpy as np
 
 from planner import tolerances
 from planner.criteria.base import Context, Criterion, Param, Sense, as_entry
 from planner.errors import CriterionParameterError, NotApplicableError
+from planner.model.robots import Coupling
 from planner.model.spheres import smooth_min
 from planner.numerics import spd
 
@@ -428,6 +431,36 @@ class Clearance(Criterion):
         d = ca.vertcat(*[scene.specs[o].distance_from(c) - r for c, r in scene.link_spheres(ctx.sym)
                          for o in chosen])
         return smooth_min(ca.fmin(d, reach), s)
+
+
+class JointCoupling(Criterion):
+    """A robot file's `<mimic>` joint on the planned chain, h = q_follower - multiplier q_leader,
+    tracked at h_d = offset on the top priority: an exact equality of the plan (a row of the
+    constraints c = [e; h - h_d]), so the follower is not a spare joint. Not a user's criterion:
+    the problem adds one per `Robot.couplings`, named `coupling_<follower>`."""
+
+    name = "coupling"
+    summary = "a mimic joint follows its leader"
+    formula = "q_follower - multiplier q_leader = offset"
+    unit = "rad|m"
+    default_sense = "track"
+    senses = ("track",)
+    coupling: ClassVar[Coupling]
+
+    def expression(self, ctx: Context) -> ca.SX:
+        c, names = self.coupling, ctx.robot.joint_names
+        q = ctx.sym.q
+        return q[names.index(c.follower)] - c.multiplier * q[names.index(c.leader)]
+
+    def target(self, ctx: Context, expr: ca.SX) -> float:
+        return float(self.coupling.offset)
+
+
+def coupling_criterion(coupling: Coupling) -> Criterion:
+    """The `JointCoupling` of one coupled joint (a class per follower, for its name)."""
+    cls = type(f"Coupling_{coupling.follower}", (JointCoupling,),
+               {"name": f"coupling_{coupling.follower}", "coupling": coupling})
+    return cls(sense="track")
 
 
 CATALOGUE: dict[str, type[Criterion]] = {

@@ -188,6 +188,13 @@ def written(path: Path, field: str = "output") -> Iterator[Path]:
         raise
 
 
+def replace_text(path: Path, text: str, field: str = "--output") -> None:
+    """`path` replaced by a file of `text` (`written`: a link or special file put at `path`
+    meanwhile is replaced, not written through)."""
+    with written(path, field) as tmp:
+        tmp.write_text(text)
+
+
 def commit(tmp: Path, path: Path) -> Path:
     """Give `tmp` the permissions of a new file under the umask and rename it to `path`."""
     os.chmod(tmp, 0o666 & ~_umask())

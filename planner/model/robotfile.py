@@ -3,8 +3,9 @@
 What the file leaves to interpretation is decided here, and said:
 - the chain: the joints between `base` (default the model's root) and the task frame
   are planned; every other joint is locked, at its `lock` value, else at the value its
-  `<mimic>` leader implies, else at neutral. A mimic joint on the chain would move with
-  its leader, which the planner does not model: it is refused;
+  `<mimic>` leader implies, else at neutral. A mimic joint on the chain whose leader is
+  planned is coupled to it (`Robot.couplings`: an exact equality of the plan, so it is not
+  a spare joint); one whose leader is locked is locked where the leader implies;
 - `tool`: a fixed frame added to the model (the default task frame where it is given);
 - `limits: soft` (default): a URDF joint's `<safety_controller>` soft limits narrow its
   position limits; `hard` keeps the `<limit>` ones. Each limit's source is recorded;
@@ -30,7 +31,7 @@ import pinocchio as pin
 
 from planner import tolerances
 from planner.errors import InputError, UnknownNameError, shown
-from planner.model.robots import Robot, joint_kind, robot_from_model
+from planner.model.robots import Coupling, Robot, joint_kind, robot_from_model
 
 log = logging.getLogger(__name__)
 
@@ -185,7 +186,7 @@ def load_file_robot(req: FileRequest) -> Robot:
     robot = robot_from_model(reduced, name=req.name, frame=frame, source=req.path, locked=locks)
     robot = replace(robot, file_format=kind, package_dirs=package_dirs(req), packages=tuple(
                         (name, str(folder)) for name, folder in opt.packages),
-                    srdf=opt.srdf, chain=tuple(robot.joint_names))
+                    srdf=opt.srdf, chain=tuple(robot.joint_names), couplings=couplings(robot, facts))
     return _checked_limits(robot, facts, opt.limits)
 
 
@@ -232,12 +233,9 @@ def _locks(model: pin.Model, chain: set[int], req: FileRequest, facts: Mapping[s
     for jid in range(1, model.njoints):
         jname = names[jid]
         mimic = facts.get(jname, JointFacts()).mimic
-        if jid in chain and jname not in given:
-            if mimic is not None:
-                raise InputError(f"joint {jname!r} mimics {mimic[0]!r} on the planned chain: redplan plans "
-                                 "independent joints only; lock it (robot.lock) or choose another frame",
-                                 field="robot.model")
-            continue
+        leader_planned = mimic is not None and model.getJointId(mimic[0]) in chain and mimic[0] not in given
+        if jid in chain and jname not in given and (mimic is None or leader_planned):
+            continue  # planned (a mimic joint of a planned leader: coupled to it, see `couplings`)
         if jname in given:
             out[jname] = given[jname]
         elif mimic is not None and mimic[0] in given:
@@ -252,6 +250,16 @@ def _locks(model: pin.Model, chain: set[int], req: FileRequest, facts: Mapping[s
     for jname, value in out.items():
         _check_lock(model, jname, value, req.lock_angle_scale if jname in req.lock else 1.0)
     return out
+
+
+def couplings(robot: Robot, facts: Mapping[str, JointFacts]) -> tuple[Coupling, ...]:
+    """The planned joints that mimic a planned leader: q_follower = multiplier q_leader + offset."""
+    out = []
+    for name in robot.joint_names:
+        mimic = facts.get(name, JointFacts()).mimic
+        if mimic is not None and mimic[0] in robot.joint_names:
+            out.append(Coupling(name, mimic[0], mimic[1], mimic[2]))
+    return tuple(out)
 
 
 def _scaled(model: pin.Model, jname: str, value: float, req: FileRequest) -> float:

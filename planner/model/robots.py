@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -48,6 +48,15 @@ class Joint:
     idx_v: int  # index into redplan's q (= Pinocchio's tangent index)
 
 
+class Coupling(NamedTuple):
+    """A planned joint that follows another: q[follower] = multiplier q[leader] + offset (SI)."""
+
+    follower: str
+    leader: str
+    multiplier: float
+    offset: float
+
+
 @dataclass(frozen=True)
 class Robot:
     """A robot as redplan sees it. Arrays are in model joint coordinates q (SI)."""
@@ -69,6 +78,7 @@ class Robot:
     file_format: str | None = None  # "urdf" or "mjcf" for a robot read from a file
     package_dirs: tuple[str, ...] = ()  # where the file's package:// meshes resolve
     packages: tuple[tuple[str, str], ...] = ()  # package NAME -> its own folder, before package_dirs
+    couplings: tuple[Coupling, ...] = ()  # planned joints that follow another (a file's <mimic>)
     srdf: Path | None = None  # the SRDF given with it (None: looked for beside the file)
     chain: tuple[str, ...] = ()  # the joints planned, from the base to the task frame
     limit_sources: tuple[str, ...] = ()  # per joint: where its position limits come from (file, soft, task, none)

@@ -21,6 +21,7 @@ import numpy as np
 from planner import tolerances
 from planner.criteria import CATALOGUE, BoundCriterion, make_criterion
 from planner.criteria.base import Context, make_context
+from planner.criteria.catalogue import coupling_criterion
 from planner.errors import CriterionParameterError, InputError, NotApplicableError, shown
 from planner.model.collision import CollisionScene, ObstacleSpec, obstacle
 from planner.model.robotfile import Payload, Tool
@@ -383,6 +384,13 @@ def _start(task: TaskFile, robot: Robot, a: float) -> np.ndarray | None:
         raise InputError(
             f"joint {robot.joint_names[i]} at {q_start[i] / a:.6g} {task.angle_unit} lies outside its limits "
             f"[{robot.lower[i] / a:.6g}, {robot.upper[i] / a:.6g}]", field="initial.angles")
+    names = robot.joint_names
+    for c in robot.couplings:  # a mimic joint's start follows its leader's
+        f, lead = names.index(c.follower), names.index(c.leader)
+        if abs(q_start[f] - c.multiplier * q_start[lead] - c.offset) > tolerances.START_ON_PATH:
+            raise InputError(f"joint {c.follower} mimics {c.leader} ({c.follower} = {c.multiplier:.6g} {c.leader} + "
+                             f"{c.offset:.6g} SI): expected {c.multiplier * q_start[lead] + c.offset:.6g} SI, got "
+                             f"{q_start[f]:.6g}", field="initial.angles")
     return q_start
 
 
@@ -438,6 +446,18 @@ def _scale(given: float | None, ctx: Context, bound: BoundCriterion) -> float:
     return value0 if value0 > tolerances.TINY else 1.0
 
 
+def _with_couplings(levels: list[Level], ctx: Context, first_slot: int) -> list[Level]:
+    """The robot's coupled joints (`Robot.couplings`) as tracked terms of the top level: exact
+    equalities of the plan, whatever the task's priorities (slots after the task's own terms)."""
+    couplings = ctx.robot.couplings
+    if not couplings:
+        return levels
+    top = levels[0] if levels else Level(0)
+    for i, c in enumerate(couplings):
+        top.directs.append(Term(coupling_criterion(c).bind(ctx), 1.0, 1.0, first_slot + i, first_slot + i, 1.0))
+    return levels or [top]
+
+
 def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]:
     by_priority: dict[int, Level] = {}
     for i, entry in enumerate(task.redundancy.tasks):
@@ -468,7 +488,7 @@ def _build_levels(task: TaskFile, ctx: Context, a: float, r: int) -> list[Level]
         term = Term(bound, entry.weight, _scale(entry.scale, ctx, bound), i, i, entry.scale)
         level = by_priority.setdefault(entry.priority, Level(entry.priority))
         (level.directs if bound.sense == "track" else level.objectives).append(term)
-    levels = [by_priority[p] for p in sorted(by_priority)]
+    levels = _with_couplings([by_priority[p] for p in sorted(by_priority)], ctx, len(task.redundancy.tasks))
     for lv in levels:
         k = len(lv.directs)
         if k > r or (k == r and lv.objectives):

@@ -13,7 +13,6 @@ import yaml
 from click.testing import CliRunner
 
 from cli.main import cli
-from planner.errors import InputError
 from planner.model.sources import load_robot
 
 LINK = """  <link name="{name}">{inertial}
@@ -90,9 +89,70 @@ def test_joints_off_the_chain_are_locked_and_a_mimic_follows_its_leader(tmp_path
     assert r.locked == {"f1": 0.02, "f2": 0.02}  # f2 = 1 * f1 + 0
     r0 = load_robot(str(path), frame="hand")
     assert r0.locked == {"f1": 0.0, "f2": 0.0}
-    with pytest.raises(InputError, match="mimics 'f1' on the planned chain") as e:
-        load_robot(str(path), frame="finger2", lock={"f1": 0.01})
-    assert e.value.field == "robot.model"
+    r2 = load_robot(str(path), frame="finger2", lock={"f1": 0.01})  # on the chain, its leader locked
+    assert r2.joint_names == ["j1", "j2", "j3", "j4"] and r2.locked["f2"] == 0.01 and not r2.couplings
+
+
+def _coupled_arm(folder) -> None:
+    """arm5m.urdf: five revolute joints, j5 mimics j4 (q5 = -q4 + 0.1), masses and collision
+    cylinders; t.yaml: a position line under gravity, so r = 5 - 3 - 1 = 1."""
+    links, joints = ['<link name="base"/>'], []
+    for i, ax in enumerate(["0 0 1", "0 1 0", "0 1 0", "0 1 0", "0 1 0"], start=1):
+        links.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.1"/><mass value="{3 - 0.4 * i}"/><inertia '
+                     'ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>')
+        mimic = '<mimic joint="j4" multiplier="-1" offset="0.1"/>' if i == 5 else ""
+        joints.append(f'<joint name="j{i}" type="revolute"><parent link="{"base" if i == 1 else f"l{i - 1}"}"/>'
+                      f'<child link="l{i}"/><origin xyz="0 0 {0.1 if i == 1 else 0.25}"/><axis xyz="{ax}"/>'
+                      f'<limit lower="-2.5" upper="2.5" effort="50" velocity="2"/>{mimic}</joint>')
+    links.append('<link name="tip"/>')
+    joints.append('<joint name="tipj" type="fixed"><parent link="l5"/><child link="tip"/><origin xyz="0 0 0.2"/>'
+                  "</joint>")
+    (folder / "arm5m.urdf").write_text('<robot name="arm5m">' + "".join(links + joints) + "</robot>")
+    (folder / "t.yaml").write_text(yaml.safe_dump({
+        "robot": {"model": "arm5m.urdf", "frame": "tip"},
+        "path": {"coordinates": ["x", "y", "z"], "time": [0, 2], "samples": 50,
+                 "line": {"start": [0.4, 0.1, 0.5], "end": [0.4, -0.1, 0.5]}},
+        "initial": "optimal", "redundancy": {"tasks": [{"criterion": "gravity"}]},
+        "timing": {"acceleration_limit": [5, 5, 5, 5, 5]}}))
+
+
+def test_a_mimic_joint_on_the_chain_follows_its_planned_leader_and_the_plan_stays_optimal(tmp_path):
+    """j5 mimics j4 on the planned chain: it is planned, coupled to j4 exactly (path and timed
+    trajectory), it is not a spare joint, and the plan is the gravity optimum under the coupling
+    (an independent per-sample optimiser on Pinocchio's numerics, from the plan and from 30
+    random starts, finds nothing lower)."""
+    import h5py
+    import pinocchio as pin
+    from scipy.optimize import minimize
+
+    _coupled_arm(tmp_path)
+    res = CliRunner().invoke(cli, ["plan", str(tmp_path / "t.yaml"), "-o", str(tmp_path / "p.h5")])
+    assert res.exit_code == 0, res.output
+    with h5py.File(tmp_path / "p.h5") as f:
+        Q, T = f["path/q"][:], f["trajectory/q"][:]
+    assert np.abs(Q[:, 4] + Q[:, 3] - 0.1).max() < 1e-9 and np.abs(T[:, 4] + T[:, 3] - 0.1).max() < 1e-9
+    model = pin.buildModelFromUrdf(str(tmp_path / "arm5m.urdf"))
+    data, tip = model.createData(), model.getFrameId("tip")
+
+    def gravity(q):
+        g = pin.computeGeneralizedGravity(model, data, q)
+        return float(g @ g)
+
+    def position(q):
+        pin.framesForwardKinematics(model, data, q)
+        return data.oMf[tip].translation.copy()
+
+    rng = np.random.default_rng(0)
+    for k in (0, 25, 49):
+        target = position(Q[k])
+        cons = [{"type": "eq", "fun": lambda q, t=target: position(q) - t},
+                {"type": "eq", "fun": lambda q: q[4] + q[3] - 0.1}]
+        found = [minimize(gravity, x0, constraints=cons, bounds=[(-2.5, 2.5)] * 5, method="SLSQP",
+                          options={"maxiter": 500, "ftol": 1e-12})
+                 for x0 in [Q[k], *rng.uniform(-2.5, 2.5, (30, 5))]]
+        best = min(r.fun for r in found if r.success and np.abs(position(r.x) - target).max() < 1e-8
+                   and abs(r.x[4] + r.x[3] - 0.1) < 1e-8)
+        assert gravity(Q[k]) <= best * (1 + 1e-9), (k, gravity(Q[k]), best)
 
 
 def test_a_base_starts_the_chain_and_a_tool_frame_is_added(tmp_path):
