@@ -56,6 +56,8 @@ class NoteKind(str, Enum):
     REFINED = "refined"  # planned again with more samples: the timed trajectory cut into the margin
     BRANCH_BLOCKED = "branch_blocked"  # the start's branch could not keep the margin: the global search's plan
     HELD_AT_LIMIT = "held_at_limit"  # the interpolated trajectory passed a joint limit: held at the limit there
+    FEED_SLOWED = "feed_slowed"  # where the tool moves slower than timing.feed, and the limit that binds there
+    DURATION = "duration"  # the time-optimal law slowed to timing.duration
 
 
 NOTE_DATA: dict[NoteKind, dict[str, str]] = {
@@ -96,6 +98,10 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
                               "sample": "where", "taken": "local | global", "reason": "why the global search failed"},
     NoteKind.HELD_AT_LIMIT: {"largest": "rad | m, the largest overshoot", "samples": "trajectory samples held",
                              "joints": "the joints held"},
+    NoteKind.FEED_SLOWED: {"feed": "m/s", "held": "share of the duration at the feed",
+                           "stretches": "[[start, end] s, limit that binds] where the tool is slower"},
+    NoteKind.DURATION: {"optimal": "s, the time-optimal law's duration", "duration": "s, the target",
+                        "stretch": "target / optimal"},
 }
 
 

@@ -46,6 +46,8 @@ DEFAULT_SMOOTHNESS = 1e-3  # redundancy.smoothness: the weight of sum |dq/ds|^2 
 CLOSED_PATH = 1e-9  # m|rad: a path whose last task values are this close to its first is closed
 SAME_TIME = 1e-9  # s: times this close are the same instant (grids, ends of time laws)
 VERIFY_RTOL = 1e-3  # a timed trajectory may use its limits up to 1 + this before it is re-solved
+FEED_RTOL = 1e-2  # a stretch whose TCP speed is this much below the feed is slowed by a limit (a note)
+DURATION = 1e-3  # s: a time law meets timing.duration within this
 AXIS_ALIGNED = 1e-9  # |cos| of a joint axis this close to 1 is along a coordinate axis
 
 # ---- geometry and clearance -----------------------------------------------------------------
@@ -93,3 +95,4 @@ ACOS_CLAMP = 1e-15  # cosines clamped to [-1 + this, 1 - this] before acos
 DET_FLOOR = 1e-16  # a determinant's floor before its square root
 LOG_PLOT_FLOOR = 1e-17  # values below this are drawn at it on a log axis
 MESH_EXTENT = 1e-9  # m: a mesh whose vertices span no more than this in every axis is degenerate
+UNBOUNDED_SPEED = 1e12  # (1/s)^2: the bound on sd^2 a frame limit gives where the frame does not move

@@ -30,7 +30,7 @@ import logging
 import os
 import re
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
@@ -42,12 +42,12 @@ import numpy as np
 
 from planner import tolerances
 from planner.api import load_problem, plan_and_time
+from planner.batch.folder import check_batch_folder, folder_lock
 from planner.criteria import CATALOGUE, make_criterion
 from planner.errors import (
     InputError,
     MissingExtraError,
     NotApplicableError,
-    OutputError,
     PlannerError,
     UnknownNameError,
     shown,
@@ -348,23 +348,6 @@ def _exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-@contextlib.contextmanager
-def folder_lock(out_dir: Path) -> Iterator[None]:
-    """One batch at a time writes into `out_dir` (an advisory lock on DIR/.redplan-batch.lock)."""
-    import fcntl
-
-    with (out_dir / BATCH_LOCK).open("a") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise InputError(f"another redplan batch is writing into {shown(str(out_dir))}; wait for it or "
-                             "choose another folder", field="--output") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
 def run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: str | Path, *, workers: int = 0,
               scheduler: str | None = None, criteria_file: str | Path | None = None,
               progress: Callable[[int, int, int], None] | None = None, export: str | None = None) -> BatchReport:
@@ -433,24 +416,6 @@ def _run_batch(tasks: Sequence[str | Path], criteria: Sequence[str], out_dir: Pa
 
 def _columns(scored: Sequence[str]) -> list[str]:
     return SUMMARY_FIELDS + [f"{c}_{k}" for c in scored for k in ("int", "max")]
-
-
-SUMMARY_FILES = ("summary.csv", "summary.md", "summary.png", "timings.csv")
-BATCH_LOCK = ".redplan-batch.lock"  # also marks a folder as a batch's
-
-
-def check_batch_folder(out_dir: Path) -> None:
-    """The batch's summaries are written only as regular files of its own folder: never through
-    a link, over a FIFO or device, or over a file of that name in a folder no batch has written."""
-    ours = (out_dir / BATCH_LOCK).is_file()
-    for name in SUMMARY_FILES:
-        p = out_dir / name
-        if p.is_symlink():
-            raise OutputError(f"{shown(str(p))} is a link; a batch writes its summaries only as its own files "
-                              "(remove it or choose another folder)", field="--output")
-        if p.exists() and (not p.is_file() or not ours):
-            raise OutputError(f"{shown(str(p))} exists and is not an earlier batch's {name}; it is not replaced "
-                              "(choose another folder)", field="--output")
 
 
 def write_summaries(report: BatchReport, out_dir: Path, scored: Sequence[str]) -> dict[str, Path]:

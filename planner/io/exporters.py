@@ -55,8 +55,12 @@ def register_exporter(exporter: Exporter) -> None:
     EXPORTERS[exporter.name] = exporter
 
 
+OPTIONAL_COLUMNS = ("tcp_speed",)  # after the joints' columns, where the plan has them
+
+
 def trajectory_columns(plan: PlanFile) -> tuple[list[str], np.ndarray]:
-    """The CSV header and the K x (1 + 4 n) samples of the plan's timed trajectory."""
+    """The CSV header and the samples of the plan's timed trajectory: K x (1 + 4 n), then the
+    task frame's speed `tcp_speed` where the plan has it."""
     names = list(plan.attrs["joint_names"])
     d = plan.data
     header = ["t"] + [f"{k}.{j}" for k in ("q", "qd", "qdd", "tau") for j in names]
@@ -64,8 +68,9 @@ def trajectory_columns(plan: PlanFile) -> tuple[list[str], np.ndarray]:
     if not len(t):
         raise OutputError(f"{shown(str(plan.path))} has no timed trajectory (timing.method: none); nothing to "
                           "export", field="PLAN")
-    return header, np.column_stack([t, d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"],
-                                    d["trajectory/tau"]])
+    extra = [k for k in OPTIONAL_COLUMNS if f"trajectory/{k}" in d]
+    return header + extra, np.column_stack([t, d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"],
+                                            d["trajectory/tau"], *(d[f"trajectory/{k}"] for k in extra)])
 
 
 # ---- CSV ---------------------------------------------------------------------------------
@@ -86,11 +91,12 @@ def _is_csv_export(path: Path) -> bool:
             header, row = f.readline().strip().split(","), f.readline().strip().split(",")
     except (OSError, UnicodeDecodeError):
         return False
-    n, rest = divmod(len(header) - 1, 4)
+    extra = [h for h in OPTIONAL_COLUMNS if h in header[-len(OPTIONAL_COLUMNS):]]
+    n, rest = divmod(len(header) - 1 - len(extra), 4)
     if header[0] != "t" or n < 1 or rest or len(row) != len(header):
         return False
     joints = [h[2:] for h in header[1 : 1 + n]]
-    expected = ["t"] + [f"{p}.{j}" for p in ("q", "qd", "qdd", "tau") for j in joints]
+    expected = ["t"] + [f"{p}.{j}" for p in ("q", "qd", "qdd", "tau") for j in joints] + extra
     try:
         [float(x) for x in row]
     except ValueError:
@@ -109,7 +115,10 @@ def _metadata(plan: PlanFile) -> dict[str, Any]:
             "joint_names": list(a["joint_names"]), "joint_coordinates": a["joint_coordinates"],
             "status": a["status"], "timing": ta.get("method"), "duration": ta.get("duration"),
             "limits": {k: [None if not np.isfinite(v) else v for v in vals] for k, vals in limits.items()},
-            "units": {"t": "s", "q": "rad|m", "qd": "rad/s|m/s", "qdd": "rad/s^2|m/s^2", "tau": "N m|N"},
+            "frame_limits": {k[:-6]: v for k, v in ta.items()
+                             if k.endswith("_limit") and k.startswith(("tcp_", "feed"))},
+            "units": {"t": "s", "q": "rad|m", "qd": "rad/s|m/s", "qdd": "rad/s^2|m/s^2", "tau": "N m|N",
+                      "tcp_speed": "m/s"},
             "task": a.get("task", "")}
 
 
@@ -118,7 +127,8 @@ def _write_json(plan: PlanFile, out: Path) -> None:
     n = len(plan.attrs["joint_names"])
     doc = {**_metadata(plan), "trajectory": {
         "t": rows[:, 0].tolist(), "q": rows[:, 1 : 1 + n].tolist(), "qd": rows[:, 1 + n : 1 + 2 * n].tolist(),
-        "qdd": rows[:, 1 + 2 * n : 1 + 3 * n].tolist(), "tau": rows[:, 1 + 3 * n :].tolist()}}
+        "qdd": rows[:, 1 + 2 * n : 1 + 3 * n].tolist(), "tau": rows[:, 1 + 3 * n : 1 + 4 * n].tolist(),
+        **{k: rows[:, 1 + 4 * n + i].tolist() for i, k in enumerate(header[1 + 4 * n:])}}}
     out.write_text(json.dumps(doc))
 
 

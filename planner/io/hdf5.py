@@ -19,7 +19,7 @@ import numpy as np
 
 from planner.diagnostics import PlanResult
 from planner.io.destination import check_destination, written
-from planner.io.planfile import FORMAT, FORMAT_VERSION, redplan_version
+from planner.io.planfile import DIGEST_ATTR, FORMAT, FORMAT_VERSION, content_digest, redplan_version
 from planner.io.report import evaluate_catalogue, link_points, task_values
 from planner.model.robots import Robot
 from planner.timing import TimedTrajectory
@@ -50,6 +50,7 @@ def write_plan(path: str | Path, result: PlanResult, timed: TimedTrajectory | No
         _write_trajectory(f, result, timed)
         _write_solver(f, result)
         _write_notes(f, result, timed)
+        f.attrs[DIGEST_ATTR] = content_digest(f)
     with written(path) as tmp, tmp.open("wb") as out:
         out.write(buffer.getbuffer())
     return path
@@ -135,9 +136,13 @@ def _write_trajectory(f: h5py.File, result: PlanResult, tr: TimedTrajectory | No
     if scene is not None and tr is not None:
         clearance = tr.clearance if tr.clearance is not None else scene.clearance(tr.q).distance
         _ds(tg, "clearance", clearance, "m")
+    if tr is not None and tr.tcp_speed is not None:
+        _ds(tg, "tcp_speed", tr.tcp_speed, "m/s")
     tg.attrs["method"] = tr.method if tr else "none"
     tg.attrs["duration"] = tr.duration if tr else 0.0
     if tr:
+        for kind, value in tr.limits.frame:
+            tg.attrs[f"{kind}_limit"] = value
         for k, v in tr.usage.items():
             tg.attrs[f"usage_{k}"] = v
         _ds(tg, "velocity_limit", tr.limits.velocity, "rad/s")

@@ -9,6 +9,7 @@ dataset too large to be a plan.
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
 import logging
 from dataclasses import dataclass, field
@@ -86,6 +87,34 @@ def _note(path: Path, i: int, raw: Any) -> dict[str, Any]:
     return rec
 
 
+DIGEST_ATTR = "content_sha256"  # root attribute: `content_digest` of the plan as written
+
+
+def content_digest(f: h5py.File) -> str:
+    """SHA-256 of what HDF5's Fletcher-32 does not cover: every attribute (of the root, the groups
+    and the datasets; `DIGEST_ATTR` aside) and every dataset that is not numeric (text: notes,
+    labels), in a canonical order."""
+    h = hashlib.sha256()
+
+    def add(key: str, obj: Any) -> None:
+        for name in sorted(obj.attrs):
+            if not (key == "" and name == DIGEST_ATTR):
+                h.update(repr((key, name, _canonical(obj.attrs[name]))).encode())
+        if isinstance(obj, h5py.Dataset) and obj.dtype.kind not in "biuf":
+            h.update(repr((key, _canonical(obj[()]))).encode())
+
+    add("", f)
+    f.visititems(add)
+    return h.hexdigest()
+
+
+def _canonical(v: Any) -> Any:
+    v = _plain(v)
+    if isinstance(v, np.ndarray):
+        return [_canonical(x) for x in v.tolist()] if v.dtype == object else v.tolist()
+    return v.decode(errors="replace") if isinstance(v, bytes) else v
+
+
 def _plain(v: Any) -> Any:
     if isinstance(v, bytes):
         return v.decode()
@@ -105,6 +134,7 @@ def read_plan(path: str | Path) -> PlanFile:
     try:
         with h5py.File(path, "r") as f:
             out = _read(f, path, name)
+            digest = content_digest(f)
     except (OSError, ValueError, KeyError, TypeError, RuntimeError, IndexError) as exc:
         # h5py reports a corrupted chunk, header or B-tree, or a truncated file, as one of these
         raise PlanFileError(f"{name} cannot be read as a redplan plan: {shown(str(exc))}", field="PLAN") from None
@@ -112,6 +142,12 @@ def read_plan(path: str | Path) -> PlanFile:
     if missing:
         raise PlanFileError(f"{name} is incomplete: datasets {', '.join(missing)} are missing", field="PLAN")
     _check_structure(out, name)
+    written = out.attrs.get(DIGEST_ATTR)
+    if written is None:
+        out.unchecked.append(DIGEST_ATTR)
+    elif written != digest:
+        raise PlanFileError(f"{name}: its attributes or text datasets differ from what was written (the file was "
+                            f"damaged or edited; {DIGEST_ATTR} does not match)", field="PLAN")
     if out.unchecked:
         log.warning("%s was written without checksums (an older redplan): its numbers cannot be verified", name)
     return out
@@ -140,6 +176,7 @@ def _check_structure(p: PlanFile, name: str) -> None:
     shapes = {"path/s": (N,), "path/t": (N,), "path/q": (N, n), "path/theta": (N, n), "path/task_error": (N,),
               "trajectory/t": (K,)}
     shapes.update({f"trajectory/{k}": (K, n) for k in ("q", "qd", "qdd", "tau")} if K else {})
+    shapes.update({k: (K,) for k in ("trajectory/tcp_speed",) if k in p.data})
     for key, shape in shapes.items():
         arr = p.data[key]
         if arr.shape != shape or arr.dtype.kind not in "iuf":

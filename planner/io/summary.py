@@ -27,11 +27,18 @@ def plan_summary(p: PlanFile) -> dict[str, Any]:
         "sample_classes": {str(c): int(n) for c, n in zip(classes, counts, strict=True)},
         "trajectory": {"method": tr.get("method"), "duration": tr.get("duration", 0.0),
                        "samples": len(p["trajectory/t"]),
-                       "usage": {k[6:]: v for k, v in tr.items() if k.startswith("usage_")}},
+                       "usage": {k[6:]: v for k, v in tr.items() if k.startswith("usage_")},
+                       "peak_tcp_speed": _peak(p.data.get("trajectory/tcp_speed")),
+                       "frame_limits": {k[:-6]: v for k, v in tr.items() if k.endswith("_limit")
+                                        and k.startswith(("tcp_", "feed"))}},
         "criteria": {name: {"start": float(v[0]), "end": float(v[-1]), "sum": float(v.sum()),
                             "unit": p.units[f"path/criteria/{name}"]} for name, v in p.criteria.items()},
         "notes": p.notes,
     }
+
+
+def _peak(v: np.ndarray | None) -> float | None:
+    return float(np.max(v)) if v is not None and len(v) else None
 
 
 def _clearance(p: PlanFile) -> dict[str, Any] | None:

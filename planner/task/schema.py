@@ -273,6 +273,16 @@ class Timing(Strict):
     """Point mass [kg] at the task frame for the inverse dynamics."""
     gridpoints: Int | None = Field(None, ge=10, le=MAX_GRIDPOINTS)
     """TOPP-RA grid points (default: from the path's samples)."""
+    tcp_speed: Num | None = Field(None, gt=0)
+    """Largest speed [m/s] of the task frame's origin."""
+    tcp_angular_speed: Num | None = Field(None, gt=0)
+    """Largest angular speed of the task frame [rad/s or deg/s: the file's angle unit]."""
+    tcp_acceleration: Num | None = Field(None, gt=0)
+    """Largest acceleration [m/s^2] of the task frame's origin."""
+    feed: Num | None = Field(None, gt=0)
+    """Process speed [m/s]: the task frame's origin moves at it wherever every limit allows it."""
+    duration: Num | None = Field(None, gt=0)
+    """Target duration [s]: the time-optimal law slowed to it (exit 1 where the limits need longer)."""
 
 
 Positive = Annotated[Num, Field(gt=0)]

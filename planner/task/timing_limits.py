@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -20,6 +20,15 @@ class TimingLimits:
     velocity: np.ndarray  # rad/s or m/s per model joint; inf = none
     acceleration: np.ndarray
     torque: np.ndarray  # N m or N
+    # task frame limits (kind, SI): tcp_speed, tcp_angular_speed, tcp_acceleration, feed
+    frame: tuple[tuple[str, float], ...] = ()
+    duration: float | None = None  # s: the target duration of the law
+
+    def scaled(self, scale: dict[str, float]) -> TimingLimits:
+        """Every limit (the feed too) times its kind's factor in `scale` (1 where absent)."""
+        return TimingLimits(self.velocity * scale.get("velocity", 1.0),
+                            self.acceleration * scale.get("acceleration", 1.0), self.torque * scale.get("torque", 1.0),
+                            tuple((k, v * scale.get(k, 1.0)) for k, v in self.frame), self.duration)
 
 
 def resolve_limits(robot: Robot, velocity, acceleration, torque, *, need_acceleration: bool) -> TimingLimits:
@@ -65,5 +74,19 @@ def timing_limits(problem: Problem) -> TimingLimits | None:
     tm = problem.task.timing
     if tm.method == "none" or problem.samples.N < 2:
         return None
-    return resolve_limits(problem.robot, tm.velocity_limit, tm.acceleration_limit, tm.torque_limit,
-                          need_acceleration=tm.method == "toppra")
+    joints = resolve_limits(problem.robot, tm.velocity_limit, tm.acceleration_limit, tm.torque_limit,
+                            need_acceleration=tm.method == "toppra")
+    a = np.pi / 180 if problem.task.angle_unit == "deg" else 1.0
+    given = {"tcp_speed": tm.tcp_speed, "tcp_angular_speed": None if tm.tcp_angular_speed is None else
+             tm.tcp_angular_speed * a, "tcp_acceleration": tm.tcp_acceleration, "feed": tm.feed}
+    frame = tuple((k, float(v)) for k, v in given.items() if v is not None)
+    for key in [k for k, _ in frame] + (["duration"] if tm.duration is not None else []):
+        if tm.method != "toppra":
+            raise InputError(f"needs timing.method: toppra (got {tm.method})", field=f"timing.{key}")
+    if tm.feed is not None and tm.duration is not None:
+        raise InputError("a feed and a target duration exclude each other (the feed decides the duration)",
+                         field="timing.duration")
+    if tm.feed is not None and tm.tcp_speed is not None and tm.feed > tm.tcp_speed:
+        raise InputError(f"the feed {tm.feed:g} m/s is above timing.tcp_speed {tm.tcp_speed:g} m/s",
+                         field="timing.feed")
+    return replace(joints, frame=frame, duration=tm.duration)

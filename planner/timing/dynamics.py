@@ -48,14 +48,18 @@ class Dynamics:
 
 
 def verify(dyn: Dynamics, q, qd, qdd, limits: TimingLimits) -> tuple[np.ndarray, dict[str, float]]:
-    """Recompute tau independently and return it with the largest use ratio per limit."""
+    """Recompute tau independently and return it with the largest use ratio per joint limit."""
+    tau, uses = joint_uses(dyn, q, qd, qdd, limits)
+    return tau, {k: float(u.max(initial=0.0)) for k, u in uses.items()}
+
+
+def joint_uses(dyn: Dynamics, q, qd, qdd, limits: TimingLimits) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """tau recomputed independently, and each joint limit's use (largest |value| / limit over the
+    joints) at every sample."""
     tau = dyn.torque(q, qd, qdd)
-    usage = {
-        "velocity": float(np.max(np.abs(qd) / limits.velocity)),
-        "acceleration": float(np.max(np.abs(qdd) / limits.acceleration)),
-        "torque": float(np.max(np.abs(tau) / limits.torque)),
-    }
-    return tau, usage
+    return tau, {"velocity": (np.abs(qd) / limits.velocity).max(axis=1),
+                 "acceleration": (np.abs(qdd) / limits.acceleration).max(axis=1),
+                 "torque": (np.abs(tau) / limits.torque).max(axis=1)}
 
 
 def check_static(dyn: Dynamics, Q: np.ndarray, t: np.ndarray, limits: TimingLimits) -> None:

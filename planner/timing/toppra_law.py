@@ -33,9 +33,12 @@ from planner.diagnostics import Note, NoteKind
 from planner.errors import TimingError
 from planner.model.robots import Robot
 from planner.task.timing_limits import TimingLimits
-from planner.timing.dynamics import Dynamics, check_static, friction_bound, verify
+from planner.timing.dynamics import Dynamics, check_static, friction_bound
+from planner.timing.process import to_duration
+from planner.timing.sampled import sampled
+from planner.timing.tcp import FrameLimit, FrameMotion
 from planner.timing.toppra_import import toppra_api
-from planner.timing.trajectory import TimedTrajectory, check_trajectory_size, within_bounds
+from planner.timing.trajectory import TimedTrajectory
 
 log = logging.getLogger(__name__)
 logging.getLogger("toppra").setLevel(logging.WARNING)
@@ -68,29 +71,23 @@ def _toppra_on_grid(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarr
     """Solve, sample every `dt` and verify. Where the sampled trajectory breaks a limit, the grid
     is refined first (TOPP-RA assumes a constant path acceleration between grid points, which a
     corner of the joint path inside one interval breaks); only where refining adds no point is
-    the offending limit scaled down."""
+    the offending limit scaled down. A target duration slows the verified law (`stretched`)."""
     tp = toppra_api()
-    dyn = Dynamics(robot, payload)
+    dyn, motion = Dynamics(robot, payload), FrameMotion(robot)
     check_static(dyn, Q, t_path, limits)
     path = tp.SplinePath(s, Q)
     grid = np.linspace(s[0], s[-1], n_grid)
-    scale = {"velocity": 1.0, "acceleration": 1.0, "torque": 1.0}
+    scale: dict[str, float] = {}
     notes: list[Note] = []
     for _attempt in range(MAX_TIMING_ROUNDS):
-        scaled = TimingLimits(limits.velocity * scale["velocity"], limits.acceleration * scale["acceleration"],
-                              limits.torque * scale["torque"])
-        traj, sd_grid = _solve_law(tp, dyn, path, grid, scaled, s, t_path, robot)
-        duration = float(traj.duration)
-        check_trajectory_size(duration, dt)
-        t = np.arange(0.0, duration, dt)
-        if duration - t[-1] > tolerances.SAME_TIME:
-            t = np.append(t, duration)
-        q, qd, qdd, held = within_bounds(robot, traj(t), traj(t, 1), traj(t, 2))
-        tau, usage = verify(dyn, q, qd, qdd, limits)
-        over = {k: v for k, v in usage.items() if v > 1 + VERIFY_RTOL}
+        law, sd_grid = _solve_law(tp, dyn, motion, path, grid, limits.scaled(scale), s, t_path, robot)
+        timed, uses = sampled(law, 1.0, robot, dyn, motion, limits, dt)
+        over = {k: v for k, v in timed.usage.items() if v > 1 + VERIFY_RTOL}
         if not over:
-            return TimedTrajectory("toppra", t, q, qd, qdd, tau, limits, usage, grid, sd_grid, notes + held)
-        finer = refined_grid(grid, sd_grid, s, t[_over_at(qd, qdd, tau, limits)], max(4 * n_grid, 2 * len(s)))
+            timed.grid_s, timed.grid_sd, timed.notes = grid, sd_grid, notes + timed.notes
+            return to_duration(timed, uses, law, robot, dyn, motion, limits, dt)
+        broke = np.any([u > 1 + VERIFY_RTOL for u in uses.values()], axis=0)
+        finer = refined_grid(grid, sd_grid, s, timed.t[broke], max(4 * n_grid, 2 * len(s)))
         if finer is not None:
             notes.append(Note(NoteKind.TIMING_RETRY, f"the timed trajectory's verification found {_uses(over)}; "
                               f"re-solved on a grid refined there ({len(grid)} -> {len(finer)} points)",
@@ -98,39 +95,34 @@ def _toppra_on_grid(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarr
             grid = finer
             continue
         for k, v in over.items():
-            scale[k] *= 0.995 / v
+            scale[k] = scale.get(k, 1.0) * 0.995 / v
         notes.append(Note(NoteKind.TIMING_RETRY, f"the timed trajectory's verification found {_uses(over)}; "
                           "re-solved with tightened limits", data={"over": dict(over), "grid": len(grid)}))
     raise TimingError(f"the timed trajectory exceeds its limits after re-solving: {_uses(over)}")
 
 
-def _solve_law(tp: Any, dyn: Dynamics, path: Any, grid: np.ndarray, lim: TimingLimits, s: np.ndarray,
-               t_path: np.ndarray, robot: Robot) -> tuple[Any, np.ndarray]:
+def _solve_law(tp: Any, dyn: Dynamics, motion: FrameMotion, path: Any, grid: np.ndarray, lim: TimingLimits,
+               s: np.ndarray, t_path: np.ndarray, robot: Robot) -> tuple[Any, np.ndarray]:
     """TOPP-RA's time-optimal law on `grid` under `lim` (friction by tighten-and-resolve) and its
     path speed at the grid points."""
-    cons = [tp.con.JointVelocityConstraint(np.column_stack([-lim.velocity, lim.velocity])),
-            tp.con.JointAccelerationConstraint(np.column_stack([-lim.acceleration, lim.acceleration]))]
+    cons = [("velocity", tp.con.JointVelocityConstraint(np.column_stack([-lim.velocity, lim.velocity]))),
+            ("acceleration", tp.con.JointAccelerationConstraint(np.column_stack([-lim.acceleration,
+                                                                                 lim.acceleration])))]
+    cons += [(kind, FrameLimit(kind, value).constraint(motion)) for kind, value in lim.frame]
     torque_on = bool(np.all(np.isfinite(lim.torque)))
     sd_bound: np.ndarray | None = None  # the first (friction-free) solve's speed, then the friction bound's
     traj, sd = None, np.zeros(0)
     for _stage in ("plain", "tightened") if torque_on and np.any(dyn.V > 0) else ("plain",):
         c_all = list(cons)
         if torque_on:
-            c_all.append(tp.TorqueConstraint(dyn, lim.torque, friction_bound(dyn.V, grid, sd_bound)))
-        inst = tp.algo.TOPPRA(c_all, path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+            c_all.append(("torque", tp.TorqueConstraint(dyn, lim.torque, friction_bound(dyn.V, grid, sd_bound))))
+        inst = tp.algo.TOPPRA([c for _, c in c_all], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
         traj = inst.compute_trajectory(0, 0)
         data = inst.problem_data
         if traj is None or data.sd_vec is None:
             raise _infeasible(data, c_all, path, grid, s, t_path, robot)
         sd = sd_bound = np.asarray(data.sd_vec, dtype=float)
     return traj, sd
-
-
-def _over_at(qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, limits: TimingLimits) -> np.ndarray:
-    """The time samples where a limit is used beyond 1 + `VERIFY_RTOL`."""
-    ratio = np.maximum.reduce([np.abs(qd) / limits.velocity, np.abs(qdd) / limits.acceleration,
-                               np.abs(tau) / limits.torque])
-    return np.asarray(ratio.max(axis=1) > 1 + VERIFY_RTOL)
 
 
 def refined_grid(grid: np.ndarray, sd: np.ndarray, s: np.ndarray, t_over: np.ndarray, cap: int
@@ -160,22 +152,24 @@ def _uses(over: dict[str, float]) -> str:
     return ", ".join(f"{k} at {v:.4g} x its limit" for k, v in over.items())
 
 
-def _infeasible(data, constraints: list, path, grid: np.ndarray, s: np.ndarray, t_path: np.ndarray,
-                robot: Robot) -> TimingError:
+def _infeasible(data: Any, constraints: list[tuple[str, Any]], path: Any, grid: np.ndarray, s: np.ndarray,
+                t_path: np.ndarray, robot: Robot) -> TimingError:
     """Where TOPP-RA's controllable sets end and which limit ends them: the first constraint
-    subset (velocity; + acceleration; + torque) that has no time law, solved again."""
-    kinds = ["velocity", "acceleration", "torque"][: len(constraints)]
-    which = kinds[-1]
+    subset (velocity; + acceleration; + the frame limits in turn; + torque) that has no time law,
+    solved again."""
+    which = constraints[-1][0]
     for i in range(1, len(constraints)):
-        trial = toppra_api().algo.TOPPRA(constraints[:i], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+        trial = toppra_api().algo.TOPPRA([c for _, c in constraints[:i]], path, gridpoints=grid,
+                                         parametrizer="ParametrizeConstAccel")
         if trial.compute_trajectory(0, 0) is None:
-            which, data = kinds[i - 1], trial.problem_data
+            which, data = constraints[i - 1][0], trial.problem_data
             break
     K = data.K if data.K is not None else np.full((len(grid), 2), np.nan)
     bad = np.flatnonzero(~np.isfinite(K).all(axis=1) | (K[:, 0] > K[:, 1] + tolerances.SAME_TIME))
     i = int(bad[-1]) if bad.size else len(grid) - 1  # the backward pass fails from the end
     k = int(np.argmin(np.abs(s - grid[min(i, len(grid) - 1)])))
+    key = f"timing.{which}_limit" if which in ("velocity", "acceleration", "torque") else f"timing.{which}"
     return TimingError(f"TOPP-RA found no feasible time law ({data.return_code.value}): the {which} limits admit "
-                       f"no path speed near s = {grid[min(i, len(grid) - 1)]:.4g}; check timing.{which}_limit and "
+                       f"no path speed near s = {grid[min(i, len(grid) - 1)]:.4g}; check {key} and "
                        "the joint path there (a jump between samples needs unbounded acceleration)",
                        sample=k, time=float(t_path[k]))

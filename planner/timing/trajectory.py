@@ -30,6 +30,7 @@ class TimedTrajectory:
     grid_sd: np.ndarray = field(default_factory=lambda: np.zeros(0))
     notes: list[Note] = field(default_factory=list)
     clearance: np.ndarray | None = None  # m, at every sample of t, where the task has obstacles
+    tcp_speed: np.ndarray | None = None  # m/s: the task frame's speed at every sample of t
 
     @property
     def messages(self) -> list[str]:

@@ -42,7 +42,7 @@ def plan_file(tmp_path_factory) -> Path:
 def _trajectory(plan: Path) -> np.ndarray:
     d = read_plan(plan).data
     return np.column_stack([d["trajectory/t"], d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"],
-                            d["trajectory/tau"]])
+                            d["trajectory/tau"], d["trajectory/tcp_speed"]])
 
 
 def test_csv_round_trip(plan_file, tmp_path):
@@ -51,7 +51,7 @@ def test_csv_round_trip(plan_file, tmp_path):
     assert code == 0, text
     with out.open() as f:
         rows = list(csv.reader(f))
-    assert rows[0] == ["t"] + [f"{k}.q{j}" for k in ("q", "qd", "qdd", "tau") for j in (1, 2, 3)]
+    assert rows[0] == ["t"] + [f"{k}.q{j}" for k in ("q", "qd", "qdd", "tau") for j in (1, 2, 3)] + ["tcp_speed"]
     np.testing.assert_allclose(np.array(rows[1:], dtype=float), _trajectory(plan_file), rtol=0, atol=1e-9)
 
 
@@ -62,7 +62,8 @@ def test_json_round_trip_with_metadata(plan_file, tmp_path):
     assert doc["status"] in ("optimal", "fallback") and "torque" in doc["limits"] and "planar3r" in doc["task"]
     traj = _trajectory(plan_file)
     np.testing.assert_allclose(doc["trajectory"]["t"], traj[:, 0], atol=1e-9)
-    np.testing.assert_allclose(doc["trajectory"]["tau"], traj[:, 10:], atol=1e-9)
+    np.testing.assert_allclose(doc["trajectory"]["tau"], traj[:, 10:13], atol=1e-9)
+    np.testing.assert_allclose(doc["trajectory"]["tcp_speed"], traj[:, 13], atol=1e-9)
 
 
 def test_ros2_bag_read_back_by_rosbags(plan_file, tmp_path):

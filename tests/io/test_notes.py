@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from planner.diagnostics import NOTE_DATA, NoteKind
+from planner.io.planfile import DIGEST_ATTR, content_digest
 from tests.helpers import PATENT
 
 
@@ -71,5 +72,9 @@ def test_a_note_that_is_not_a_record_is_a_bad_plan_file(planned, tmp_path):
     with h5py.File(bad, "r+") as f:
         del f["notes"]
         f.create_dataset("notes", data=["not json"], dtype=h5py.string_dtype())
+    res = CliRunner().invoke(cli, ["inspect", str(bad)])
+    assert res.exit_code == 2 and "content_sha256" in res.output, res.output  # edited since written
+    with h5py.File(bad, "r+") as f:  # crafted: its digest made to match
+        f.attrs[DIGEST_ATTR] = content_digest(f)
     res = CliRunner().invoke(cli, ["inspect", str(bad)])
     assert res.exit_code == 2 and "notes" in res.output, res.output
