@@ -170,7 +170,8 @@ def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None
     if tm is not None:
         lines.append(f"  trajectory {tm.duration:.3f} s ({tm.method}), peak torque ratio {tm.peak_torque_ratio:.3f}, "
                      f"velocity {tm.usage['velocity']:.3f}, acceleration {tm.usage['acceleration']:.3f}"
-                     + "".join(f", {k} {tm.usage[k]:.3f}" for k, _ in tm.limits.frame if k in tm.usage))
+                     + "".join(f", {k} {tm.usage[k]:.3f}" for k, _ in tm.limits.frame if k in tm.usage)
+                     + (f", jerk {tm.usage['jerk']:.3f}" if "jerk" in tm.usage else ""))
     for m in r.messages + (tm.messages if tm else []):
         lines.append(f"  note: {m}")
     lines.append(f"  written {out.output}")
@@ -257,6 +258,7 @@ def _summary_text(plan_file: Path, m: dict[str, Any]) -> str:
         f"  trajectory: {tr['method']}, duration {tr['duration']:.3f} s, {tr['samples']} samples"
         + (f", peak use velocity {use['velocity']:.3f} acceleration {use['acceleration']:.3f} "
            f"torque {use['torque']:.3f}" if "torque" in use else "")
+        + (f" jerk {use['jerk']:.3f}" if "jerk" in use else "")
         + (f", peak TCP speed {tr['peak_tcp_speed']:.4g} m/s" if tr.get("peak_tcp_speed") is not None else "")
         + "".join(f", {k} {v:.4g} (use {use.get(k, nan):.3f})" for k, v in tr.get("frame_limits", {}).items()),
         "  criteria (start -> end, integral):",

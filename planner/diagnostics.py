@@ -58,6 +58,7 @@ class NoteKind(str, Enum):
     HELD_AT_LIMIT = "held_at_limit"  # the interpolated trajectory passed a joint limit: held at the limit there
     FEED_SLOWED = "feed_slowed"  # where the tool moves slower than timing.feed, and the limit that binds there
     DURATION = "duration"  # the time-optimal law slowed to timing.duration
+    JERK_LIMITED = "jerk_limited"  # the time law is the jerk-limited one
 
 
 NOTE_DATA: dict[NoteKind, dict[str, str]] = {
@@ -102,6 +103,8 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
                            "stretches": "[[start, end] s, limit that binds] where the tool is slower"},
     NoteKind.DURATION: {"optimal": "s, the time-optimal law's duration", "duration": "s, the target",
                         "stretch": "target / optimal"},
+    NoteKind.JERK_LIMITED: {"optimal": "s, the time-optimal law's duration (no jerk limit)",
+                            "duration": "s, the jerk-limited law's", "intervals": "time steps of its jerk profile"},
 }
 
 

@@ -85,6 +85,7 @@ NLP_IPOPT = 1e-10  # the window and whole-path NLPs' Ipopt tol
 NLP_CONSTR_VIOL = 1e-11  # and constr_viol_tol
 NLP_MU_INIT = 1e-6  # the whole-path NLP's initial barrier parameter (started next to its optimum)
 NLP_WARM_PUSH = 1e-9  # Ipopt's warm-start bound pushes
+JERK_IPOPT = 1e-6  # the jerk-limited time law's Ipopt tol (its objective: the duration, about 1 s)
 WINDOW_MU_INIT = 1e-4  # the window NLP's initial barrier parameter (started at the continuation's jumps)
 
 # ---- numerical guards (not decisions: keep expressions finite) ------------------------------

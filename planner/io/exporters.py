@@ -1,6 +1,7 @@
 """Execution exports of a plan file: a registry of formats.
 
-- `csv`: header `t,q.<joint>...,qd.<joint>...,qdd.<joint>...,tau.<joint>...`
+- `csv`: header `t,q.<joint>...,qd.<joint>...,qdd.<joint>...,tau.<joint>...`, then
+  `tcp_speed` and, for a jerk-limited law, `jerk.<joint>...`
   (model joint names), one row per `/trajectory` sample, SI units;
 - `json`: the same samples plus the plan's metadata (robot, frame, joint names,
   the limits used, status, the source task);
@@ -69,8 +70,10 @@ def trajectory_columns(plan: PlanFile) -> tuple[list[str], np.ndarray]:
         raise OutputError(f"{shown(str(plan.path))} has no timed trajectory (timing.method: none); nothing to "
                           "export", field="PLAN")
     extra = [k for k in OPTIONAL_COLUMNS if f"trajectory/{k}" in d]
-    return header + extra, np.column_stack([t, d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"],
-                                            d["trajectory/tau"], *(d[f"trajectory/{k}"] for k in extra)])
+    jerk = [f"jerk.{j}" for j in names] if "trajectory/jerk" in d else []
+    return header + extra + jerk, np.column_stack([t, d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"],
+                                                   d["trajectory/tau"], *(d[f"trajectory/{k}"] for k in extra),
+                                                   *([d["trajectory/jerk"]] if jerk else [])])
 
 
 # ---- CSV ---------------------------------------------------------------------------------
@@ -91,12 +94,14 @@ def _is_csv_export(path: Path) -> bool:
             header, row = f.readline().strip().split(","), f.readline().strip().split(",")
     except (OSError, UnicodeDecodeError):
         return False
-    extra = [h for h in OPTIONAL_COLUMNS if h in header[-len(OPTIONAL_COLUMNS):]]
-    n, rest = divmod(len(header) - 1 - len(extra), 4)
-    if header[0] != "t" or n < 1 or rest or len(row) != len(header):
+    jerk = [h for h in header if h.startswith("jerk.")]
+    extra = [h for h in OPTIONAL_COLUMNS if h in header]
+    n, rest = divmod(len(header) - 1 - len(extra) - len(jerk), 4)
+    if header[0] != "t" or n < 1 or rest or len(row) != len(header) or len(jerk) not in (0, n):
         return False
     joints = [h[2:] for h in header[1 : 1 + n]]
-    expected = ["t"] + [f"{p}.{j}" for p in ("q", "qd", "qdd", "tau") for j in joints] + extra
+    expected = (["t"] + [f"{p}.{j}" for p in ("q", "qd", "qdd", "tau") for j in joints] + extra
+                + [f"jerk.{j}" for j in joints if jerk])
     try:
         [float(x) for x in row]
     except ValueError:
@@ -118,7 +123,7 @@ def _metadata(plan: PlanFile) -> dict[str, Any]:
             "frame_limits": {k[:-6]: v for k, v in ta.items()
                              if k.endswith("_limit") and k.startswith(("tcp_", "feed"))},
             "units": {"t": "s", "q": "rad|m", "qd": "rad/s|m/s", "qdd": "rad/s^2|m/s^2", "tau": "N m|N",
-                      "tcp_speed": "m/s"},
+                      "tcp_speed": "m/s", "jerk": "rad/s^3|m/s^3"},
             "task": a.get("task", "")}
 
 
@@ -128,7 +133,8 @@ def _write_json(plan: PlanFile, out: Path) -> None:
     doc = {**_metadata(plan), "trajectory": {
         "t": rows[:, 0].tolist(), "q": rows[:, 1 : 1 + n].tolist(), "qd": rows[:, 1 + n : 1 + 2 * n].tolist(),
         "qdd": rows[:, 1 + 2 * n : 1 + 3 * n].tolist(), "tau": rows[:, 1 + 3 * n : 1 + 4 * n].tolist(),
-        **{k: rows[:, 1 + 4 * n + i].tolist() for i, k in enumerate(header[1 + 4 * n:])}}}
+        **{k: rows[:, 1 + 4 * n + i].tolist() for i, k in enumerate(header[1 + 4 * n:]) if k in OPTIONAL_COLUMNS},
+        **({"jerk": rows[:, -n:].tolist()} if header[-1].startswith("jerk.") else {})}}
     out.write_text(json.dumps(doc))
 
 

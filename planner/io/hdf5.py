@@ -138,6 +138,9 @@ def _write_trajectory(f: h5py.File, result: PlanResult, tr: TimedTrajectory | No
         _ds(tg, "clearance", clearance, "m")
     if tr is not None and tr.tcp_speed is not None:
         _ds(tg, "tcp_speed", tr.tcp_speed, "m/s")
+    if tr is not None and tr.jerk is not None and tr.limits.jerk is not None:
+        _ds(tg, "jerk", tr.jerk, "rad/s^3")
+        _ds(tg, "jerk_limit", tr.limits.jerk, "rad/s^3")
     tg.attrs["method"] = tr.method if tr else "none"
     tg.attrs["duration"] = tr.duration if tr else 0.0
     if tr:

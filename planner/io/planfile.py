@@ -177,6 +177,7 @@ def _check_structure(p: PlanFile, name: str) -> None:
               "trajectory/t": (K,)}
     shapes.update({f"trajectory/{k}": (K, n) for k in ("q", "qd", "qdd", "tau")} if K else {})
     shapes.update({k: (K,) for k in ("trajectory/tcp_speed",) if k in p.data})
+    shapes.update({k: (K, n) for k in ("trajectory/jerk",) if k in p.data})
     for key, shape in shapes.items():
         arr = p.data[key]
         if arr.shape != shape or arr.dtype.kind not in "iuf":

@@ -31,10 +31,10 @@ class NaturalCubicSpline:
     m: np.ndarray  # (N, n) second derivatives at the knots
 
     def __call__(self, xi: float | np.ndarray, order: int = 0) -> np.ndarray:
-        """The spline (order 0) or its first or second derivative at xi: shape (n,) for a
-        scalar xi, (len(xi), n) for an array."""
-        if order not in (0, 1, 2):
-            raise ValueError(f"order must be 0, 1 or 2, got {order}")
+        """The spline (order 0) or its first, second or third derivative (piecewise constant) at
+        xi: shape (n,) for a scalar xi, (len(xi), n) for an array."""
+        if order not in (0, 1, 2, 3):
+            raise ValueError(f"order must be 0, 1, 2 or 3, got {order}")
         xs = np.asarray(xi, dtype=float)
         flat = np.atleast_1d(xs)
         k = np.clip(np.searchsorted(self.x, flat, side="right") - 1, 0, len(self.x) - 2)
@@ -47,8 +47,10 @@ class NaturalCubicSpline:
             out = y0 + t * (b + t * (m0 / 2 + t * c3))
         elif order == 1:
             out = b + t * (m0 + 3 * t * c3)
-        else:
+        elif order == 2:
             out = m0 + 6 * t * c3
+        else:
+            out = np.broadcast_to(6 * c3, (len(flat), c3.shape[1])).copy()
         return out[0] if xs.ndim == 0 else out
 
 

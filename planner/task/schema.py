@@ -283,6 +283,8 @@ class Timing(Strict):
     """Process speed [m/s]: the task frame's origin moves at it wherever every limit allows it."""
     duration: Num | None = Field(None, gt=0)
     """Target duration [s]: the time-optimal law slowed to it (exit 1 where the limits need longer)."""
+    jerk_limit: list[Num] | None = None
+    """Joint jerk limits [rad/s^3 or m/s^3], one per model joint: a path-preserving, jerk-limited time law."""
 
 
 Positive = Annotated[Num, Field(gt=0)]

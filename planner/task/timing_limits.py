@@ -23,12 +23,13 @@ class TimingLimits:
     # task frame limits (kind, SI): tcp_speed, tcp_angular_speed, tcp_acceleration, feed
     frame: tuple[tuple[str, float], ...] = ()
     duration: float | None = None  # s: the target duration of the law
+    jerk: np.ndarray | None = None  # rad/s^3 or m/s^3 per model joint: a jerk-limited law
 
     def scaled(self, scale: dict[str, float]) -> TimingLimits:
         """Every limit (the feed too) times its kind's factor in `scale` (1 where absent)."""
         return TimingLimits(self.velocity * scale.get("velocity", 1.0),
                             self.acceleration * scale.get("acceleration", 1.0), self.torque * scale.get("torque", 1.0),
-                            tuple((k, v * scale.get(k, 1.0)) for k, v in self.frame), self.duration)
+                            tuple((k, v * scale.get(k, 1.0)) for k, v in self.frame), self.duration, self.jerk)
 
 
 def resolve_limits(robot: Robot, velocity, acceleration, torque, *, need_acceleration: bool) -> TimingLimits:
@@ -80,7 +81,15 @@ def timing_limits(problem: Problem) -> TimingLimits | None:
     given = {"tcp_speed": tm.tcp_speed, "tcp_angular_speed": None if tm.tcp_angular_speed is None else
              tm.tcp_angular_speed * a, "tcp_acceleration": tm.tcp_acceleration, "feed": tm.feed}
     frame = tuple((k, float(v)) for k, v in given.items() if v is not None)
-    for key in [k for k, _ in frame] + (["duration"] if tm.duration is not None else []):
+    jerk = None
+    if tm.jerk_limit is not None:
+        jerk = np.asarray(tm.jerk_limit, dtype=float)
+        n = problem.robot.n
+        if jerk.shape != (n,) or not np.all(jerk > 0):
+            raise InputError(f"expected {n} positive values, one per joint ({', '.join(problem.robot.joint_names)}), "
+                             f"got {jerk.tolist()}", field="timing.jerk_limit")
+    asked = [k for k, _ in frame] + [k for k, v in (("duration", tm.duration), ("jerk_limit", jerk)) if v is not None]
+    for key in asked:
         if tm.method != "toppra":
             raise InputError(f"needs timing.method: toppra (got {tm.method})", field=f"timing.{key}")
     if tm.feed is not None and tm.duration is not None:
@@ -89,4 +98,4 @@ def timing_limits(problem: Problem) -> TimingLimits | None:
     if tm.feed is not None and tm.tcp_speed is not None and tm.feed > tm.tcp_speed:
         raise InputError(f"the feed {tm.feed:g} m/s is above timing.tcp_speed {tm.tcp_speed:g} m/s",
                          field="timing.feed")
-    return replace(joints, frame=frame, duration=tm.duration)
+    return replace(joints, frame=frame, duration=tm.duration, jerk=jerk)

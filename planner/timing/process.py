@@ -24,6 +24,7 @@ from planner.errors import TimingError
 from planner.model.robots import Robot
 from planner.task.timing_limits import TimingLimits
 from planner.timing.dynamics import Dynamics
+from planner.timing.jerk_law import jerk_limited
 from planner.timing.sampled import sampled
 from planner.timing.tcp import FrameMotion
 from planner.timing.trajectory import TimedTrajectory
@@ -32,13 +33,23 @@ VERIFY_RTOL = tolerances.VERIFY_RTOL
 
 
 def to_duration(timed: TimedTrajectory, uses: dict[str, np.ndarray], law: Any, robot: Robot, dyn: Dynamics,
-                motion: FrameMotion, limits: TimingLimits, dt: float) -> TimedTrajectory:
-    """The verified time-optimal `timed` (of TOPP-RA's `law`) at the target duration, and the
-    feed's note; unchanged where neither is asked."""
+                motion: FrameMotion, limits: TimingLimits, dt: float, path: Any) -> TimedTrajectory:
+    """The verified time-optimal `timed` (of TOPP-RA's `law` along `path`) at the target duration,
+    or the jerk-limited law started from it, and the feed's note; unchanged where none is asked."""
+    if limits.jerk is not None:
+        if limits.duration is not None and limits.duration < timed.duration - tolerances.DURATION:
+            raise TimingError(f"timing.duration {limits.duration:.6g} s is shorter than the time-optimal law's "
+                              f"{timed.duration:.6g} s under the limits; raise it or the limits")
+        optimal = timed.duration
+        timed, uses = jerk_limited(path, robot, dyn, motion, limits, timed, dt)
+        timed.notes.append(Note(NoteKind.JERK_LIMITED, f"jerk-limited time law: {timed.duration:.6g} s (the "
+                                f"time-optimal law without a jerk limit: {optimal:.6g} s)",
+                                data={"optimal": optimal, "duration": timed.duration,
+                                      "intervals": len(timed.grid_s) - 1}))
     feed = dict(limits.frame).get("feed")
     if feed is not None:
         timed.notes.extend(feed_notes(timed, uses, feed))
-    if limits.duration is None:
+    if limits.duration is None or limits.jerk is not None:
         return timed
     optimal, target = timed.duration, float(limits.duration)
     if target < optimal - tolerances.DURATION:

@@ -31,6 +31,7 @@ class TimedTrajectory:
     notes: list[Note] = field(default_factory=list)
     clearance: np.ndarray | None = None  # m, at every sample of t, where the task has obstacles
     tcp_speed: np.ndarray | None = None  # m/s: the task frame's speed at every sample of t
+    jerk: np.ndarray | None = None  # rad/s^3 | m/s^3 at every sample of t, where the law limits it
 
     @property
     def messages(self) -> list[str]:

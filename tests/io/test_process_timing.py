@@ -118,3 +118,47 @@ def test_bad_process_timing_names_the_field(tmp_path, timing, code, words):
     got, out, _ = _plan(tmp_path, "panda", **timing)
     assert got == code and words in out, out
     assert "Traceback" not in out
+
+
+@pytest.mark.parametrize("robot", ["panda", "xarm7"])
+def test_a_jerk_limited_law_keeps_the_path_and_every_limit(tmp_path, robot):
+    """timing.jerk_limit: from the written trajectory, the jerk by finite differences of qdd is
+    within 1.05 x the limit, the law starts and ends at rest with zero acceleration, the joints
+    stay on the planned path (each sample projected on the path's spline), and the joint limits
+    hold; the jerk-limited law is slower than the time-optimal one."""
+    from planner.numerics.spline import natural_cubic_spline
+
+    code, out, _ = _plan(tmp_path, robot)
+    assert code == 0, out
+    optimal = read_plan(tmp_path / f"{robot}.h5")["trajectory/t"][-1]
+    jerk_limit = 40.0
+    code, out, _ = _plan(tmp_path, robot, jerk_limit=[jerk_limit] * 7)
+    assert code == 0, out
+    plan = read_plan(tmp_path / f"{robot}.h5")
+    t, q, qd, qdd = (plan[f"trajectory/{k}"] for k in ("t", "q", "qd", "qdd"))
+    fd = np.diff(qdd, axis=0) / np.diff(t)[:, None]
+    assert np.abs(fd).max() <= 1.05 * jerk_limit
+    assert np.abs(plan["trajectory/jerk"]).max() <= (1 + 1e-3) * jerk_limit
+    assert np.abs(qdd[[0, -1]]).max() < 1e-3 and np.abs(qd[[0, -1]]).max() < 1e-9
+    assert t[-1] > optimal
+    path = natural_cubic_spline(plan["path/s"], plan["path/q"])
+    grid = np.linspace(plan["path/s"][0], plan["path/s"][-1], 4001)
+    P, x, last = path(grid), np.zeros(len(q)), 0  # nearest grid point, moving forward along s (closed paths)
+    for k in range(len(q)):
+        ahead = slice(max(last - 5, 0), min(last + 400, len(grid)))
+        last = ahead.start + int(np.argmin(((P[ahead] - q[k]) ** 2).sum(axis=1)))
+        x[k] = grid[last]
+    for _ in range(30):  # Newton's projection of every sample on the path: min_s |q(s) - q_k|^2
+        e, d1, d2 = path(x) - q, path(x, 1), path(x, 2)
+        x = np.clip(x - (e * d1).sum(axis=1) / ((d1 * d1).sum(axis=1) + (e * d2).sum(axis=1)), grid[0], grid[-1])
+    assert np.linalg.norm(path(x) - q, axis=1).max() <= 1e-6
+    lim = {k: plan[f"trajectory/{k}_limit"] for k in ("velocity", "acceleration")}
+    assert (np.abs(qd) / lim["velocity"]).max() <= 1 + 1e-3 and (np.abs(qdd) / lim["acceleration"]).max() <= 1 + 1e-3
+    header = (tmp_path / "x.csv")
+    assert CliRunner().invoke(cli, ["export", str(tmp_path / f"{robot}.h5"), "-o", str(header)]).exit_code == 0
+    assert header.read_text().splitlines()[0].endswith(",".join(f"jerk.{j}" for j in plan.attrs["joint_names"]))
+
+
+def test_a_jerk_limit_of_the_wrong_length_names_the_field(tmp_path):
+    code, out, _ = _plan(tmp_path, "panda", jerk_limit=[40.0] * 6)
+    assert code == 2 and "timing.jerk_limit" in out, out
