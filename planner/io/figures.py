@@ -228,8 +228,23 @@ def _limits(ax: Any, plan: PlanFile) -> None:
 
 
 def _path_speed(ax: Any, plan: PlanFile) -> None:
-    """TOPP-RA's path speed profile, or the criteria along the path without timing."""
+    """The task frame's speed against its limit and the feed (where the plan has a frame
+    speed limit or a feed), else TOPP-RA's path speed profile, or the criteria along the path
+    without timing."""
     d = plan.data
+    ta = plan.group_attrs.get("trajectory", {})
+    if "trajectory/tcp_speed" in d and len(d["trajectory/tcp_speed"]) and \
+            ("tcp_speed_limit" in ta or "feed_limit" in ta):
+        ax.plot(d["trajectory/t"], d["trajectory/tcp_speed"], label="TCP speed")
+        for key, label, style in (("tcp_speed_limit", "limit", "--"), ("feed_limit", "feed", ":")):
+            if key in ta:
+                ax.axhline(float(ta[key]), color="red" if key == "tcp_speed_limit" else "green", ls=style,
+                           label=f"{label} {float(ta[key]):.4g} m/s")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("TCP speed [m/s]")
+        ax.set_title(f"task frame speed (duration {ta['duration']:.3f} s, {ta.get('method', '')})")
+        ax.legend(fontsize=6)
+        return
     if "trajectory/grid_s" in d and len(d["trajectory/grid_s"]):
         ax.plot(d["trajectory/grid_s"], d["trajectory/grid_sd"])
         ax.set_xlabel("s")
