@@ -462,9 +462,11 @@ def results(problems: Path, output: Path, only: tuple[str, ...], no_batch: bool,
               help="th1 grid of the planar dynamic-programming reference.")
 @click.option("--end-to-end", is_flag=True, help="Also time what users run: robot problems as written, per stage, "
                                                  "and whole commands with a warm and an empty cache.")
+@click.option("--timing", is_flag=True, help="Also time each process-timing mode (TCP limits, feed, duration, "
+                                             "jerk limit) against plain TOPP-RA on the Panda and xArm7 tasks.")
 @handle_errors
 def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None, dp_grid: int,
-          end_to_end: bool) -> None:
+          end_to_end: bool, timing: bool) -> None:
     """Benchmark redplan against gradient projection, per-sample SLSQP and a
     dynamic-programming reference on the same problems, in one process.
 
@@ -477,6 +479,10 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
         from planner.studies.endtoend import run_end_to_end
 
         rep["end_to_end"] = run_end_to_end(progress=lambda s: log.info("bench: %s", s))
+    if timing:
+        from planner.studies.timing_modes import run_timing_modes
+
+        rep["timing_modes"] = run_timing_modes(repeats or 3, progress=lambda s: log.info("bench: %s", s))
     files = write_outputs(rep, json_path, md_path)
     if not files:
         _echo(markdown(rep))

@@ -291,6 +291,10 @@ def markdown(rep: dict[str, Any]) -> str:
                   "", f"Fitted exponent (log time vs log N): **{s['exponent']:.3f}**."]
     if "end_to_end" in rep:
         lines += ["", end_to_end_markdown(rep["end_to_end"])]
+    if "timing_modes" in rep:
+        from planner.studies.timing_modes import timing_markdown
+
+        lines += ["", timing_markdown(rep["timing_modes"])]
     return "\n".join(lines) + "\n"
 
 

@@ -158,3 +158,12 @@ def test_the_obstacle_target_takes_the_continuous_reference_only_where_no_motion
     assert rows["(issue 16) close"][2] is True and "continuous" not in rows["(issue 16) close"][1]
     assert rows["(issue 16) followable"][2] is False
     assert rows["(issue 16) worse"][2] is False  # 3.3 / 3.22 = 1.025
+
+
+def test_the_timing_modes_table_has_a_row_per_mode():
+    from planner.studies.timing_modes import MODES, timing_markdown
+
+    rows = [{"task": "panda pose line", "samples": 200, "mode": m, "time_s": 0.1 * (i + 1), "duration_s": 1.0,
+             "vs_toppra": float(i + 1)} for i, m in enumerate(MODES)]
+    text = timing_markdown(rows)
+    assert all(f"| {m} |" in text for m in MODES) and "| panda pose line | 200 | jerk_limit | 0.6 | 6 | 1 |" in text
