@@ -14,8 +14,9 @@ from rest with zero acceleration to rest with zero acceleration. Along it the jo
 (a, b, c: TOPP-RA's torque coefficients from Pinocchio's rnea), and the task frame with
 v = p' sd, omega = w' sd, acc = p' sdd + p'' sd^2. Minimise T under every limit at the knots
 (the jerk with the interval's u on either side), sd >= 0: an NLP solved by Ipopt (CasADi),
-started from the verified time-optimal law (TOPP-RA) slowed by `START_SLOWDOWN`. The path's
-functions of s are CasADi linear interpolants on a fine grid of s.
+started from a feasible septic smooth step no shorter than the time-optimal law (TOPP-RA)
+(`smooth_start`). The path's functions of s are CasADi B-spline interpolants on a fine grid
+of s; q''' is the derivative of the q'' interpolant (the spline's own is piecewise constant).
 
 The law is verified on the sampled trajectory (the jerk by finite differences of qdd on a
 re-evaluation `DENSE` times denser); a limit it breaks is tightened and the NLP solved again.
@@ -33,7 +34,6 @@ from planner import tolerances
 from planner.errors import TimingError
 from planner.task.timing_limits import TimingLimits
 
-START_SLOWDOWN = 1.3  # the NLP starts from the time-optimal law slowed this much
 DENSE = 8  # the jerk is verified on a re-evaluation this many times denser than dt
 FUNCTION_GRID = 1200  # points of s the path's functions are interpolated on
 INTERPOLANT = "bspline"  # smooth (cubic) interpolants: Ipopt's Newton steps need their second derivatives
@@ -66,13 +66,12 @@ class Profile:
 
 
 class PathFunctions:
-    """The joint path's functions of s as CasADi interpolants: q', q'', q''' and the torque
+    """The joint path's functions of s as CasADi interpolants: q', q'' and the torque
     coefficients a, b, c (each n), and the task frame's p', p'', w' (each 3)."""
 
     def __init__(self, path: Any, dyn: Any, motion: Any, s0: float, s1: float) -> None:
         grid = np.linspace(s0, s1, FUNCTION_GRID)
         q, q1, q2 = path(grid), path(grid, 1), path(grid, 2)
-        q3 = path.spline(grid, 3)
         zero = np.zeros_like(q1)
         c = dyn.rnea_rows(q, zero, zero)
         a = dyn.rnea_rows(q, zero, q1) - c
@@ -80,7 +79,7 @@ class PathFunctions:
         p1, w1, p2 = motion.at(q, q1, q2)
         self.grid = grid
         self.f = {name: ca.interpolant(name, INTERPOLANT, [grid], np.ascontiguousarray(v).ravel(order="C"))
-                  for name, v in (("q1", q1), ("q2", q2), ("q3", q3), ("a", a), ("b", b), ("c", c), ("p1", p1),
+                  for name, v in (("q1", q1), ("q2", q2), ("a", a), ("b", b), ("c", c), ("p1", p1),
                                   ("p2", p2), ("w1", w1))}
         self.n = q1.shape[1]
 
@@ -90,7 +89,8 @@ def knot_uses(pf: PathFunctions, lim: TimingLimits, jerk: np.ndarray, V: np.ndar
     [-1, 1]), and the frame speeds' and acceleration's (in [0, 1])."""
     s, sd, sdd, ub, ua = (ca.SX.sym(x) for x in ("s", "sd", "sdd", "ub", "ua"))
     f = pf.f
-    q1, q2, q3 = f["q1"](s), f["q2"](s), f["q3"](s)
+    q1, q2 = f["q1"](s), f["q2"](s)
+    q3 = ca.jacobian(q2, s)  # the smooth interpolant's derivative (the spline's own is piecewise constant)
     rows = [q1 * sd / lim.velocity, (q1 * sdd + q2 * sd**2) / lim.acceleration,
             (q1 * ub + 3 * q2 * sd * sdd + q3 * sd**3) / jerk, (q1 * ua + 3 * q2 * sd * sdd + q3 * sd**3) / jerk]
     if np.all(np.isfinite(lim.torque)):
@@ -141,16 +141,23 @@ def solve_profile(pf: PathFunctions, lim: TimingLimits, jerk: np.ndarray, V: np.
     return Profile(float(sol.value(T)) / M, *(np.asarray(sol.value(x), dtype=float).ravel() for x in (s, sd, sdd, u)))
 
 
-def starting_profile(grid_s: np.ndarray, grid_sd: np.ndarray, intervals: int) -> Profile:
-    """The time-optimal law (its path speed on its grid) slowed by `START_SLOWDOWN`, on `intervals`
-    equal time steps: s and sd interpolated in time, sdd and u by differences."""
-    speed = grid_sd[:-1] + grid_sd[1:]
-    step = np.where(speed > 0, 2 * np.diff(grid_s) / np.where(speed > 0, speed, 1.0), 0.0)
-    ts = np.concatenate([[0.0], np.cumsum(step)]) * START_SLOWDOWN
-    t = np.linspace(0.0, ts[-1], intervals + 1)
-    s = np.interp(t, ts, grid_s)
-    sd = np.interp(t, ts, grid_sd / START_SLOWDOWN)
-    h = ts[-1] / intervals
-    sdd = np.gradient(sd, h)
-    sdd[0] = sdd[-1] = 0.0
-    return Profile(h, s, sd, sdd, np.diff(sdd) / h)
+def smooth_start(pf: PathFunctions, lim: TimingLimits, jerk: np.ndarray, V: np.ndarray, intervals: int,
+                 duration: float) -> Profile:
+    """A feasible start: the septic smooth step s = s_0 + (s_1 - s_0) p(t / T), p = 35 x^4 - 84 x^5
+    + 70 x^6 - 20 x^7 (rest to rest, zero acceleration and jerk at both ends), over the shortest
+    T >= `duration` (doubling) at which every knot keeps every limit."""
+    x = np.linspace(0.0, 1.0, intervals + 1)
+    p = np.polynomial.Polynomial([0, 0, 0, 0, 35, -84, 70, -20])
+    s0, s1 = float(pf.grid[0]), float(pf.grid[-1])
+    uses = knot_uses(pf, lim, jerk, V).map(intervals + 1)
+    T = max(duration, tolerances.SAME_TIME)
+    for _ in range(40):
+        d = [(s1 - s0) * p.deriv(k)(x) / T**k for k in range(4)]
+        u = np.diff(d[2]) * intervals / T
+        signed, frame = (np.asarray(v, dtype=float) for v in uses(s0 + d[0], d[1], d[2], np.r_[0.0, u],
+                                                                       np.r_[u, 0.0]))
+        worst = max(float(np.abs(signed).max(initial=0.0)), float(np.sqrt(frame.max(initial=0.0))))
+        if worst <= 1.0:
+            break
+        T *= min(2.0, max(1.05, worst ** (1 / 3)))
+    return Profile(T / intervals, s0 + d[0], d[1], d[2], u)

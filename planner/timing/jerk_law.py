@@ -13,13 +13,15 @@ from planner.errors import TimingError
 from planner.model.robots import Robot
 from planner.task.timing_limits import TimingLimits
 from planner.timing.dynamics import Dynamics, joint_uses
-from planner.timing.jerk import DENSE, PathFunctions, Profile, solve_profile, starting_profile
+from planner.timing.jerk import DENSE, PathFunctions, Profile, smooth_start, solve_profile
 from planner.timing.tcp import FrameLimit, FrameMotion, frame_uses
 from planner.timing.trajectory import TimedTrajectory, check_trajectory_size, within_bounds
 
 VERIFY_RTOL = tolerances.VERIFY_RTOL
 JERK_ROUNDS = 5  # NLP solves of one jerk-limited law (the first, then with broken limits tightened)
+JERK_INTERVALS = 100  # equal time steps of the jerk profile (300 gave a 0.16 % shorter law in 4x the time)
 JERK_MARGIN = 0.98  # the first solve's jerk limit as a share of the limit: between knots the jerk runs up to 2 % over
+FRAME_MARGIN = 0.98  # and its frame limits' (the feed's too): between knots the frame's speed runs up to 2 % over
 
 
 def jerk_limited(path: Any, robot: Robot, dyn: Dynamics, motion: FrameMotion, limits: TimingLimits,
@@ -28,12 +30,12 @@ def jerk_limited(path: Any, robot: Robot, dyn: Dynamics, motion: FrameMotion, li
     started from the verified time-optimal law `optimal`."""
     assert limits.jerk is not None
     pf = PathFunctions(path, dyn, motion, float(optimal.grid_s[0]), float(optimal.grid_s[-1]))
-    intervals = int(np.clip(len(path.spline.x), 100, 300))
-    profile = starting_profile(optimal.grid_s, optimal.grid_sd, intervals)
-    scale: dict[str, float] = {"jerk": JERK_MARGIN}
+    scale: dict[str, float] = {"jerk": JERK_MARGIN, **{k: FRAME_MARGIN for k, _ in limits.frame}}
+    profile = None
     for _round in range(JERK_ROUNDS):
         lim = limits.scaled(scale)
         jerk = limits.jerk * scale.get("jerk", 1.0)
+        profile = profile or smooth_start(pf, lim, jerk, dyn.V, JERK_INTERVALS, optimal.duration)
         profile = solve_profile(pf, lim, jerk, dyn.V, profile, limits.duration)
         timed, uses = jerk_trajectory(profile, path, robot, dyn, motion, limits, dt)
         over = {k: v for k, v in timed.usage.items() if v > 1 + VERIFY_RTOL}
