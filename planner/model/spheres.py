@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from planner import tolerances
+from planner.numerics.arrays_cache import cached_arrays, source_of
 
 SPACING = 0.5  # sphere centres this many radii apart along a capsule's segment
 SURFACE_STEP = 0.01  # m: points on every mesh triangle at most this far apart
@@ -125,6 +126,25 @@ def cluster_spheres(points: np.ndarray) -> Spheres:
     return best
 
 
+def mesh_cover(shape: object) -> Spheres:
+    """`cluster_spheres(mesh_surface(shape))` of a coal mesh (its own frame), cached on disk by
+    the mesh's vertices and triangles and this module's source (`planner.numerics.arrays_cache`)."""
+    V = np.ascontiguousarray(np.asarray(shape.vertices(), dtype=np.float64))  # type: ignore[attr-defined]
+    tris = [shape.tri_indices(i) for i in range(int(shape.num_tris))]  # type: ignore[attr-defined]
+    T = np.array([[t[0], t[1], t[2]] for t in tris], dtype=np.int64)
+
+    def fit() -> dict[str, np.ndarray]:
+        s = cluster_spheres(mesh_surface(shape))
+        return {"centres": s.centres, "radii": s.radii}
+
+    got = cached_arrays("mesh_cover", (V.tobytes(), T.tobytes(), source_of(__file__)), fit)
+    centres, radii = got.get("centres"), got.get("radii")
+    if centres is None or radii is None or centres.shape != (len(radii), 3) or (radii <= 0).any():
+        fitted = fit()
+        centres, radii = fitted["centres"], fitted["radii"]
+    return Spheres(centres, radii)
+
+
 def shape_points(shape: object) -> np.ndarray | None:
     """Points whose convex hull contains a coal box or cylinder (its own frame); None otherwise."""
     import coal
@@ -152,7 +172,7 @@ def shape_spheres(shape: object, placement: pin.SE3) -> Spheres:
         z = R[:, 2] * shape.halfLength
         return capsule_spheres(p - z, p + z, float(shape.radius))
     if hasattr(shape, "vertices"):
-        s = cluster_spheres(mesh_surface(shape))
+        s = mesh_cover(shape)
         return Spheres(s.centres @ R.T + p, s.radii)
     pts = shape_points(shape)
     if pts is None:

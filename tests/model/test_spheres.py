@@ -230,3 +230,37 @@ def test_the_xarm7_keeps_the_margin_on_its_links_not_on_its_cover(monkeypatch):
     assert pr.scene.clearance(cover_only.Q[cover_only.held_by_obstacle]).distance.min() > pr.margin + 0.01
     criterion = pr.levels[0].first.values
     assert criterion(r.Q).sum() < criterion(cover_only.Q).sum()
+
+
+def test_a_mesh_cover_is_cached_on_disk_and_a_damaged_entry_is_fitted_again(tmp_path, monkeypatch):
+    """The second process reads the sphere cover a first one fitted (bit for bit the same); a
+    cache file that is garbage, or holds NaN, is ignored and written again."""
+    import coal
+
+    from planner.model import spheres
+    from planner.model.meshes import load_mesh
+    from tests.model.test_robot_files import _cube_stl
+
+    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "m.stl").write_text(_cube_stl(0.05))
+    mesh = load_mesh(tmp_path / "m.stl", "f")
+    assert isinstance(mesh, coal.BVHModelBase)
+    fitted = spheres.cluster_spheres(spheres.mesh_surface(mesh))
+    first = spheres.mesh_cover(mesh)
+    (entry,) = (tmp_path / "cache" / "arrays" / "mesh_cover").glob("*.npz")
+    calls = []
+    monkeypatch.setattr(spheres, "cluster_spheres", lambda p: calls.append(1) or fitted)
+    second = spheres.mesh_cover(mesh)
+    assert not calls  # read from the cache
+    for a, b in ((first, fitted), (second, fitted)):
+        np.testing.assert_array_equal(a.centres, b.centres)
+        np.testing.assert_array_equal(a.radii, b.radii)
+    for damage in (b"not an npz file", None):
+        if damage is None:
+            np.savez(entry, centres=np.full((1, 3), np.nan), radii=np.ones(1))
+        else:
+            entry.write_bytes(damage)
+        calls.clear()
+        again = spheres.mesh_cover(mesh)
+        assert calls == [1]
+        np.testing.assert_array_equal(again.radii, fitted.radii)
