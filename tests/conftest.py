@@ -12,6 +12,16 @@ def random_q(robot, rng, n=1):
     return rng.uniform(lo, hi, size=(n, robot.n))
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _array_cache(tmp_path_factory):
+    """The fitted-data cache (sphere covers, start searches) starts empty in every session, so
+    that no test depends on what an earlier session fitted."""
+    import os
+
+    os.environ["REDPLAN_ARRAY_CACHE"] = str(tmp_path_factory.mktemp("array-cache"))
+    yield
+
+
 @pytest.fixture(scope="session")
 def planar3r():
     return load_robot("planar3r")

@@ -1,4 +1,5 @@
-"""Fitted arrays cached on disk beside the compiled functions (`codegen.cache_dir()`/arrays).
+"""Fitted arrays cached on disk beside the compiled functions (`codegen.cache_dir()`/arrays, or
+`REDPLAN_ARRAY_CACHE`).
 
 A fitted geometry (a mesh's sphere cover) costs a good part of a short command and depends
 only on its input data and the code that fits it. `cached_arrays(kind, key, fit)` returns the
@@ -27,16 +28,23 @@ log = logging.getLogger(__name__)
 MAX_CACHED_BYTES = 16 * 2**20  # an entry larger than this is not read (nor written)
 
 
-def cached_arrays(kind: str, key: Sequence[bytes], fit: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-    """`fit()`'s named arrays, from the disk cache where `key` was fitted before."""
+def cached_arrays(kind: str, key: Sequence[bytes], fit: Callable[[], dict[str, np.ndarray]],
+                  valid: Callable[[dict[str, np.ndarray]], bool] | None = None) -> dict[str, np.ndarray]:
+    """`fit()`'s named arrays, from the disk cache where `key` was fitted before and the entry
+    passes `valid` (else fitted and written again)."""
     digest = hashlib.sha256(b"\0".join(key)).hexdigest()
-    path = cache_dir() / "arrays" / kind / f"{digest}.npz"
+    path = array_cache_dir() / kind / f"{digest}.npz"
     found = _read(path)
-    if found is not None:
+    if found is not None and (valid is None or valid(found)):
         return found
     arrays = fit()
     _write(path, arrays)
     return arrays
+
+
+def array_cache_dir() -> Path:
+    env = os.environ.get("REDPLAN_ARRAY_CACHE")
+    return Path(env) if env else cache_dir() / "arrays"
 
 
 def _read(path: Path) -> dict[str, np.ndarray] | None:

@@ -2,20 +2,25 @@
 
 A given start (`initial.angles`) is the only candidate; it must not penetrate an
 obstacle or the robot itself. `initial: optimal` searches the top criterion's
-optima at s_0 over the self-motion manifold (`planner.solve.initial`); among
-obstacles the best configurations that keep the margin
+optima at s_0 over the self-motion manifold (`planner.solve.initial`; a task run
+again reuses the earlier answer, `planner.planning.start_cache`); among obstacles
+the best configurations that keep the margin
 (`planner.planning.clear_starts.clear_candidates`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 
 from planner.diagnostics import check_start_clearance
 from planner.planning.clear_starts import clear_candidates
+from planner.planning.start_cache import reused_search
 from planner.planning.state import Run, Solution, Stepped
 from planner.solve.initial import Candidate
+
+log = logging.getLogger(__name__)
 
 
 def start(sol: Solution, run: Run) -> Stepped:
@@ -24,7 +29,12 @@ def start(sol: Solution, run: Run) -> Stepped:
     if pr.q_start is not None:
         return Stepped(dataclasses.replace(sol, candidates=(Candidate(pr.q_start, float("nan")),)))
     t0 = time.perf_counter()
-    search = sol.planner.initial_search(progress=run.progress)
+    if pr.task.initial.reuse:
+        search, reused = reused_search(sol.planner, lambda: sol.planner.initial_search(progress=run.progress))
+        if reused:
+            log.info("the optimal start's search: the answer of an earlier run of the same task")
+    else:
+        search = sol.planner.initial_search(progress=run.progress)
     candidates, cleared = tuple(search.candidates), None
     if pr.scene is not None:
         found, cleared = clear_candidates(sol.planner, search)

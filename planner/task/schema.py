@@ -210,6 +210,8 @@ class Initial(Strict):
     """Random starts of the optimal-start search."""
     search: Literal["batched", "per-start"] = "batched"  # per-start: one Ipopt solve per start (reference)
     """batched (all starts at once) or per-start (one Ipopt solve per start, the reference)."""
+    reuse: bool = True
+    """Start from the search's answer of an earlier run of the same task (kept on disk, checked); false: search."""
 
     @model_validator(mode="after")
     def _one(self) -> Initial:

@@ -241,13 +241,13 @@ def test_a_mesh_cover_is_cached_on_disk_and_a_damaged_entry_is_fitted_again(tmp_
     from planner.model.meshes import load_mesh
     from tests.model.test_robot_files import _cube_stl
 
-    monkeypatch.setenv("REDPLAN_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("REDPLAN_ARRAY_CACHE", str(tmp_path / "cache"))
     (tmp_path / "m.stl").write_text(_cube_stl(0.05))
     mesh = load_mesh(tmp_path / "m.stl", "f")
     assert isinstance(mesh, coal.BVHModelBase)
     fitted = spheres.cluster_spheres(spheres.mesh_surface(mesh))
     first = spheres.mesh_cover(mesh)
-    (entry,) = (tmp_path / "cache" / "arrays" / "mesh_cover").glob("*.npz")
+    (entry,) = (tmp_path / "cache" / "mesh_cover").glob("*.npz")
     calls = []
     monkeypatch.setattr(spheres, "cluster_spheres", lambda p: calls.append(1) or fitted)
     second = spheres.mesh_cover(mesh)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -92,7 +94,47 @@ def test_the_start_search_reports_its_progress():
 
     heard: list[tuple[str, int, int]] = []
     pr = load_problem(ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml", samples=20)
+    pr = dataclasses.replace(pr, task=pr.task.model_copy(update={
+        "initial": pr.task.initial.model_copy(update={"reuse": False})}))  # the search itself, not its answer
     plan(pr, progress=lambda stage, done, total: heard.append((stage, done, total)))
     stages = {s for s, _, _ in heard}
     assert {"optimal start: descent", "optimal start: polish", "continuation"} <= stages
     assert all(0 <= done <= total for _, done, total in heard)
+
+
+def test_a_task_planned_again_reuses_the_start_search_and_checks_it(monkeypatch):
+    """The second plan of a task starts from the first's search (no search runs; the same plan);
+    another criterion weight is another key; an entry damaged on disk (its start moved off the
+    path) is searched again; initial.reuse: false always searches."""
+    import planner.planning.start as start_step
+    from planner.numerics.arrays_cache import array_cache_dir
+    from planner.planning import plan
+
+    calls = []
+    real = start_step.reused_search.__globals__["Planner"].initial_search
+
+    def counted(self, **kw):
+        calls.append(1)
+        return real(self, **kw)
+
+    monkeypatch.setattr(start_step.reused_search.__globals__["Planner"], "initial_search", counted)
+    task = ROOT / "problems" / "patent" / "case_3_6_impact.yaml"
+    first = plan(load_problem(task, samples=30))
+    again = plan(load_problem(task, samples=40))  # the sample count is not part of the key
+    assert len(calls) == 1
+    np.testing.assert_array_equal(first.Q[0], again.Q[0])
+    for entry in (array_cache_dir() / "start_search").glob("*.npz"):
+        with np.load(entry) as z:
+            arrays = {k: np.array(z[k]) for k in z.files}
+        arrays["q"] = arrays["q"] + 0.05
+        np.savez(entry, **arrays)
+    damaged = plan(load_problem(task, samples=30))
+    assert len(calls) == 2
+    np.testing.assert_allclose(damaged.Q[0], first.Q[0], atol=1e-9)
+    plan(load_problem(task, samples=30))  # the damaged entry was written again
+    assert len(calls) == 2
+    pr = load_problem(task, samples=30)
+    pr = dataclasses.replace(pr, task=pr.task.model_copy(update={
+        "initial": pr.task.initial.model_copy(update={"reuse": False})}))
+    plan(pr)
+    assert len(calls) == 3
