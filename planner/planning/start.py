@@ -16,6 +16,7 @@ import time
 
 from planner.diagnostics import check_start_clearance
 from planner.planning.clear_starts import clear_candidates
+from planner.planning.fixed_links import check_fixed_links
 from planner.planning.start_cache import reused_search
 from planner.planning.state import Run, Solution, Stepped
 from planner.solve.initial import Candidate
@@ -26,6 +27,7 @@ log = logging.getLogger(__name__)
 def start(sol: Solution, run: Run) -> Stepped:
     pr = sol.problem
     check_start_clearance(pr)
+    check_fixed_links(pr)
     if pr.q_start is not None:
         return Stepped(dataclasses.replace(sol, candidates=(Candidate(pr.q_start, float("nan")),)))
     t0 = time.perf_counter()

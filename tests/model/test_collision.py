@@ -329,3 +329,24 @@ def test_a_path_through_an_obstacle_is_exit_1_saying_so(tmp_path):
                                           "radius": 0.12}]))
     assert code == 1 and "the path itself passes" in text and "ball" in text
     assert not (tmp_path / "p.h5").exists()
+
+
+def test_a_link_fixed_to_a_prescribed_frame_in_an_obstacle_fails_at_once(tmp_path):
+    """The Panda's line with a post standing on it: the hand and fingers, fixed to the task frame
+    whose whole pose the path prescribes, pass through the post. No configuration can help, and
+    planning says so before it searches (it had searched branches and windows for minutes)."""
+    import yaml
+    from click.testing import CliRunner
+
+    from cli.main import cli
+    from tests.helpers import ROOT
+
+    d = yaml.safe_load((ROOT / "problems" / "robots" / "panda_pose_line_post.yaml").read_text())
+    d.pop("output")
+    d["environment"]["obstacles"] = [{"name": "post", "shape": "cylinder", "start": [0.45, 0.0, 0.0],
+                                      "end": [0.45, 0.0, 1.0], "radius": 0.03}]
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(d))
+    res = CliRunner().invoke(cli, ["plan", str(tmp_path / "t.yaml"), "-o", str(tmp_path / "p.h5")])
+    assert res.exit_code == 1, res.output
+    assert "the path itself brings panda_" in res.output and "fixed to the task frame" in res.output
+    assert "|post" not in res.output and "of post" in res.output and not (tmp_path / "p.h5").exists()
