@@ -21,7 +21,8 @@ VERIFY_RTOL = tolerances.VERIFY_RTOL
 JERK_ROUNDS = 5  # NLP solves of one jerk-limited law (the first, then with broken limits tightened)
 JERK_INTERVALS = 100  # equal time steps of the jerk profile (300 gave a 0.16 % shorter law in 4x the time)
 JERK_MARGIN = 0.98  # the first solve's jerk limit as a share of the limit: between knots the jerk runs up to 2 % over
-FRAME_MARGIN = 0.98  # and its frame limits' (the feed's too): between knots the frame's speed runs up to 2 % over
+FRAME_MARGIN = 0.98  # and its frame limits' (the feed's too): between knots the frame's speed runs up to 2 % over;
+# the feed, a process speed rather than a limit, is verified to within `tolerances.FEED_RTOL`
 
 
 def jerk_limited(path: Any, robot: Robot, dyn: Dynamics, motion: FrameMotion, limits: TimingLimits,
@@ -38,7 +39,7 @@ def jerk_limited(path: Any, robot: Robot, dyn: Dynamics, motion: FrameMotion, li
         profile = profile or smooth_start(pf, lim, jerk, dyn.V, JERK_INTERVALS, optimal.duration)
         profile = solve_profile(pf, lim, jerk, dyn.V, profile, limits.duration)
         timed, uses = jerk_trajectory(profile, path, robot, dyn, motion, limits, dt)
-        over = {k: v for k, v in timed.usage.items() if v > 1 + VERIFY_RTOL}
+        over = {k: v for k, v in timed.usage.items() if v > 1 + (tolerances.FEED_RTOL if k == "feed" else VERIFY_RTOL)}
         if not over:
             timed.grid_s, timed.grid_sd = profile.s, profile.sd
             return timed, uses

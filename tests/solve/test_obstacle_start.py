@@ -53,6 +53,8 @@ def test_no_clear_start_says_what_was_tried(tmp_path):
     d = yaml.safe_load((ROOT / "problems" / "robots" / "panda_pose_line_gravity.yaml").read_text())
     d.pop("output")
     d["path"]["samples"] = 20
+    d["path"].update(orientation="axis", direction=[0, 0, -1])  # the hand may turn: not fixed by the path
+    d["path"].pop("rpy")
     start = d["path"]["line"]["start"]
     d["environment"] = {"obstacles": [{"name": "block", "shape": "sphere", "center": start, "radius": 0.1}]}
     task = tmp_path / "t.yaml"
