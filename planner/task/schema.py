@@ -9,6 +9,8 @@ converts them to SI.
 
 from __future__ import annotations
 
+import ast
+import inspect
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -52,7 +54,7 @@ ExpressionText = Annotated[str, BeforeValidator(_expression_text),
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, use_attribute_docstrings=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Links(Strict):
@@ -223,7 +225,7 @@ class Initial(Strict):
 class TaskEntry(BaseModel):
     """One additional task; keys other than the listed ones are criterion parameters."""
 
-    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False, use_attribute_docstrings=True)
+    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
     criterion: str
     """The criterion's name (redplan criteria lists them with their parameters)."""
     priority: Int = Field(1, ge=1)
@@ -402,9 +404,16 @@ class TaskFile(Strict):
 
 def task_schema() -> dict[str, Any]:
     """The task file's JSON Schema (draft 2020-12), from the pydantic model: what `redplan schema`
-    prints, for editors that validate YAML. It also admits the shorthand `initial: optimal` and
-    a criterion's own parameters beside `criterion` in `redundancy.tasks`."""
+    prints, for editors that validate YAML, every key described by the docstring under it here
+    (read from this module's source when a schema is asked for, not when a task is read). It
+    also admits the shorthand `initial: optimal` and a criterion's own parameters beside
+    `criterion` in `redundancy.tasks`."""
     schema = TaskFile.model_json_schema()
+    docs = _attribute_docs()
+    for name, node in [("TaskFile", schema), *schema["$defs"].items()]:
+        for key, prop in node.get("properties", {}).items():
+            if key in docs.get(name, {}):
+                prop["description"] = docs[name][key]
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "redplan task file"
     initial = schema["properties"]["initial"]
@@ -414,6 +423,21 @@ def task_schema() -> dict[str, Any]:
     entry["description"] = ("One additional task; keys other than the listed ones are the criterion's parameters "
                             "(redplan criteria lists them).")
     return schema
+
+
+def _attribute_docs() -> dict[str, dict[str, str]]:
+    """Class name -> field name -> the string literal under the field in this module's source."""
+    tree = ast.parse(Path(__file__).read_text())
+    out: dict[str, dict[str, str]] = {}
+    for node in tree.body:
+        if not isinstance(node, ast.ClassDef):
+            continue
+        pairs = zip(node.body[:-1], node.body[1:], strict=True)
+        out[node.name] = {a.target.id: inspect.cleandoc(b.value.value) for a, b in pairs
+                          if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+                          and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
+                          and isinstance(b.value.value, str)}
+    return out
 
 
 # ---------------------------------------------------------------------------
