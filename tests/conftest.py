@@ -38,6 +38,21 @@ def panda():
 
 
 @pytest.fixture(scope="session")
+def case_3_2_plan(tmp_path_factory):
+    """Case 3.2 as its file says, planned once per session by the command line (a plan file to
+    read back, damage or inspect; tests copy it before they change it)."""
+    from click.testing import CliRunner
+
+    from cli.main import cli
+    from tests.helpers import PATENT
+
+    out = tmp_path_factory.mktemp("case_3_2") / "p.h5"
+    res = CliRunner().invoke(cli, ["plan", str(PATENT / "case_3_2_gravity.yaml"), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+@pytest.fixture(scope="session")
 def plans():
     """The patent's cases 3.1 to 3.4 as their files say, planned once per session."""
     from planner.planning import plan

@@ -12,7 +12,6 @@ from click.testing import CliRunner
 from cli.main import cli
 from planner.diagnostics import NOTE_DATA, NoteKind
 from planner.io.planfile import DIGEST_ATTR, content_digest
-from tests.helpers import PATENT
 
 
 def test_every_note_kind_declares_its_data():
@@ -32,11 +31,8 @@ def test_the_notes_of_the_patent_plans_carry_only_declared_data(plans):
 
 
 @pytest.fixture(scope="module")
-def planned(tmp_path_factory):
-    out = tmp_path_factory.mktemp("notes") / "p.h5"
-    res = CliRunner().invoke(cli, ["plan", str(PATENT / "case_3_2_gravity.yaml"), "-o", str(out)])
-    assert res.exit_code == 0, res.output
-    return out
+def planned(case_3_2_plan):
+    return case_3_2_plan
 
 
 def test_the_plan_file_holds_every_note_as_a_json_record(planned):

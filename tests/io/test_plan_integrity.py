@@ -16,11 +16,8 @@ from tests.helpers import PATENT
 
 
 @pytest.fixture(scope="module")
-def plan_file(tmp_path_factory):
-    out = tmp_path_factory.mktemp("plan") / "p.h5"
-    res = CliRunner().invoke(cli, ["plan", str(PATENT / "case_3_2_gravity.yaml"), "-o", str(out)])
-    assert res.exit_code == 0, res.output
-    return out
+def plan_file(case_3_2_plan):
+    return case_3_2_plan
 
 
 def _copy(plan_file, tmp_path):
