@@ -55,7 +55,7 @@ def test_a_stand_in_used_during_the_import_window_gives_the_real_module(monkeypa
     """Another thread may use a stand-in while toppra is being imported: it gets the real module."""
     import json
 
-    from planner.timing import _ModuleOnFirstUse
+    from planner.timing.toppra_import import _ModuleOnFirstUse
 
     stand_in = _ModuleOnFirstUse("json")
     monkeypatch.setitem(sys.modules, "json", stand_in)
