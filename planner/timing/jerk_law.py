@@ -12,10 +12,11 @@ from planner import tolerances
 from planner.errors import TimingError
 from planner.model.robots import Robot
 from planner.task.timing_limits import TimingLimits
-from planner.timing.dynamics import Dynamics, joint_uses
+from planner.timing.dynamics import Dynamics
 from planner.timing.jerk import DENSE, PathFunctions, Profile, smooth_start, solve_profile
-from planner.timing.tcp import FrameLimit, FrameMotion, frame_uses
-from planner.timing.trajectory import TimedTrajectory, check_trajectory_size, within_bounds
+from planner.timing.sampled import measured, sample_times
+from planner.timing.tcp import FrameMotion
+from planner.timing.trajectory import TimedTrajectory
 
 VERIFY_RTOL = tolerances.VERIFY_RTOL
 JERK_ROUNDS = 5  # NLP solves of one jerk-limited law (the first, then with broken limits tightened)
@@ -53,21 +54,11 @@ def jerk_trajectory(profile: Profile, path: Any, robot: Robot, dyn: Dynamics, mo
     """The profile sampled every dt: q, qd, qdd, the jerk, tau, and every limit's use per sample
     (the jerk's peak use also from finite differences of qdd, `DENSE` times denser)."""
     assert limits.jerk is not None
-    duration = profile.duration
-    check_trajectory_size(duration, dt)
-    t = np.arange(0.0, duration, dt)
-    if duration - t[-1] > tolerances.SAME_TIME:
-        t = np.append(t, duration)
+    t = sample_times(profile.duration, dt)
     q, qd, qdd, jerk = _joint_motion(profile, path, t)
-    q, qd, qdd, held = within_bounds(robot, q, qd, qdd)
-    tau, uses = joint_uses(dyn, q, qd, qdd, limits)
-    speed, frame = frame_uses(motion, tuple(FrameLimit(k, v) for k, v in limits.frame), q, qd, qdd)
-    uses.update(frame)
-    uses["jerk"] = (np.abs(jerk) / limits.jerk).max(axis=1)
-    usage = {k: float(u.max(initial=0.0)) for k, u in uses.items()}
-    usage["jerk"] = max(usage["jerk"], differenced_jerk(profile, path, dt / DENSE, limits.jerk))
-    timed = TimedTrajectory("jerk-limited", t, q, qd, qdd, tau, limits, usage, notes=held, tcp_speed=speed,
-                            jerk=jerk)
+    timed, uses = measured("jerk-limited", t, q, qd, qdd, robot, dyn, motion, limits,
+                           {"jerk": (np.abs(jerk) / limits.jerk).max(axis=1)}, jerk)
+    timed.usage["jerk"] = max(timed.usage["jerk"], differenced_jerk(profile, path, dt / DENSE, limits.jerk))
     return timed, uses
 
 

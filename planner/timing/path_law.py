@@ -9,9 +9,10 @@ from planner import tolerances
 from planner.diagnostics import Note, NoteKind
 from planner.model.robots import Robot
 from planner.task.timing_limits import TimingLimits
-from planner.timing.dynamics import Dynamics, verify
-from planner.timing.tcp import FrameMotion, frame_uses
-from planner.timing.trajectory import TimedTrajectory, check_trajectory_size, within_bounds
+from planner.timing.dynamics import Dynamics
+from planner.timing.sampled import measured, sample_times
+from planner.timing.tcp import FrameMotion
+from planner.timing.trajectory import TimedTrajectory
 
 VERIFY_RTOL = tolerances.VERIFY_RTOL
 
@@ -21,15 +22,11 @@ def path_timing(robot: Robot, Q: np.ndarray, t_path: np.ndarray, limits: TimingL
     from scipy.interpolate import CubicSpline
 
     dyn = Dynamics(robot, payload)
-    check_trajectory_size(float(t_path[-1] - t_path[0]), dt)
     spline = CubicSpline(t_path, Q, axis=0)
-    t = np.arange(t_path[0], t_path[-1], dt)
-    if t_path[-1] - t[-1] > tolerances.SAME_TIME:
-        t = np.append(t, t_path[-1])
-    q, qd, qdd, held = within_bounds(robot, spline(t), spline(t, 1), spline(t, 2))
-    tau, usage = verify(dyn, q, qd, qdd, limits)
-    speed, _ = frame_uses(FrameMotion(robot), (), q, qd, qdd)
-    notes = [Note(NoteKind.TIMING_LIMITS, f"the path's time law uses {k} up to {v:.3g} x its limit",
-                  data={"limit": k, "ratio": v})
-             for k, v in usage.items() if v > 1 + VERIFY_RTOL]
-    return TimedTrajectory("path", t - t[0], q, qd, qdd, tau, limits, usage, notes=notes + held, tcp_speed=speed)
+    t = t_path[0] + sample_times(float(t_path[-1] - t_path[0]), dt)
+    timed, _ = measured("path", t - t[0], spline(t), spline(t, 1), spline(t, 2), robot, dyn, FrameMotion(robot),
+                        limits)
+    timed.notes = [Note(NoteKind.TIMING_LIMITS, f"the path's time law uses {k} up to {v:.3g} x its limit",
+                        data={"limit": k, "ratio": v})
+                   for k, v in timed.usage.items() if v > 1 + VERIFY_RTOL] + timed.notes
+    return timed
