@@ -32,7 +32,7 @@ from planner.timing.trajectory import TimedTrajectory
 VERIFY_RTOL = tolerances.VERIFY_RTOL
 
 
-def to_duration(timed: TimedTrajectory, uses: dict[str, np.ndarray], law: Any, robot: Robot, dyn: Dynamics,
+def process_law(timed: TimedTrajectory, uses: dict[str, np.ndarray], law: Any, robot: Robot, dyn: Dynamics,
                 motion: FrameMotion, limits: TimingLimits, dt: float, path: Any) -> TimedTrajectory:
     """The verified time-optimal `timed` (of TOPP-RA's `law` along `path`) at the target duration,
     or the jerk-limited law started from it, and the feed's note; unchanged where none is asked."""

@@ -34,7 +34,7 @@ from planner.errors import TimingError
 from planner.model.robots import Robot
 from planner.task.timing_limits import TimingLimits
 from planner.timing.dynamics import Dynamics, check_static, friction_bound
-from planner.timing.process import to_duration
+from planner.timing.process import process_law
 from planner.timing.sampled import sampled
 from planner.timing.tcp import FrameLimit, FrameMotion
 from planner.timing.toppra_import import toppra_api
@@ -85,7 +85,7 @@ def _toppra_on_grid(robot: Robot, Q: np.ndarray, s: np.ndarray, t_path: np.ndarr
         over = {k: v for k, v in timed.usage.items() if v > 1 + VERIFY_RTOL}
         if not over:
             timed.grid_s, timed.grid_sd, timed.notes = grid, sd_grid, notes + timed.notes
-            return to_duration(timed, uses, law, robot, dyn, motion, limits, dt, path)
+            return process_law(timed, uses, law, robot, dyn, motion, limits, dt, path)
         broke = np.any([u > 1 + VERIFY_RTOL for u in uses.values()], axis=0)
         finer = refined_grid(grid, sd_grid, s, timed.t[broke], max(4 * n_grid, 2 * len(s)))
         if finer is not None:
