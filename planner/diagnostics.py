@@ -59,6 +59,7 @@ class NoteKind(str, Enum):
     FEED_SLOWED = "feed_slowed"  # where the tool moves slower than timing.feed, and the limit that binds there
     DURATION = "duration"  # the time-optimal law slowed to timing.duration
     JERK_LIMITED = "jerk_limited"  # the time law is the jerk-limited one
+    TOLERANCE_HELD = "tolerance_held"  # a bound of the tolerance region holds the optimum at these samples
 
 
 NOTE_DATA: dict[NoteKind, dict[str, str]] = {
@@ -105,6 +106,7 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
                         "stretch": "target / optimal"},
     NoteKind.JERK_LIMITED: {"optimal": "s, the time-optimal law's duration (no jerk limit)",
                             "duration": "s, the jerk-limited law's", "intervals": "time steps of its jerk profile"},
+    NoteKind.TOLERANCE_HELD: {"by": "per bound (e.g. about_axis.max), the samples it holds"},
 }
 
 
@@ -209,6 +211,7 @@ class PlanResult:
     clearance: np.ndarray | None = None  # N, m: the smallest distance over the environment's pairs
     clearance_pair: list[str] | None = None  # N, "link|obstacle" or "link|link"
     held_by_obstacle: list[int] = field(default_factory=list)  # a clearance constraint holds the optimum
+    held_by_tolerance: list[int] = field(default_factory=list)  # a tolerance bound holds the optimum
 
     @property
     def messages(self) -> list[str]:
@@ -234,6 +237,7 @@ class PlanResult:
         ok = np.asarray(~self.active_limits.any(axis=1))
         ok[self.fallback] = False
         ok[self.held_by_obstacle] = False
+        ok[self.held_by_tolerance] = False
         return float(self.residual_rel[ok].max(initial=0.0))
 
     @property
@@ -266,6 +270,7 @@ class Solved:
     continuation: ContinuationResult
     fallback: list[int]  # samples the solve stages already know to be fallback
     held_by_obstacle: list[int] = field(default_factory=list)  # stationary with respect to an obstacle
+    held_by_tolerance: list[int] = field(default_factory=list)  # stationary with respect to a tolerance bound
 
 
 def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name: str, method: str,
@@ -291,6 +296,7 @@ def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name
         miss = (rel > tolerances.RESIDUAL) & ~active.any(axis=1)
         miss[sorted(fallback)] = False
         miss[solved.held_by_obstacle] = False
+        miss[solved.held_by_tolerance] = False
         bad = np.flatnonzero(miss).tolist()
         if bad:
             fallback |= set(bad)
@@ -312,7 +318,7 @@ def diagnose(problem: Problem, stationarity: StationarityModel | None, form_name
         residual=residual, residual_rel=rel, tracking_error=track, sample_class=classes, fallback=fallback_list,
         switched=list(solved.continuation.optimiser_samples), active_limits=active,
         level_integrals=np.asarray(solved.integrals), form=form_name, method=method, notes=notes,
-        held_by_obstacle=list(solved.held_by_obstacle))
+        held_by_obstacle=list(solved.held_by_obstacle), held_by_tolerance=list(solved.held_by_tolerance))
 
 
 def _classes(sm: StationarityModel, Q: np.ndarray, P: np.ndarray, cont: ContinuationResult) -> list[SampleClass]:

@@ -26,6 +26,7 @@ import numpy as np
 from planner.errors import InputError
 from planner.model.symbolic import SymbolicModel
 from planner.numerics.cache import FunctionCache
+from planner.model.tolerance import AXES, RegionRows, ToleranceRegion, deviations, swing_of, twist_of
 from planner.numerics.codegen import compiled
 
 Orientation = Literal["none", "full", "axis"]
@@ -38,6 +39,11 @@ class TaskSpaceSpec:
     coordinates: tuple[str, ...] = ("x", "y")
     orientation: Orientation = "none"
     axis: str = "z"
+    tolerance: ToleranceRegion | None = None  # rows the path lets vary within bounds (None: every row exact)
+
+    @property
+    def tolerant(self) -> bool:
+        return self.tolerance is not None and not self.tolerance.is_exact
 
     @property
     def positions(self) -> tuple[str, ...]:
@@ -62,7 +68,33 @@ class TaskSpaceSpec:
 
     @property
     def m(self) -> int:
+        """The task rows (the geometric Jacobian's), tolerated ones included."""
         return len(self.labels)
+
+    @property
+    def exact_labels(self) -> list[str]:
+        """The rows that stay equalities (all of `labels` without a tolerance)."""
+        reg = self.tolerance
+        if reg is None or not self.tolerant:
+            return self.labels
+        target = reg.frame == "target" and self.orientation == "full" and len(self.positions) == 3
+        rows = [] if reg.radius else [
+            f"{a}_target" if target else a for a in (AXES if target else self.positions)
+            if AXES.index(a) not in reg.position_box]
+        rows += ["phi"] if self.has_phi else []
+        if self.orientation == "full" and not (reg.twist_tolerated or reg.swing_tolerated):
+            rows += ["rx", "ry", "rz"]
+        elif self.orientation == "full":
+            rows += [f"{self.axis}_perp{i}" for i in (1, 2)] if not reg.swing_tolerated else []
+            rows += [f"{self.axis}_twist"] if not reg.twist_tolerated else []
+        elif self.orientation == "axis" and not reg.swing_tolerated:
+            rows += [f"{self.axis}_perp1", f"{self.axis}_perp2"]
+        return rows
+
+    @property
+    def exact_m(self) -> int:
+        """The equality rows: what the redundancy is counted from."""
+        return len(self.exact_labels)
 
 
 def perpendicular_basis(d: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -135,8 +167,30 @@ class TaskSpace:
             rows += [b1.T @ Jf[3:6, :], b2.T @ Jf[3:6, :]]
         return ca.vertcat(*rows)
 
+    def targets(self, p: ca.SX) -> tuple[ca.SX, ca.SX | None, ca.SX | None]:
+        """The sample's target position (the coordinates'), rotation (orientation: full) and axis
+        direction (orientation: axis), from its parameters p."""
+        k = len(self.spec.positions) + int(self.spec.has_phi)
+        R_d = ca.reshape(p[k : k + 9], 3, 3) if self.spec.orientation == "full" else None
+        d = ca.cross(p[k : k + 3], p[k + 3 : k + 6]) if self.spec.orientation == "axis" else None
+        return p[: len(self.spec.positions)], R_d, d
+
+    @cached_property
+    def region(self) -> RegionRows | None:
+        """The tolerance's rows (None without a tolerance, or with one of zero width)."""
+        reg = self.spec.tolerance
+        return RegionRows(reg, self.spec.positions, _AXIS[self.spec.axis]) if reg and self.spec.tolerant else None
+
+    def region_bounds(self, p: ca.SX) -> ca.SX:
+        """b(q; p) >= 0, the tolerance's bounds (`ToleranceRegion.bound_names`; none without one)."""
+        if self.region is None:
+            return ca.SX(0, 1)
+        return ca.vertcat(*self.region.bounds(self.pose.R, self.pose.p, *self.targets(p)))
+
     def residual(self, p: ca.SX) -> ca.SX:
-        """e(q; p): zero exactly where the task is met."""
+        """e(q; p): zero exactly where the task's exact rows are met."""
+        if self.region is not None:
+            return self._tolerant_residual(p)
         R, pos = self.pose.R, self.pose.p
         rows = [pos[_POS[c]] - p[i] for i, c in enumerate(self.spec.positions)]
         k = len(self.spec.positions)
@@ -152,6 +206,23 @@ class TaskSpace:
             a = self.axis_vector
             rows += [ca.dot(p[k : k + 3], a), ca.dot(p[k + 3 : k + 6], a)]
         return ca.vertcat(*rows)
+
+    def _tolerant_residual(self, p: ca.SX) -> ca.SX:
+        """The exact rows of a tolerant task (`exact_labels`): the region's, and the axis rows
+        of orientation: axis where the cone does not tolerate them."""
+        assert self.region is not None
+        R, pos = self.pose.R, self.pose.p
+        p_d, R_d, direction = self.targets(p)
+        reg = self.region.region
+        rows = self.region.exact_rows(R, pos, p_d, R_d, direction) if not self.spec.has_phi else []
+        if self.spec.has_phi:  # a planar task: positions in the world's axes, phi exact
+            rows = self.region.exact_rows(R, pos, p_d, None, None)
+            phi_d = p[len(self.spec.positions)]
+            rows.append(R[1, 0] * ca.cos(phi_d) - R[0, 0] * ca.sin(phi_d))
+        if self.spec.orientation == "axis" and not reg.swing_tolerated:
+            k = len(self.spec.positions)
+            rows += [ca.dot(p[k : k + 3], self.axis_vector), ca.dot(p[k + 3 : k + 6], self.axis_vector)]
+        return ca.vertcat(*rows) if rows else ca.SX(0, 1)
 
     def reach_residual(self, p: ca.SX) -> ca.SX:
         """Rows zero exactly where the task is met and nowhere else, for reaching the path from
@@ -222,7 +293,49 @@ class TaskSpace:
             a = Rs[:, :, _AXIS[self.spec.axis]]
             d = _given(directions) / np.linalg.norm(_given(directions), axis=1, keepdims=True)
             e_rot = np.arctan2(np.linalg.norm(np.cross(a, d), axis=1), np.einsum("ki,ki->k", a, d))
+        if self.region is not None:  # the exact rows' errors only: the region's bounds are inequalities
+            return self._exact_errors(Q, positions, rotations, directions, e_pos, e_rot)
         return e_pos, e_rot
+
+    def _exact_errors(self, Q: np.ndarray, positions: np.ndarray, rotations: np.ndarray | None,
+                      directions: np.ndarray | None, e_pos: np.ndarray, e_rot: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """`errors` of a tolerant task: the untolerated offsets' norm, and the untolerated part
+        of the rotation (the swing where the twist is tolerated, the twist where the swing is)."""
+        assert self.region is not None
+        reg, axis = self.region.region, self.region.axis
+        R, p = self.frames(Q)
+        if self.spec.positions:
+            idx = [AXES.index(c) for c in self.spec.positions]
+            d = p[:, idx] - positions
+            axes = idx
+            if self.region.in_target_axes(rotations):
+                d = np.einsum("kji,kj->ki", _given(rotations), d[:, np.argsort(idx)])
+                axes = [0, 1, 2]
+            keep = [k for k, i in enumerate(axes) if i not in reg.position_box and not reg.radius]
+            e_pos = np.linalg.norm(d[:, keep], axis=1)
+        if self.spec.orientation == "full" and reg.swing_tolerated:
+            e_rot = np.zeros(len(Q)) if reg.twist_tolerated else np.abs(twist_of(_given(rotations), R, axis))
+        elif self.spec.orientation == "full" and reg.twist_tolerated:
+            e_rot = swing_of(rotations, R, axis)
+        elif self.spec.orientation == "axis" and reg.swing_tolerated:
+            e_rot = np.zeros(len(Q))
+        return e_pos, e_rot
+
+    def frames(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The task frame's rotations (N x 3 x 3) and positions (N x 3) at the rows of Q."""
+        N = len(Q)
+        R, p = self._cache.mapped(self._pose_fn, N)(np.asarray(Q, dtype=float).T)
+        return R.reshape(3, N, 3).transpose(1, 0, 2), p.T
+
+    def deviation(self, Q: np.ndarray, positions: np.ndarray, rotations: np.ndarray | None,
+                  directions: np.ndarray | None) -> np.ndarray:
+        """N x k: each tolerated component's deviation from the target (`ToleranceRegion.components`)."""
+        if self.region is None:
+            return np.zeros((len(Q), 0))
+        R, p = self.frames(Q)
+        return deviations(self.region.region, self.spec.positions, self.region.axis, R, p, positions, rotations,
+                          directions)
 
 
 def _given(a: np.ndarray | None) -> np.ndarray:

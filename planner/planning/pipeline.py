@@ -12,13 +12,15 @@ A path is planned by `PIPELINES["path"]`:
 3. `solve`: the first solve stage that applies: `square` (nothing to solve),
    `windows` (the samples around joint steps above max_step), `whole-path`
    (level by level);
-4. `cycle`: `redundancy.cyclic` closes a closed path's plan;
-5. `obstacles`: clearance constraints where the plan comes too close;
-6. `accept`: the solution stands, or the continuation is kept, or planning fails;
-7. `report`: per-sample diagnostics, fallback samples and status;
-8. `compare`: a costly detour, or a branch that cannot keep the margin (one free
+4. `tolerance`: the path's tolerance region, its bounds active where the plan
+   would leave it;
+5. `cycle`: `redundancy.cyclic` closes a closed path's plan;
+6. `obstacles`: clearance constraints where the plan comes too close;
+7. `accept`: the solution stands, or the continuation is kept, or planning fails;
+8. `report`: per-sample diagnostics, fallback samples and status;
+9. `compare`: a costly detour, or a branch that cannot keep the margin (one free
    direction), weighed against the global branch search;
-9. `verify`: the clearance measured on the collision geometry.
+10. `verify`: the clearance measured on the collision geometry.
 
 A repeated path (`path.repeat: k`) is planned by `PIPELINES["repeated"]`:
 `repeat` (its first run through the path pipeline, run k times), then `verify`.
@@ -41,6 +43,7 @@ from planner.planning.report import report
 from planner.planning.solve import solve
 from planner.planning.start import start
 from planner.planning.state import Run, Solution, Step
+from planner.planning.tolerance import tolerance
 from planner.planning.verify import verify
 from planner.task.problem import Problem
 
@@ -52,13 +55,13 @@ def register_step(name: str, step: Step) -> None:
     STEPS[name] = step
 
 
-for _name, _step in (("start", start), ("branch", branch), ("solve", solve), ("cycle", cycle),
-                     ("obstacles", obstacles), ("accept", accept), ("report", report), ("compare", compare),
+for _name, _step in (("start", start), ("branch", branch), ("solve", solve), ("tolerance", tolerance),
+                     ("cycle", cycle), ("obstacles", obstacles), ("accept", accept), ("report", report), ("compare", compare),
                      ("verify", verify), ("repeat", repeat)):
     register_step(_name, _step)
 
 PIPELINES: dict[str, tuple[str, ...]] = {
-    "path": ("start", "branch", "solve", "cycle", "obstacles", "accept", "report", "compare", "verify"),
+    "path": ("start", "branch", "solve", "tolerance", "cycle", "obstacles", "accept", "report", "compare", "verify"),
     "repeated": ("repeat", "verify"),
 }
 

@@ -45,6 +45,7 @@ class WindowKey(NamedTuple):
     verbose: bool
     clearance: bool = False  # with the clearance constraint
     rows: object = None  # its cover rows (`planner.planning.avoidance`), None for a planar arm's capsules
+    region: bool = False  # with the tolerance region's bounds
 
 
 class WholePathKey(NamedTuple):
@@ -53,6 +54,7 @@ class WholePathKey(NamedTuple):
     verbose: bool
     clearance: bool = False  # as WindowKey
     rows: object = None
+    region: bool = False
 
 
 @dataclass(frozen=True)
@@ -127,28 +129,34 @@ class Planner:
         return joint_limits_of(self.constraints)
 
     def window_nlp(self, samples: int, verbose: bool = False, clearance: Clearance | None = None,
-                   rows: object = None) -> WindowNLP:
+                   rows: object = None, region: bool = False) -> WindowNLP:
         """The window NLP over `samples` free samples, with the clearance constraint where given
-        (`rows`: its key)."""
+        (`rows`: its key) and the tolerance region's bounds where `region` (or clearance) is."""
         form = self.formulation
-        inequalities = self._inequalities(clearance)
-        nlp = form.built(WindowKey(samples, verbose, clearance is not None, rows), lambda: build_window_nlp(
+        inequalities = self._inequalities(clearance, region)
+        region = any(c.sample_rows() is not None for c in inequalities)
+        nlp = form.built(WindowKey(samples, verbose, clearance is not None, rows, region), lambda: build_window_nlp(
             form, samples, verbose=verbose, inequalities=inequalities))
         return nlp if nlp.form is form else dataclasses.replace(nlp, form=form)  # this planner's numbers
 
     def whole_path_nlp(self, samples: int, method: str, verbose: bool = False, clearance: Clearance | None = None,
-                       rows: object = None) -> WholePathNLP:
+                       rows: object = None, region: bool = False) -> WholePathNLP:
         form = self.formulation
-        inequalities = self._inequalities(clearance)
-        nlp = form.built(WholePathKey(samples, method, verbose, clearance is not None, rows), lambda: build_nlp(
+        inequalities = self._inequalities(clearance, region)
+        region = any(c.sample_rows() is not None for c in inequalities)
+        nlp = form.built(WholePathKey(samples, method, verbose, clearance is not None, rows, region), lambda: build_nlp(
             form, samples, method=method, verbose=verbose, inequalities=inequalities))
         return nlp if nlp.form is form else dataclasses.replace(nlp, form=form)
 
-    def _inequalities(self, clearance: Clearance | None) -> tuple[Inequality, ...]:
-        """The NLPs' constraints: the problem's boxes (joint limits), and the obstacle pass's
-        clearance rows where given (the obstacle-free NLPs have no rows)."""
+    def _inequalities(self, clearance: Clearance | None, region: bool = False) -> tuple[Inequality, ...]:
+        """The NLPs' constraints: the problem's boxes (joint limits); the obstacle pass's clearance
+        rows where given, with the tolerance region's bounds (and those alone where `region`).
+        The solve stage's NLPs have neither: the tolerance step follows (its stationarity rows
+        are the exact rows' own)."""
         boxes = tuple(c for c in self.constraints if c.box() is not None)
-        return boxes if clearance is None else (*boxes, clearance)
+        sampled = tuple(c for c in self.constraints if c.sample_rows() is not None) if (
+            region or clearance is not None) else ()
+        return (*boxes, *sampled) if clearance is None else (*boxes, clearance, *sampled)
 
     def compiled(self, key: object, build: Callable[[], ca.Function]) -> ca.Function:
         """A function compiled once per structure (`Formulation.built`)."""

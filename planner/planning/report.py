@@ -15,7 +15,7 @@ def report(sol: Solution, run: Run) -> Stepped:
     assert sol.task_error is not None
     form = planner.formulation
     solved = Solved(nlp.Q, sol.task_error, nlp, nlp.integrals, branch.cont, branch.fallback,
-                    list(branch.held_by_obstacle))
+                    list(branch.held_by_obstacle), list(branch.held_by_tolerance))
     t0 = time.perf_counter()
     notes: list = []
     result = diagnose(planner.problem, form.stationarity if form.has_L else None, form.form,

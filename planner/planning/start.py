@@ -5,7 +5,8 @@ obstacle or the robot itself. `initial: optimal` searches the top criterion's
 optima at s_0 over the self-motion manifold (`planner.solve.initial`; a task run
 again reuses the earlier answer, `planner.planning.start_cache`); among obstacles
 the best configurations that keep the margin
-(`planner.planning.clear_starts.clear_candidates`).
+(`planner.planning.clear_starts.clear_candidates`); with a tolerance region, the optima
+inside it (`planner.planning.tolerance.region_starts`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from planner.planning.clear_starts import clear_candidates
 from planner.planning.fixed_links import check_fixed_links
 from planner.planning.start_cache import reused_search
 from planner.planning.state import Run, Solution, Stepped
+from planner.planning.tolerance import region_starts
+from planner.solve.constraints import tolerance_of
 from planner.solve.initial import Candidate
 
 log = logging.getLogger(__name__)
@@ -37,6 +40,8 @@ def start(sol: Solution, run: Run) -> Stepped:
             log.info("the optimal start's search: the answer of an earlier run of the same task")
     else:
         search = sol.planner.initial_search(progress=run.progress)
+    if tolerance_of(sol.planner.constraints) is not None:
+        search = region_starts(sol.planner, search)
     candidates, cleared = tuple(search.candidates), None
     if pr.scene is not None:
         found, cleared = clear_candidates(sol.planner, search)

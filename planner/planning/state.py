@@ -34,6 +34,7 @@ class Branch:
     cont: ContinuationResult
     windows: list[int]
     held_by_obstacle: list[int] = field(default_factory=list)
+    held_by_tolerance: list[int] = field(default_factory=list)  # a bound of the tolerance region holds the optimum
 
     @property
     def fallback(self) -> list[int]:
@@ -47,9 +48,9 @@ class Branch:
 
     @property
     def free(self) -> np.ndarray:
-        """The samples a window NLP re-solves: fallback ones and, where a joint limit holds the
-        optimum (stationarity holds with respect to the bound), limit-held ones."""
-        return np.array(sorted(set(self.fallback) | set(self.cont.limited)), dtype=int)
+        """The samples a window NLP re-solves: fallback ones and, where a joint limit or a tolerance
+        bound holds the optimum (stationarity holds with respect to the bound), those."""
+        return np.array(sorted(set(self.fallback) | set(self.cont.limited) | set(self.held_by_tolerance)), dtype=int)
 
     def holding(self, samples: np.ndarray | list[int]) -> Branch:
         """This branch with `samples` added to those an obstacle holds."""

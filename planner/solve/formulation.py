@@ -96,7 +96,8 @@ class Formulation:
         self.top: Level = pr.levels[0]
         self.hd = ca.SX.sym("hd", len(self.top.directs))
         self.e = pr.taskspace.residual(self.p[:n_task])
-        self.J = pr.taskspace.jacobian
+        # the exact rows' Jacobian: the geometric one, or de/dq where a tolerance leaves rows out
+        self.J = ca.jacobian(self.e, self.q) if pr.taskspace.region is not None else pr.taskspace.jacobian
 
     def rebound(self, problem: Problem) -> Formulation:
         """These functions for `problem`, the same problem with other coefficients (scales and

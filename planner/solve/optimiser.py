@@ -1,11 +1,12 @@
 """The per-sample optimiser: the top level's constrained optimum at one sample.
 
     min_q  L(q) + 1e3 |h(q) - h_d|_w^2 + wreg |q - q_prev|^2   s.t.  e(q; p) = 0,
-           lower <= q <= upper,  g(q) >= min(0, g(q_prev)) - 1 mm
+           lower <= q <= upper,  g(q) >= min(0, g(q_prev)) - 1 mm,  b(q; p) >= 0
 
 (only the tracked term where the level has no objective; g the smooth minimum of the
 links' clearances to the task's obstacles less the margin, where it has obstacles: a
-branch switch does not land in an obstacle, nor deeper into one the plan is in). Ipopt solves it; where it
+branch switch does not land in an obstacle, nor deeper into one the plan is in; b the bounds
+of the path's tolerance region, where it has one). Ipopt solves it; where it
 only has to confirm a minimum Newton found but rejected for its joint step, CasADi's
 SQP tries first (a fraction of Ipopt's fixed cost). Starts are first moved onto the
 task constraints by Gauss-Newton, so that the solver descends along them.
@@ -21,7 +22,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.numerics.codegen import NumpyFunction, compiled_nlpsol, numpy_function
-from planner.solve.constraints import constraints_of, joint_limits_of, stacked_rows
+from planner.solve.constraints import constraints_of, joint_limits_of, stacked_rows, stacked_sample_rows
 from planner.solve.formulation import Formulation
 
 
@@ -61,6 +62,8 @@ class SampleOptimiser:
             J += TRACKING_PENALTY * ca.sumsqr((top.h - form.hd) * form.top_weights)
         J += wreg * ca.sumsqr(q - qprev)
         g = form.e if self.clearance is None else ca.vertcat(form.e, self.clearance(q))
+        if self.region is not None:
+            g = ca.vertcat(g, self.region(q, form.p))
         return {"x": q, "p": ca.vertcat(form.p, form.hd, qprev, wreg), "f": J, "g": g}
 
     @cached_property
@@ -69,14 +72,27 @@ class SampleOptimiser:
         row; None without)."""
         return self.form.built(BuiltKey("obstacle_clearance"), lambda: stacked_rows(self.constraints))
 
+    @cached_property
+    def region(self) -> ca.Function | None:
+        """(q, p) -> b, the bounds of the path's tolerance region (None without one)."""
+        return stacked_sample_rows(self.constraints)
+
+    @cached_property
+    def _n_region(self) -> int:
+        return 0 if self.region is None else int(self.region.size1_out(0))
+
     def _g_bounds(self, q_prev: np.ndarray) -> tuple[Any, Any]:
-        """lbg, ubg: the task rows equalities; each inequality row no lower than at q_prev (or 0)."""
-        if self.clearance is None:
+        """lbg, ubg: the task rows equalities; each clearance row no lower than at q_prev (or 0);
+        the tolerance's bounds >= 0."""
+        if self.clearance is None and self.region is None:
             return 0, 0
         m = self.form.e.shape[0]
-        at = np.asarray(self._clearance_value(q_prev)[0]).ravel()
-        low = np.where(at >= 0.0, 0.0, at - CLEARANCE_SPARE)
-        return np.concatenate([np.zeros(m), low]), np.concatenate([np.zeros(m), np.full(len(low), np.inf)])
+        low = np.zeros(0)
+        if self.clearance is not None:
+            at = np.asarray(self._clearance_value(q_prev)[0]).ravel()
+            low = np.where(at >= 0.0, 0.0, at - CLEARANCE_SPARE)
+        low = np.concatenate([np.zeros(m), low, np.zeros(self._n_region)])
+        return low, np.concatenate([np.zeros(m), np.full(len(low) - m, np.inf)])
 
     @cached_property
     def _clearance_value(self) -> NumpyFunction:
@@ -144,8 +160,8 @@ class SampleOptimiser:
         g = np.array(sol["g"]).ravel()
         m = self.form.e.shape[0]
         feasible = float(np.abs(g[:m]).max(initial=0)) < tolerances.FEASIBLE
-        if self.clearance is not None:
-            feasible &= bool(g[m] >= np.asarray(lbg)[m] - tolerances.FEASIBLE)
+        if self.clearance is not None or self.region is not None:
+            feasible &= bool((g[m:] >= np.asarray(lbg)[m:] - tolerances.FEASIBLE).all())
         return q, bool(stats["success"] or feasible)
 
     def best_of(self, starts: list[np.ndarray], p: np.ndarray, q_prev: np.ndarray,

@@ -40,7 +40,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.numerics.codegen import compiled_nlpsol
-from planner.solve.constraints import Inequality, stacked_rows
+from planner.solve.constraints import Inequality, stacked_rows, stacked_sample_rows
 from planner.solve.formulation import Formulation
 
 log = logging.getLogger(__name__)
@@ -78,6 +78,7 @@ class WholePathNLP:
     options: dict = field(default_factory=dict)
     n_clear: int = 0  # clearance rows per configuration checked (every sample and step midpoint)
     box: tuple[np.ndarray, np.ndarray] | None = None  # the joints' bounds (`box_of`); None: the robot's
+    n_region: int = 0  # sample rows (a tolerance region's bounds) per sample, >= 0
 
     @property
     def n(self) -> int:
@@ -133,7 +134,7 @@ class WholePathNLP:
         x0 = np.clip(x0, lbx, ubx)
         n_int = self.n_levels
         n_steps = self.n * (self.N - 1)
-        n_cl = self.n_clear * (2 * self.N - 1)
+        n_cl = self.n_clear * (2 * self.N - 1) + self.n_region * self.N
         n_eq = self.n_g - n_int - n_steps - n_cl
         step = self.form.problem.options.max_step
         lbg = np.concatenate([np.zeros(n_eq), np.full(n_steps, -step), np.full(n_int, -np.inf), np.zeros(n_cl)])
@@ -152,10 +153,11 @@ class WholePathNLP:
 def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbose: bool = False,
               inequalities: Sequence[Inequality] = ()) -> WholePathNLP:
     """Build the whole-path NLP for N samples (no solve). `inequalities`: their rows must stay
-    >= 0 at every sample and at the midpoint of every step (obstacles); joint limits are the
-    variables' bounds."""
+    >= 0 at every sample and at the midpoint of every step (obstacles), their sample rows at
+    every sample (a tolerance region); joint limits are the variables' bounds."""
     t0 = time.perf_counter()
     clearance = stacked_rows(inequalities)
+    region = stacked_sample_rows(inequalities)
     pr = form.problem
     n = form.n
     stage, n_rows, n_lam, n_p, n_h = _stage_function(form, method)
@@ -182,6 +184,8 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
         if clearance is not None:
             at = ca.horzcat(Qm, (Qm[:, 1:] + Qm[:, :-1]) / 2) if N > 1 else Qm
             rows.append(ca.vec(wrap(clearance).map(at.shape[1])(at)))
+        if region is not None:
+            rows.append(ca.vec(wrap(region).map(N)(Qm, Pm)))
         g = ca.vertcat(*rows)
         pvec = ca.vertcat(ca.vec(Pm), ca.vec(Hm), cm, mask.T)
         return {"x": x, "f": cost, "g": g, "p": pvec}
@@ -190,13 +194,14 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
     x, g = nlp["x"], nlp["g"]
     # with obstacles the start is a collision-free branch far from the optimum: a cold start
     opts = _ipopt_options(verbose)
-    if clearance is not None:
+    if clearance is not None or region is not None:
         opts = {**opts, "ipopt.mu_init": 1e-1, "ipopt.warm_start_init_point": "no"}
-    solver = compiled_nlpsol("whole_path" if clearance is None else "whole_path_clear", "ipopt", nlp, opts,
-                             pieces=graph)
+    name = "whole_path" + ("_clear" if clearance is not None else "") + ("_region" if region is not None else "")
+    solver = compiled_nlpsol(name, "ipopt", nlp, opts, pieces=graph)
     out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
                        time.perf_counter() - t0, stage, opts,
-                       int(clearance.size1_out(0)) if clearance is not None else 0, box_of(form, inequalities))
+                       int(clearance.size1_out(0)) if clearance is not None else 0, box_of(form, inequalities),
+                       int(region.size1_out(0)) if region is not None else 0)
     log.debug("built whole-path NLP %s in %.3f s", out.sizes, out.build_time)
     return out
 
@@ -303,6 +308,7 @@ class WindowNLP:
     build_time: float
     n_clear: int = 0  # clearance rows per configuration checked (distance - required >= 0)
     box: tuple[np.ndarray, np.ndarray] | None = None  # the joints' bounds (`box_of`); None: the robot's
+    n_region: int = 0  # sample rows (a tolerance region's bounds) per free sample, >= 0
 
     def solve(self, Q: np.ndarray, free: np.ndarray, sides: dict[int, np.ndarray] | None = None,
               floor: np.ndarray | None = None) -> NLPSolution:
@@ -339,12 +345,12 @@ class WindowNLP:
         def rows_floor(mask: np.ndarray, at: np.ndarray) -> np.ndarray:  # clearance rows where the step exists
             return np.repeat(np.where(mask, at, -np.inf), self.n_clear)
 
-        n_cl = self.n_clear * (4 * M - 1)
+        n_cl = self.n_clear * (4 * M - 1) + self.n_region * M
         n_eq = self.n_g - n * (M - 1) - n_cl
         ub = np.concatenate([np.zeros(n_eq), band(adjacent), np.full(n_cl, np.inf)])
         lb = np.concatenate([np.zeros(n_eq), -band(adjacent), rows_floor(np.ones(M, bool), f),
                              rows_floor(adjacent, np.maximum(f[1:], f[:-1])), rows_floor(prev_fixed, f),
-                             rows_floor(next_fixed, f)])
+                             rows_floor(next_fixed, f), np.zeros(self.n_region * M)])
         HD = np.tile(pr.levels[0].h_target, (M, 1))
         par = np.concatenate([pr.params[free].ravel(), HD.ravel(), Qprev.ravel(), Qnext.ravel(),
                               adjacent.astype(float), prev_fixed.astype(float), next_fixed.astype(float),
@@ -370,6 +376,7 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
     every step from one (obstacles); joint limits are the variables' bounds."""
     t0 = time.perf_counter()
     clearance = stacked_rows(inequalities)
+    region = stacked_sample_rows(inequalities)
     n = form.n
     # every sample of a window is free: its stationarity rows would be met by free slacks, so
     # they are left out (they would only give Ipopt's filter a nonlinear violation to track)
@@ -395,6 +402,8 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
             clear = wrap(clearance)
             for at in (Qm, (Qm[:, 1:] + Qm[:, :-1]) / 2, (Qm + Qprev) / 2, (Qm + Qnext) / 2):
                 rows.append(ca.vec(clear.map(at.shape[1])(at)))
+        if region is not None:  # a tolerance region's bounds at the free samples
+            rows.append(ca.vec(wrap(region).map(M)(Qm, Pm)))
         p = ca.vertcat(ca.vec(Pm), ca.vec(Hm), ca.vec(Qprev), ca.vec(Qnext), w_adj.T, w_prev.T, w_next.T, ds)
         return {"x": x, "f": cost, "g": ca.vertcat(*rows), "p": p}
 
@@ -402,9 +411,10 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
     x, g = nlp["x"], nlp["g"]
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
-    solver = compiled_nlpsol("window" if clearance is None else "window_clear", "ipopt", nlp,
+    name = "window" + ("_clear" if clearance is not None else "") + ("_region" if region is not None else "")
+    solver = compiled_nlpsol(name, "ipopt", nlp,
                              {**_ipopt_options(verbose), "ipopt.mu_init": tolerances.WINDOW_MU_INIT}, pieces=graph)
     out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_clear,
-                    box_of(form, inequalities))
+                    box_of(form, inequalities), int(region.size1_out(0)) if region is not None else 0)
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)
     return out

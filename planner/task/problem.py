@@ -29,6 +29,7 @@ from planner.model.robots import Robot
 from planner.model.sources import load_robot
 from planner.model.symbolic import SymbolicModel
 from planner.model.taskspace import TaskSpace, TaskSpaceSpec, least_aligned_axis
+from planner.model.tolerance import ToleranceRegion, check_region
 from planner.task.paths import PathSamples, sample_path
 from planner.task.schema import RobotSpec, TaskFile
 
@@ -139,7 +140,8 @@ class Problem:
 
     @property
     def m(self) -> int:
-        return self.taskspace.m
+        """The task's exact rows (a tolerance's bounds are inequalities)."""
+        return self.taskspace.spec.exact_m
 
     @property
     def r(self) -> int:
@@ -232,12 +234,13 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     base_dir = base_dir or Path.cwd()
     a = np.pi / 180 if task.angle_unit == "deg" else 1.0
     robot = _robot(task, a, base_dir)
-    spec = TaskSpaceSpec(tuple(task.path.coordinates), task.path.orientation, task.path.axis)
-    if robot.n - spec.m <= 0:
+    spec = TaskSpaceSpec(tuple(task.path.coordinates), task.path.orientation, task.path.axis,
+                         _tolerance(task, a, robot))
+    if robot.n - spec.exact_m <= 0:
         raise InputError(
-            f"the task has {spec.m} rows ({', '.join(spec.labels)}) and the robot {robot.n} joints: "
-            f"no redundancy (r = n - m = {robot.n - spec.m}); drop task rows or use a robot with more joints",
-            field="path.coordinates")
+            f"the task has {spec.exact_m} exact rows ({', '.join(spec.exact_labels)}) and the robot {robot.n} "
+            f"joints: no redundancy (r = n - m = {robot.n - spec.exact_m}); drop task rows, tolerate some "
+            "(path.tolerance) or use a robot with more joints", field="path.coordinates")
     q_start = _start(task, robot, a)
     # criteria scales and tracked targets refer to this configuration
     q_ref = q_start if q_start is not None else robot.bounds.middle()
@@ -254,8 +257,8 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
     scene = _scene(task, robot, a, base_dir, sym)
     ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref, scene=scene)
-    levels = _build_levels(task, ctx, a, robot.n - spec.m)
-    options = _options(task, cycle.N, a, robot.n - spec.m, levels)
+    levels = _build_levels(task, ctx, a, robot.n - spec.exact_m)
+    options = _options(task, cycle.N, a, robot.n - spec.exact_m, levels)
     output = None
     if task.output:
         output = Path(task.output)
@@ -268,6 +271,31 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     if q_start is not None:
         _check_on_path(problem, q_start)
     return problem
+
+
+def _tolerance(task: TaskFile, a: float, robot: Robot) -> ToleranceRegion | None:
+    """`path.tolerance` in SI units, checked against the path's rows (`a`: radians per file
+    angle unit)."""
+    tol = task.path.tolerance
+    if tol is None:
+        return None
+    about = None
+    if tol.about_axis is not None:
+        lo, hi = (float(v) * a for v in tol.about_axis)
+        if hi - lo < 2 * np.pi and not -np.pi <= lo <= hi <= np.pi:
+            half = 180 if task.angle_unit == "deg" else np.pi
+            raise InputError(f"about_axis [lo, hi] must lie within [-{half:g}, {half:g}] (or span a turn: free)",
+                             field="path.tolerance.about_axis")
+        about = (lo, hi)
+    cone = None if tol.cone is None else float(tol.cone) * a
+    if cone is not None and cone > np.pi + 1e-12:
+        raise InputError(f"cone {tol.cone:g} is over half a turn (180 deg)", field="path.tolerance.cone")
+    pos = tol.position
+    region = ToleranceRegion(frame=tol.frame, box=None if pos is None or pos.box is None else tuple(
+        float(w) for w in pos.box), radius=None if pos is None else pos.radius, about_axis=about, cone=cone)
+    check_region(region, tuple(c for c in task.path.coordinates if c != "phi"), task.path.orientation,
+                 "phi" in task.path.coordinates)
+    return region
 
 
 def _turns_as_runs(task: TaskFile) -> TaskFile:

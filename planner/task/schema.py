@@ -143,6 +143,40 @@ class Waypoint(Strict):
     """Orientation [w, x, y, z] (with orientation: full; slerp between waypoints)."""
 
 
+NonNegative = Annotated[float, BeforeValidator(_not_bool), Field(ge=0)]
+
+
+class TolerancePosition(Strict):
+    box: tuple[NonNegative, NonNegative, NonNegative] | None = None
+    """Half-widths [m] along the tolerance frame's x, y, z (0: that axis exact)."""
+    radius: NonNegative | None = None
+    """A ball of this radius [m] about the target instead of a box."""
+
+    @model_validator(mode="after")
+    def _one(self) -> TolerancePosition:
+        if (self.box is None) == (self.radius is None):
+            raise ValueError("give exactly one of box, radius")
+        return self
+
+
+class Tolerance(Strict):
+    frame: Literal["target", "world"] = "target"
+    """Axes of the position box: target (the desired pose's) or world."""
+    position: TolerancePosition | None = None
+    """How far the task frame's origin may be from the target."""
+    about_axis: tuple[Num, Num] | None = None
+    """[lo, hi]: the rotation about the task axis (`axis`) allowed (file angle unit; a range of a turn or more: free)."""
+    cone: NonNegative | None = None
+    """The largest angle between the task axis and its target direction (file angle unit)."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Tolerance:
+        if self.about_axis is not None and self.about_axis[0] > self.about_axis[1]:
+            raise InputError(f"about_axis [lo, hi] needs lo <= hi, got {list(self.about_axis)}",
+                             field="path.tolerance.about_axis")
+        return self
+
+
 class PathSpec(Strict):
     coordinates: list[Literal["x", "y", "z", "phi"]]
     """Task position rows: any of x, y, z of the task frame's origin (world), or phi for a planar arm."""
@@ -174,6 +208,8 @@ class PathSpec(Strict):
     """Target orientation as roll, pitch, yaw (file angle unit) for orientation: full."""
     direction: list[Num] | None = None
     """Target direction [dx, dy, dz] (world) of the frame's axis for orientation: axis."""
+    tolerance: Tolerance | None = None
+    """The region around each target the task frame may use (tolerated rows become bounds)."""
 
     @field_validator("coordinates")
     @classmethod

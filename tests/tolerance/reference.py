@@ -1,0 +1,91 @@
+"""An independent per-sample reference for tolerance tasks: SLSQP (scipy) minimising the
+criterion at each sample subject to the exact rows and the region's bounds, all computed
+from Pinocchio's frame placement (not from redplan's CasADi rows), warm-started along
+the path."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize
+
+AXES = ("x", "y", "z")
+
+
+def pose(pr, q):
+    M = pr.robot.frame_placement(q, pr.taskspace.frame)
+    return M.rotation, M.translation
+
+
+def deviation(pr, k, q):
+    """(offset d in the target's or world's axes (3,), twist, swing) at sample k."""
+    s, reg = pr.samples, pr.taskspace.spec.tolerance
+    R, p = pose(pr, q)
+    full = np.zeros(3)
+    for i, c in enumerate(pr.taskspace.spec.positions):
+        full[AXES.index(c)] = p[AXES.index(c)] - s.positions[k, i]
+    a = np.eye(3)["xyz".index(pr.taskspace.spec.axis)]
+    if s.rotations is not None:
+        Rd = s.rotations[k]
+        E = Rd.T @ R
+        d = Rd.T @ full if reg.frame == "target" else full
+        v = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        twist = 2 * np.arctan2(a @ v, 1 + np.trace(E))  # the quaternion's angle about a
+        target = Rd @ a
+    else:
+        d, twist, target = full, 0.0, s.directions[k] / np.linalg.norm(s.directions[k])
+    ra = R @ a
+    swing = np.arctan2(np.linalg.norm(np.cross(target, ra)), target @ ra)
+    return d, twist, swing
+
+
+def constraints(pr, k):
+    reg = pr.taskspace.spec.tolerance
+    box = reg.box or (0.0, 0.0, 0.0)
+    pos = set(pr.taskspace.spec.positions)
+
+    def eq(q):
+        d, twist, swing = deviation(pr, k, q)
+        rows = [] if reg.radius else [d[i] for i in range(3) if box[i] == 0 and (
+            AXES[i] in pos or reg.frame == "target")]
+        if pr.taskspace.spec.orientation == "full":
+            if not reg.twist_tolerated:
+                rows.append(twist)
+            if not reg.swing_tolerated:
+                R, _ = pose(pr, q)
+                a = "xyz".index(pr.taskspace.spec.axis)
+                Ea = pr.samples.rotations[k].T @ R[:, a]
+                rows += [Ea[i] for i in range(3) if i != a]
+        elif not reg.swing_tolerated:
+            rows.append(swing)
+        return np.array(rows)
+
+    def ineq(q):
+        d, twist, swing = deviation(pr, k, q)
+        rows = [w - abs(d[i]) for i, w in enumerate(box) if w > 0]
+        if reg.radius:
+            rows.append(reg.radius ** 2 - d @ d)
+        if reg.twist_tolerated and not reg.twist_free:
+            rows += [twist - reg.about_axis[0], reg.about_axis[1] - twist]
+        if reg.swing_tolerated:
+            rows.append(np.cos(swing) - np.cos(reg.cone))
+        return np.array(rows)
+
+    return [{"type": "eq", "fun": eq}, {"type": "ineq", "fun": ineq}]
+
+
+def per_sample(pr, q0: np.ndarray, samples) -> dict[int, tuple[float, np.ndarray]]:
+    """{sample: (criterion value, q)}: SLSQP at each of `samples` in order, warm-started from the
+    previous optimum (the first from q0)."""
+    term = pr.levels[0].objectives[0]
+    crit, sign = term.bound, term.sign  # a criterion to maximise is minimised negated
+    lo, hi = pr.robot.bounds.lower, pr.robot.bounds.upper
+    out = {}
+    q = q0.copy()
+    for k in samples:
+        res = minimize(lambda x: sign * float(crit.values(x[None])[0]), q, constraints=constraints(pr, k),
+                       bounds=list(zip(lo, hi, strict=True)), method="SLSQP",
+                       options={"ftol": 1e-12, "maxiter": 500})
+        assert res.success, res.message
+        q = res.x
+        out[k] = (sign * float(res.fun), q.copy())
+    return out
