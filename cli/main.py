@@ -254,6 +254,7 @@ def _summary_text(plan_file: Path, m: dict[str, Any]) -> str:
         "  cyclic error |q_N - q_0|: " + ("n/a (path not closed)" if m["cyclic_error"] is None
                                          else f"{m['cyclic_error']:.3g} rad"),
         "  smallest clearance: " + _clearance(m["clearance"]),
+        "  tolerance: " + _tolerance(m["tolerance"]),
         "  sample classes: " + ", ".join(f"{c} {n}" for c, n in m["sample_classes"].items()),
         f"  trajectory: {tr['method']}, duration {tr['duration']:.3f} s, {tr['samples']} samples"
         + (f", peak use velocity {use['velocity']:.3f} acceleration {use['acceleration']:.3f} "
@@ -273,6 +274,14 @@ def _summary_text(plan_file: Path, m: dict[str, Any]) -> str:
 
 def _num(v: Any) -> float:
     return float("nan") if v is None else float(v)
+
+
+def _tolerance(t: dict[str, Any] | None) -> str:
+    if t is None:
+        return "n/a (every task row exact)"
+    parts = [f"{name} {c['largest']:.4g} at sample {c['sample']} (bounds [{c['lower']:.4g}, {c['upper']:.4g}])"
+             for name, c in t["components"].items()]
+    return f"largest deviation used (SI): {'; '.join(parts)}; a bound holds {t['held_samples']} samples"
 
 
 def _clearance(c: dict[str, Any] | None) -> str:

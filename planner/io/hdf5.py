@@ -22,6 +22,7 @@ from planner.io.destination import check_destination, written
 from planner.io.planfile import DIGEST_ATTR, FORMAT, FORMAT_VERSION, content_digest, redplan_version
 from planner.io.report import evaluate_catalogue, link_points, task_values
 from planner.model.robots import Robot
+from planner.solve.constraints import ToleranceBounds
 from planner.timing import TimedTrajectory
 
 
@@ -95,6 +96,7 @@ def _write_path(f: h5py.File, result: PlanResult) -> None:
         held[result.held_by_obstacle] = True
         _ds(g, "held_by_obstacle", held, "-", description="a clearance constraint holds the optimum "
             "(the obstacle is clearance_pair's second name)")
+    _write_tolerance(g, result)
     if result.cyclic_error is not None:  # a closed path, model coordinates
         g.attrs["cyclic_error"] = result.cyclic_error
     _ds(g, "s", pr.samples.s, "-")
@@ -119,6 +121,28 @@ def _write_path(f: h5py.File, result: PlanResult) -> None:
     cg = g.create_group("criteria")
     for name, series in crit.items():
         _ds(cg, name, series.values, series.unit, sense=series.sense)
+
+
+def _write_tolerance(g: h5py.Group, result: PlanResult) -> None:
+    """/path/deviation, /path/tolerance_active and the region in /path's attributes."""
+    pr = result.problem
+    region = pr.taskspace.spec.tolerance
+    if region is None or pr.taskspace.region is None:
+        return
+    s = pr.samples
+    dev = pr.taskspace.deviation(result.Q, s.positions, s.rotations, s.directions)
+    units = ["rad" if c in ("about_axis", "cone") else "m" for c in region.components]
+    _ds(g, "deviation", dev, "SI", labels=region.components, units=units,
+        description="each tolerated component's deviation from the target (position offsets in the "
+        f"{region.frame}'s axes, the ball's radius, the twist about the task axis, the cone's swing angle)")
+    bounds = ToleranceBounds(pr)
+    _ds(g, "tolerance_active", np.array(bounds.held(result.Q), dtype=h5py.string_dtype()), "-",
+        description="the region's bounds active at each sample, joined by |")
+    g.attrs["tolerance_frame"] = region.frame
+    g.attrs["tolerance_components"] = region.components
+    lower, upper = region.limits()
+    g.attrs["tolerance_lower"] = lower
+    g.attrs["tolerance_upper"] = upper
 
 
 def _write_trajectory(f: h5py.File, result: PlanResult, tr: TimedTrajectory | None) -> None:

@@ -24,6 +24,7 @@ def plan_summary(p: PlanFile) -> dict[str, Any]:
         "samples": len(p["path/t"]), "fallback_samples": [int(k) for k in p["solver/fallback_samples"]],
         "cyclic_error": p.group_attrs.get("path", {}).get("cyclic_error"),
         "clearance": _clearance(p),
+        "tolerance": _tolerance(p),
         "sample_classes": {str(c): int(n) for c, n in zip(classes, counts, strict=True)},
         "trajectory": {"method": tr.get("method"), "duration": tr.get("duration", 0.0),
                        "samples": len(p["trajectory/t"]),
@@ -49,3 +50,21 @@ def _clearance(p: PlanFile) -> dict[str, Any] | None:
     traj = p.data.get("trajectory/clearance")
     along = float(np.min(traj)) if traj is not None and len(traj) else None
     return {"smallest": float(d[k]), "sample": k, "pair": str(pairs[k]), "trajectory": along}
+
+
+def _tolerance(p: PlanFile) -> dict[str, Any] | None:
+    """Per tolerated component: the largest deviation used and its bounds; the samples a bound
+    holds."""
+    if "path/deviation" not in p.data:
+        return None
+    a = p.group_attrs.get("path", {})
+    dev, active = p["path/deviation"], p["path/tolerance_active"]
+    out: dict[str, Any] = {"frame": a.get("tolerance_frame"), "held_samples": int(sum(1 for s in active if s)),
+                           "components": {}}
+    for j, name in enumerate(a.get("tolerance_components", [])):
+        col = dev[:, j]
+        k = int(np.argmax(np.abs(col)))
+        out["components"][str(name)] = {"largest": float(col[k]), "sample": k,
+                                        "lower": float(a["tolerance_lower"][j]),
+                                        "upper": float(a["tolerance_upper"][j])}
+    return out

@@ -25,8 +25,8 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.model.symbolic import SymbolicModel
-from planner.numerics.cache import FunctionCache
 from planner.model.tolerance import AXES, RegionRows, ToleranceRegion, deviations, swing_of, twist_of
+from planner.numerics.cache import FunctionCache
 from planner.numerics.codegen import compiled
 
 Orientation = Literal["none", "full", "axis"]

@@ -82,6 +82,22 @@ class ToleranceRegion:
             out.append("cone")
         return out
 
+    def limits(self) -> tuple[list[float], list[float]]:
+        """Lower and upper bound of each of `components` (SI; -inf / inf where free)."""
+        pairs = []
+        for name in self.components:
+            if name == "position.radius":
+                pairs.append((0.0, float(self.radius or 0.0)))
+            elif name.startswith("position."):
+                w = float(self.box[AXES.index(name[-1])])  # type: ignore[index]
+                pairs.append((-w, w))
+            elif name == "about_axis":
+                lo, hi = self.about_axis or (0.0, 0.0)
+                pairs.append((-np.inf, np.inf) if self.twist_free else (lo, hi))
+            else:
+                pairs.append((0.0, float(self.cone or 0.0)))
+        return [p[0] for p in pairs], [p[1] for p in pairs]
+
     @property
     def is_exact(self) -> bool:
         return not self.components
@@ -188,7 +204,9 @@ class RegionRows:
             theta = self.twist(R_d.T @ R)
             rows += [theta - reg.about_axis[0], reg.about_axis[1] - theta]
         if reg.swing_tolerated and reg.cone is not None and reg.cone < np.pi:
-            cos_a = ca.dot(a, R_d.T @ R @ a) if R_d is not None else ca.dot(direction, R @ a)
+            target = R_d @ a if R_d is not None else direction
+            assert target is not None
+            cos_a = ca.dot(target, R @ a) / ca.norm_2(target)
             rows.append((cos_a - np.cos(reg.cone)) / np.sin(reg.cone))
         return rows
 

@@ -38,7 +38,7 @@ def obstacles(sol: Solution, run: Run) -> Stepped:
     pr, form = ob.planner.problem, ob.planner.formulation
     one_level = pr.options.method == "stationarity" and len(pr.levels) == 1
     avoided = None
-    if one_level and form.z_size > form.n:  # a free direction to move along the constraint
+    if one_level and form.z_size > form.n and pr.taskspace.region is None:  # a free direction to move along it
         avoided = follow(ob)
     if avoided is None:
         avoided = window(ob) if one_level else whole_path(ob)

@@ -16,11 +16,12 @@ A path is planned by `PIPELINES["path"]`:
    would leave it;
 5. `cycle`: `redundancy.cyclic` closes a closed path's plan;
 6. `obstacles`: clearance constraints where the plan comes too close;
-7. `accept`: the solution stands, or the continuation is kept, or planning fails;
-8. `report`: per-sample diagnostics, fallback samples and status;
-9. `compare`: a costly detour, or a branch that cannot keep the margin (one free
-   direction), weighed against the global branch search;
-10. `verify`: the clearance measured on the collision geometry.
+7. `tolerance_held`: the samples a bound of the tolerance region holds;
+8. `accept`: the solution stands, or the continuation is kept, or planning fails;
+9. `report`: per-sample diagnostics, fallback samples and status;
+10. `compare`: a costly detour, or a branch that cannot keep the margin (one free
+    direction), weighed against the global branch search;
+11. `verify`: the clearance measured on the collision geometry.
 
 A repeated path (`path.repeat: k`) is planned by `PIPELINES["repeated"]`:
 `repeat` (its first run through the path pipeline, run k times), then `verify`.
@@ -43,7 +44,7 @@ from planner.planning.report import report
 from planner.planning.solve import solve
 from planner.planning.start import start
 from planner.planning.state import Run, Solution, Step
-from planner.planning.tolerance import tolerance
+from planner.planning.tolerance import held, tolerance
 from planner.planning.verify import verify
 from planner.task.problem import Problem
 
@@ -56,12 +57,13 @@ def register_step(name: str, step: Step) -> None:
 
 
 for _name, _step in (("start", start), ("branch", branch), ("solve", solve), ("tolerance", tolerance),
-                     ("cycle", cycle), ("obstacles", obstacles), ("accept", accept), ("report", report), ("compare", compare),
-                     ("verify", verify), ("repeat", repeat)):
+                     ("cycle", cycle), ("obstacles", obstacles), ("accept", accept), ("report", report),
+                     ("compare", compare), ("verify", verify), ("repeat", repeat), ("tolerance_held", held)):
     register_step(_name, _step)
 
 PIPELINES: dict[str, tuple[str, ...]] = {
-    "path": ("start", "branch", "solve", "tolerance", "cycle", "obstacles", "accept", "report", "compare", "verify"),
+    "path": ("start", "branch", "solve", "tolerance", "cycle", "obstacles", "tolerance_held", "accept", "report",
+             "compare", "verify"),
     "repeated": ("repeat", "verify"),
 }
 

@@ -23,7 +23,15 @@ import numpy as np
 
 from planner.errors import InputError, UnknownNameError
 from planner.numerics.codegen import compiled
-from planner.solve.constraints import Clearance, Inequality, JointLimits, constraints_of, joint_limits_of
+from planner.solve.active_set import region_continuation
+from planner.solve.constraints import (
+    Clearance,
+    Inequality,
+    JointLimits,
+    constraints_of,
+    joint_limits_of,
+    stacked_sample_rows,
+)
 from planner.solve.continuation import ContinuationResult, continuation
 from planner.solve.formulation import Formulation
 from planner.solve.initial import START_SEARCHES, StartSearch
@@ -129,11 +137,11 @@ class Planner:
         return joint_limits_of(self.constraints)
 
     def window_nlp(self, samples: int, verbose: bool = False, clearance: Clearance | None = None,
-                   rows: object = None, region: bool = False) -> WindowNLP:
+                   rows: object = None) -> WindowNLP:
         """The window NLP over `samples` free samples, with the clearance constraint where given
-        (`rows`: its key) and the tolerance region's bounds where `region` (or clearance) is."""
+        (`rows`: its key) and the tolerance region's bounds (where the path has one)."""
         form = self.formulation
-        inequalities = self._inequalities(clearance, region)
+        inequalities = self._inequalities(clearance, True)  # a window has no optimality rows
         region = any(c.sample_rows() is not None for c in inequalities)
         nlp = form.built(WindowKey(samples, verbose, clearance is not None, rows, region), lambda: build_window_nlp(
             form, samples, verbose=verbose, inequalities=inequalities))
@@ -165,6 +173,12 @@ class Planner:
     # ---- work along a path --------------------------------------------------------------------
     def continuation(self, q_first: np.ndarray, *, progress: Callable[[int], None] | None = None,
                      sweeps: bool = True) -> ContinuationResult:
+        """The continuation along the path from q_first; with a tolerance region (one level,
+        stationarity), the one that holds its active bounds (`region_continuation`)."""
+        region = stacked_sample_rows(self.constraints)
+        pr = self.problem
+        if region is not None and pr.options.method == "stationarity" and len(pr.levels) == 1:
+            return region_continuation(self.solver, region, q_first, progress=progress)
         return continuation(self.solver, self.sweep, q_first, progress=progress, sweeps=sweeps)
 
     def initial_search(self, *, starts: int | None = None, seed: int = 0,

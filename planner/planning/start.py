@@ -22,7 +22,7 @@ from planner.planning.start_cache import reused_search
 from planner.planning.state import Run, Solution, Stepped
 from planner.planning.tolerance import region_starts
 from planner.solve.constraints import tolerance_of
-from planner.solve.initial import Candidate
+from planner.solve.initial import Candidate, StartSearch
 
 log = logging.getLogger(__name__)
 
@@ -35,16 +35,20 @@ def start(sol: Solution, run: Run) -> Stepped:
         return Stepped(dataclasses.replace(sol, candidates=(Candidate(pr.q_start, float("nan")),)))
     t0 = time.perf_counter()
     if pr.task.initial.reuse:
-        search, reused = reused_search(sol.planner, lambda: sol.planner.initial_search(progress=run.progress))
+        search, reused = reused_search(sol.planner, lambda: _search(sol, run))
         if reused:
             log.info("the optimal start's search: the answer of an earlier run of the same task")
     else:
-        search = sol.planner.initial_search(progress=run.progress)
-    if tolerance_of(sol.planner.constraints) is not None:
-        search = region_starts(sol.planner, search)
+        search = _search(sol, run)
     candidates, cleared = tuple(search.candidates), None
     if pr.scene is not None:
         found, cleared = clear_candidates(sol.planner, search)
         candidates = tuple(found)
     sol.times.initial = time.perf_counter() - t0
     return Stepped(dataclasses.replace(sol, candidates=candidates, cleared=cleared))
+
+
+def _search(sol: Solution, run: Run) -> StartSearch:
+    """The optimal start's search (inside the tolerance region where the path has one)."""
+    search = sol.planner.initial_search(progress=run.progress)
+    return region_starts(sol.planner, search) if tolerance_of(sol.planner.constraints) is not None else search

@@ -9,10 +9,12 @@ sample: a multiplier of the wrong sign (nu_i < 0: the bound pushes the optimum t
 way) releases its bound, a bound broken by the point (b_i < 0) is added, until neither
 happens (KKT: stationarity, feasibility, nu >= 0, complementarity); then the reduced
 Hessian on the null space of [C; B_A] must have no negative direction (a minimum).
+`region_continuation` follows a path this way, sample by sample.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import cached_property
 from typing import NamedTuple
 
@@ -20,8 +22,11 @@ import casadi as ca
 import numpy as np
 
 from planner import tolerances
+from planner.errors import PlanningError
 from planner.numerics.codegen import NumpyFunction, numpy_function
+from planner.solve.continuation import ContinuationResult
 from planner.solve.kkt import KKTSystem, damped_newton
+from planner.solve.sample import SampleSolver
 
 ROUNDS = 8  # active-set changes tried at one sample
 
@@ -131,3 +136,76 @@ class ActiveSetSolver:
         nu = np.zeros(self.rows)
         nu[np.flatnonzero(active)] = x[nz - n:]
         return np.concatenate([q, x[: nz - n]]), nu
+
+
+def region_continuation(solver: SampleSolver, bounds: ca.Function, q_first: np.ndarray, *,
+                        progress: Callable[[int], None] | None = None) -> ContinuationResult:
+    """The continuation along the path with the sample bounds b(q; p) >= 0 (a tolerance region):
+    every sample the top level's KKT point with its active set settled (`ActiveSetSolver.solve`),
+    warm-started from the previous one; where that fails (a joint limit, a fold, the step bound)
+    the per-sample optimiser with the bounds, its point then polished the same way. q_first
+    must lie inside the region (the optimiser moves it there otherwise)."""
+    form = solver.form
+    pr = form.problem
+    P, N, n = pr.params, pr.samples.N, form.n
+    aset = ActiveSetSolver(solver.kkt, bounds)
+    res = ContinuationResult(np.zeros((N, n)), np.zeros((N, form.z_size)))
+    q = q_first if aset.values(q_first, P[0]).min(initial=np.inf) >= -tolerances.IN_REGION else \
+        _optimum(solver, q_first, 0, q_first)
+    active = aset.values(q, P[0]) < tolerances.TOLERANCE_ACTIVE
+    z, nu = aset.multipliers(q, P[0], active)
+    z_before = z
+    for j in range(N):
+        if j:
+            guess = 2 * z - z_before if j > 1 else z
+            point = aset.solve(guess, nu, P[j], res.Q[j - 1], active)
+            if not _accepted(solver, point, res.Q[j - 1]):
+                point = _by_optimiser(solver, aset, guess[:n], j, res.Q[j - 1])
+                res.optimiser_samples.append(j)
+            else:
+                res.newton_samples += 1
+            z_before, z, nu, active = z, point.z, point.nu, point.active
+        res.Q[j], res.Z[j] = z[:n], z
+        res.classes[j] = "min"
+        side = solver.bounds.side(res.Q[j][None])[0]
+        if side.any():
+            res.limited.append(j)
+            res.sides[j] = side
+        if progress is not None:
+            progress(j)
+    return res
+
+
+def _accepted(solver: SampleSolver, point: BoundedPoint, q_prev: np.ndarray) -> bool:
+    q = point.z[: solver.n]
+    return (point.ok and bool(solver.bounds.contains(q))
+            and np.abs(q - q_prev).max() <= solver.max_step * (1 + tolerances.STEP_RTOL))
+
+
+def _by_optimiser(solver: SampleSolver, aset: ActiveSetSolver, q0: np.ndarray, j: int,
+                  q_prev: np.ndarray) -> BoundedPoint:
+    """Sample j's per-sample optimum inside the region, polished by the active-set Newton
+    where no joint limit holds it (its multipliers then least squares)."""
+    p = solver.form.problem.params[j]
+    q = _optimum(solver, q0, j, q_prev)
+    active = aset.values(q, p) < tolerances.TOLERANCE_ACTIVE * 1e2
+    z, nu = aset.multipliers(q, p, active)
+    if solver.bounds.side(q[None]).any():
+        return BoundedPoint(z, nu, active, True)
+    point = aset.solve(z, nu, p, q_prev, active)
+    polished = point.ok and np.abs(point.z[: len(q)] - q).max() < tolerances.POLISH_DISTANCE
+    return point if polished and bool(solver.bounds.contains(point.z[: len(q)])) else BoundedPoint(z, nu, active, True)
+
+
+def _optimum(solver: SampleSolver, q0: np.ndarray, j: int, q_prev: np.ndarray) -> np.ndarray:
+    """Sample j's per-sample optimum with the bounds, from the previous sample's configuration
+    q_prev (inside the region) or else from q0."""
+    pr = solver.form.problem
+    opt = solver.optimiser
+    p = pr.params[j]
+    for x in (q_prev, q0):
+        q, ok = opt.optimise(opt.onto_path(x, p), p, q_prev, 0.0)
+        if ok:
+            return q
+    raise PlanningError("no configuration inside the tolerance region meets the path here (the per-sample "
+                        "optimiser failed)", sample=j, time=float(pr.samples.t[j]))

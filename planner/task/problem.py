@@ -288,11 +288,12 @@ def _tolerance(task: TaskFile, a: float, robot: Robot) -> ToleranceRegion | None
                              field="path.tolerance.about_axis")
         about = (lo, hi)
     cone = None if tol.cone is None else float(tol.cone) * a
-    if cone is not None and cone > np.pi + 1e-12:
+    if cone is not None and cone > np.pi + tolerances.TINY:
         raise InputError(f"cone {tol.cone:g} is over half a turn (180 deg)", field="path.tolerance.cone")
     pos = tol.position
-    region = ToleranceRegion(frame=tol.frame, box=None if pos is None or pos.box is None else tuple(
-        float(w) for w in pos.box), radius=None if pos is None else pos.radius, about_axis=about, cone=cone)
+    box = None if pos is None or pos.box is None else (float(pos.box[0]), float(pos.box[1]), float(pos.box[2]))
+    region = ToleranceRegion(frame=tol.frame, box=box, radius=None if pos is None else pos.radius,
+                             about_axis=about, cone=cone)
     check_region(region, tuple(c for c in task.path.coordinates if c != "phi"), task.path.orientation,
                  "phi" in task.path.coordinates)
     return region

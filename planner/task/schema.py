@@ -165,7 +165,7 @@ class Tolerance(Strict):
     position: TolerancePosition | None = None
     """How far the task frame's origin may be from the target."""
     about_axis: tuple[Num, Num] | None = None
-    """[lo, hi]: the rotation about the task axis (`axis`) allowed (file angle unit; a range of a turn or more: free)."""
+    """[lo, hi]: the rotation about the task axis (`axis`) allowed (file angle unit; a turn or more: free)."""
     cone: NonNegative | None = None
     """The largest angle between the task axis and its target direction (file angle unit)."""
 

@@ -73,19 +73,26 @@ def constraints(pr, k):
     return [{"type": "eq", "fun": eq}, {"type": "ineq", "fun": ineq}]
 
 
+def objective(pr, q) -> float:
+    """The top level's objective: sum of w_i L_i / scale_i, a criterion to maximise negated."""
+    return float(sum(t.sign * t.weight * t.bound.values(q[None])[0] / t.scale for t in pr.levels[0].objectives))
+
+
 def per_sample(pr, q0: np.ndarray, samples) -> dict[int, tuple[float, np.ndarray]]:
-    """{sample: (criterion value, q)}: SLSQP at each of `samples` in order, warm-started from the
+    """{sample: (objective, q)}: SLSQP at each of `samples` in order, warm-started from the
     previous optimum (the first from q0)."""
-    term = pr.levels[0].objectives[0]
-    crit, sign = term.bound, term.sign  # a criterion to maximise is minimised negated
     lo, hi = pr.robot.bounds.lower, pr.robot.bounds.upper
     out = {}
     q = q0.copy()
+    unit = max(abs(objective(pr, q0)), 1e-12)  # a positive factor: the same minimiser, a well-scaled objective
     for k in samples:
-        res = minimize(lambda x: sign * float(crit.values(x[None])[0]), q, constraints=constraints(pr, k),
+        res = minimize(lambda x: objective(pr, x) / unit, q, constraints=constraints(pr, k),
                        bounds=list(zip(lo, hi, strict=True)), method="SLSQP",
                        options={"ftol": 1e-12, "maxiter": 500})
-        assert res.success, res.message
+        cons = constraints(pr, k)
+        feasible = np.abs(cons[0]["fun"](res.x)).max(initial=0) < 1e-8 and cons[1]["fun"](res.x).min(
+            initial=1) > -1e-8
+        assert res.success or (res.status == 8 and feasible), res.message  # 8: converged to line-search precision
         q = res.x
-        out[k] = (sign * float(res.fun), q.copy())
+        out[k] = (float(res.fun) * unit, q.copy())
     return out
