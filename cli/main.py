@@ -193,7 +193,10 @@ def check(task: Path) -> None:
     rep = check_task(task)
     pr = rep.problem
     levels = "; ".join(f"priority {lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
-    _echo(f"ok: {pr.name}: robot {pr.robot.name} (n = {pr.n}), task rows {pr.taskspace.spec.labels} "
+    spec = pr.taskspace.spec
+    rows = f"exact rows {spec.exact_labels}, tolerated {spec.tolerance.components}" if spec.tolerant and \
+        spec.tolerance is not None else f"task rows {spec.labels}"
+    _echo(f"ok: {pr.name}: robot {pr.robot.name} (n = {pr.n}), {rows} "
           f"(m = {pr.m}, r = {pr.r}), {pr.samples.N} samples; {levels}\n" + "\n".join(_derived(rep)))
 
 

@@ -23,6 +23,7 @@ from planner.io.viewer import view_plan
 from planner.planning import plan
 from planner.studies.patent import markdown as patent_markdown
 from planner.studies.patent import patent_rows
+from planner.studies.tolerance_study import exact_against_tolerant
 from planner.task.load import load_problem
 
 log = logging.getLogger(__name__)
@@ -59,6 +60,7 @@ class ProblemRow:
     cyclic: str = "-"  # |q_N - q_0| of a closed path [rad]
     integral: float = float("nan")  # the top criterion summed over the samples
     obstacles: str = ""  # with an environment: the obstacle-free plan's clearance next to this plan's
+    tolerance: str = ""  # with a tolerance region: the exact plan's numbers next to this plan's
 
     def cells(self) -> list[str]:
         return [f"`{self.group}/{self.name}`", self.robot, self.criteria, self.status, self.task_error,
@@ -101,6 +103,7 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
     crit = "; ".join(f"{lv.priority}: {', '.join(lv.names)}" for lv in pr.levels)
     notes = [str(n) for n in r.notes if n.kind in RESULT_NOTES]
     obstacles = _against_obstacle_free(task, r) if pr.scene is not None else ""
+    tolerance = exact_against_tolerant(task).sentence() if pr.taskspace.region is not None else ""
     return ProblemRow(
         group=group, name=task.stem, robot=pr.robot.name, criteria=crit, status=r.status,
         task_error=bound(r.worst_task_error), residual=bound(r.worst_residual),
@@ -110,7 +113,7 @@ def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
         figure=f"{group}/{fig.name}", page=f"{group}/{page.name}", page_bytes=page.stat().st_size,
         cyclic="-" if r.cyclic_error is None else bound(r.cyclic_error),
         integral=float(vals.sum()),
-        obstacles=obstacles,
+        obstacles=obstacles, tolerance=tolerance,
     )
 
 
@@ -134,7 +137,7 @@ def _against_obstacle_free(task: Path, r: PlanResult) -> str:
 def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
                  progress: Callable[[str], None] | None = None) -> list[ProblemRow]:
     rows = []
-    for group in ("patent", "robots", "obstacles", "files"):
+    for group in ("patent", "robots", "obstacles", "files", "tolerance"):
         folder = problems / group
         for task in sorted(folder.glob("*.yaml")):
             if only and task.stem not in only:
@@ -210,6 +213,12 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
                   "Clearances measured with coal on the robot's collision geometry (URDF meshes; planar arms: "
                   "capsules), among the task's obstacles and between the robot's own links.", ""]
         parts += [f"- **{r.group}/{r.name}**: {r.obstacles}." for r in with_env]
+    tolerant = [r for r in rows if r.tolerance]
+    if tolerant:
+        parts += ["", "## Tolerance regions: the plan inside its region, and exact", "",
+                  "Each tolerance task planned as written and with its rows exact (`planner/studies/"
+                  "tolerance_study.py`; both in process, the start searched afresh).", ""]
+        parts += [f"- **{r.group}/{r.name}**: {r.tolerance}." for r in tolerant]
     parts += [""] + _patent_section(rows, out) + [
         "",
         "In the patent's case 3.2 the arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); "
