@@ -25,7 +25,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.model.symbolic import SymbolicModel
-from planner.model.tolerance import AXES, RegionRows, ToleranceRegion, deviations, swing_of, twist_of
+from planner.model.tolerance import AXES, RegionRows, ToleranceRegion, deviations, offsets, swing_of, twist_of
 from planner.numerics.cache import FunctionCache
 from planner.numerics.codegen import compiled
 
@@ -214,9 +214,8 @@ class TaskSpace:
         R, pos = self.pose.R, self.pose.p
         p_d, R_d, direction = self.targets(p)
         reg = self.region.region
-        rows = self.region.exact_rows(R, pos, p_d, R_d, direction) if not self.spec.has_phi else []
-        if self.spec.has_phi:  # a planar task: positions in the world's axes, phi exact
-            rows = self.region.exact_rows(R, pos, p_d, None, None)
+        rows = self.region.exact_rows(R, pos, p_d, R_d, direction)
+        if self.spec.has_phi:  # a planar task: positions in the world's axes (no R_d), phi exact
             phi_d = p[len(self.spec.positions)]
             rows.append(R[1, 0] * ca.cos(phi_d) - R[0, 0] * ca.sin(phi_d))
         if self.spec.orientation == "axis" and not reg.swing_tolerated:
@@ -267,9 +266,7 @@ class TaskSpace:
         N = len(Q)
         if not N:
             return np.zeros((0, len(self.spec.positions))), np.zeros(0), np.zeros((0, 3, 3))
-        R, p = self._cache.mapped(self._pose_fn, N)(np.asarray(Q, dtype=float).T)
-        Rs_a = R.reshape(3, N, 3).transpose(1, 0, 2)  # mapped: horizontal concatenation of the R_k
-        ps_a = p.T
+        Rs_a, ps_a = self.frames(Q)
         pos = ps_a[:, [_POS[c] for c in self.spec.positions]] if self.spec.positions else np.zeros((len(Q), 0))
         phi = np.unwrap(np.arctan2(Rs_a[:, 1, 0], Rs_a[:, 0, 0]))
         return pos, phi, Rs_a
@@ -306,12 +303,7 @@ class TaskSpace:
         reg, axis = self.region.region, self.region.axis
         R, p = self.frames(Q)
         if self.spec.positions:
-            idx = [AXES.index(c) for c in self.spec.positions]
-            d = p[:, idx] - positions
-            axes = idx
-            if self.region.in_target_axes(rotations):
-                d = np.einsum("kji,kj->ki", _given(rotations), d[:, np.argsort(idx)])
-                axes = [0, 1, 2]
+            d, axes = offsets(reg, self.spec.positions, p, positions, rotations)
             keep = [k for k, i in enumerate(axes) if i not in reg.position_box and not reg.radius]
             e_pos = np.linalg.norm(d[:, keep], axis=1)
         if self.spec.orientation == "full" and reg.swing_tolerated:
@@ -326,7 +318,7 @@ class TaskSpace:
         """The task frame's rotations (N x 3 x 3) and positions (N x 3) at the rows of Q."""
         N = len(Q)
         R, p = self._cache.mapped(self._pose_fn, N)(np.asarray(Q, dtype=float).T)
-        return R.reshape(3, N, 3).transpose(1, 0, 2), p.T
+        return R.reshape(3, N, 3).transpose(1, 0, 2), p.T  # mapped: the R_k side by side
 
     def deviation(self, Q: np.ndarray, positions: np.ndarray, rotations: np.ndarray | None,
                   directions: np.ndarray | None) -> np.ndarray:

@@ -226,19 +226,24 @@ def swing_of(R_d: np.ndarray | None, R: np.ndarray, axis: int, direction: np.nda
     return np.arctan2(np.linalg.norm(np.cross(target, ra), axis=1), np.einsum("ki,ki->k", target, ra))
 
 
+def offsets(region: ToleranceRegion, positions: tuple[str, ...], p: np.ndarray, p_d: np.ndarray,
+            R_d: np.ndarray | None) -> tuple[np.ndarray, list[int]]:
+    """d (N x rows), the frame's offset from its targets (`RegionRows.offset` on numpy arrays), and
+    the axis (0, 1, 2) of each of its columns."""
+    idx = [AXES.index(c) for c in positions]
+    d = p[:, idx] - p_d
+    if region.frame == "target" and R_d is not None and len(idx) == 3:
+        return np.einsum("kji,kj->ki", R_d, d[:, np.argsort(idx)]), [0, 1, 2]
+    return d, idx
+
+
 def deviations(region: ToleranceRegion, positions: tuple[str, ...], axis: int, R: np.ndarray, p: np.ndarray,
                p_d: np.ndarray, R_d: np.ndarray | None, direction: np.ndarray | None) -> np.ndarray:
     """N x len(components): each tolerated component's deviation (m, rad) at frame poses R
     (N x 3 x 3), p (N x 3) against targets p_d (N x coordinates), R_d (N x 3 x 3) or the
     axis `direction` (N x 3)."""
-    idx = [AXES.index(c) for c in positions]
-    d = p[:, idx] - p_d
-    if region.frame == "target" and R_d is not None and len(idx) == 3:
-        order = np.argsort(idx)
-        d = np.einsum("kji,kj->ki", R_d, d[:, order])
-    cols = []
-    for i in region.position_box:
-        cols.append(d[:, i] if region.frame == "target" and d.shape[1] == 3 else d[:, positions.index(AXES[i])])
+    d, axes = offsets(region, positions, p, p_d, R_d)
+    cols = [d[:, axes.index(i)] for i in region.position_box]
     if region.radius is not None and region.radius > 0:
         cols.append(np.linalg.norm(d, axis=1))
     if region.twist_tolerated and R_d is not None:
@@ -246,21 +251,3 @@ def deviations(region: ToleranceRegion, positions: tuple[str, ...], axis: int, R
     if region.swing_tolerated:
         cols.append(swing_of(R_d, R, axis, direction))
     return np.stack(cols, axis=1) if cols else np.zeros((len(R), 0))
-
-
-def excess(region: ToleranceRegion, dev: np.ndarray) -> np.ndarray:
-    """N: how far each sample's deviations `dev` lie outside the region (0 inside)."""
-    out = np.zeros(len(dev))
-    for j, name in enumerate(region.components):
-        col = dev[:, j]
-        if name.startswith("position.") and name != "position.radius":
-            w = region.box[AXES.index(name[-1])]  # type: ignore[index]
-            out = np.maximum(out, np.abs(col) - w)
-        elif name == "position.radius":
-            out = np.maximum(out, col - float(region.radius or 0.0))
-        elif name == "about_axis" and not region.twist_free:
-            lo, hi = region.about_axis  # type: ignore[misc]
-            out = np.maximum(out, np.maximum(lo - col, col - hi))
-        elif name == "cone":
-            out = np.maximum(out, col - float(region.cone or 0.0))
-    return np.maximum(out, 0.0)

@@ -12,7 +12,6 @@ with the bounds. `region_starts` is `initial: optimal` inside the region.
 from __future__ import annotations
 
 import dataclasses
-import logging
 import time
 
 import numpy as np
@@ -24,11 +23,9 @@ from planner.planning.obstacle_pass import GROW
 from planner.planning.planner import Planner
 from planner.planning.solve import solve_levels
 from planner.planning.state import Branch, Run, Solution, Stepped
-from planner.solve.constraints import ToleranceBounds, tolerance_of
+from planner.solve.constraints import tolerance_of
 from planner.solve.initial import Candidate, StartSearch
 from planner.solve.transcription import NLPSolution
-
-log = logging.getLogger(__name__)
 
 REGION_STARTS = 8  # random starts of the optimal start's search inside the region (at most initial.starts)
 
@@ -62,10 +59,10 @@ def held(sol: Solution, run: Run) -> Stepped:
     bounds = tolerance_of(sol.planner.constraints)
     if bounds is None:
         return Stepped(sol)
-    Q = sol.need_nlp().Q
-    at = bounds.active(Q, np.arange(len(Q)))
-    branch = dataclasses.replace(sol.need_branch(), held_by_tolerance=at.tolist())
-    return Stepped(dataclasses.replace(sol, branch=branch), (held_note(bounds, Q, at),))
+    names = bounds.held(sol.need_nlp().Q)
+    at = [k for k, active in enumerate(names) if active]
+    branch = dataclasses.replace(sol.need_branch(), held_by_tolerance=at)
+    return Stepped(dataclasses.replace(sol, branch=branch), (held_note(names),))
 
 
 def _followed_again(planner: Planner, branch: Branch, Q: np.ndarray, first: int) -> Branch:
@@ -121,17 +118,17 @@ def region_starts(planner: Planner, search: StartSearch, *, seed: int = 0) -> St
     return search._replace(candidates=tuple(kept), polished_by_ipopt=search.polished_by_ipopt + len(seeds))
 
 
-def held_note(bounds: ToleranceBounds, Q: np.ndarray, held: np.ndarray) -> Note:
-    """The `tolerance_held` note: the samples each bound holds."""
-    names = bounds.held(Q)
+def held_note(names: list[str]) -> Note:
+    """The `tolerance_held` note from the bounds active at each sample (`ToleranceBounds.held`)."""
     by: dict[str, list[int]] = {}
-    for k in held.tolist():
-        for name in names[k].split("|"):
+    for k, active in enumerate(names):
+        for name in filter(None, active.split("|")):
             by.setdefault(name, []).append(k)
+    held = sorted({k for ks in by.values() for k in ks})
     parts = [f"{name} at samples {sample_ranges(ks)}" for name, ks in by.items()]
     text = ("the tolerance region's bounds hold the optimum: " + "; ".join(parts)) if parts else (
         "the plan solved again inside the tolerance region; no bound is active")
-    return Note(NoteKind.TOLERANCE_HELD, text, tuple(held.tolist()), {"by": {k: v for k, v in by.items()}})
+    return Note(NoteKind.TOLERANCE_HELD, text, tuple(held), {"by": by})
 
 
 def _whole_path(sol: Solution, run: Run, outside: np.ndarray) -> np.ndarray:

@@ -188,7 +188,7 @@ def _by_optimiser(solver: SampleSolver, aset: ActiveSetSolver, q0: np.ndarray, j
     where no joint limit holds it (its multipliers then least squares)."""
     p = solver.form.problem.params[j]
     q = _optimum(solver, q0, j, q_prev)
-    active = aset.values(q, p) < tolerances.TOLERANCE_ACTIVE * 1e2
+    active = aset.values(q, p) < tolerances.TOLERANCE_ACTIVE_OPTIMISER
     z, nu = aset.multipliers(q, p, active)
     if solver.bounds.side(q[None]).any():
         return BoundedPoint(z, nu, active, True)

@@ -218,7 +218,11 @@ class ToleranceBounds:
         P = self.problem.params if P is None else P
         if not len(Q):
             return np.zeros((0, len(self.names)))
-        return np.asarray(self.sample_rows().map(len(Q))(Q.T, P.T)).T.reshape(len(Q), -1)
+        return np.asarray(self._mapped(len(Q))(Q.T, P.T)).T.reshape(len(Q), -1)
+
+    @functools.cache  # noqa: B019 - a few sample counts per problem, which the constraint lives with
+    def _mapped(self, N: int) -> ca.Function:
+        return self.sample_rows().map(N)
 
     def held(self, Q: np.ndarray) -> list[str]:
         """Per sample: the bounds active there, joined by '|' ('' where none is)."""

@@ -207,18 +207,12 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
             parts.append(f"- **{r.group}/{r.name}**: " + "; ".join(r.notes) + ".")
     if not any_note:
         parts.append("Every plan holds its kinematic function on every sample.")
-    with_env = [r for r in rows if r.obstacles]
-    if with_env:
-        parts += ["", "## Obstacles: the plan without its environment, and with it", "",
-                  "Clearances measured with coal on the robot's collision geometry (URDF meshes; planar arms: "
-                  "capsules), among the task's obstacles and between the robot's own links.", ""]
-        parts += [f"- **{r.group}/{r.name}**: {r.obstacles}." for r in with_env]
-    tolerant = [r for r in rows if r.tolerance]
-    if tolerant:
-        parts += ["", "## Tolerance regions: the plan inside its region, and exact", "",
-                  "Each tolerance task planned as written and with its rows exact (`planner/studies/"
-                  "tolerance_study.py`; both in process, the start searched afresh).", ""]
-        parts += [f"- **{r.group}/{r.name}**: {r.tolerance}." for r in tolerant]
+    parts += _compared(rows, "obstacles", "Obstacles: the plan without its environment, and with it",
+                       "Clearances measured with coal on the robot's collision geometry (URDF meshes; planar arms: "
+                       "capsules), among the task's obstacles and between the robot's own links.")
+    parts += _compared(rows, "tolerance", "Tolerance regions: the plan inside its region, and exact",
+                       "Each tolerance task planned as written and with its rows exact (`planner/studies/"
+                       "tolerance_study.py`; both in process, the start searched afresh).")
     parts += [""] + _patent_section(rows, out) + [
         "",
         "In the patent's case 3.2 the arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); "
@@ -236,6 +230,14 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
         parts += [f"### {name}", "", f"[summary table]({folder.name}/summary.md), "
                   f"[csv]({folder.name}/summary.csv)", "", f"![{name} cross-evaluation]({folder.name}/summary.png)", ""]
     return "\n".join(parts + _figures_section(rows))
+
+
+def _compared(rows: Sequence[ProblemRow], field: str, title: str, intro: str) -> list[str]:
+    """A section of one sentence per problem that has the comparison `field` (none without)."""
+    have = [r for r in rows if getattr(r, field)]
+    if not have:
+        return []
+    return ["", f"## {title}", "", intro, "", *(f"- **{r.group}/{r.name}**: {getattr(r, field)}." for r in have)]
 
 
 def _figures_section(rows: Sequence[ProblemRow]) -> list[str]:
