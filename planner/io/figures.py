@@ -31,8 +31,8 @@ def _mpl():
 
 
 def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9, field: str = "--plot") -> Path:
-    """The standard figure: snapshots, tracking, kinematic function, joints,
-    limits, path speed."""
+    """The standard figure: snapshots, tracking (with a tolerance region: each tolerated
+    component against its bounds), kinematic function, joints, limits, path speed."""
     plt = _mpl()
     out = Path(out)
     fig = plt.figure(figsize=(15, 9), constrained_layout=True)
@@ -42,7 +42,7 @@ def plot_plan(plan: PlanFile, out: str | Path, *, snapshots: int = 9, field: str
         title += f", smallest clearance {float(np.min(plan.data['path/clearance'])):.3g} m"
     fig.suptitle(title)
     _snapshots(fig, gs[0, 0], plan, snapshots, plt)
-    _tracking(fig.add_subplot(gs[0, 1]), plan)
+    (_deviation if "path/deviation" in plan.data else _tracking)(fig.add_subplot(gs[0, 1]), plan)
     _kinematic_function(fig.add_subplot(gs[0, 2]), plan)
     _joints(fig.add_subplot(gs[1, 0]), plan)
     _limits(fig.add_subplot(gs[1, 1]), plan)
@@ -172,6 +172,34 @@ def _tracking(ax: Any, plan: PlanFile) -> None:
     ax.set_title("task tracking (dashed: desired)")
     ax.set_xlabel("t [s]")
     ax.legend(fontsize=7)
+
+
+def _deviation(ax: Any, plan: PlanFile) -> None:
+    """Each tolerated component's deviation against its bounds (metres, and radians on a second
+    axis where both kinds are tolerated), the samples a bound holds dotted."""
+    d, a = plan.data, plan.group_attrs.get("path", {})
+    t, dev = d["path/t"], d["path/deviation"]
+    held = np.flatnonzero([bool(s) for s in d["path/tolerance_active"]])
+    names = [str(n) for n in plan.dataset_attrs["path/deviation"].get("labels", [])]
+    angle = [n in ("about_axis", "cone") for n in names]
+    rad = ax.twinx() if any(angle) and not all(angle) else ax
+    for j, name in enumerate(names):
+        axis = rad if angle[j] else ax
+        (line,) = axis.plot(t, dev[:, j], label=name)
+        for bound in (float(a["tolerance_lower"][j]), float(a["tolerance_upper"][j])):
+            if np.isfinite(bound):
+                axis.axhline(bound, color=line.get_color(), ls="--", lw=0.8)
+        if len(held):
+            axis.plot(t[held], dev[held, j], ".", color=line.get_color(), ms=3)
+    ax.set_ylabel("angle deviation [rad]" if all(angle) else "position deviation [m]")
+    handles, labels = ax.get_legend_handles_labels()
+    if rad is not ax:
+        rad.set_ylabel("angle deviation [rad]")
+        more = rad.get_legend_handles_labels()
+        handles, labels = handles + more[0], labels + more[1]
+    ax.set_title("tolerance region: deviation and bounds (dashed; dots: a bound holds)")
+    ax.set_xlabel("t [s]")
+    ax.legend(handles, labels, fontsize=7)
 
 
 def _kinematic_function(ax: Any, plan: PlanFile) -> None:

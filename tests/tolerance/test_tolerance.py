@@ -215,3 +215,10 @@ def test_bad_tolerance_is_exit_2_naming_the_field(tmp_path, tolerance, field):
     assert res.exit_code == 2, res.output
     assert field in res.output and "Traceback" not in res.output
     assert not (tmp_path / "out.h5").exists()
+
+
+def test_the_figure_shows_the_deviation_against_its_bounds(planned, tmp_path):
+    _, plan, _ = planned
+    res = CliRunner().invoke(cli, ["plot", str(plan.path), "-o", str(tmp_path / "fig.png")])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "fig.png").stat().st_size > 10_000
