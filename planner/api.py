@@ -23,6 +23,7 @@ from planner.task.check import CheckReport, check, collision_parts  # noqa: F401
 from planner.task.load import load_problem
 from planner.task.problem import Problem
 from planner.timing import TimedTrajectory, time_plan, timing_limits, trajectory_dip
+from planner.timing.region import Excursion, region_excursion
 
 log = logging.getLogger(__name__)
 
@@ -39,29 +40,30 @@ def default_output(problem: Problem, task_path: Path) -> Path:
     return problem.output or task_path.with_suffix(".h5")
 
 
-REFINEMENTS = 2  # at most this many times the samples are doubled for the trajectory's clearance
+REFINEMENTS = 2  # at most this many times the samples are doubled for the trajectory between samples
 
 
 def plan_and_time(problem: Problem, *, progress: Callable[[str, int, int], None] | None = None,
                   verbose: bool = False) -> tuple[PlanResult, TimedTrajectory | None]:
-    """The plan and its timed trajectory. Among obstacles, where the trajectory passes more than
-    `tolerances.TRAJECTORY_CLEARANCE` inside the margin between two path samples, the path is
-    planned again with twice the samples (`Problem.resampled`: the same task with N samples; at
-    most `REFINEMENTS` times; a note says so), and a trajectory that still does is a
-    ClearanceError: the samples alone are not the plan's safety."""
+    """The plan and its timed trajectory. Where the trajectory passes more than
+    `tolerances.TRAJECTORY_CLEARANCE` inside the margin between two path samples, or leaves the
+    tolerance region there by more than its chordal slack (`planner.timing.region`), the path
+    is planned again with twice the samples (`Problem.resampled`: the same task with N samples;
+    at most `REFINEMENTS` times; a note says so). A trajectory that still comes too close is a
+    ClearanceError (the samples alone are not the plan's safety); one that still leaves the
+    region is kept, its note giving the excess."""
     result = plan(problem, progress=progress, verbose=verbose)
     timed = time_plan(result)
     for _ in range(REFINEMENTS):
-        dip = trajectory_dip(result, timed)
-        if dip is None:
+        why = _between_samples(result, timed)
+        if why is None:
             return result, timed
         N = 2 * problem.samples.N - 1
-        log.info("the timed trajectory comes to %.4g m at t = %.4g s; planning again with %d samples", *dip, N)
+        log.info("%s; planning again with %d samples", why[0], N)
         problem = problem.resampled(N)
         result = plan(problem, progress=progress, verbose=verbose)
-        note = Note(NoteKind.REFINED, f"planned with {N} samples: with half as many the timed trajectory came to "
-                    f"{dip[0]:.4g} m at t = {dip[1]:.4g} s, more than {tolerances.TRAJECTORY_CLEARANCE:g} m inside "
-                    f"environment.margin between samples", (), {"clearance": dip[0], "time": dip[1], "samples": N})
+        note = Note(NoteKind.REFINED, f"planned with {N} samples: with half as many {why[0]}", (),
+                    {**why[1], "samples": N})
         result = dataclasses.replace(result, notes=[*result.notes, note])
         timed = time_plan(result)
     dip = trajectory_dip(result, timed)
@@ -70,7 +72,30 @@ def plan_and_time(problem: Problem, *, progress: Callable[[str, int, int], None]
                              f"{tolerances.TRAJECTORY_CLEARANCE:g} m inside environment.margin "
                              f"({problem.margin:g} m), also with {problem.samples.N} samples",
                              pair="", distance=dip[0], time=dip[1])
+    left = region_excursion(result)
+    if left is not None:
+        note = Note(NoteKind.REFINED, f"with {problem.samples.N} samples the joint path still {_left(left)}", (),
+                    {**left._asdict(), "samples": problem.samples.N})
+        result = dataclasses.replace(result, notes=[*result.notes, note])
     return result, timed
+
+
+def _between_samples(result: PlanResult, timed: TimedTrajectory | None) -> tuple[str, dict] | None:
+    """Why the path must be planned with more samples (a sentence and the note's data), or None."""
+    dip = trajectory_dip(result, timed)
+    if dip is not None:
+        return (f"the timed trajectory came to {dip[0]:.4g} m at t = {dip[1]:.4g} s, more than "
+                f"{tolerances.TRAJECTORY_CLEARANCE:g} m inside environment.margin between samples",
+                {"clearance": dip[0], "time": dip[1]})
+    left = region_excursion(result)
+    if left is not None:
+        return f"the joint path {_left(left)}", left._asdict()
+    return None
+
+
+def _left(left: Excursion) -> str:
+    return (f"leaves the tolerance region between samples by {left.excess:.3g} (m or rad) at t = {left.time:.4g} s, "
+            f"more than its chordal error {left.chord:.3g} or {tolerances.TRAJECTORY_REGION:g}")
 
 
 def run(task_path: str | Path, *, output: str | Path | None = None, samples: int | None = None,

@@ -53,7 +53,7 @@ class NoteKind(str, Enum):
     OBSTACLE_HELD = "obstacle_held"  # a clearance constraint holds the optimum at these samples
     OBSTACLE_DETOUR = "obstacle_detour"  # keeping clear raised the criterion much: a global search may do better
     REPEATED = "repeated"  # the plan of one run of a repeated path, run every cycle
-    REFINED = "refined"  # planned again with more samples: the timed trajectory cut into the margin
+    REFINED = "refined"  # planned again with more samples: the trajectory cut into the margin or left the region
     BRANCH_BLOCKED = "branch_blocked"  # the start's branch could not keep the margin: the global search's plan
     HELD_AT_LIMIT = "held_at_limit"  # the interpolated trajectory passed a joint limit: held at the limit there
     FEED_SLOWED = "feed_slowed"  # where the tool moves slower than timing.feed, and the limit that binds there
@@ -95,6 +95,8 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
                                "taken": "local | global", "reason": "why the global search found no plan"},
     NoteKind.REPEATED: {"runs": "times the first run is run"},
     NoteKind.REFINED: {"clearance": "m, the trajectory's smallest clearance with half the samples",
+                       "excess": "m|rad, how far the joint path left the tolerance region between samples",
+                       "chord": "m|rad, the exact rows' chordal error between samples",
                        "time": "s, where", "samples": "samples planned"},
     NoteKind.BRANCH_BLOCKED: {"clearance": "m, the local plan's smallest", "pair": "link|obstacle there",
                               "sample": "where", "taken": "local | global", "reason": "why the global search failed"},

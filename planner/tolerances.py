@@ -33,6 +33,7 @@ STEP_RTOL = 1e-9  # a joint step above max_step (1 + this) breaks the bound
 CYCLIC = 1e-6  # rad|m: a plan whose |q_N - q_0| is below this ends where it starts
 TOLERANCE_ACTIVE = 1e-8  # m|rad: a tolerance bound this close to its limit holds the sample
 TOLERANCE_ACTIVE_OPTIMISER = 1e-6  # m|rad: the same for the per-sample optimiser's point (Ipopt stops inside)
+TRAJECTORY_REGION = 1e-3  # m|rad: between samples the region may be left by this, or by the exact rows' chordal error
 IN_REGION = 1e-9  # m|rad: a sample this far outside its tolerance region at most is inside it
 CLEARANCE_ACTIVE = 1e-6  # m: a clearance row this close to its floor holds the sample
 LEVEL_BOUND_FLOOR = 1e-12  # a level's optimum this small counts as this much for its relative slack

@@ -56,7 +56,8 @@ def planned(request, tmp_path_factory):
     exact.write_text(yaml.safe_dump(d))
     code, out = _plan(tmp, exact)
     assert code == 0, out
-    return load_problem(task), read_plan(task.with_suffix(".h5")), read_plan(exact.with_suffix(".h5"))
+    plan = read_plan(task.with_suffix(".h5"))  # planned again with more samples where the trajectory needed them
+    return load_problem(task, samples=len(plan["path/q"])), plan, read_plan(exact.with_suffix(".h5"))
 
 
 def test_every_sample_is_inside_the_region_and_on_the_exact_rows(planned):
@@ -86,8 +87,11 @@ def test_the_plan_is_the_per_sample_optimum_inside_the_region_and_better_than_ex
     ours = sum(reference.objective(pr, Q[k]) for k in ks)
     theirs = sum(ref[k][0] for k in ks)
     assert ours <= theirs + 0.01 * abs(theirs)
-    # the exact plan pays for its exact rows, wherever a bound is not active everywhere or not
-    assert ours < sum(reference.objective(pr, exact["path/q"][k]) for k in ks)
+    # the exact plan pays for its exact rows (compared at the same path points)
+    Qe = exact["path/q"]
+    at = [k * (len(Qe) - 1) // (len(Q) - 1) for k in ks]
+    assert (len(Qe) - 1) % (len(Q) - 1) == 0 or (len(Q) - 1) % (len(Qe) - 1) == 0
+    assert ours < sum(reference.objective(pr, Qe[j]) for j in at)
     held = [s for s in plan["path/tolerance_active"] if s]
     assert held  # the region binds on both tasks
     assert any(n["kind"] == "tolerance_held" for n in plan.notes)
@@ -222,3 +226,16 @@ def test_the_figure_shows_the_deviation_against_its_bounds(planned, tmp_path):
     res = CliRunner().invoke(cli, ["plot", str(plan.path), "-o", str(tmp_path / "fig.png")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "fig.png").stat().st_size > 10_000
+
+
+def test_the_timed_trajectory_stays_in_the_region_between_samples(planned):
+    """Both tasks hold their target orientation constant along the path: the twist and the swing
+    of every trajectory sample are measured against it (Pinocchio), without the path parameter."""
+    pr, plan, _ = planned
+    reg = pr.taskspace.spec.tolerance
+    for qk in plan["trajectory/q"]:
+        _, twist, swing = reference.deviation(pr, 0, qk)
+        if reg.twist_tolerated:
+            assert reg.about_axis[0] - 1e-3 <= twist <= reg.about_axis[1] + 1e-3
+        if reg.swing_tolerated:
+            assert swing <= reg.cone + 1e-3
