@@ -476,9 +476,11 @@ def results(problems: Path, output: Path, only: tuple[str, ...], no_batch: bool,
                                                  "and whole commands with a warm and an empty cache.")
 @click.option("--timing", is_flag=True, help="Also time each process-timing mode (TCP limits, feed, duration, "
                                              "jerk limit) against plain TOPP-RA on the Panda and xArm7 tasks.")
+@click.option("--tolerance", is_flag=True, help="Also plan the tolerance tasks against their exact twins and "
+                                                "against sampling the region (several minutes).")
 @handle_errors
 def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None, dp_grid: int,
-          end_to_end: bool, timing: bool) -> None:
+          end_to_end: bool, timing: bool, tolerance: bool) -> None:
     """Benchmark redplan against gradient projection, per-sample SLSQP and a
     dynamic-programming reference on the same problems, in one process.
 
@@ -495,6 +497,10 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
         from planner.studies.timing_modes import run_timing_modes
 
         rep["timing_modes"] = run_timing_modes(repeats or 3, progress=lambda s: log.info("bench: %s", s))
+    if tolerance:
+        from planner.studies.tolerance_bench import run_tolerance_bench
+
+        rep["tolerance"] = run_tolerance_bench(repeats or 3, progress=lambda s: log.info("bench: %s", s))
     files = write_outputs(rep, json_path, md_path)
     if not files:
         _echo(markdown(rep))

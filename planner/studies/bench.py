@@ -295,6 +295,10 @@ def markdown(rep: dict[str, Any]) -> str:
         from planner.studies.timing_modes import timing_markdown
 
         lines += ["", timing_markdown(rep["timing_modes"])]
+    if "tolerance" in rep:
+        from planner.studies.tolerance_bench import tolerance_markdown
+
+        lines += ["", tolerance_markdown(rep["tolerance"])]
     return "\n".join(lines) + "\n"
 
 

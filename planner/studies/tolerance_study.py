@@ -47,16 +47,17 @@ def _near_exact(task: TaskFile) -> TaskFile:
     return _cold(task.model_copy(update={"path": task.path.model_copy(update={"tolerance": twist})}))
 
 
-def exact_against_tolerant(task_path: Path) -> ExactAgainstTolerant:
-    """Plan `task_path` as written and exact (module docstring)."""
-    loaded = load_problem(task_path, overrides=_cold)
+def exact_against_tolerant(task_path: Path, samples: int | None = None) -> ExactAgainstTolerant:
+    """Plan `task_path` as written and exact (module docstring), with `samples` path samples
+    (default: the task's)."""
+    loaded = load_problem(task_path, samples=samples, overrides=_cold)
     t0 = time.perf_counter()
     tol = plan(loaded)
     t_tol = time.perf_counter() - t0
     try:
-        exact_pr, twin = load_problem(task_path, overrides=_exact), "every row exact"
+        exact_pr, twin = load_problem(task_path, samples=samples, overrides=_exact), "every row exact"
     except InputError:
-        exact_pr, twin = load_problem(task_path, overrides=_near_exact), "the twist within +-1 deg"
+        exact_pr, twin = load_problem(task_path, samples=samples, overrides=_near_exact), "the twist within +-1 deg"
     t0 = time.perf_counter()
     exact = plan(exact_pr)
     t_exact = time.perf_counter() - t0
