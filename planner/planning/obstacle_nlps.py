@@ -132,7 +132,9 @@ def whole_path(ob: ObstaclePass) -> Avoided | None:
     assert scene is not None
     N = len(ob.nlp.Q)
     around = ob.around(1)
-    free = set(branch.free.tolist()) | (around if pr.options.method == "stationarity" else set())
+    # a sample a tolerance bound holds is stationary with respect to it, not on the exact rows' conditions
+    free = set(branch.free.tolist()) | set(branch.held_by_tolerance) | (
+        around if pr.options.method == "stationarity" else set())
     start = _branch_start(ob, np.arange(N))
     if pr.r == 1 and pr.robot.source is None:
         try:

@@ -48,9 +48,9 @@ class Branch:
 
     @property
     def free(self) -> np.ndarray:
-        """The samples a window NLP re-solves: fallback ones and, where a joint limit or a tolerance
-        bound holds the optimum (stationarity holds with respect to the bound), those."""
-        return np.array(sorted(set(self.fallback) | set(self.cont.limited) | set(self.held_by_tolerance)), dtype=int)
+        """The samples a window NLP re-solves: fallback ones and, where a joint limit holds the
+        optimum (stationarity holds with respect to the bound), limit-held ones."""
+        return np.array(sorted(set(self.fallback) | set(self.cont.limited)), dtype=int)
 
     def holding(self, samples: np.ndarray | list[int]) -> Branch:
         """This branch with `samples` added to those an obstacle holds."""

@@ -37,8 +37,8 @@ def tolerance(sol: Solution, run: Run) -> Stepped:
         return Stepped(sol)
     nlp = sol.need_nlp()
     outside = np.flatnonzero(bounds.values(nlp.Q).min(axis=1, initial=np.inf) < -tolerances.IN_REGION)
-    if not outside.size:
-        return Stepped(sol)
+    if not outside.size:  # the held samples on the branch: the obstacle pass solves them again
+        return Stepped(dataclasses.replace(sol, branch=_holding(sol.need_branch(), bounds.held(nlp.Q))))
     pr = planner.problem
     if outside[0] == 0 and pr.q_start is not None:
         raise PlanningError("the given start lies outside the path's tolerance region", sample=0,
@@ -51,18 +51,23 @@ def tolerance(sol: Solution, run: Run) -> Stepped:
     else:
         new = planner.with_integrals(nlp, _whole_path(sol, run, outside))
     sol.times.solve += time.perf_counter() - t0
-    return Stepped(dataclasses.replace(sol, nlp=new, branch=branch))
+    return Stepped(dataclasses.replace(sol, nlp=new, branch=_holding(branch, bounds.held(new.Q))))
 
 
 def held(sol: Solution, run: Run) -> Stepped:
-    """The samples a bound of the tolerance region holds, on the branch and in a note."""
+    """The samples a bound of the tolerance region holds (after the obstacle pass), on the branch
+    and in a note."""
     bounds = tolerance_of(sol.planner.constraints)
     if bounds is None:
         return Stepped(sol)
     names = bounds.held(sol.need_nlp().Q)
-    at = [k for k, active in enumerate(names) if active]
-    branch = dataclasses.replace(sol.need_branch(), held_by_tolerance=at)
-    return Stepped(dataclasses.replace(sol, branch=branch), (held_note(names),))
+    return Stepped(dataclasses.replace(sol, branch=_holding(sol.need_branch(), names)), (held_note(names),))
+
+
+def _holding(branch: Branch, names: list[str]) -> Branch:
+    """The branch with the samples where a bound is active (`names` non-empty) held by the region:
+    stationary with respect to it, solved again by the window and whole-path NLPs."""
+    return dataclasses.replace(branch, held_by_tolerance=[k for k, active in enumerate(names) if active])
 
 
 def _followed_again(planner: Planner, branch: Branch, Q: np.ndarray, first: int) -> Branch:

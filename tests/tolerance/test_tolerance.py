@@ -239,3 +239,21 @@ def test_the_timed_trajectory_stays_in_the_region_between_samples(planned):
             assert reg.about_axis[0] - 1e-3 <= twist <= reg.about_axis[1] + 1e-3
         if reg.swing_tolerated:
             assert swing <= reg.cone + 1e-3
+
+
+def test_priorities_keep_the_region(tmp_path):
+    """Two levels (the whole-path NLP, level by level, with the region's bounds)."""
+    def levels(d):
+        d["redundancy"]["tasks"] = [{"criterion": "gravity", "priority": 1},
+                                    {"criterion": "joint_limits", "priority": 2}]
+
+    task = _write(tmp_path, "panda_spray_cone", levels, samples=40)
+    code, out = _plan(tmp_path, task)
+    assert code == 0, out
+    plan = read_plan(task.with_suffix(".h5"))
+    pr = load_problem(task, samples=len(plan["path/q"]))
+    for k, q in enumerate(plan["path/q"]):
+        eq, ineq = reference.constraints(pr, k)
+        assert np.abs(eq["fun"](q)).max() < 1e-9
+        assert ineq["fun"](q).min() > -1e-9
+    assert any(plan["path/tolerance_active"])
