@@ -207,5 +207,6 @@ def _optimum(solver: SampleSolver, q0: np.ndarray, j: int, q_prev: np.ndarray) -
         q, ok = opt.optimise(opt.onto_path(x, p), p, q_prev, 0.0)
         if ok:
             return q
-    raise PlanningError("no configuration inside the tolerance region meets the path here (the per-sample "
-                        "optimiser failed)", sample=j, time=float(pr.samples.t[j]))
+    raise PlanningError("no configuration inside the tolerance region and within the joint limits meets the path "
+                        "here (the per-sample optimiser found none from the previous sample's); widen path.tolerance",
+                        sample=j, time=float(pr.samples.t[j]))
