@@ -154,7 +154,11 @@ def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None
     Example: redplan plan problems/patent/case_3_2_gravity.yaml -o out.h5 --plot out.png
     """
     from planner.api import run
+    from planner.task.load import holds_program
 
+    if holds_program(task):
+        _plan_program(task, output, plot, samples, force)
+        return
     with _compile_in_background(deferred=True), progress_bar(not State.quiet) as prog:
         out = run(task, output=output, samples=samples, plot=plot, progress=prog, verbose=State.verbose,
                   force=force)
@@ -174,6 +178,34 @@ def plan(task: Path, output: Path | None, plot: Path | None, samples: int | None
                      + (f", jerk {tm.usage['jerk']:.3f}" if "jerk" in tm.usage else ""))
     for m in r.messages + (tm.messages if tm else []):
         lines.append(f"  note: {m}")
+    lines.append(f"  written {out.output}")
+    if out.figure:
+        lines.append(f"  figure {out.figure}")
+    _echo("\n".join(lines))
+
+
+def _plan_program(task: Path, output: Path | None, plot: Path | None, samples: int | None, force: bool) -> None:
+    from planner.program_api import run_program
+    from planner.task.load import load_program
+
+    program = load_program(task, samples=samples)
+    with _compile_in_background(deferred=True), progress_bar(not State.quiet) as prog:
+        out = run_program(task, program, output=output, plot=plot, progress=prog, verbose=State.verbose,
+                          force=force)
+    pl, tm = out.plan, out.timed
+    total = sum(r.times.total for r in pl.results)
+    lines = [f"program {program.name}: {len(pl.runs)} runs, {len(pl.moves)} joint moves ({total:.2f} s planning), "
+             f"worst task error {max(r.worst_task_error for r in pl.results):.2e} m|rad"]
+    for i, row in enumerate(pl.rows):
+        at = np.flatnonzero(out.rows == i) if out.rows is not None and tm is not None else np.zeros(0, int)
+        when = f", t {tm.t[at[0]]:.3f}-{tm.t[at[-1]]:.3f} s" if at.size and tm is not None else ""
+        where = f"samples {row.path_first}-{row.path_last}" if row.path_first >= 0 else "joint space"
+        lines.append(f"  {row.name} ({row.kind}): {where}{when}")
+    if tm is not None:
+        lines.append(f"  trajectory {tm.duration:.3f} s ({tm.method}), peak torque ratio {tm.peak_torque_ratio:.3f}, "
+                     f"velocity {tm.usage['velocity']:.3f}, acceleration {tm.usage['acceleration']:.3f}"
+                     + (f", smallest clearance {float(tm.clearance.min()):.4f} m" if tm.clearance is not None else ""))
+    lines += [f"  note: {n}" for n in [*pl.notes, *(tm.notes if tm else [])]]
     lines.append(f"  written {out.output}")
     if out.figure:
         lines.append(f"  figure {out.figure}")

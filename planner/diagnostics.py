@@ -60,6 +60,7 @@ class NoteKind(str, Enum):
     DURATION = "duration"  # the time-optimal law slowed to timing.duration
     JERK_LIMITED = "jerk_limited"  # the time law is the jerk-limited one
     TOLERANCE_HELD = "tolerance_held"  # a bound of the tolerance region holds the optimum at these samples
+    JOINT_MOVE = "joint_move"  # how a program's joint move was found: straight, or planned around the obstacles
 
 
 NOTE_DATA: dict[NoteKind, dict[str, str]] = {
@@ -109,6 +110,10 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
     NoteKind.JERK_LIMITED: {"optimal": "s, the time-optimal law's duration (no jerk limit)",
                             "duration": "s, the jerk-limited law's", "intervals": "time steps of its jerk profile"},
     NoteKind.TOLERANCE_HELD: {"by": "per bound (e.g. about_axis.max), the samples it holds"},
+    NoteKind.JOINT_MOVE: {"segment": "the move's name", "how": "straight | planned",
+                          "clearance": "m, the smallest along the move", "planner": "OMPL's planner",
+                          "time": "s, OMPL's planning time", "states": "states after simplification",
+                          "straight_clearance": "m, the straight line's smallest (it cut into the margin)"},
 }
 
 

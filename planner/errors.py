@@ -131,6 +131,14 @@ class ClearanceError(PlanningError):
         super().__init__(message, **kwargs)
 
 
+class JointMoveError(PlanningError):
+    """A program's joint move found no path that keeps the margin; `segment` names it."""
+
+    def __init__(self, message: str, *, segment: str, **kwargs: Any) -> None:
+        self.segment = segment
+        super().__init__(message, **kwargs)
+
+
 class SolverError(PlanningError):
     """The NLP solver did not converge to a usable solution."""
 

@@ -101,3 +101,9 @@ DET_FLOOR = 1e-16  # a determinant's floor before its square root
 LOG_PLOT_FLOOR = 1e-17  # values below this are drawn at it on a log axis
 MESH_EXTENT = 1e-9  # m: a mesh whose vertices span no more than this in every axis is degenerate
 UNBOUNDED_SPEED = 1e12  # (1/s)^2: the bound on sd^2 a frame limit gives where the frame does not move
+
+# ---- programs ---------------------------------------------------------------------------------
+JOIN = 1e-6  # m|rad: consecutive Cartesian segments of a program meet within this
+JOINT_MOVE_STEP = 0.01  # rad|m: a joint move is checked for clearance at least every this much of joint motion
+JOINT_MOVE_SLACK = 1e-4  # m: a joint move's configurations keep the margin less this (its ends are planned at it)
+JOINT_MOVE_SIMPLIFY = 1.0  # s: OMPL's path simplification (shortcutting, smoothing) may take this long

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -129,6 +130,7 @@ class Problem:
     base_dir: Path
     scene: CollisionScene | None = None  # the environment's obstacles and the robot's links
     margin: float = 0.0  # m, the clearance the plan keeps
+    refined: Callable[[int], Problem] | None = None  # a program's run: the problem with N samples
 
     @property
     def taskspace(self) -> TaskSpace:
@@ -192,6 +194,8 @@ class Problem:
 
     def resampled(self, N: int) -> Problem:
         """The same task with N path samples, built again from this problem's task."""
+        if self.refined is not None:
+            return self.refined(N)
         task = self.task.model_copy(update={"path": self.task.path.model_copy(update={"samples": N})})
         return build_problem(task, self.text, self.base_dir)
 
@@ -229,8 +233,16 @@ def _angles(values, scale: float) -> np.ndarray:
     return np.asarray(values, dtype=float) * scale
 
 
-def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) -> Problem:
-    """Validate a task against its robot and build the `Problem` (SI units)."""
+# the sampled path of a task space, a robot, the start orientation's configuration and the angle scale
+Compose = Callable[[TaskSpaceSpec, Robot, "np.ndarray | None", float], PathSamples]
+
+
+def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, *,
+                  compose: Compose | None = None) -> Problem:
+    """Validate a task against its robot and build the `Problem` (SI units). `compose` samples
+    the path instead of `task.path` (a program's run: `planner.task.program`)."""
+    if task.program is not None and compose is None:
+        raise InputError("a program is built by planner.task.program.build_program", field="program")
     base_dir = base_dir or Path.cwd()
     a = np.pi / 180 if task.angle_unit == "deg" else 1.0
     robot = _robot(task, a, base_dir)
@@ -246,7 +258,8 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
     q_ref = q_start if q_start is not None else robot.bounds.middle()
     sym = SymbolicModel(robot)
     task = _turns_as_runs(task)
-    cycle = _samples(task, spec, robot, q_ref if q_start is not None else None, a)
+    held = q_ref if q_start is not None else None
+    cycle = compose(spec, robot, held, a) if compose is not None else _samples(task, spec, robot, held, a)
     if task.redundancy.cyclic and not cycle.closed:
         raise InputError("a cyclic plan needs a closed path (its last task values equal its first)",
                          field="redundancy.cyclic")
@@ -254,7 +267,8 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None) 
         raise InputError("a path repeats only when it is closed (its last task values equal its first)",
                          field="path.repeat")
     samples = cycle.cycles(task.path.repeat)
-    axis_ref = least_aligned_axis(samples.directions[0]) if samples.directions is not None else None
+    # the world axis least aligned with every direction (all equal on a single path)
+    axis_ref = least_aligned_axis(np.abs(samples.directions).max(axis=0)) if samples.directions is not None else None
     scene = _scene(task, robot, a, base_dir, sym)
     ctx = make_context(robot, spec, q_ref, sym=sym, axis_reference=axis_ref, scene=scene)
     levels = _build_levels(task, ctx, a, robot.n - spec.exact_m)

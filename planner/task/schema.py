@@ -402,6 +402,41 @@ class Environment(Strict):
         return v
 
 
+class Segment(Strict):
+    """One segment of a program: a Cartesian segment (`path`) or a joint move (`move: joint`)."""
+
+    name: str
+    """The segment's name (distinct), used in reports, the plan's /program table and the exports."""
+    path: PathSpec | None = None
+    """A Cartesian segment's path: every key of the task file's `path` (its time range its own)."""
+    move: Literal["joint"] | None = None
+    """joint: a move in joint space from where the previous segment ends (around the obstacles)."""
+    to: Literal["optimal"] | list[Num] = "optimal"
+    """Where a joint move ends: optimal (the next Cartesian segment's optimal start) or the angles [...]."""
+    speed: Positive | None = None
+    """The tool's speed [m/s]: a Cartesian segment's process speed (its feed), a joint move's largest TCP speed."""
+    blend: NonNegative = 0.0
+    """Radius [m] of the blend into the next Cartesian segment (0: the two join at rest)."""
+    approach: Positive | None = None
+    """Length [m] of a straight approach along the tool axis, generated before the segment."""
+    retreat: Positive | None = None
+    """Length [m] of a straight retreat along the tool axis, generated after the segment."""
+    time_budget: Positive = 10.0
+    """Seconds the joint move's sampling-based planner may take (exit 1 where it finds no path)."""
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Segment:
+        if (self.path is None) == (self.move is None):
+            raise ValueError("give exactly one of path (a Cartesian segment) or move: joint")
+        cartesian = ("blend", "approach", "retreat")
+        joint = ("to", "time_budget")
+        wrong = [k for k in (joint if self.path is not None else cartesian) if k in self.model_fields_set]
+        if wrong:
+            kind = "a Cartesian segment" if self.path is not None else "a joint move"
+            raise ValueError(f"{kind} takes no {', '.join(wrong)}")
+        return self
+
+
 class TaskFile(Strict):
     name: str | None = None
     """The task's name (plan files and reports)."""
@@ -412,7 +447,9 @@ class TaskFile(Strict):
     robot: RobotSpec
     """The robot."""
     path: PathSpec
-    """The end-effector path."""
+    """The end-effector path (or `program`)."""
+    program: list[Segment] | None = Field(None, min_length=1)
+    """Instead of `path`: a job of several segments planned as one plan (Cartesian segments and joint moves)."""
     initial: Initial
     """The initial configuration: angles, or optimal."""
     redundancy: Redundancy
@@ -423,6 +460,29 @@ class TaskFile(Strict):
     """Obstacles and the clearance kept."""
     output: str | None = None
     """The plan file (.h5), relative to the task file."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _program_or_path(cls, data: Any) -> Any:
+        # `path` is the first Cartesian segment's in a program (`planner.task.program` plans them all)
+        if not isinstance(data, dict) or data.get("program") is None:
+            return data
+        if "path" in data:
+            raise InputError("give path (one path) or program (a job of segments), not both", field="program")
+        segments = data["program"] if isinstance(data["program"], list) else []
+        first = next((g["path"] for g in segments if isinstance(g, dict) and isinstance(g.get("path"), dict)), None)
+        if first is None:
+            raise InputError("a program needs at least one Cartesian segment (one with a path)", field="program")
+        return {**data, "path": first}
+
+    @field_validator("program")
+    @classmethod
+    def _distinct_names(cls, v: list[Segment] | None) -> list[Segment] | None:
+        names = [g.name for g in v or []]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"segment names must be distinct: {', '.join(dup)}")
+        return v
 
     @field_validator("initial", mode="before")
     @classmethod
@@ -455,6 +515,8 @@ def task_schema() -> dict[str, Any]:
     initial = schema["properties"]["initial"]
     schema["properties"]["initial"] = {"description": initial.pop("description", ""),
                                        "anyOf": [initial, {"const": "optimal"}]}
+    schema["required"] = [k for k in schema["required"] if k != "path"]
+    schema["oneOf"] = [{"required": ["path"]}, {"required": ["program"]}]
     entry = schema["$defs"]["TaskEntry"]
     entry["description"] = ("One additional task; keys other than the listed ones are the criterion's parameters "
                             "(redplan criteria lists them).")
@@ -483,6 +545,8 @@ _MODELS: dict[str, type[BaseModel]] = {
     "path": PathSpec, "path.line": Line,
     "path.circle": Circle, "path.waypoints": Waypoint, "initial": Initial, "redundancy": Redundancy,
     "redundancy.tasks": TaskEntry, "timing": Timing, "environment": Environment, "environment.obstacles": Obstacle,
+    "program": Segment, "program.path": PathSpec, "program.path.line": Line, "program.path.circle": Circle,
+    "program.path.waypoints": Waypoint,
 }
 
 
@@ -525,6 +589,8 @@ def parse_task(data: Any, *, source: str = "task file") -> TaskFile:
         return TaskFile.model_validate(data)
     except ValidationError as exc:
         errs = [_message(dict(e)) for e in exc.errors()]
+        if data.get("program") is not None:  # `path` repeats the first segment's errors
+            errs = [e for e in errs if not e[0].startswith("path")] or errs
         field, msg = errs[0]
         more = "".join(f"\n  {f}: {m}" for f, m in errs[1:6])
         raise InputError(msg + more, field=field or None) from None

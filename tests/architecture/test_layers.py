@@ -22,7 +22,7 @@ LAYERS = [
     ("planner.planning",),
     ("planner.timing",),
     ("planner.io",),
-    ("planner.api",),
+    ("planner.api", "planner.program_api"),
     ("planner.batch",),
     ("planner.studies",),
     ("planner", "cli"),  # the public API (planner/__init__.py) and the command line

@@ -1,0 +1,104 @@
+"""A program's plan: its runs planned, its joint moves found, and the table of its segments.
+
+Every run is planned as one path (`planner.planning.plan`), so its segments join with equal
+joints and its redundancy resolution is continuous across them; a run after a joint move with
+`to: optimal` starts at its own optimal start (the start search over the whole run: chosen for
+the run's segments together, not for its first alone). The joint moves then connect where each
+part ends to where the next begins (`planner.planning.joint_move`).
+
+The program's path samples are the runs' samples one after the other; the table gives every
+segment (generated approaches and retreats too) its first and last path sample there
+(-1 for a joint move, which has none).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.diagnostics import Note, NoteKind, PlanResult
+from planner.planning.joint_move import JointPath, plan_joint_move
+from planner.task.program import JointMove, Program, Run
+
+
+@dataclass(frozen=True)
+class Row:
+    """One segment of the plan: its name, kind (path | approach | retreat | joint), its position
+    in the task file's program, and its first and last path sample (-1: a joint move)."""
+
+    name: str
+    kind: str
+    index: int
+    path_first: int
+    path_last: int
+
+
+@dataclass
+class ProgramPlan:
+    """The planned program: the runs' plans (in order), its joint moves, its table and its notes."""
+
+    program: Program
+    runs: list[Run]
+    results: list[PlanResult]
+    moves: list[JointPath]
+    rows: list[Row]
+    notes: list[Note] = field(default_factory=list)
+
+    @property
+    def offsets(self) -> list[int]:
+        """Each run's first sample among the program's path samples."""
+        return [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in self.runs[:-1]])]
+
+
+def plan_moves(program: Program, runs: list[Run], results: list[PlanResult]) -> list[JointPath]:
+    """Every joint move, from where the part before it ends to where the part after it begins."""
+    moves: list[JointPath] = []
+    first = runs[0].problem
+    q_end = program.q_initial
+    k = 0  # runs passed
+    for part in program.parts:
+        if isinstance(part, Run):
+            q_end = results[k].Q[-1]
+            k += 1
+            continue
+        assert q_end is not None  # a program starts from initial.angles before a joint move
+        q_to = part.to if part.to is not None else results[k].Q[0]
+        moves.append(plan_joint_move(part.name, first.robot, first.scene, first.margin, q_end, q_to,
+                                     part.time_budget))
+        q_end = q_to
+    return moves
+
+
+def table(program: Program, runs: list[Run]) -> list[Row]:
+    """The program's rows in order: every run's pieces, every joint move."""
+    rows: list[Row] = []
+    offset = 0
+    k = 0
+    for part in program.parts:
+        if isinstance(part, JointMove):
+            rows.append(Row(part.name, "joint", part.index, -1, -1))
+            continue
+        run = runs[k]
+        k += 1
+        rows += [Row(p.name, p.kind, p.index, offset + p.first, offset + p.last) for p in run.pieces]
+        offset += run.problem.samples.N
+    return rows
+
+
+def move_notes(moves: list[JointPath]) -> list[Note]:
+    out = []
+    for m in moves:
+        said = ("straight in joint space" if m.how == "straight" else
+                f"around the obstacles (RRT-Connect, {m.data.get('states', 0)} states after simplification; the "
+                f"straight line came to {m.data.get('straight_clearance', float('nan')):.4g} m)")
+        clear = "" if m.clearance is None else f", clearance {m.clearance:.4g} m"
+        out.append(Note(NoteKind.JOINT_MOVE, f"joint move {m.name}: {said}{clear}", (),
+                        {"segment": m.name, "how": m.how, "clearance": m.clearance, **m.data}))
+    return out
+
+
+def shifted(note: Note, offset: int) -> Note:
+    """The note with its samples counted among the program's path samples."""
+    return dataclasses.replace(note, samples=tuple(int(s) + offset for s in note.samples))

@@ -1,0 +1,148 @@
+"""The whole pipeline for a task file that holds a program: program -> plans of its runs and
+joint moves -> one timed trajectory -> one plan file.
+
+Each run is planned and timed like a single path (`planner.api.plan_and_time`'s refinement:
+where its trajectory cuts into the margin or leaves the tolerance region between samples, the
+run is planned again with its sample intervals halved); the joint moves are found between the
+planned runs; the stretches are timed and joined (`planner.timing.program`). The joined
+trajectory's clearance is measured on the collision geometry at every sample, joint moves
+included: below the margin less `tolerances.TRAJECTORY_CLEARANCE` it is a ClearanceError
+naming the segment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner import tolerances
+from planner.api import REFINEMENTS, _between_samples
+from planner.diagnostics import Note, NoteKind, PlanResult
+from planner.errors import ClearanceError
+from planner.io.destination import check_destination
+from planner.io.program_file import write_program
+from planner.planning import plan
+from planner.planning.program import ProgramPlan, move_notes, plan_moves, shifted, table
+from planner.task.program import JointMove, Program, Run
+from planner.timing import TimedTrajectory, timing_limits
+from planner.timing.program import Stretch, joined, stretches_of_run, time_joint_move
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass
+class ProgramOutcome:
+    plan: ProgramPlan
+    timed: TimedTrajectory | None
+    rows: np.ndarray | None  # the program table's row of every trajectory sample
+    output: Path | None
+    figure: Path | None
+
+
+def plan_and_time_program(program: Program, *, progress: Progress | None = None, verbose: bool = False
+                          ) -> tuple[ProgramPlan, TimedTrajectory | None, np.ndarray | None]:
+    """The planned program, its one trajectory and the table row of each trajectory sample."""
+    runs, results, run_stretches = [], [], []
+    for run in program.runs:
+        run, result, stretches = _plan_run(run, progress, verbose)
+        runs.append(run)
+        results.append(result)
+        run_stretches.append(stretches)
+    rows = table(program, runs)
+    moves = plan_moves(program, runs, results)
+    offsets = [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in runs[:-1]])]
+    notes = [shifted(n, off) for res, off in zip(results, offsets, strict=True) for n in res.notes]
+    planned = ProgramPlan(program, runs, results, moves, rows, notes + move_notes(moves))
+    if timing_limits(runs[0].problem) is None:
+        return planned, None, None
+    timed, which = _timed(planned, run_stretches)
+    _check_clearance(planned, timed, which)
+    return planned, timed, which
+
+
+def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, PlanResult, list[Stretch]]:
+    """The run planned and its stretches timed (rows: the run's piece indices), with up to
+    `REFINEMENTS` halvings of its sample intervals where the trajectory needs them."""
+    refined: list[Note] = []
+    for attempt in range(REFINEMENTS + 1):
+        result = plan(run.problem, progress=progress, verbose=verbose)
+        result = dataclasses.replace(result, notes=[*result.notes, *refined])
+        if timing_limits(run.problem) is None:
+            return run, result, []
+        stretches = stretches_of_run(result, run.pieces, list(range(len(run.pieces))))
+        whole = joined(stretches, timing_limits(run.problem)).timed  # type: ignore[arg-type]
+        scene = run.problem.scene
+        whole.clearance = scene.clearance(whole.q).distance if scene is not None else None
+        why = _between_samples(result, whole)
+        if why is None or attempt == REFINEMENTS:
+            return run, result, stretches
+        run = run.refine(2)
+        N = run.problem.samples.N
+        log.info("%s; planning the run again with %d samples", why[0], N)
+        refined.append(Note(NoteKind.REFINED, f"run of {run.pieces[0].name}: planned with {N} samples: with half as "
+                            f"many {why[0]}", (), {**why[1], "samples": N}))
+    raise AssertionError("unreachable")
+
+
+def _timed(planned: ProgramPlan, run_stretches: list[list[Stretch]]) -> tuple[TimedTrajectory, np.ndarray]:
+    """The program's stretches in order, joined; the table row of every sample (the table lists
+    each run's pieces, then each joint move, in the program's order)."""
+    problem = planned.runs[0].problem
+    stretches: list[Stretch] = []
+    row = k = m = 0
+    for part in planned.program.parts:
+        if isinstance(part, JointMove):
+            stretches.append(time_joint_move(problem, planned.moves[m].Q, part.speed, row))
+            row, m = row + 1, m + 1
+            continue
+        stretches += [Stretch(st.timed, st.rows + row) for st in run_stretches[k]]
+        row, k = row + len(planned.runs[k].pieces), k + 1
+    limits = timing_limits(problem)
+    assert limits is not None
+    whole = joined(stretches, limits)
+    timed = whole.timed
+    if problem.scene is not None:
+        timed.clearance = problem.scene.clearance(timed.q).distance
+    return timed, whole.rows
+
+
+def _check_clearance(planned: ProgramPlan, timed: TimedTrajectory, which: np.ndarray) -> None:
+    margin = planned.runs[0].problem.margin
+    if timed.clearance is None or not len(timed.clearance):
+        return
+    k = int(np.argmin(timed.clearance))
+    if timed.clearance[k] >= margin - tolerances.TRAJECTORY_CLEARANCE:
+        return
+    name = planned.rows[int(which[k])].name
+    raise ClearanceError(f"the program's trajectory comes to {timed.clearance[k]:.4g} m in segment {name}, more "
+                         f"than {tolerances.TRAJECTORY_CLEARANCE:g} m inside environment.margin ({margin:g} m)",
+                         pair="", distance=float(timed.clearance[k]), time=float(timed.t[k]))
+
+
+def run_program(task_path: Path, program: Program, *, output: str | Path | None = None,
+                plot: str | Path | None = None, progress: Progress | None = None, verbose: bool = False,
+                force: bool = False) -> ProgramOutcome:
+    """Plan a program and write its plan (and figure); every destination checked first."""
+    out = Path(output) if output is not None else (program.output or task_path.with_suffix(".h5"))
+    check_destination(out, kind="plan", protect=[task_path], force=force,
+                      field="--output" if output is not None else "output")
+    if plot is not None:
+        check_destination(plot, kind="figure", protect=[task_path, out], field="--plot")
+    for run in program.runs:
+        timing_limits(run.problem)
+    planned, timed, which = plan_and_time_program(program, progress=progress, verbose=verbose)
+    write_program(out, planned, timed, which, force=force)
+    fig = None
+    if plot is not None:
+        from planner.io.figures import plot_plan
+        from planner.io.planfile import read_plan
+
+        fig = plot_plan(read_plan(out), plot)
+    return ProgramOutcome(planned, timed, which, out, fig)
