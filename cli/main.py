@@ -205,11 +205,18 @@ def _plan_program(task: Path, output: Path | None, plot: Path | None, samples: i
         lines.append(f"  trajectory {tm.duration:.3f} s ({tm.method}), peak torque ratio {tm.peak_torque_ratio:.3f}, "
                      f"velocity {tm.usage['velocity']:.3f}, acceleration {tm.usage['acceleration']:.3f}"
                      + (f", smallest clearance {float(tm.clearance.min()):.4f} m" if tm.clearance is not None else ""))
-    lines += [f"  note: {n}" for n in [*pl.notes, *(tm.notes if tm else [])]]
+    from planner.diagnostics import NoteKind
+
+    notes = [*pl.notes, *(tm.notes if tm else [])]
+    retries = [n for n in notes if n.kind == NoteKind.TIMING_RETRY]
+    lines += [f"  note: {n}" for n in notes if n.kind != NoteKind.TIMING_RETRY]
+    if retries:
+        lines.append(f"  note: {len(retries)} time laws were solved again after their verification (redplan inspect)")
     lines.append(f"  written {out.output}")
     if out.figure:
         lines.append(f"  figure {out.figure}")
-    _echo("\n".join(lines))
+    for line in lines:
+        _echo(line)
 
 
 @cli.command()
@@ -299,6 +306,9 @@ def _summary_text(plan_file: Path, m: dict[str, Any]) -> str:
         + "".join(f", {k} {v:.4g} (use {use.get(k, nan):.3f})" for k, v in tr.get("frame_limits", {}).items()),
         "  criteria (start -> end, integral):",
     ]
+    if m.get("program"):
+        at = lines.index("  criteria (start -> end, integral):")
+        lines[at:at] = ["  program:"] + [_segment_line(r) for r in m["program"]]
     for name, c in m["criteria"].items():
         lines.append(f"    {name:22s} {c['start']:12.6g} -> {c['end']:12.6g}   sum {c['sum']:.6g} [{c['unit']}]")
     if m["notes"]:
@@ -309,6 +319,12 @@ def _summary_text(plan_file: Path, m: dict[str, Any]) -> str:
 
 def _num(v: Any) -> float:
     return float("nan") if v is None else float(v)
+
+
+def _segment_line(r: dict[str, Any]) -> str:
+    where = f"path samples {r['path_first']}-{r['path_last']}" if r["path_first"] >= 0 else "joint space"
+    when = f", t {r['t_first']:.3f}-{r['t_last']:.3f} s" if r.get("t_first") is not None else ""
+    return f"    {r['name']} ({r['kind']}): {where}{when}"
 
 
 def _tolerance(t: dict[str, Any] | None) -> str:

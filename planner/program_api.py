@@ -28,6 +28,7 @@ from planner.io.destination import check_destination
 from planner.io.program_file import write_program
 from planner.planning import plan
 from planner.planning.program import ProgramPlan, move_notes, plan_moves, shifted, table
+from planner.task.problem import Problem
 from planner.task.program import JointMove, Program, Run
 from planner.timing import TimedTrajectory, timing_limits
 from planner.timing.program import Stretch, joined, stretches_of_run, time_joint_move
@@ -77,9 +78,8 @@ def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, 
         if timing_limits(run.problem) is None:
             return run, result, []
         stretches = stretches_of_run(result, run.pieces, list(range(len(run.pieces))))
+        _measure(run.problem, stretches)
         whole = joined(stretches, timing_limits(run.problem)).timed  # type: ignore[arg-type]
-        scene = run.problem.scene
-        whole.clearance = scene.clearance(whole.q).distance if scene is not None else None
         why = _between_samples(result, whole)
         if why is None or attempt == REFINEMENTS:
             return run, result, stretches
@@ -99,7 +99,8 @@ def _timed(planned: ProgramPlan, run_stretches: list[list[Stretch]]) -> tuple[Ti
     row = k = m = 0
     for part in planned.program.parts:
         if isinstance(part, JointMove):
-            stretches.append(time_joint_move(problem, planned.moves[m].Q, part.speed, row))
+            stretches.append(time_joint_move(problem, part.name, planned.moves[m].Q, part.speed, row))
+            _measure(problem, stretches[-1:])
             row, m = row + 1, m + 1
             continue
         stretches += [Stretch(st.timed, st.rows + row) for st in run_stretches[k]]
@@ -107,10 +108,15 @@ def _timed(planned: ProgramPlan, run_stretches: list[list[Stretch]]) -> tuple[Ti
     limits = timing_limits(problem)
     assert limits is not None
     whole = joined(stretches, limits)
-    timed = whole.timed
+    return whole.timed, whole.rows
+
+
+def _measure(problem: Problem, stretches: list[Stretch]) -> None:
+    """Each stretch's clearance at every sample (coal on the collision geometry), where the task
+    has obstacles or self-collision."""
     if problem.scene is not None:
-        timed.clearance = problem.scene.clearance(timed.q).distance
-    return timed, whole.rows
+        for st in stretches:
+            st.timed.clearance = problem.scene.clearance(st.timed.q, remembered=False).distance
 
 
 def _check_clearance(planned: ProgramPlan, timed: TimedTrajectory, which: np.ndarray) -> None:

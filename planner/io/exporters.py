@@ -2,14 +2,17 @@
 
 - `csv`: header `t,q.<joint>...,qd.<joint>...,qdd.<joint>...,tau.<joint>...`, then
   `tcp_speed` and, for a jerk-limited law, `jerk.<joint>...`
-  (model joint names), one row per `/trajectory` sample, SI units;
+  (model joint names), then for a program `segment` (the segment's name), one row per
+  `/trajectory` sample, SI units;
 - `json`: the same samples plus the plan's metadata (robot, frame, joint names,
-  the limits used, status, the source task);
+  the limits used, status, the source task; a program's table as `program`);
 - `ros2-bag`: a ROS 2 bag folder, MCAP storage, written with `rosbags`:
   `/joint_trajectory` (trajectory_msgs/msg/JointTrajectory, one message, header
   stamp 0 — "start on receipt" for a ros2_control trajectory controller — one point
   per sample, time_from_start from 0) and `/joint_states` (sensor_msgs/msg/JointState,
-  one message per sample, header stamps t0 + t with t0 the plan's creation time).
+  one message per sample, header stamps t0 + t with t0 the plan's creation time); a
+  program's bag also has `/program/segment` (std_msgs/msg/String, the segment's name at
+  the time it begins) and the program table as the bag's custom data `redplan.program`.
 
 Every export is written under a temporary name next to its destination and
 renamed when complete. An existing destination is replaced only when it is an
@@ -35,7 +38,7 @@ import numpy as np
 
 from planner.errors import OutputError, UnknownNameError, shown
 from planner.io.destination import check_destination, process_alive, written
-from planner.io.planfile import PlanFile, read_plan, redplan_version
+from planner.io.planfile import PlanFile, program_table, read_plan, redplan_version, segment_names
 
 EXPORT_FORMAT = "redplan-export"  # the JSON export's and the bag's marker
 BAG_MARKER = ".redplan-export"  # a file inside an exported bag folder
@@ -79,10 +82,14 @@ def trajectory_columns(plan: PlanFile) -> tuple[list[str], np.ndarray]:
 # ---- CSV ---------------------------------------------------------------------------------
 def _write_csv(plan: PlanFile, out: Path) -> None:
     header, rows = trajectory_columns(plan)
+    names = segment_names(plan)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    w.writerows([[repr(float(x)) for x in row] for row in rows])
+    w.writerow(header + (["segment"] if names is not None else []))
+    if names is None:
+        w.writerows([[repr(float(x)) for x in row] for row in rows])
+    else:
+        w.writerows([[repr(float(x)) for x in row] + [name] for row, name in zip(rows, names, strict=True)])
     out.write_text(buf.getvalue())
 
 
@@ -94,6 +101,8 @@ def _is_csv_export(path: Path) -> bool:
             header, row = f.readline().strip().split(","), f.readline().strip().split(",")
     except (OSError, UnicodeDecodeError):
         return False
+    if header[-1] == "segment":  # a program's
+        header, row = header[:-1], row[:-1]
     jerk = [h for h in header if h.startswith("jerk.")]
     extra = [h for h in OPTIONAL_COLUMNS if h in header]
     n, rest = divmod(len(header) - 1 - len(extra) - len(jerk), 4)
@@ -124,7 +133,7 @@ def _metadata(plan: PlanFile) -> dict[str, Any]:
                              if k.endswith("_limit") and k.startswith(("tcp_", "feed"))},
             "units": {"t": "s", "q": "rad|m", "qd": "rad/s|m/s", "qdd": "rad/s^2|m/s^2", "tau": "N m|N",
                       "tcp_speed": "m/s", "jerk": "rad/s^3|m/s^3"},
-            "task": a.get("task", "")}
+            "task": a.get("task", ""), **({"program": program_table(plan)} if "program/name" in d else {})}
 
 
 def _write_json(plan: PlanFile, out: Path) -> None:
@@ -134,7 +143,8 @@ def _write_json(plan: PlanFile, out: Path) -> None:
         "t": rows[:, 0].tolist(), "q": rows[:, 1 : 1 + n].tolist(), "qd": rows[:, 1 + n : 1 + 2 * n].tolist(),
         "qdd": rows[:, 1 + 2 * n : 1 + 3 * n].tolist(), "tau": rows[:, 1 + 3 * n : 1 + 4 * n].tolist(),
         **{k: rows[:, 1 + 4 * n + i].tolist() for i, k in enumerate(header[1 + 4 * n:]) if k in OPTIONAL_COLUMNS},
-        **({"jerk": rows[:, -n:].tolist()} if header[-1].startswith("jerk.") else {})}}
+        **({"jerk": rows[:, -n:].tolist()} if header[-1].startswith("jerk.") else {}),
+        **({"segment": names.tolist()} if (names := segment_names(plan)) is not None else {})}}
     out.write_text(json.dumps(doc))
 
 
@@ -187,7 +197,21 @@ def _write_bag(plan: PlanFile, out: Path) -> None:
             msg = T["sensor_msgs/msg/JointState"](header=header_at(t), name=names, position=r[1 : 1 + n],
                                                    velocity=r[1 + n : 1 + 2 * n], effort=r[1 + 3 * n :])
             w.write(c_js, t0 + int(round(t * 1e9)), ts.serialize_cdr(msg, msg.__msgtype__))
+        if "program/name" in plan.data:
+            _write_segments(w, ts, plan, t0)
     (out / BAG_MARKER).write_text(json.dumps({"format": EXPORT_FORMAT, "plan": str(plan.path)}))
+
+
+def _write_segments(w: Any, ts: Any, plan: PlanFile, t0: int) -> None:
+    """A program's segments: `/program/segment` at each segment's first sample, and the table."""
+    w.set_custom_data("redplan.program", json.dumps(program_table(plan)))
+    c_seg = w.add_connection("/program/segment", "std_msgs/msg/String", typestore=ts)
+    t = plan.data["trajectory/t"]
+    for row in program_table(plan):
+        if row["trajectory_first"] >= 0:
+            msg = ts.types["std_msgs/msg/String"](data=row["name"])
+            w.write(c_seg, t0 + int(round(float(t[row["trajectory_first"]]) * 1e9)),
+                    ts.serialize_cdr(msg, msg.__msgtype__))
 
 
 def _is_bag_export(path: Path) -> bool:

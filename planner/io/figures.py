@@ -253,6 +253,21 @@ def _limits(ax: Any, plan: PlanFile) -> None:
     ax.axhline(-1, color="k", lw=0.8)
     ax.set_title("qd / limit (solid), tau / limit (dashed)")
     ax.set_xlabel("t [s] (timed trajectory)")
+    _segments(ax, plan)
+
+
+def _segments(ax: Any, plan: PlanFile) -> None:
+    """A program's segments as shaded spans of the timed trajectory, each named at its top."""
+    from planner.io.planfile import program_table
+
+    tt = plan.data["trajectory/t"]
+    for i, row in enumerate(program_table(plan)):
+        if row["trajectory_first"] < 0:
+            continue
+        t0, t1 = float(tt[row["trajectory_first"]]), float(tt[row["trajectory_last"]])
+        ax.axvspan(t0, t1, color=f"C{i % 10}", alpha=0.12 if row["kind"] != "joint" else 0.05, lw=0)
+        ax.text(0.5 * (t0 + t1), 1.0, row["name"], rotation=90, fontsize=6, ha="center", va="top",
+                transform=ax.get_xaxis_transform())
 
 
 def _path_speed(ax: Any, plan: PlanFile) -> None:

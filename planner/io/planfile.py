@@ -187,6 +187,53 @@ def _check_structure(p: PlanFile, name: str) -> None:
     for key in ("path/t", "trajectory/t"):
         if len(p.data[key]) > 1 and not (np.diff(p.data[key]) > 0).all():
             raise bad(f"dataset {key}: time does not increase")
+    if any(k.startswith("program/") for k in p.data):
+        _check_program(p, N, K, bad)
+
+
+PROGRAM_COLUMNS = ("name", "kind", "segment", "path_first", "path_last", "trajectory_first", "trajectory_last")
+
+
+def _check_program(p: PlanFile, N: int, K: int, bad: Any) -> None:
+    """/program: one row per segment, its sample ranges within the plan's and in order."""
+    missing = [c for c in PROGRAM_COLUMNS if f"program/{c}" not in p.data]
+    if missing:
+        raise bad(f"group program lacks {', '.join(missing)}")
+    cols = {c: p.data[f"program/{c}"] for c in PROGRAM_COLUMNS}
+    rows = len(cols["name"])
+    if not rows or any(len(v) != rows or v.ndim != 1 for v in cols.values()):
+        raise bad("group program's columns are not one row per segment")
+    for c in PROGRAM_COLUMNS[2:]:
+        if cols[c].dtype.kind not in "iu":
+            raise bad(f"dataset program/{c} is not integers")
+    for lo, hi, size in (("path_first", "path_last", N), ("trajectory_first", "trajectory_last", K)):
+        a, b = cols[lo], cols[hi]
+        used = a >= 0
+        if np.any(a[used] > b[used]) or np.any(b[used] >= size) or np.any((a < 0) != (b < 0)) or np.any(a < -1):
+            raise bad(f"datasets program/{lo}, program/{hi}: ranges outside the plan's {size} samples")
+        if np.any(np.diff(a[used]) < 0):
+            raise bad(f"dataset program/{lo}: the segments are not in order")
+
+
+def program_table(p: PlanFile) -> list[dict[str, Any]]:
+    """A program's table (`/program`) as records; empty for a plan of one path."""
+    if "program/name" not in p.data:
+        return []
+    cols = {c: p.data[f"program/{c}"].tolist() for c in PROGRAM_COLUMNS}
+    return [{c: (str(cols[c][i]) if c in ("name", "kind") else int(cols[c][i])) for c in PROGRAM_COLUMNS}
+            for i in range(len(cols["name"]))]
+
+
+def segment_names(p: PlanFile) -> np.ndarray | None:
+    """The segment name of every trajectory sample of a program's plan (None for one path)."""
+    table = program_table(p)
+    if not table:
+        return None
+    names = np.full(len(p.data["trajectory/t"]), "", dtype=object)
+    for row in table:
+        if row["trajectory_first"] >= 0:
+            names[row["trajectory_first"]: row["trajectory_last"] + 1] = row["name"]
+    return names
 
 
 def _read(f: h5py.File, path: Path, name: str) -> PlanFile:

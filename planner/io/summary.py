@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.io.planfile import PlanFile
+from planner.io.planfile import PlanFile, program_table
 
 
 def plan_summary(p: PlanFile) -> dict[str, Any]:
@@ -35,7 +35,16 @@ def plan_summary(p: PlanFile) -> dict[str, Any]:
         "criteria": {name: {"start": float(v[0]), "end": float(v[-1]), "sum": float(v.sum()),
                             "unit": p.units[f"path/criteria/{name}"]} for name, v in p.criteria.items()},
         "notes": p.notes,
+        "program": _program(p),
     }
+
+
+def _program(p: PlanFile) -> list[dict[str, Any]]:
+    """A program's segments with the times of their first and last trajectory samples (None: no trajectory)."""
+    t = p["trajectory/t"]
+    return [{**r, "t_first": float(t[r["trajectory_first"]]) if r["trajectory_first"] >= 0 else None,
+             "t_last": float(t[r["trajectory_last"]]) if r["trajectory_last"] >= 0 else None}
+            for r in program_table(p)]
 
 
 def _peak(v: np.ndarray | None) -> float | None:

@@ -230,8 +230,12 @@ def _write_page(plan: PlanFile, robot: Robot, task: Any, geom: pin.GeometryModel
     viz = MeshcatVisualizer(robot.model, geom, geom)
     viz.initViewer(viewer=vis)
     viz.loadViewerModel(rootNodeName=ROBOT_NODE)
-    tip = plan["path/link_points"][:, -1, :]
-    vis["path"].set_object(g.Line(g.PointsGeometry(tip.T.astype(np.float32)), g.LineBasicMaterial(color=0x222222)))
+    if "program/name" in plan.data:
+        _segment_lines(vis, plan, robot)
+    else:
+        tip = plan["path/link_points"][:, -1, :]
+        vis["path"].set_object(g.Line(g.PointsGeometry(tip.T.astype(np.float32)),
+                                      g.LineBasicMaterial(color=0x222222)))
     frames, _, rate = _frames(plan)
     data, gdata = robot.model.createData(), geom.createData()
     names = [viz.getViewerNodeName(o, pin.GeometryType.VISUAL) for o in geom.geometryObjects]
@@ -258,6 +262,37 @@ def _write_page(plan: PlanFile, robot: Robot, task: Any, geom: pin.GeometryModel
     with written(out, "--output") as tmp:
         tmp.write_text(window.html(title))
     return out
+
+
+SEGMENT_COLOURS = (0x1F77B4, 0xFF7F0E, 0x2CA02C, 0xD62728, 0x9467BD, 0x8C564B, 0xE377C2, 0x7F7F7F, 0xBCBD22,
+                   0x17BECF)  # matplotlib's tab10, in turn per segment
+SEGMENT_POINTS = 200  # the most points of one segment's line
+
+
+def _segment_lines(vis: Any, plan: PlanFile, robot: Robot) -> None:
+    """A program's task-frame path along its trajectory, one line per segment in its colour
+    (`path/<segment name>`), joint moves dashed in the viewer's legend sense: thinner lines."""
+    import meshcat.geometry as g
+
+    from planner.io.planfile import program_table
+
+    q = plan["trajectory/q"]
+    if not len(q):
+        q = plan["path/q"]
+    for i, row in enumerate(program_table(plan)):
+        lo, hi = row["trajectory_first"], row["trajectory_last"]
+        if lo < 0:
+            if row["path_first"] < 0:
+                continue
+            lo, hi, Q = row["path_first"], row["path_last"], plan["path/q"]
+        else:
+            Q = q
+        idx = np.unique(np.linspace(lo, hi, min(SEGMENT_POINTS, hi - lo + 1)).round().astype(int))
+        tip = np.array([robot.frame_placement(Q[k]).translation for k in idx])
+        vis["path"][f"{i:02d}_{row['name']}"].set_object(
+            g.Line(g.PointsGeometry(tip.T.astype(np.float32)),
+                   g.LineBasicMaterial(color=SEGMENT_COLOURS[i % len(SEGMENT_COLOURS)],
+                                       linewidth=1 if row["kind"] == "joint" else 3)))
 
 
 def _camera(vis: Any, points: np.ndarray) -> None:

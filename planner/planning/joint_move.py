@@ -2,9 +2,10 @@
 
 The straight line q(l) = q_a + l (q_b - q_a), l in [0, 1], is taken where it keeps the margin
 (less `tolerances.JOINT_MOVE_SLACK`) at every point `tolerances.JOINT_MOVE_STEP` apart in the
-largest joint. Otherwise OMPL's RRT-Connect plans in the box of the joint limits, every state
-and every motion between states checked with the plan's coal scene (`CollisionScene.keeps`) at
-the same resolution; OMPL's simplifier then shortcuts and smooths the path (B-spline
+largest joint. Otherwise OMPL's RRT-Connect plans in the box of the joint limits (a joint without limits: half a
+turn beyond the move's ends), every state
+and every motion between states checked with the plan's coal scene at the same resolution
+(in one batch per motion: `CollisionScene.keeps`); OMPL's simplifier then shortcuts and smooths the path (B-spline
 smoothing, which keeps it valid), and the result is checked again, densely, before it is
 returned. A move OMPL cannot solve within its time budget is a `JointMoveError` naming it.
 """
@@ -26,6 +27,7 @@ from planner.model.robots import Robot
 log = logging.getLogger(__name__)
 
 SEED = 20261222  # OMPL's random seed: a program plans the same moves every run
+COARSE = 8  # a motion's every COARSE-th configuration is checked before all of them
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,9 @@ def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_
     ou.setLogLevel(ou.LogLevel.LOG_WARN)
     ou.RNG.setSeed(SEED)
     n = robot.n
-    lo, hi = robot.bounds.lower, robot.bounds.upper
+    # the joint-limit box; a joint without limits may turn half a turn beyond its two ends
+    lo = np.maximum(robot.bounds.lower, np.minimum(q_a, q_b) - np.pi)
+    hi = np.minimum(robot.bounds.upper, np.maximum(q_a, q_b) + np.pi)
     space = ob.RealVectorStateSpace(n)
     bounds = ob.RealVectorBounds(n)
     for j in range(n):
@@ -101,12 +105,26 @@ def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_
     space.setBounds(bounds)
     setup = og.SimpleSetup(space)
 
-    def valid(state: Any) -> bool:
-        return bool(scene.keeps(np.array([state[j] for j in range(n)])[None], floor)[0])
+    def valid(state: Any) -> bool:  # one configuration: coal at once (the bounds pay off on batches)
+        q = np.array([state[j] for j in range(n)])[None]
+        return bool(scene.clearance(q, remembered=False).distance[0] >= floor)
+
+    class Motions(ob.MotionValidator):  # type: ignore[misc, name-defined]
+        """A motion's configurations `JOINT_MOVE_STEP` apart checked in one batch (its start is a
+        valid state already)."""
+
+        def checkMotion(self, s1: Any, s2: Any, *last: Any) -> bool:  # noqa: N802 - OMPL's name
+            if last:  # the variant that reports the last valid state: not used by RRT-Connect
+                return False
+            a, b = (np.array([s[j] for j in range(n)]) for s in (s1, s2))
+            Q = densified(np.vstack([a, b]), tolerances.JOINT_MOVE_STEP)[1:]
+            coarse = Q[COARSE - 1::COARSE]  # most motions tried are blocked: find out on a few first
+            return bool(scene.keeps(coarse, floor).all() and scene.keeps(Q, floor).all())
 
     setup.setStateValidityChecker(valid)
     info = setup.getSpaceInformation()
-    info.setStateValidityCheckingResolution(tolerances.JOINT_MOVE_STEP / float(space.getMaximumExtent()))
+    motions = Motions(info)
+    info.setMotionValidator(motions)
     start, goal = space.allocState(), space.allocState()
     for j in range(n):
         start[j], goal[j] = float(q_a[j]), float(q_b[j])
@@ -121,7 +139,7 @@ def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_
         waypoints = np.array([[s[j] for j in range(n)] for s in states])
         data["states"] = len(waypoints)
         del states
-    del setup, info, space, bounds, start, goal, solved, valid
+    del setup, info, motions, space, bounds, start, goal, solved, valid
     gc.collect()
     if not exact:
         raise JointMoveError(f"joint move {name}: OMPL's RRT-Connect found no path around the obstacles in "

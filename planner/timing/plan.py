@@ -6,6 +6,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.diagnostics import PlanResult
+from planner.task.problem import Problem
 from planner.task.timing_limits import timing_limits
 from planner.timing.path_law import path_timing
 from planner.timing.toppra_law import toppra_timing
@@ -33,16 +34,22 @@ def trajectory_dip(result: PlanResult, timed: TimedTrajectory | None) -> tuple[f
     return float(timed.clearance[k]), float(timed.t[k])
 
 
+def task_payload(pr: Problem) -> float:
+    """The point mass [kg] at the task frame the time law's dynamics carry: timing.payload, else
+    the payload_gravity criterion's mass, else none."""
+    if pr.task.timing.payload is not None:
+        return pr.task.timing.payload
+    return next((float(t.bound.criterion.values["mass"]) for lv in pr.levels for t in lv.objectives
+                 if t.bound.name == "payload_gravity"), 0.0)
+
+
 def _time_plan(result: PlanResult) -> TimedTrajectory | None:
     pr = result.problem
     tm = pr.task.timing
     limits = timing_limits(pr)
     if limits is None:
         return None
-    payload = tm.payload
-    if payload is None:
-        payload = next((float(t.bound.criterion.values["mass"]) for lv in pr.levels for t in lv.objectives
-                        if t.bound.name == "payload_gravity"), 0.0)
+    payload = task_payload(pr)
     if tm.method == "path":
         return path_timing(pr.robot, result.Q, pr.samples.t, limits, dt=tm.dt, payload=payload)
     return toppra_timing(pr.robot, result.Q, pr.samples.s, pr.samples.t, limits, dt=tm.dt, payload=payload,

@@ -6,8 +6,9 @@ segments joined by a blend share one (the tool passes the corner without stoppin
 joint move is one. Each stretch has the task's limits and its own speed: a Cartesian segment's
 `speed` is its feed (`timing.feed` on that stretch; the smallest of a blended stretch's), an
 approach's, retreat's or joint move's `speed` a TCP speed limit. The stretches' trajectories
-are joined end to start (the shared configuration once, times continued), and every sample of
-the result carries the index of the program segment it belongs to.
+are joined end to start (the shared configuration once, times continued; their clearances too,
+where measured), and every sample of the result carries the index of the program segment it
+belongs to.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from planner.task.problem import Problem
 from planner.task.program import Piece
 from planner.task.timing_limits import TimingLimits, timing_limits
 from planner.timing.path_law import path_timing
+from planner.timing.plan import task_payload
 from planner.timing.toppra_law import toppra_timing
 from planner.timing.trajectory import TimedTrajectory
 
@@ -70,7 +72,14 @@ def _time_group(result: PlanResult, pieces: tuple[Piece, ...], group: list[int],
     s_t = _path_parameter(timed, s, t)
     ends = np.array([pr.samples.s[pieces[g].last] for g in group])
     which = np.minimum(np.searchsorted(ends, s_t, side="left"), len(group) - 1)
+    _labelled(timed, " + ".join(pieces[g].name for g in group))
     return Stretch(timed, np.asarray([rows[group[k]] for k in which], dtype=np.int64))
+
+
+def _labelled(timed: TimedTrajectory, label: str) -> None:
+    """The time law's notes say which stretch they are of (their times count from its start)."""
+    timed.notes = [dataclasses.replace(n, text=f"{label}: {n.text}", data={**n.data, "stretch": label})
+                   for n in timed.notes]
 
 
 def _timed(pr: Problem, Q: np.ndarray, s: np.ndarray, t: np.ndarray, limits: TimingLimits | None
@@ -78,7 +87,7 @@ def _timed(pr: Problem, Q: np.ndarray, s: np.ndarray, t: np.ndarray, limits: Tim
     tm = pr.task.timing
     if limits is None:
         raise ValueError("a program's timing needs a time law (timing.method toppra or path)")
-    payload = tm.payload or 0.0
+    payload = task_payload(pr)
     if tm.method == "path":
         return path_timing(pr.robot, Q, t, limits, dt=tm.dt, payload=payload)
     return toppra_timing(pr.robot, Q, s, t, limits, dt=tm.dt, payload=payload, gridpoints=tm.gridpoints)
@@ -96,7 +105,7 @@ def _path_parameter(timed: TimedTrajectory, s: np.ndarray, t: np.ndarray) -> np.
     return np.interp(timed.t, ts, timed.grid_s)
 
 
-def time_joint_move(problem: Problem, Q: np.ndarray, speed: float | None, row: int) -> Stretch:
+def time_joint_move(problem: Problem, name: str, Q: np.ndarray, speed: float | None, row: int) -> Stretch:
     """A joint move's stretch: its configurations as a path parameterised by joint arc length."""
     steps = np.linalg.norm(np.diff(Q, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(steps)])
@@ -105,6 +114,7 @@ def time_joint_move(problem: Problem, Q: np.ndarray, speed: float | None, row: i
     if limits is not None:  # a feed is a process speed: not the free move's
         limits = dataclasses.replace(limits, frame=tuple((k, v) for k, v in limits.frame if k != "feed"))
     timed = _timed(problem, Q, s, s * max(problem.samples.t[-1] - problem.samples.t[0], 1.0), limits)
+    _labelled(timed, name)
     return Stretch(timed, np.full(len(timed.t), row, dtype=np.int64))
 
 
@@ -131,6 +141,7 @@ def joined(stretches: list[Stretch], base: TimingLimits) -> Stretch:
         for k, v in p.usage.items():
             usage[k] = max(usage.get(k, 0.0), v)
     notes: list[Note] = [n for p in parts for n in p.notes]
+    clearance = cat("clearance") if all(p.clearance is not None for p in parts) else None
     whole = TimedTrajectory(parts[0].method, np.concatenate(ts), cat("q"), cat("qd"), cat("qdd"), cat("tau"), base,
-                            usage, notes=notes, tcp_speed=cat("tcp_speed"), jerk=jerk)
+                            usage, notes=notes, clearance=clearance, tcp_speed=cat("tcp_speed"), jerk=jerk)
     return Stretch(whole, np.concatenate(rows))
