@@ -235,6 +235,14 @@ def check(task: Path) -> None:
     spec = pr.taskspace.spec
     rows = f"exact rows {spec.exact_labels}, tolerated {spec.tolerance.components}" if spec.tolerant and \
         spec.tolerance is not None else f"task rows {spec.labels}"
+    if rep.program is not None:
+        pg = rep.program
+        parts = [f"{p.name} ({p.kind}, {p.last - p.first + 1} samples)" for run in pg.runs for p in run.pieces]
+        moves = sum(1 for seg in pg.task.program or [] if seg.move is not None)
+        _echo(f"ok: program {pg.name}: robot {pr.robot.name} (n = {pr.n}), {rows} (m = {pr.m}, r = {pr.r}); "
+              f"{len(pg.runs)} runs, {moves} joint moves; {levels}\n  Cartesian segments: " + ", ".join(parts)
+              + "\n" + "\n".join(_derived(rep)))
+        return
     _echo(f"ok: {pr.name}: robot {pr.robot.name} (n = {pr.n}), {rows} "
           f"(m = {pr.m}, r = {pr.r}), {pr.samples.N} samples; {levels}\n" + "\n".join(_derived(rep)))
 
@@ -526,9 +534,10 @@ def results(problems: Path, output: Path, only: tuple[str, ...], no_batch: bool,
                                              "jerk limit) against plain TOPP-RA on the Panda and xArm7 tasks.")
 @click.option("--tolerance", is_flag=True, help="Also plan the tolerance tasks against their exact twins and "
                                                 "against sampling the region (several minutes).")
+@click.option("--program", is_flag=True, help="Also plan the weld job as one program against its seams alone.")
 @handle_errors
 def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Path | None, dp_grid: int,
-          end_to_end: bool, timing: bool, tolerance: bool) -> None:
+          end_to_end: bool, timing: bool, tolerance: bool, program: bool) -> None:
     """Benchmark redplan against gradient projection, per-sample SLSQP and a
     dynamic-programming reference on the same problems, in one process.
 
@@ -549,6 +558,10 @@ def bench(quick: bool, repeats: int | None, json_path: Path | None, md_path: Pat
         from planner.studies.tolerance_bench import run_tolerance_bench
 
         rep["tolerance"] = run_tolerance_bench(repeats or 3, progress=lambda s: log.info("bench: %s", s))
+    if program:
+        from planner.studies.program_bench import run_program_bench
+
+        rep["program"] = run_program_bench(repeats or 3, progress=lambda s: log.info("bench: %s", s))
     files = write_outputs(rep, json_path, md_path)
     if not files:
         _echo(markdown(rep))

@@ -27,6 +27,7 @@ from planner.model.robots import Robot
 log = logging.getLogger(__name__)
 
 SEED = 20261222  # OMPL's random seed: a program plans the same moves every run
+_SEEDED: list[bool] = []
 COARSE = 8  # a motion's every COARSE-th configuration is checked before all of them
 
 
@@ -92,7 +93,9 @@ def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_
         raise JointMoveError(f"joint move {name} needs a path around the obstacles, and OMPL is not installed "
                              "(pip install ompl)", segment=name) from None
     ou.setLogLevel(ou.LogLevel.LOG_WARN)
-    ou.RNG.setSeed(SEED)
+    if not _SEEDED:  # OMPL's seed is set once per process (later calls continue its sequence)
+        ou.RNG.setSeed(SEED)
+        _SEEDED.append(True)
     n = robot.n
     # the joint-limit box; a joint without limits may turn half a turn beyond its two ends
     lo = np.maximum(robot.bounds.lower, np.minimum(q_a, q_b) - np.pi)

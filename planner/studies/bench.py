@@ -299,6 +299,10 @@ def markdown(rep: dict[str, Any]) -> str:
         from planner.studies.tolerance_bench import tolerance_markdown
 
         lines += ["", tolerance_markdown(rep["tolerance"])]
+    if "program" in rep:
+        from planner.studies.program_bench import program_markdown
+
+        lines += ["", program_markdown(rep["program"])]
     return "\n".join(lines) + "\n"
 
 

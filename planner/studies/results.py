@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +22,10 @@ from planner.io.viewer import view_plan
 from planner.planning import plan
 from planner.studies.patent import markdown as patent_markdown
 from planner.studies.patent import patent_rows
+from planner.studies.program_results import plan_program_problem
+from planner.studies.result_rows import HEADER, ProblemRow, bound, sig
 from planner.studies.tolerance_study import exact_against_tolerant
-from planner.task.load import load_problem
+from planner.task.load import holds_program, load_problem
 
 log = logging.getLogger(__name__)
 
@@ -38,53 +39,6 @@ ROBOT_BATCH = ["gravity", "manipulability", "joint_limits"]
 MAX_COMMITTED_PAGE = 5 * 2**20  # bytes: larger viewer pages are regenerated, not committed
 RESULT_NOTES = (NoteKind.RESIDUAL_MISSED, NoteKind.BRANCH_SWITCH, NoteKind.STEP_WINDOWS, NoteKind.LIMIT_HELD,
                 NoteKind.OBSTACLE_HELD)
-
-
-@dataclass
-class ProblemRow:
-    group: str
-    name: str
-    robot: str
-    criteria: str
-    status: str
-    task_error: str
-    residual: str
-    duration: str
-    start: str
-    end: str
-    fallback: str
-    notes: list[str]
-    figure: str
-    page: str = ""  # the 3-D viewer page (redplan view)
-    page_bytes: int = 0
-    cyclic: str = "-"  # |q_N - q_0| of a closed path [rad]
-    integral: float = float("nan")  # the top criterion summed over the samples
-    obstacles: str = ""  # with an environment: the obstacle-free plan's clearance next to this plan's
-    tolerance: str = ""  # with a tolerance region: the exact plan's numbers next to this plan's
-
-    def cells(self) -> list[str]:
-        return [f"`{self.group}/{self.name}`", self.robot, self.criteria, self.status, self.task_error,
-                self.residual, self.duration, self.start, self.end, self.fallback, self.cyclic]
-
-
-HEADER = ["problem", "robot", "criteria (priority order)", "status", "task error", "residual", "duration [s]",
-          "criterion at start", "criterion at end", "fallback samples", "cyclic error [rad]"]
-
-
-def bound(x: float) -> str:
-    """A tiny value as a stable bound (< 1e-12, < 1e-10, ...) or with two digits."""
-    for b in (1e-12, 1e-10, 1e-9, 1e-8):
-        if x < b:
-            return f"< {b:.0e}"
-    return f"{x:.2g}"
-
-
-def sig(x: float, n: int = 5) -> str:
-    if abs(x) < 1e-12:  # zero up to rounding: print the bound, not the noise
-        return "< 1e-12"
-    # avoid -0 and rounding noise in the last digits
-    v = float(f"{x:.{n}g}")
-    return f"{v:.{n}g}"
 
 
 def plan_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
@@ -137,7 +91,7 @@ def _against_obstacle_free(task: Path, r: PlanResult) -> str:
 def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
                  progress: Callable[[str], None] | None = None) -> list[ProblemRow]:
     rows = []
-    for group in ("patent", "robots", "obstacles", "files", "tolerance"):
+    for group in ("patent", "robots", "obstacles", "files", "tolerance", "programs"):
         folder = problems / group
         for task in sorted(folder.glob("*.yaml")):
             if only and task.stem not in only:
@@ -145,7 +99,10 @@ def problem_rows(problems: Path, out: Path, only: Sequence[str] | None = None,
             if progress:
                 progress(f"{group}/{task.stem}")
             (out / group).mkdir(parents=True, exist_ok=True)
-            rows.append(plan_problem(task, out / group, group))
+            if holds_program(task):
+                rows.append(plan_program_problem(task, out / group, group))
+            else:
+                rows.append(plan_problem(task, out / group, group))
     return rows
 
 
@@ -213,6 +170,9 @@ def readme(rows: Sequence[ProblemRow], batches: dict[str, Path], out: Path = Pat
     parts += _compared(rows, "tolerance", "Tolerance regions: the plan inside its region, and exact",
                        "Each tolerance task planned as written and with its rows exact (`planner/studies/"
                        "tolerance_study.py`; both in process, the start searched afresh).")
+    parts += _compared(rows, "program", "Programs: a whole job as one plan",
+                       "Each program planned as one plan (`redplan plan`): its runs of Cartesian segments, its "
+                       "joint moves, one timed trajectory; clearance measured with coal at every trajectory sample.")
     parts += [""] + _patent_section(rows, out) + [
         "",
         "In the patent's case 3.2 the arm holds th3 = 90 deg until that becomes unreachable (t ~ 1.2 s); "

@@ -9,8 +9,9 @@ from pathlib import Path
 
 from planner.errors import InputError
 from planner.model.robots import Robot
-from planner.task.load import load_problem
+from planner.task.load import holds_program, load_problem, load_program
 from planner.task.problem import Problem
+from planner.task.program import Program
 from planner.task.timing_limits import TimingLimits, timing_limits
 
 
@@ -19,13 +20,20 @@ class CheckReport:
     """What `redplan check` derived from a task file: the problem, the limits its time law keeps,
     and the robot's collision geometry per link (names of its parts; empty for a robot with none)."""
 
-    problem: Problem
+    problem: Problem  # a program's: its first run's
     timing: TimingLimits | None
     geometry: dict[str, list[str]]
+    program: Program | None = None
 
 
 def check(task_path: str | Path) -> CheckReport:
     """Every validation `run` makes before planning, on a task file; raises as `run` would."""
+    if holds_program(task_path):
+        program = load_program(Path(task_path))
+        for run in program.runs:
+            timing_limits(run.problem)
+        first = program.first
+        return CheckReport(first, timing_limits(first), collision_parts(first.robot), program)
     problem = load_problem(Path(task_path))
     return CheckReport(problem, timing_limits(problem), collision_parts(problem.robot))
 

@@ -99,7 +99,7 @@ def _check_limits(program: Program, plan: PlanFile) -> None:
     robot = pr.robot
     d = plan.data
     Q, qd, qdd = d["trajectory/q"], d["trajectory/qd"], d["trajectory/qdd"]
-    assert np.all(Q >= robot.lower - 1e-9) and np.all(Q <= robot.upper + 1e-9)
+    assert np.all(robot.lower - 1e-9 <= Q) and np.all(robot.upper + 1e-9 >= Q)
     assert np.all(np.abs(qd) <= d["trajectory/velocity_limit"] * (1 + VERIFY))
     assert np.all(np.abs(qdd) <= d["trajectory/acceleration_limit"] * (1 + VERIFY))
     model = robot.model

@@ -17,7 +17,6 @@ from planner.errors import InputError
 from planner.io.planfile import program_table, read_plan
 from planner.planning.joint_move import densified, plan_joint_move
 from planner.task.load import load_program
-from planner.task.program import compose_run
 from planner.task.schema import parse_task
 from tests.programs.checks import check_program_plan, tcp_speed
 
@@ -211,8 +210,8 @@ def test_the_glue_bead_meets_the_program_conditions(glue):
         v = speed[r["trajectory_first"]: r["trajectory_last"] + 1]
         assert v.max() <= seg.speed * (1 + 1e-3), r["name"]
     # the blended corners are passed without stopping
-    first, second = rows[1], rows[2]
-    assert np.linalg.norm(glue["trajectory/qd"][first["trajectory_last"]]) > 1e-3
+    for corner in (rows[1], rows[2]):
+        assert np.linalg.norm(glue["trajectory/qd"][corner["trajectory_last"]]) > 1e-3
 
 
 @pytest.fixture(scope="module")
