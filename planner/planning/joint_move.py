@@ -82,22 +82,50 @@ def plan_joint_move(name: str, robot: Robot, scene: CollisionScene | None, margi
 
 def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_b: np.ndarray, budget: float,
           name: str) -> tuple[np.ndarray, dict[str, Any]]:
-    """RRT-Connect from q_a to q_b in the joint-limit box, then OMPL's simplifier: the waypoints
-    and the planner's numbers. Everything OMPL allocates is released before returning (its
-    Python bindings report objects still alive at exit)."""
+    """RRT-Connect from q_a to q_b, then OMPL's simplifier: the waypoints and the planner's
+    numbers. Everything OMPL allocates is released before returning (its Python bindings
+    report objects still alive at exit)."""
     try:
-        from ompl import base as ob
         from ompl import geometric as og
-        from ompl import util as ou
     except ImportError:
         raise JointMoveError(f"joint move {name} needs a path around the obstacles, and OMPL is not installed "
                              "(pip install ompl)", segment=name) from None
+    setup, keep = _setup(robot, scene, floor, q_a, q_b)
+    setup.setPlanner(og.RRTConnect(setup.getSpaceInformation()))
+    solved = setup.solve(float(budget))
+    exact = bool(solved) and setup.haveExactSolutionPath()
+    data: dict[str, Any] = {"planner": "RRTConnect", "time": float(setup.getLastPlanComputationTime())}
+    waypoints = np.zeros((0, robot.n))
+    if exact:
+        setup.simplifySolution(tolerances.JOINT_MOVE_SIMPLIFY)
+        states = setup.getSolutionPath().getStates()
+        waypoints = np.array([[s[j] for j in range(robot.n)] for s in states])
+        data["states"] = len(waypoints)
+        del states
+    del setup, keep, solved
+    gc.collect()
+    if not exact:
+        raise JointMoveError(f"joint move {name}: OMPL's RRT-Connect found no path around the obstacles in "
+                             f"{budget:g} s (raise the segment's time_budget, or move the obstacles or the "
+                             "segments it joins)", segment=name)
+    waypoints[0], waypoints[-1] = q_a, q_b
+    return waypoints, data
+
+
+def _setup(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_b: np.ndarray
+           ) -> tuple[Any, list[Any]]:
+    """OMPL's SimpleSetup of the move: the joint box (a joint without limits: half a turn beyond
+    the move's ends), states checked with coal, motions in batches (`CollisionScene.keeps`);
+    and the objects it refers to, kept alive with it."""
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
     ou.setLogLevel(ou.LogLevel.LOG_WARN)
     if not _SEEDED:  # OMPL's seed is set once per process (later calls continue its sequence)
         ou.RNG.setSeed(SEED)
         _SEEDED.append(True)
     n = robot.n
-    # the joint-limit box; a joint without limits may turn half a turn beyond its two ends
     lo = np.maximum(robot.bounds.lower, np.minimum(q_a, q_b) - np.pi)
     hi = np.minimum(robot.bounds.upper, np.maximum(q_a, q_b) + np.pi)
     space = ob.RealVectorStateSpace(n)
@@ -132,21 +160,4 @@ def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_
     for j in range(n):
         start[j], goal[j] = float(q_a[j]), float(q_b[j])
     setup.setStartAndGoalStates(start, goal)
-    setup.setPlanner(og.RRTConnect(info))
-    solved = setup.solve(float(budget))
-    exact = bool(solved) and setup.haveExactSolutionPath()
-    data: dict[str, Any] = {"planner": "RRTConnect", "time": float(setup.getLastPlanComputationTime())}
-    if exact:
-        setup.simplifySolution(tolerances.JOINT_MOVE_SIMPLIFY)
-        states = setup.getSolutionPath().getStates()
-        waypoints = np.array([[s[j] for j in range(n)] for s in states])
-        data["states"] = len(waypoints)
-        del states
-    del setup, info, motions, space, bounds, start, goal, solved, valid
-    gc.collect()
-    if not exact:
-        raise JointMoveError(f"joint move {name}: OMPL's RRT-Connect found no path around the obstacles in "
-                             f"{budget:g} s (raise the segment's time_budget, or move the obstacles or the "
-                             "segments it joins)", segment=name)
-    waypoints[0], waypoints[-1] = q_a, q_b
-    return waypoints, data
+    return setup, [space, bounds, info, motions, start, goal, valid]

@@ -289,21 +289,34 @@ def markdown(rep: dict[str, Any]) -> str:
                   "| N | redplan time [s] |", "|---|---|",
                   *[f"| {int(n)} | {t:.4g} |" for n, t in zip(s["N"], s["time_s"], strict=True)],
                   "", f"Fitted exponent (log time vs log N): **{s['exponent']:.3f}**."]
-    if "end_to_end" in rep:
-        lines += ["", end_to_end_markdown(rep["end_to_end"])]
-    if "timing_modes" in rep:
-        from planner.studies.timing_modes import timing_markdown
-
-        lines += ["", timing_markdown(rep["timing_modes"])]
-    if "tolerance" in rep:
-        from planner.studies.tolerance_bench import tolerance_markdown
-
-        lines += ["", tolerance_markdown(rep["tolerance"])]
-    if "program" in rep:
-        from planner.studies.program_bench import program_markdown
-
-        lines += ["", program_markdown(rep["program"])]
+    for key, section in _SECTIONS.items():
+        if key in rep:
+            lines += ["", section()(rep[key])]
     return "\n".join(lines) + "\n"
+
+
+def _timing_section() -> Callable[[Any], str]:
+    from planner.studies.timing_modes import timing_markdown
+
+    return timing_markdown
+
+
+def _tolerance_section() -> Callable[[Any], str]:
+    from planner.studies.tolerance_bench import tolerance_markdown
+
+    return tolerance_markdown
+
+
+def _program_section() -> Callable[[Any], str]:
+    from planner.studies.program_bench import program_markdown
+
+    return program_markdown
+
+
+# the optional parts of the report (key -> its markdown, imported where the part was measured)
+_SECTIONS: dict[str, Callable[[], Callable[[Any], str]]] = {
+    "end_to_end": lambda: end_to_end_markdown, "timing_modes": _timing_section, "tolerance": _tolerance_section,
+    "program": _program_section}
 
 
 def write_outputs(rep: dict[str, Any], json_path: Path | None, md_path: Path | None) -> list[Path]:
