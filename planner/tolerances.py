@@ -105,5 +105,6 @@ UNBOUNDED_SPEED = 1e12  # (1/s)^2: the bound on sd^2 a frame limit gives where t
 # ---- programs ---------------------------------------------------------------------------------
 JOIN = 1e-6  # m|rad: consecutive Cartesian segments of a program meet within this
 JOINT_MOVE_STEP = 0.01  # rad|m: a joint move is checked for clearance at least every this much of joint motion
+JOINT_MOVE_SEARCH_STEP = 0.04  # rad|m: the sampling-based planner's motions are checked this finely first
 JOINT_MOVE_SLACK = 1e-4  # m: a joint move's configurations keep the margin less this (its ends are planned at it)
 JOINT_MOVE_SIMPLIFY = 0.3  # s: OMPL's path simplification (shortcutting, smoothing) may take this long

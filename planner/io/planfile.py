@@ -211,7 +211,7 @@ def _check_program(p: PlanFile, N: int, K: int, bad: Any) -> None:
         used = a >= 0
         if np.any(a[used] > b[used]) or np.any(b[used] >= size) or np.any((a < 0) != (b < 0)) or np.any(a < -1):
             raise bad(f"datasets program/{lo}, program/{hi}: ranges outside the plan's {size} samples")
-        if np.any(np.diff(a[used]) < 0):
+        if np.any(a[used][1:] < b[used][:-1]):  # in order, neighbours sharing at most their join's sample
             raise bad(f"dataset program/{lo}: the segments are not in order")
 
 

@@ -2,12 +2,14 @@
 
 The straight line q(l) = q_a + l (q_b - q_a), l in [0, 1], is taken where it keeps the margin
 (less `tolerances.JOINT_MOVE_SLACK`) at every point `tolerances.JOINT_MOVE_STEP` apart in the
-largest joint. Otherwise OMPL's RRT-Connect plans in the box of the joint limits (a joint without limits: half a
-turn beyond the move's ends), every state
-and every motion between states checked with the plan's coal scene at the same resolution
-(in one batch per motion: `CollisionScene.keeps`); OMPL's simplifier then shortcuts and smooths the path (B-spline
-smoothing, which keeps it valid), and the result is checked again, densely, before it is
-returned. A move OMPL cannot solve within its time budget is a `JointMoveError` naming it.
+largest joint. Otherwise OMPL's RRT-Connect plans in the box of the joint limits (at most half
+a turn beyond the move's ends), every state checked with the plan's coal scene and every
+motion between states at points `tolerances.JOINT_MOVE_SEARCH_STEP` apart (in one batch per
+motion: `CollisionScene.keeps`); OMPL's simplifier then shortcuts and smooths the path
+(B-spline smoothing, which keeps it valid). The result is checked again at points
+`JOINT_MOVE_STEP` apart; where it comes inside the margin between the planner's checks, the
+move is planned again with its motions checked that finely. A move OMPL cannot solve within
+its time budget is a `JointMoveError` naming it.
 """
 
 from __future__ import annotations
@@ -70,10 +72,16 @@ def plan_joint_move(name: str, robot: Robot, scene: CollisionScene | None, margi
                                  f"environment.margin {margin:g} m", segment=name)
     blocked = float(scene.clearance(line).distance.min())
     log.info("joint move %s: the straight line comes to %.4g m; planning around the obstacles", name, blocked)
-    waypoints, data = _ompl(robot, scene, floor, q_a, q_b, budget, name)
-    Q = densified(waypoints, tolerances.JOINT_MOVE_STEP)
-    ok = scene.keeps(Q, floor)
-    if not ok.all():  # OMPL checks its motions at the same resolution; said rather than assumed
+    for step in (tolerances.JOINT_MOVE_SEARCH_STEP, tolerances.JOINT_MOVE_STEP):
+        waypoints, data = _ompl(robot, scene, floor, q_a, q_b, budget, name, step)
+        Q = densified(waypoints, tolerances.JOINT_MOVE_STEP)
+        ok = scene.keeps(Q, floor)
+        if ok.all():
+            break
+        log.info("joint move %s: the path planned with motions checked every %g comes inside the margin at %d of %d "
+                 "configurations; planning with motions checked every %g", name, step, int((~ok).sum()), len(Q),
+                 tolerances.JOINT_MOVE_STEP)
+    if not ok.all():  # OMPL checked its motions at this resolution; said rather than assumed
         raise JointMoveError(f"joint move {name}: the planned path comes inside the margin at "
                              f"{int((~ok).sum())} of {len(Q)} checked configurations", segment=name)
     data["straight_clearance"] = blocked
@@ -81,7 +89,7 @@ def plan_joint_move(name: str, robot: Robot, scene: CollisionScene | None, margi
 
 
 def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_b: np.ndarray, budget: float,
-          name: str) -> tuple[np.ndarray, dict[str, Any]]:
+          name: str, step: float) -> tuple[np.ndarray, dict[str, Any]]:
     """RRT-Connect from q_a to q_b, then OMPL's simplifier: the waypoints and the planner's
     numbers. Everything OMPL allocates is released before returning (its Python bindings
     report objects still alive at exit)."""
@@ -90,7 +98,7 @@ def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_
     except ImportError:
         raise JointMoveError(f"joint move {name} needs a path around the obstacles, and OMPL is not installed "
                              "(pip install ompl)", segment=name) from None
-    setup, keep = _setup(robot, scene, floor, q_a, q_b)
+    setup, keep = _setup(robot, scene, floor, q_a, q_b, step)
     setup.setPlanner(og.RRTConnect(setup.getSpaceInformation()))
     solved = setup.solve(float(budget))
     exact = bool(solved) and setup.haveExactSolutionPath()
@@ -112,11 +120,11 @@ def _ompl(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_
     return waypoints, data
 
 
-def _setup(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_b: np.ndarray
+def _setup(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q_b: np.ndarray, step: float
            ) -> tuple[Any, list[Any]]:
-    """OMPL's SimpleSetup of the move: the joint box (a joint without limits: half a turn beyond
-    the move's ends), states checked with coal, motions in batches (`CollisionScene.keeps`);
-    and the objects it refers to, kept alive with it."""
+    """OMPL's SimpleSetup of the move: the joint box (within the limits, at most half a turn
+    beyond the move's ends), states checked with coal, motions `step` apart in batches
+    (`CollisionScene.keeps`); and the objects it refers to, kept alive with it."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -141,14 +149,14 @@ def _setup(robot: Robot, scene: CollisionScene, floor: float, q_a: np.ndarray, q
         return bool(scene.clearance(q, remembered=False).distance[0] >= floor)
 
     class Motions(ob.MotionValidator):  # type: ignore[misc, name-defined]
-        """A motion's configurations `JOINT_MOVE_STEP` apart checked in one batch (its start is a
-        valid state already)."""
+        """A motion's configurations `step` apart checked in one batch (its start is a valid state
+        already)."""
 
         def checkMotion(self, s1: Any, s2: Any, *last: Any) -> bool:  # noqa: N802 - OMPL's name
             if last:  # the variant that reports the last valid state: not used by RRT-Connect
                 return False
             a, b = (np.array([s[j] for j in range(n)]) for s in (s1, s2))
-            Q = densified(np.vstack([a, b]), tolerances.JOINT_MOVE_STEP)[1:]
+            Q = densified(np.vstack([a, b]), step)[1:]
             coarse = Q[COARSE - 1::COARSE]  # most motions tried are blocked: find out on a few first
             return bool(scene.keeps(coarse, floor).all() and scene.keeps(Q, floor).all())
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planner import tolerances
 from planner.diagnostics import Note, NoteKind, PlanResult
 from planner.planning.joint_move import JointPath, plan_joint_move
 from planner.task.program import JointMove, Program, Run
@@ -97,6 +98,30 @@ def move_notes(moves: list[JointPath]) -> list[Note]:
         out.append(Note(NoteKind.JOINT_MOVE, f"joint move {m.name}: {said}{clear}", (),
                         {"segment": m.name, "how": m.how, "clearance": m.clearance, **m.data}))
     return out
+
+
+def on_nearest_turns(result: PlanResult, near: np.ndarray) -> PlanResult:
+    """The plan moved by whole turns, joint by joint, to start nearest `near` (where a joint move
+    to it begins): for revolute joints whose limits leave room for it along the whole plan and
+    which no limit holds, and only where every criterion's values stay the same (a criterion of
+    the joint angles themselves, such as joint_limits, keeps the plan as it is)."""
+    pr, Q = result.problem, result.Q
+    robot = pr.robot
+    shift = np.zeros(robot.n)
+    for j in robot.joints:
+        i = j.idx_v
+        turns = np.round((near[i] - Q[0, i]) / (2 * np.pi))
+        moved = Q[:, i] + 2 * np.pi * turns
+        if j.kind == "prismatic" or turns == 0 or result.active_limits[:, i].any():
+            continue
+        if np.all(moved >= robot.lower[i]) and np.all(moved <= robot.upper[i]):
+            shift[i] = 2 * np.pi * turns
+    if not shift.any():
+        return result
+    moved_Q = Q + shift
+    same = all(np.allclose(t.bound.values(moved_Q), t.bound.values(Q), rtol=tolerances.SAME_OPTIMUM_RTOL,
+                           atol=tolerances.TINY) for t in pr.terms)
+    return dataclasses.replace(result, Q=moved_Q) if same else result
 
 
 def shifted(note: Note, offset: int) -> Note:

@@ -259,3 +259,49 @@ def test_a_programs_exports_carry_its_segments(weld, tmp_path):
 
     with Reader(tmp_path / "bag") as r:
         assert "/program/segment" in {c.topic for c in r.connections}
+
+
+# ---- a program's plan file, damaged ---------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def around_plan(tmp_path_factory):
+    _, out = _plan(tmp_path_factory.mktemp("around"), AROUND)
+    return out
+
+
+def _edit(src: Path, dst: Path, edit) -> Path:
+    import h5py
+
+    dst.write_bytes(src.read_bytes())
+    with h5py.File(dst, "r+") as f:
+        edit(f)
+    return dst
+
+
+@pytest.mark.parametrize(("edit", "words"), [
+    (lambda f: f["program/trajectory_last"].__setitem__(0, 10**7), "program/trajectory_first"),
+    (lambda f: f["program/path_first"].__setitem__(2, 0), "not in order"),
+    (lambda f: f.__delitem__("program/kind"), "lacks kind"),
+    (lambda f: f["program/name"].__setitem__(0, "renamed"), "content_sha256"),
+], ids=["range beyond the trajectory", "rows out of order", "a column missing", "a name edited"])
+def test_a_damaged_program_table_is_exit_2_naming_it(around_plan, tmp_path, edit, words):
+    p = _edit(around_plan, tmp_path / "p.h5", edit)
+    res = CliRunner().invoke(cli, ["export", str(p), "-o", str(tmp_path / "out.csv")])
+    assert res.exit_code == 2 and words in res.output, res.output
+    assert "Traceback" not in res.output and not (tmp_path / "out.csv").exists()
+
+
+@pytest.mark.parametrize(("criterion", "moved"), [("gravity", True), ("posture", False)])
+def test_a_run_after_a_joint_move_starts_on_the_turns_nearest_the_move(criterion, moved):
+    from planner.planning import plan
+    from planner.planning.program import on_nearest_turns
+
+    program = load_program_from({**AROUND, "redundancy": {"tasks": [{"criterion": criterion}]}})
+    result = plan(program.runs[1].problem)
+    near = result.Q[0] + np.array([2 * np.pi, -4 * np.pi, 0.1])
+    out = on_nearest_turns(result, near)
+    if moved:  # whole turns on the first two joints, none on the third (0.1 rad is not a turn)
+        assert np.allclose(out.Q - result.Q, [2 * np.pi, -4 * np.pi, 0.0], atol=1e-12)
+        top = result.problem.levels[0].first
+        assert np.allclose(top.values(out.Q), top.values(result.Q), rtol=1e-12)
+    else:  # a criterion of the angles themselves: the plan stays as it is
+        assert out is result
