@@ -27,7 +27,7 @@ from planner.errors import ClearanceError
 from planner.io.destination import check_destination
 from planner.io.program_file import write_program
 from planner.planning import plan
-from planner.planning.program import ProgramPlan, move_notes, on_nearest_turns, plan_moves, shifted, table
+from planner.planning.program import ProgramPlan, move_notes, plan_moves, shifted, table
 from planner.task.problem import Problem
 from planner.task.program import JointMove, Program, Run
 from planner.timing import TimedTrajectory, timing_limits
@@ -51,18 +51,19 @@ def plan_and_time_program(program: Program, *, progress: Progress | None = None,
                           ) -> tuple[ProgramPlan, TimedTrajectory | None, np.ndarray | None]:
     """The planned program, its one trajectory and the table row of each trajectory sample."""
     runs, results, run_stretches = [], [], []
-    end, after_optimal = program.q_initial, False  # where the part before the next run ends
-    for part in program.parts:
-        if isinstance(part, JointMove):
-            end, after_optimal = (part.to, False) if part.to is not None else (end, True)
-            continue
-        run, result, stretches = _plan_run(part, progress, verbose, end if after_optimal else None)
+    for run in program.runs:
+        run, result, stretches = _plan_run(run, progress, verbose)
         runs.append(run)
         results.append(result)
         run_stretches.append(stretches)
-        end, after_optimal = result.Q[-1], False
     rows = table(program, runs)
-    moves = plan_moves(program, runs, results)
+    moves, taken = plan_moves(program, runs, results)
+    for k, (before, after) in enumerate(zip(results, taken, strict=True)):
+        if after is not before:  # whole turns: the same poses, velocities, torques and clearances
+            turns = after.Q[0] - before.Q[0]
+            for st in run_stretches[k]:
+                st.timed.q = st.timed.q + turns
+    results = taken
     offsets = [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in runs[:-1]])]
     notes = [shifted(n, off) for res, off in zip(results, offsets, strict=True) for n in res.notes]
     planned = ProgramPlan(program, runs, results, moves, rows, notes + move_notes(moves))
@@ -73,17 +74,12 @@ def plan_and_time_program(program: Program, *, progress: Progress | None = None,
     return planned, timed, which
 
 
-def _plan_run(run: Run, progress: Progress | None, verbose: bool, near: np.ndarray | None
-              ) -> tuple[Run, PlanResult, list[Stretch]]:
+def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, PlanResult, list[Stretch]]:
     """The run planned and its stretches timed (rows: the run's piece indices), with up to
-    `REFINEMENTS` halvings of its sample intervals where the trajectory needs them; a run that
-    starts at its optimal start after a joint move is on the joints' turns nearest `near`, where
-    that move begins (`on_nearest_turns`)."""
+    `REFINEMENTS` halvings of its sample intervals where the trajectory needs them."""
     refined: list[Note] = []
     for attempt in range(REFINEMENTS + 1):
         result = plan(run.problem, progress=progress, verbose=verbose)
-        if near is not None:
-            result = on_nearest_turns(result, near)
         result = dataclasses.replace(result, notes=[*result.notes, *refined])
         if timing_limits(run.problem) is None:
             return run, result, []

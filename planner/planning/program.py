@@ -20,6 +20,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind, PlanResult
+from planner.errors import JointMoveError
 from planner.planning.joint_move import JointPath, plan_joint_move
 from planner.task.program import JointMove, Program, Run
 
@@ -53,10 +54,15 @@ class ProgramPlan:
         return [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in self.runs[:-1]])]
 
 
-def plan_moves(program: Program, runs: list[Run], results: list[PlanResult]) -> list[JointPath]:
-    """Every joint move, from where the part before it ends to where the part after it begins."""
+def plan_moves(program: Program, runs: list[Run], results: list[PlanResult]
+               ) -> tuple[list[JointPath], list[PlanResult]]:
+    """Every joint move, from where the part before it ends to where the part after it begins,
+    and the runs' plans as the moves took them: a run at its optimal start after a move is
+    taken on the joints' turns nearest the move's start where a move there is found
+    (`on_nearest_turns`), else as planned."""
     moves: list[JointPath] = []
     first = runs[0].problem
+    results = list(results)
     q_end = program.q_initial
     k = 0  # runs passed
     for part in program.parts:
@@ -65,11 +71,25 @@ def plan_moves(program: Program, runs: list[Run], results: list[PlanResult]) -> 
             k += 1
             continue
         assert q_end is not None  # a program starts from initial.angles before a joint move
-        q_to = part.to if part.to is not None else results[k].Q[0]
-        moves.append(plan_joint_move(part.name, first.robot, first.scene, first.margin, q_end, q_to,
-                                     part.time_budget))
-        q_end = q_to
-    return moves
+        if part.to is not None:
+            moves.append(plan_joint_move(part.name, first.robot, first.scene, first.margin, q_end, part.to,
+                                         part.time_budget))
+            q_end = part.to
+            continue
+        near = on_nearest_turns(results[k], q_end)
+        candidates = [near, results[k]] if near is not results[k] else [results[k]]
+        for i, candidate in enumerate(candidates):
+            try:
+                moves.append(plan_joint_move(part.name, first.robot, first.scene, first.margin, q_end,
+                                             candidate.Q[0], part.time_budget))
+            except JointMoveError:
+                if i + 1 == len(candidates):
+                    raise
+                continue
+            results[k] = candidate
+            break
+        q_end = results[k].Q[0]
+    return moves, results
 
 
 def table(program: Program, runs: list[Run]) -> list[Row]:
