@@ -67,7 +67,7 @@ def plan_and_time_program(program: Program, *, progress: Progress | None = None,
     offsets = [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in runs[:-1]])]
     notes = [shifted(n, off) for res, off in zip(results, offsets, strict=True) for n in res.notes]
     planned = ProgramPlan(program, runs, results, moves, rows, notes + move_notes(moves))
-    if timing_limits(runs[0].problem) is None:
+    if _timed_problem(runs) is None:
         return planned, None, None
     timed, which = _timed(planned, run_stretches)
     _check_clearance(planned, timed, which)
@@ -81,7 +81,7 @@ def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, 
     for attempt in range(REFINEMENTS + 1):
         result = plan(run.problem, progress=progress, verbose=verbose)
         result = dataclasses.replace(result, notes=[*result.notes, *refined])
-        if timing_limits(run.problem) is None:
+        if timing_limits(run.problem) is None:  # no time law, or a point alone
             return run, result, []
         stretches = stretches_of_run(result, run.pieces, list(range(len(run.pieces))))
         _measure(run.problem, stretches)
@@ -100,7 +100,8 @@ def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, 
 def _timed(planned: ProgramPlan, run_stretches: list[list[Stretch]]) -> tuple[TimedTrajectory, np.ndarray]:
     """The program's stretches in order, joined; the table row of every sample (the table lists
     each run's pieces, then each joint move, in the program's order)."""
-    problem = planned.runs[0].problem
+    problem = _timed_problem(planned.runs)
+    assert problem is not None
     stretches: list[Stretch] = []
     row = k = m = 0
     for part in planned.program.parts:
@@ -115,6 +116,12 @@ def _timed(planned: ProgramPlan, run_stretches: list[list[Stretch]]) -> tuple[Ti
     assert limits is not None
     whole = joined(stretches, limits)
     return whole.timed, whole.rows
+
+
+def _timed_problem(runs: list[Run]) -> Problem | None:
+    """A run's problem whose time law the program's stretches keep (every run's is the task's;
+    a point alone has none), None where the program is not timed."""
+    return next((r.problem for r in runs if timing_limits(r.problem) is not None), None)
 
 
 def _measure(problem: Problem, stretches: list[Stretch]) -> None:

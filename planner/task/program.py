@@ -160,9 +160,10 @@ def _check_segments(task: TaskFile, segments: list[Segment]) -> None:
             if getattr(p, key) != getattr(ref, key):
                 raise InputError(f"every Cartesian segment of a program tracks the same rows: {key} differs from the "
                                  f"first segment's ({getattr(ref, key)})", field=f"program[{i}].path.{key}")
-        if p.repeat != 1 or p.kind == "point":
-            raise InputError("a program's segments are paths run once (no repeat, no point)",
-                             field=f"program[{i}].path")
+        if p.repeat != 1:
+            raise InputError("a program's segments are paths run once (no repeat)", field=f"program[{i}].path.repeat")
+        if p.kind == "point" and seg.blend > 0:
+            raise InputError("a point is reached at rest: it takes no blend", field=f"program[{i}].blend")
         if seg.blend > 0 and (seg.retreat is not None or nxt is None or nxt.path is None or nxt.approach is not None):
             raise InputError("a blend joins this segment to the next Cartesian one without stopping: it needs one "
                              "next, and no retreat or approach between them", field=f"program[{i}].blend")
@@ -313,7 +314,7 @@ def _concatenate(parts: list[tuple[str, str, int, PathSamples, float | None, flo
     t_end, N = 0.0, 0
     for j, (name, kind, index, smp, speed, blend) in enumerate(parts):
         if j:
-            _check_meets(arrays[-1], smp, name, index)
+            _check_meets(parts[j - 1][3], smp, name, index)
         shifted = replace(smp, t=smp.t - smp.t[0] + (t_end if j else smp.t[0]))
         first = max(N - 1, 0)
         arrays.append(shifted if not j else shifted.take(slice(1, None)))
@@ -329,7 +330,8 @@ def _concatenate(parts: list[tuple[str, str, int, PathSamples, float | None, flo
             floor = max(piece.first, pieces[j - 1].blend_last + 1 if j else 0)
             whole, pieces[j] = blend_corner(whole, piece, floor, pieces[j + 1].last)
     t = whole.t
-    return replace(whole, s=(t - t[0]) / (t[-1] - t[0])), pieces
+    span = t[-1] - t[0]
+    return replace(whole, s=(t - t[0]) / span if span > 0 else np.zeros_like(t)), pieces
 
 
 def _stack(xs: list[np.ndarray | None]) -> np.ndarray | None:

@@ -1,6 +1,7 @@
 """A program's timing: one trajectory for the whole job.
 
-The program is cut into *stretches* timed one after the other, each at rest at both ends:
+The program is cut into *stretches* timed one after the other, each at rest at both ends
+(a point segment is where its neighbours meet, at rest; alone in its run it has no stretch):
 a run's segments joined without a blend are separate stretches (the tool stops at the join),
 segments joined by a blend share one (the tool passes the corner without stopping), and every
 joint move is one. Each stretch has the task's limits and its own speed: a Cartesian segment's
@@ -46,7 +47,8 @@ def stretches_of_run(result: PlanResult, pieces: tuple[Piece, ...], rows: list[i
         if piece.blend > 0 and i + 1 < len(pieces):
             continue
         group = list(range(start, i + 1))
-        out.append(_time_group(result, pieces, group, rows))
+        if pieces[group[-1]].last > pieces[group[0]].first:  # a point alone is the join of its neighbours
+            out.append(_time_group(result, pieces, group, rows))
         start = i + 1
     return out
 

@@ -28,8 +28,9 @@ def line_targets(program: Program, plan: PlanFile) -> dict[str, tuple[np.ndarray
             continue
         seg = task.program[row["segment"]]
         p = seg.path
-        start, end = np.array(p.line.start), np.array(p.line.end)
-        d = np.array(p.direction) if p.direction is not None else np.zeros(len(start))
+        start, end = (np.array(p.point), np.array(p.point)) if p.point is not None else \
+            (np.array(p.line.start), np.array(p.line.end))
+        d = _tool_axis(p, len(start))
         n = row["path_last"] - row["path_first"] + 1
         u = np.linspace(0, 1, n)[:, None]
         if row["kind"] == "path":
@@ -41,6 +42,15 @@ def line_targets(program: Program, plan: PlanFile) -> dict[str, tuple[np.ndarray
             far = end - seg.retreat * d
             out[row["name"]] = (end + u * (far - end), 0.0)
     return out
+
+
+def _tool_axis(p, size: int) -> np.ndarray:
+    """The target direction of the task frame's z axis: `direction`, or R_d's z column from `rpy`."""
+    if p.direction is not None:
+        return np.array(p.direction)
+    if p.rpy is not None:
+        return pin.rpy.rpyToMatrix(*np.radians(p.rpy))[:, 2]
+    return np.zeros(size)
 
 
 def check_program_plan(task_file: Path, plan: PlanFile) -> dict[str, float]:
@@ -67,9 +77,9 @@ def check_program_plan(task_file: Path, plan: PlanFile) -> dict[str, float]:
                 assert np.linalg.norm(got - near[0][0]) <= near[0][1] + TASK, (row["name"], j)
             else:
                 worst = max(worst, float(np.linalg.norm(got - want[j])))
-            direction = program.task.program[row["segment"]].path.direction
-            if direction is not None:
-                assert np.linalg.norm(M.rotation[:, 2] - np.asarray(direction)) <= TASK or near
+            path = program.task.program[row["segment"]].path
+            if path.direction is not None or path.rpy is not None:
+                assert np.linalg.norm(M.rotation[:, 2] - _tool_axis(path, 3)) <= 1e-8 or near
     assert worst <= TASK, worst
     _check_joins(plan, rows)
     _check_limits(program, plan)
@@ -83,7 +93,8 @@ def _check_joins(plan: PlanFile, rows: list[dict]) -> None:
     dt = np.diff(plan["trajectory/t"])
     steps = np.abs(np.diff(Q, axis=0)).max(axis=1)
     assert np.all(steps <= np.abs(qd).max() * dt * 1.01 + 1e-12)  # continuous: no jump between samples
-    for a, b in zip(rows[:-1], rows[1:], strict=True):
+    timed = [r for r in rows if r["trajectory_first"] >= 0]  # a point is where its neighbours meet
+    for a, b in zip(timed[:-1], timed[1:], strict=True):
         assert b["trajectory_first"] == a["trajectory_last"] + 1
         if a["kind"] != "joint" and a["path_last"] >= 0:
             blended = b["kind"] == "path" and a["kind"] == "path" and b["path_first"] == a["path_last"]

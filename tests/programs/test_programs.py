@@ -305,3 +305,17 @@ def test_a_run_after_a_joint_move_starts_on_the_turns_nearest_the_move(criterion
         assert np.allclose(top.values(out.Q), top.values(result.Q), rtol=1e-12)
     else:  # a criterion of the angles themselves: the plan stays as it is
         assert out is result
+
+
+@pytest.mark.robots
+def test_pick_and_place_reaches_its_points_at_rest(tmp_path):
+    task = PROGRAMS / "panda_pick_place.yaml"
+    res = CliRunner().invoke(cli, ["plan", str(task), "-o", str(tmp_path / "pp.h5")])
+    assert res.exit_code == 0, res.output
+    plan = read_plan(tmp_path / "pp.h5")
+    check_program_plan(task, plan)
+    rows = {r["name"]: r for r in program_table(plan)}
+    for point in ("pick", "place"):
+        assert rows[point]["path_first"] == rows[point]["path_last"] == rows[f"{point}.approach"]["path_last"]
+        k = rows[f"{point}.approach"]["trajectory_last"]
+        assert np.abs(plan["trajectory/qd"][k]).max() <= 1e-9
