@@ -319,3 +319,15 @@ def test_pick_and_place_reaches_its_points_at_rest(tmp_path):
         assert rows[point]["path_first"] == rows[point]["path_last"] == rows[f"{point}.approach"]["path_last"]
         k = rows[f"{point}.approach"]["trajectory_last"]
         assert np.abs(plan["trajectory/qd"][k]).max() <= 1e-9
+
+
+def test_a_programs_page_draws_each_segment_in_its_colour(around_plan, tmp_path):
+    res = CliRunner().invoke(cli, ["view", str(around_plan), "-o", str(tmp_path / "p.html")])
+    assert res.exit_code == 0, res.output
+    import base64
+    import re
+
+    page = (tmp_path / "p.html").read_text()
+    commands = b"".join(base64.b64decode(m) for m in re.findall(r"atob\('([A-Za-z0-9+/=]+)'\)", page))
+    for name in (b"path/00_upper", b"path/01_over", b"path/02_lower"):
+        assert name in commands
