@@ -63,7 +63,7 @@ from planner.studies.e2e_references import (
     summed_cost,
     sweep_reference,
 )
-from planner.task.load import load_problem
+from planner.task.load import holds_program, load_problem
 from planner.task.schema import TaskEntry, TaskFile
 from planner.timing import time_plan
 
@@ -307,6 +307,8 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
     out["process"] = _processes()
     out["panda"] = _panda(say)
     for task in sorted((ROOT / "problems").glob("*/*.yaml")):
+        if holds_program(task):  # a program's runs each search their own start
+            continue
         say(f"start search: {task.stem}")
         found = _start_search(task)
         if found is not None:

@@ -34,7 +34,8 @@ def plan_program_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
     clear = f"; smallest clearance along the whole trajectory {float(tm.clearance.min()):.4g} m for a margin of " \
             f"{first.margin:g} m" if tm is not None and tm.clearance is not None else ""
     blends = [p.name for run in pl.runs for p in run.pieces if p.blend > 0]
-    sentence = (f"{len(pl.rows)} segments, {len(pl.runs)} runs each planned as one path"
+    runs = f"{len(pl.runs)} runs, each planned as one path" if len(pl.runs) > 1 else "one run, planned as one path"
+    sentence = (f"{len(pl.rows)} segments in {runs}"
                 + (f", blended out of {', '.join(blends)}" if blends else "")
                 + (f"; joint moves around the obstacles by RRT-Connect: {', '.join(planned)}" if planned else "")
                 + (f"; straight in joint space: {', '.join(straight)}" if straight else "") + clear)
