@@ -46,6 +46,8 @@ from planner.solve.formulation import Formulation
 log = logging.getLogger(__name__)
 
 FALLBACK_WEIGHT = 1e3
+CLEARANCE_NLP_BUDGET = 5.0  # s: Ipopt's wall time for one solve of an NLP with clearance rows
+OVER_BUDGET = "Maximum_WallTime_Exceeded"  # Ipopt's status when it stopped at the budget
 
 
 @dataclass
@@ -196,6 +198,8 @@ def build_nlp(form: Formulation, N: int, *, method: str = "stationarity", verbos
     opts = _ipopt_options(verbose)
     if clearance is not None or region is not None:
         opts = {**opts, "ipopt.mu_init": 1e-1, "ipopt.warm_start_init_point": "no"}
+    if clearance is not None:  # a branch that cannot keep the margin: given up within the budget
+        opts = {**opts, "ipopt.max_wall_time": CLEARANCE_NLP_BUDGET}
     name = "whole_path" + ("_clear" if clearance is not None else "") + ("_region" if region is not None else "")
     solver = compiled_nlpsol(name, "ipopt", nlp, opts, pieces=graph)
     out = WholePathNLP(form, N, method, nlp, solver, int(x.shape[0]), int(g.shape[0]), n_rows,
@@ -412,8 +416,10 @@ def build_window_nlp(form: Formulation, M: int, *, verbose: bool = False,
     # the start holds the continuation's jumps, far from the window's optimum: a larger initial
     # barrier parameter than the whole-path NLP's (started next to its optimum) suits it
     name = "window" + ("_clear" if clearance is not None else "") + ("_region" if region is not None else "")
-    solver = compiled_nlpsol(name, "ipopt", nlp,
-                             {**_ipopt_options(verbose), "ipopt.mu_init": tolerances.WINDOW_MU_INIT}, pieces=graph)
+    opts = {**_ipopt_options(verbose), "ipopt.mu_init": tolerances.WINDOW_MU_INIT}
+    if clearance is not None:  # a branch that cannot keep the margin: given up within the budget
+        opts["ipopt.max_wall_time"] = CLEARANCE_NLP_BUDGET
+    solver = compiled_nlpsol(name, "ipopt", nlp, opts, pieces=graph)
     out = WindowNLP(form, M, solver, int(x.shape[0]), int(g.shape[0]), n_rows, time.perf_counter() - t0, n_clear,
                     box_of(form, inequalities), int(region.size1_out(0)) if region is not None else 0)
     log.debug("built window NLP over %d samples in %.3f s", M, out.build_time)

@@ -8,6 +8,8 @@ import numpy as np
 
 from planner.studies.endtoend import BATCH_CRITERIA, DENSE, PANDA_SAMPLES, WITHIN_REFERENCE
 
+FAIL_WITHIN = 10.0  # s: a failing obstacle task says so within this (issue 34)
+
 
 def _no_worse(a: float, b: float) -> bool:
     """a at most b, within the tolerance that makes two optima the same."""
@@ -16,7 +18,20 @@ def _no_worse(a: float, b: float) -> bool:
 
 def targets(e2e: dict[str, Any]) -> list[tuple[str, str, bool]]:
     """(target, measured, met) for issue 18's targets that this benchmark measures."""
-    return [*_process_targets(e2e), *_start_targets(e2e), *_collision_targets(e2e), *_panda_targets(e2e)]
+    return [*_process_targets(e2e), *_start_targets(e2e), *_collision_targets(e2e), *_panda_targets(e2e),
+            *_failing_targets(e2e)]
+
+
+def _failing_targets(e2e: dict[str, Any]) -> Rows:
+    """(issue 34) a failing obstacle task ends within 10 s, exit 1, naming the link and the obstacle."""
+    f = e2e.get("failing")
+    if not f:
+        return []
+    ok = f["seconds"] <= FAIL_WITHIN and f["exit"] == 1 and f["evidence"]
+    return [(f"(issue 34) a failing obstacle task (the Panda post task, the post across the forearm) fails within "
+             f"{FAIL_WITHIN:g} s with the evidence (whole process)",
+             f"{f['seconds']:.3g} s, exit {f['exit']}, " + ("names the link, the post and the samples" if f["evidence"]
+                                                           else "without the evidence"), ok)]
 
 
 Rows = list[tuple[str, str, bool]]

@@ -7,7 +7,8 @@
 - whole processes: `redplan check` and `redplan plan` of case 3.2 with a warm
   compile cache and with an empty one, against a bare
   `python -c "import casadi, pinocchio"`; `redplan plan` of every problem in
-  problems/robots with a warm cache and an empty one;
+  problems/robots with a warm cache and an empty one; `redplan plan` of the Panda post
+  task with a post across the forearm (`BLOCKING_POST`), which must fail fast with the evidence;
 - a Panda pose line at 1000 and 5000 samples, as written (gravity) and with each
   of `PANDA_CRITERIA` alone at the top (whole plan, start search included,
   in-process);
@@ -259,6 +260,28 @@ def _settle(cache: Path) -> None:
     subprocess.run(["pkill", "-f", str(cache)], capture_output=True, check=False)
 
 
+BLOCKING_POST = {"name": "post", "shape": "cylinder", "start": [0.25, 0.12, 0.0], "end": [0.25, 0.12, 1.0],
+                 "radius": 0.1}  # across the Panda pose line's forearm for most of the line
+
+
+def _failing(out: Path) -> dict[str, Any]:
+    """`redplan plan` (whole process, warm cache) of the Panda post task with a post no branch
+    keeps clear of: its time, exit code and whether the message names the link and the post."""
+    import yaml
+
+    d = yaml.safe_load((ROOT / "problems" / "robots" / "panda_pose_line_post.yaml").read_text())
+    d.pop("output", None)
+    d["environment"]["obstacles"] = [BLOCKING_POST]
+    task = out / "panda_blocked.yaml"
+    task.write_text(yaml.safe_dump(d))
+    args = [sys.executable, "-m", "cli.main", "plan", str(task), "-o", str(out / "blocked.h5")]
+    t0 = time.perf_counter()
+    res = subprocess.run(args, capture_output=True, text=True, check=False)
+    seconds = time.perf_counter() - t0
+    return {"seconds": seconds, "exit": res.returncode, "message": res.stderr.strip()[-400:],
+            "evidence": "panda_link" in res.stderr and "post" in res.stderr and "sample" in res.stderr}
+
+
 BASELINE_REVISION = "c192f0b"  # the code issue 18 was filed against ("today's")
 
 
@@ -304,6 +327,9 @@ def run_end_to_end(progress: Callable[[str], None] | None = None) -> dict[str, A
         for task in sorted((ROOT / "problems" / "robots").glob("*.yaml")):
             say(f"whole process: {task.stem}")
             out["whole"][task.stem] = _whole_process(task, Path(d))
+        say("a failing obstacle task")
+        _failing(Path(d))  # untimed: the task's functions compiled
+        out["failing"] = _failing(Path(d))
     out["process"] = _processes()
     out["panda"] = _panda(say)
     for task in sorted((ROOT / "problems").glob("*/*.yaml")):

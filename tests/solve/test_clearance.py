@@ -224,3 +224,25 @@ def test_a_costly_detour_keeps_its_local_plan_where_the_global_search_fails(tmp_
     assert note.data["taken"] == "local" and "no continuous branch" in note.data["reason"]
     assert note.data["global"] is None and note.data["rise"] > 0.05
     assert r.held_by_obstacle and r.clearance.min() >= pr.margin - 1e-9
+
+
+@pytest.mark.robots
+def test_a_branch_that_cannot_keep_the_margin_fails_with_the_evidence(tmp_path):
+    """A post across the Panda's forearm for most of the line: the NLPs that keep the margin stop
+    at their wall-time budget and the plan ends naming the link, the obstacle and the samples."""
+    from click.testing import CliRunner
+
+    from cli.main import cli
+    from planner.solve.transcription import CLEARANCE_NLP_BUDGET
+
+    d = yaml.safe_load((ROBOTS / "panda_pose_line_post.yaml").read_text())
+    d.pop("output")
+    d["environment"]["obstacles"] = [{"name": "post", "shape": "cylinder", "start": [0.25, 0.12, 0.0],
+                                      "end": [0.25, 0.12, 1.0], "radius": 0.1}]
+    f = tmp_path / "blocked.yaml"
+    f.write_text(yaml.safe_dump(d))
+    res = CliRunner().invoke(cli, ["plan", str(f), "-o", str(tmp_path / "b.h5")])
+    assert res.exit_code == 1, res.output
+    assert "panda_link5_0" in res.output and "post" in res.output and "sample" in res.output
+    assert f"within its {CLEARANCE_NLP_BUDGET:g} s budget" in res.output
+    assert not (tmp_path / "b.h5").exists()
