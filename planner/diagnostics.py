@@ -79,7 +79,8 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
     NoteKind.WINDOW_RETRY: {"status": "the window NLP's Ipopt status"},
     NoteKind.LIMIT_HELD: {},
     NoteKind.NLP_SKIPPED: {},
-    NoteKind.NLP_FAILED: {"status": "Ipopt's status", "nlp": "window | whole-path"},
+    NoteKind.NLP_FAILED: {"status": "Ipopt's status", "nlp": "window | whole-path",
+                          "budget": "s, the wall time it stopped at (an NLP that keeps the margin)"},
     NoteKind.RESIDUAL_MISSED: {"count": "samples"},
     NoteKind.FALLBACK: {"count": "samples"},
     NoteKind.TASK_ERROR: {"worst": "m | rad"},
@@ -395,6 +396,8 @@ def checked_clearance(result: PlanResult) -> PlanResult:
         if tip is not None and tip < pr.scene.link_radius + pr.margin:
             why = (f"the path itself passes {tip:.3g} m from {other}, closer than robot.link_radius plus the margin "
                    f"({pr.scene.link_radius + pr.margin:g} m): no configuration keeps the margin there")
+        stopped = [n.text for n in result.notes if n.kind is NoteKind.NLP_FAILED and "budget" in n.data]
+        why += "".join(f"; {text}" for text in stopped[:1])
         raise ClearanceError(
             f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
             f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); {why}",

@@ -18,7 +18,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind, sample_ranges
-from planner.errors import ClearanceError, PlanningError
+from planner.errors import PlanningError
 from planner.planning.avoidance import holding
 from planner.planning.clear_start import clear_start
 from planner.planning.obstacle_pass import Avoided, ObstaclePass
@@ -35,23 +35,13 @@ CALIBRATION_GAIN = 0.7  # share of the cover's excess over the exact clearance g
 FLOOR_ROUNDS = 4  # window solves from the collision-free branch with the floors raised where the links came close
 
 
-def within_budget(ob: ObstaclePass, solved: NLPSolution, which: str) -> NLPSolution:
-    """`solved`, unless Ipopt stopped it at `CLEARANCE_NLP_BUDGET`: then planning ends with the
-    evidence, the plan's closest link and obstacle where it comes too close (a ClearanceError)."""
+def _stopped(ob: ObstaclePass, solved: NLPSolution, which: str) -> bool:
+    """Whether Ipopt stopped `solved` at `CLEARANCE_NLP_BUDGET` (recorded in `ob.stopped`)."""
     if solved.status != OVER_BUDGET:
-        return solved
-    pr = ob.planner.problem
-    assert pr.scene is not None
-    c = pr.scene.clearance(ob.nlp.Q)
-    bad = np.flatnonzero(c.distance < pr.margin)
-    k = int(bad[np.argmin(c.distance[bad])]) if bad.size else int(np.argmin(c.distance))
-    link, other = c.pair[k].split("|")
-    where = sample_ranges(bad.tolist())
-    raise ClearanceError(f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than "
-                         f"environment.margin ({pr.margin:g} m), at {len(bad)} sample(s) ({where}); the "
-                         f"{which} NLP that keeps the margin found no way around within its {CLEARANCE_NLP_BUDGET:g} s "
-                         "budget (move the obstacle or the path, lower the margin, or give another start)",
-                         pair=c.pair[k], distance=float(c.distance[k]), sample=k, time=float(pr.samples.t[k]))
+        return False
+    log.info("the %s NLP that keeps the margin stopped at its %g s budget", which, CLEARANCE_NLP_BUDGET)
+    ob.stopped.append(which)
+    return True
 
 
 def window(ob: ObstaclePass) -> Avoided | None:
@@ -73,7 +63,7 @@ def window(ob: ObstaclePass) -> Avoided | None:
         return None
     nlp = planner.window_nlp(len(idx), ob.settings.verbose, Clearance(ob.function), ob.rows)
     floor = _start_floor(ob, start, idx)
-    held = within_budget(ob, nlp.solve(start, idx, branch.cont.sides, floor), "window")
+    held = nlp.solve(start, idx, branch.cont.sides, floor)
     for _ in range(FLOOR_ROUNDS):  # from the branch: raise the floors where the links come too close
         if floor is None or not held.success:
             break
@@ -81,7 +71,10 @@ def window(ob: ObstaclePass) -> Avoided | None:
         if deficit.max() <= 0:
             break
         floor = np.minimum(0.0, np.where(deficit > 0, floor + deficit + tolerances.ROW_RELAX_SPARE, floor))
-        held = within_budget(ob, nlp.solve(start, idx, branch.cont.sides, floor), "window")
+        held = nlp.solve(start, idx, branch.cont.sides, floor)
+    if _stopped(ob, held, "window"):
+        ob.times.solve += time.perf_counter() - t0
+        return None
     if not held.success or planner.task_error(held.Q).max() > tolerances.TASK:
         ob.times.solve += time.perf_counter() - t0
         log.debug("the window NLP with clearance constraints over %d samples: %s", len(idx), held.status)
@@ -166,8 +159,8 @@ def whole_path(ob: ObstaclePass) -> Avoided | None:
     ob.times.build += time.perf_counter() - t0
     t0 = time.perf_counter()
     lam = ob.nlp.Lam if nlp.n_lam and ob.nlp.Lam.shape[1] and start is ob.nlp.Q else None
-    out = within_budget(ob, solve_levels(planner, nlp, nlp.pack(start, lam), branch, None,
-                                         np.array(sorted(free), dtype=int)), "whole-path")
+    out = solve_levels(planner, nlp, nlp.pack(start, lam), branch, None, np.array(sorted(free), dtype=int))
+    _stopped(ob, out, "whole-path")
     ob.times.solve += time.perf_counter() - t0
     if not out.success or planner.task_error(out.Q).max() > tolerances.TASK:
         log.debug("the whole-path NLP with clearance constraints: %s", out.status)

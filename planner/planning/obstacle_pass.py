@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -29,6 +29,7 @@ class ObstaclePass:
     close: np.ndarray
     settings: PlanSettings
     times: StageTimes
+    stopped: list[str] = field(default_factory=list)  # the NLPs Ipopt stopped at their wall-time budget
 
     def around(self, first: int) -> set[int]:
         """The too-close samples and GROW neighbours on both sides, from sample `first` on."""

@@ -27,6 +27,7 @@ from planner.planning.follow import follow
 from planner.planning.obstacle_nlps import branch_start_applies, whole_path, window
 from planner.planning.obstacle_pass import ObstaclePass
 from planner.planning.state import Run, Solution, Stepped
+from planner.solve.transcription import CLEARANCE_NLP_BUDGET, OVER_BUDGET
 
 DETOUR_HINT = 0.05  # relative rise of the summed criterion keeping clear may cost before the global search is tried
 
@@ -43,7 +44,10 @@ def obstacles(sol: Solution, run: Run) -> Stepped:
     if avoided is None:
         avoided = window(ob) if one_level else whole_path(ob)
     if avoided is None:
-        return Stepped(sol)
+        return Stepped(sol, tuple(Note(NoteKind.NLP_FAILED, f"the {which} NLP that keeps the margin stopped at its "
+                                       f"{CLEARANCE_NLP_BUDGET:g} s budget", (),
+                                       {"status": OVER_BUDGET, "nlp": which, "budget": CLEARANCE_NLP_BUDGET})
+                                  for which in ob.stopped[:1]))
     notes: tuple[Note, ...] = (avoided.note, *_detour_note(sol, avoided.nlp.Q, avoided.branch.held_by_obstacle))
     return Stepped(dataclasses.replace(sol, nlp=avoided.nlp, branch=avoided.branch, free_nlp=sol.nlp), notes)
 

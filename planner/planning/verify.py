@@ -10,4 +10,6 @@ from planner.planning.state import Run, Solution, Stepped
 
 
 def verify(sol: Solution, run: Run) -> Stepped:
-    return Stepped(dataclasses.replace(sol, result=checked_clearance(sol.need_result())))
+    # the check's message names what the obstacle pass gave up (the plan's notes so far)
+    checked = checked_clearance(dataclasses.replace(sol.need_result(), notes=list(sol.notes)))
+    return Stepped(dataclasses.replace(sol, result=dataclasses.replace(checked, notes=sol.need_result().notes)))

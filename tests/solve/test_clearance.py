@@ -228,8 +228,9 @@ def test_a_costly_detour_keeps_its_local_plan_where_the_global_search_fails(tmp_
 
 @pytest.mark.robots
 def test_a_branch_that_cannot_keep_the_margin_fails_with_the_evidence(tmp_path):
-    """A post across the Panda's forearm for most of the line: the NLPs that keep the margin stop
-    at their wall-time budget and the plan ends naming the link, the obstacle and the samples."""
+    """A post across the Panda's forearm for most of the line: the window NLP that keeps the
+    margin stops at its wall-time budget, the global branch search finds no way either, and the
+    plan ends naming the link, the obstacle, the samples and the budget."""
     from click.testing import CliRunner
 
     from cli.main import cli
@@ -244,5 +245,5 @@ def test_a_branch_that_cannot_keep_the_margin_fails_with_the_evidence(tmp_path):
     res = CliRunner().invoke(cli, ["plan", str(f), "-o", str(tmp_path / "b.h5")])
     assert res.exit_code == 1, res.output
     assert "panda_link5_0" in res.output and "post" in res.output and "sample" in res.output
-    assert f"within its {CLEARANCE_NLP_BUDGET:g} s budget" in res.output
+    assert f"stopped at its {CLEARANCE_NLP_BUDGET:g} s budget" in res.output
     assert not (tmp_path / "b.h5").exists()
