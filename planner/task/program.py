@@ -104,10 +104,6 @@ class Program:
         return self.runs[0].problem
 
 
-def is_program(task: TaskFile) -> bool:
-    return task.program is not None
-
-
 def build_program(task: TaskFile, text: str = "", base_dir: Path | None = None) -> Program:
     """Validate a program against its robot and build its runs' problems (SI units)."""
     base_dir = base_dir or Path.cwd()
