@@ -20,13 +20,13 @@ from typing import NamedTuple
 import numpy as np
 
 from planner import tolerances
-from planner.diagnostics import Note, PlanResult
+from planner.diagnostics import PlanResult
 from planner.task.problem import Problem
 from planner.task.program import Piece
 from planner.task.timing_limits import TimingLimits, timing_limits
 from planner.timing.path_law import path_timing
 from planner.timing.plan import task_payload
-from planner.timing.toppra_law import toppra_timing
+from planner.timing.toppra_law import grid_times, toppra_timing
 from planner.timing.trajectory import TimedTrajectory
 
 
@@ -100,11 +100,8 @@ def _path_parameter(timed: TimedTrajectory, s: np.ndarray, t: np.ndarray) -> np.
     time-optimal law's grid (constant path acceleration between grid points)."""
     if timed.method == "path" or len(timed.grid_s) < 2:
         return np.interp(timed.t, t - t[0], s)
-    sd = timed.grid_sd
-    speed = sd[:-1] + sd[1:]
-    step = np.where(speed > 0, 2 * np.diff(timed.grid_s) / np.where(speed > 0, speed, 1.0), 0.0)
-    ts = np.concatenate([[0.0], np.cumsum(step)]) * (timed.duration / max(float(np.sum(step)), tolerances.TINY))
-    return np.interp(timed.t, ts, timed.grid_s)
+    ts = grid_times(timed.grid_s, timed.grid_sd)
+    return np.interp(timed.t, ts * (timed.duration / max(float(ts[-1]), tolerances.TINY)), timed.grid_s)
 
 
 def time_joint_move(problem: Problem, name: str, Q: np.ndarray, speed: float | None, row: int) -> Stretch:
@@ -123,27 +120,22 @@ def time_joint_move(problem: Problem, name: str, Q: np.ndarray, speed: float | N
 def joined(stretches: list[Stretch], base: TimingLimits) -> Stretch:
     """The stretches one after the other: each starts where the previous ends (the shared
     configuration, at rest, once), its times continued."""
-    parts = [stretches[0].timed]
-    rows = [stretches[0].rows]
-    t_end = stretches[0].timed.t[-1]
-    ts = [stretches[0].timed.t]
-    for st in stretches[1:]:
-        ts.append(st.timed.t[1:] + t_end)
-        t_end = ts[-1][-1] if len(ts[-1]) else t_end
-        parts.append(st.timed)
-        rows.append(st.rows[1:])
+    parts = [st.timed for st in stretches]
+    starts = np.cumsum([0.0] + [p.t[-1] for p in parts[:-1]])
 
-    def cat(name: str) -> np.ndarray:
-        arrays = [getattr(p, name) for p in parts]
+    def cat(arrays: list[np.ndarray]) -> np.ndarray:
         return np.concatenate([arrays[0]] + [a[1:] for a in arrays[1:]])
 
-    jerk = cat("jerk") if all(p.jerk is not None for p in parts) else None
+    def field(name: str) -> np.ndarray | None:
+        arrays = [getattr(p, name) for p in parts]
+        return None if any(a is None for a in arrays) else cat(arrays)
+
     usage: dict[str, float] = {}
     for p in parts:
         for k, v in p.usage.items():
             usage[k] = max(usage.get(k, 0.0), v)
-    notes: list[Note] = [n for p in parts for n in p.notes]
-    clearance = cat("clearance") if all(p.clearance is not None for p in parts) else None
-    whole = TimedTrajectory(parts[0].method, np.concatenate(ts), cat("q"), cat("qd"), cat("qdd"), cat("tau"), base,
-                            usage, notes=notes, clearance=clearance, tcp_speed=cat("tcp_speed"), jerk=jerk)
-    return Stretch(whole, np.concatenate(rows))
+    q, qd, qdd, tau = (cat([getattr(p, k) for p in parts]) for k in ("q", "qd", "qdd", "tau"))
+    whole = TimedTrajectory(parts[0].method, cat([p.t + t0 for p, t0 in zip(parts, starts, strict=True)]), q, qd,
+                            qdd, tau, base, usage, notes=[n for p in parts for n in p.notes],
+                            clearance=field("clearance"), tcp_speed=field("tcp_speed"), jerk=field("jerk"))
+    return Stretch(whole, cat([st.rows for st in stretches]))

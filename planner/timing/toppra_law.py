@@ -129,11 +129,8 @@ def refined_grid(grid: np.ndarray, sd: np.ndarray, s: np.ndarray, t_over: np.nda
                  ) -> np.ndarray | None:
     """`grid` with the path samples `s` inside each interval (and its neighbours) that holds a time of
     `t_over`, or the interval's midpoint where it holds no sample; None when nothing is added or the
-    grid would pass `cap` points. The grid times follow from the law's constant path acceleration
-    per interval: t_{i+1} - t_i = 2 (s_{i+1} - s_i) / (sd_i + sd_{i+1})."""
-    speed = sd[:-1] + sd[1:]
-    step = np.where(speed > 0, 2 * np.diff(grid) / np.where(speed > 0, speed, 1.0), 0.0)
-    ts = np.concatenate([[0.0], np.cumsum(step)])
+    grid would pass `cap` points. The grid times are the law's (`grid_times`)."""
+    ts = grid_times(grid, sd)
     last = len(grid) - 2
     hit = np.clip(np.searchsorted(ts, t_over, side="right") - 1, 0, last)
     bad = np.zeros(last + 1, bool)
@@ -145,6 +142,14 @@ def refined_grid(grid: np.ndarray, sd: np.ndarray, s: np.ndarray, t_over: np.nda
                            & (np.diff(grid) > 2 * tolerances.SAME_TIME))
     finer = np.union1d(grid, np.concatenate([added, 0.5 * (grid[empty] + grid[empty + 1])]))
     return finer if len(grid) < len(finer) <= cap else None
+
+
+def grid_times(grid: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """The law's time at each grid point from its path speed there, with a constant path
+    acceleration per interval: t_{i+1} - t_i = 2 (s_{i+1} - s_i) / (sd_i + sd_{i+1}), t_0 = 0."""
+    speed = sd[:-1] + sd[1:]
+    step = np.where(speed > 0, 2 * np.diff(grid) / np.where(speed > 0, speed, 1.0), 0.0)
+    return np.concatenate([[0.0], np.cumsum(step)])
 
 
 def _uses(over: dict[str, float]) -> str:
