@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -253,7 +253,7 @@ def build_problem(task: TaskFile, text: str = "", base_dir: Path | None = None, 
             f"the task has {spec.exact_m} exact rows ({', '.join(spec.exact_labels)}) and the robot {robot.n} "
             f"joints: no redundancy (r = n - m = {robot.n - spec.exact_m}); drop task rows, tolerate some "
             "(path.tolerance) or use a robot with more joints", field="path.coordinates")
-    q_start = _start(task, robot, a)
+    q_start = _start(task, robot)
     # criteria scales and tracked targets refer to this configuration
     q_ref = q_start if q_start is not None else robot.bounds.middle()
     sym = SymbolicModel(robot)
@@ -412,28 +412,35 @@ def _packages(rs: RobotSpec, base_dir: Path) -> tuple[tuple[str, Path], ...]:
     return tuple(out)
 
 
-def _start(task: TaskFile, robot: Robot, a: float) -> np.ndarray | None:
+def _start(task: TaskFile, robot: Robot) -> np.ndarray | None:
     """The given initial configuration (model q), within the joint limits; None for optimal."""
     if task.initial.angles is None:
         return None
-    th = np.asarray(task.initial.angles, dtype=float)
+    return given_configuration(robot, task.initial.angles, "initial.angles", task.angle_unit)
+
+
+def given_configuration(robot: Robot, angles: Sequence[float], field: str, unit: str) -> np.ndarray:
+    """Angles of the task file (one per joint, the file's angle unit; absolute link angles with
+    joint_coordinates: absolute) as model q, within the joint limits and their mimic couplings;
+    an InputError naming `field` otherwise."""
+    a = np.pi / 180 if unit == "deg" else 1.0
+    th = np.asarray(angles, dtype=float)
     if th.shape != (robot.n,):
-        raise InputError(f"expected {robot.n} angles ({', '.join(robot.joint_names)}), got {th.size}",
-                         field="initial.angles")
+        raise InputError(f"expected {robot.n} angles ({', '.join(robot.joint_names)}), got {th.size}", field=field)
     q_start = robot.q_from_theta(th * a)
     bad = np.flatnonzero(robot.bounds.violated(q_start) != 0)
     if bad.size:
         i = int(bad[0])
         raise InputError(
-            f"joint {robot.joint_names[i]} at {q_start[i] / a:.6g} {task.angle_unit} lies outside its limits "
-            f"[{robot.lower[i] / a:.6g}, {robot.upper[i] / a:.6g}]", field="initial.angles")
+            f"joint {robot.joint_names[i]} at {q_start[i] / a:.6g} {unit} lies outside its limits "
+            f"[{robot.lower[i] / a:.6g}, {robot.upper[i] / a:.6g}]", field=field)
     names = robot.joint_names
-    for c in robot.couplings:  # a mimic joint's start follows its leader's
+    for c in robot.couplings:  # a mimic joint follows its leader
         f, lead = names.index(c.follower), names.index(c.leader)
         if abs(q_start[f] - c.multiplier * q_start[lead] - c.offset) > tolerances.START_ON_PATH:
             raise InputError(f"joint {c.follower} mimics {c.leader} ({c.follower} = {c.multiplier:.6g} {c.leader} + "
                              f"{c.offset:.6g} SI): expected {c.multiplier * q_start[lead] + c.offset:.6g} SI, got "
-                             f"{q_start[f]:.6g}", field="initial.angles")
+                             f"{q_start[f]:.6g}", field=field)
     return q_start
 
 

@@ -34,7 +34,7 @@ from planner.errors import InputError
 from planner.model.robots import Robot
 from planner.model.taskspace import TaskSpaceSpec
 from planner.task.paths import PathSamples, sample_path
-from planner.task.problem import Problem, build_problem
+from planner.task.problem import Problem, build_problem, given_configuration
 from planner.task.schema import Initial, Segment, TaskFile
 
 APPROACH_SAMPLES = 21  # samples of a generated approach or retreat
@@ -121,15 +121,14 @@ def build_program(task: TaskFile, text: str = "", base_dir: Path | None = None) 
             parts.append(_run(task, text, base_dir, group, _run_initial(task, parts), a))
             group = []
         if seg is not None:
-            parts.append(_joint_move(i, seg, a))
+            parts.append(_joint_move(i, seg))
     first = next(p for p in parts if isinstance(p, Run)).problem
-    parts = _move_targets(parts, first.robot, task.angle_unit, a)
+    parts = _move_targets(task, parts, first.robot)
     if isinstance(parts[0], JointMove):
         if task.initial.angles is None:
             raise InputError("a program that starts with a joint move starts from initial.angles (give them)",
                              field="initial")
-        q_initial = first.robot.q_from_theta(np.asarray(task.initial.angles, dtype=float) * a)
-        _check_angles(first.robot, q_initial, "initial.angles", task.angle_unit, a)
+        q_initial = given_configuration(first.robot, task.initial.angles, "initial.angles", task.angle_unit)
     output = Path(task.output) if task.output else None
     if output is not None and not output.is_absolute():
         output = base_dir / output
@@ -176,40 +175,24 @@ def _run_initial(task: TaskFile, parts: list[Part]) -> Initial:
     move = parts[-1]
     assert isinstance(move, JointMove)
     base = task.initial.model_dump(exclude={"angles", "optimal"})
-    if move.to is None:
-        return Initial(**base, optimal=True)
-    return Initial(**base, angles=list(task.program[move.index].to))  # type: ignore[index, arg-type]
+    to = (task.program or [])[move.index].to
+    return Initial(**base, optimal=True) if to == "optimal" else Initial(**base, angles=list(to))
 
 
-def _joint_move(i: int, seg: Segment, a: float) -> JointMove:
-    to = None if seg.to == "optimal" else np.asarray(seg.to, dtype=float) * a  # theta, until the robot is known
-    return JointMove(seg.name, i, to, seg.speed, seg.time_budget)
+def _joint_move(i: int, seg: Segment) -> JointMove:
+    return JointMove(seg.name, i, None, seg.speed, seg.time_budget)
 
 
-def _move_targets(parts: list[Part], robot: Robot, unit: str, a: float) -> list[Part]:
-    """The joint moves' `to` angles as model q, checked against the robot."""
+def _move_targets(task: TaskFile, parts: list[Part], robot: Robot) -> list[Part]:
+    """The joint moves' `to` angles as model q, checked against the robot (`given_configuration`)."""
+    segments = task.program or []
     out: list[Part] = []
     for p in parts:
-        if isinstance(p, JointMove) and p.to is not None:
-            field = f"program[{p.index}].to"
-            if p.to.shape != (robot.n,):
-                raise InputError(f"expected {robot.n} angles ({', '.join(robot.joint_names)}), got {p.to.size}",
-                                 field=field)
-            q = robot.q_from_theta(p.to)
-            _check_angles(robot, q, field, unit, a)
-            p = replace(p, to=q)
+        to = segments[p.index].to if isinstance(p, JointMove) else "optimal"
+        if isinstance(p, JointMove) and to != "optimal":
+            p = replace(p, to=given_configuration(robot, to, f"program[{p.index}].to", task.angle_unit))
         out.append(p)
     return out
-
-
-def _check_angles(robot: Robot, q: np.ndarray, field: str, unit: str, a: float) -> None:
-    if q.shape != (robot.n,):
-        raise InputError(f"expected {robot.n} angles ({', '.join(robot.joint_names)}), got {q.size}", field=field)
-    bad = np.flatnonzero(robot.bounds.violated(q) != 0)
-    if bad.size:
-        j = int(bad[0])
-        raise InputError(f"joint {robot.joint_names[j]} at {q[j] / a:.6g} {unit} lies outside its limits "
-                         f"[{robot.lower[j] / a:.6g}, {robot.upper[j] / a:.6g}]", field=field)
 
 
 def _run(task: TaskFile, text: str, base_dir: Path, group: list[int], initial: Initial, a: float,

@@ -331,3 +331,18 @@ def test_a_programs_page_draws_each_segment_in_its_colour(around_plan, tmp_path)
     commands = b"".join(base64.b64decode(m) for m in re.findall(r"atob\('([A-Za-z0-9+/=]+)'\)", page))
     for name in (b"path/00_upper", b"path/01_over", b"path/02_lower"):
         assert name in commands
+
+
+def test_a_joint_move_to_angles_starts_the_next_run_there():
+    to = [60.0, 0.0, -60.0]  # absolute link angles: the tip at (2, 0)
+    program = load_program_from({**PLANAR, "program": [
+        {"name": "a", "path": _line([1.2, 0.6], [1.8, 0.6])}, {"name": "m", "move": "joint", "to": to},
+        {"name": "b", "path": _line([2.0, 0.0], [1.8, -0.3])}]})
+    move = next(p for p in program.parts if not hasattr(p, "pieces"))
+    second = program.runs[1].problem
+    assert np.allclose(move.to, second.q_start) and np.allclose(second.robot.theta(second.q_start), np.radians(to))
+    with pytest.raises(InputError) as err:  # angles off the next segment's first point
+        load_program_from({**PLANAR, "program": [
+            {"name": "a", "path": _line([1.2, 0.6], [1.8, 0.6])}, {"name": "m", "move": "joint", "to": to},
+            {"name": "b", "path": _line([1.9, 0.0], [1.8, -0.3])}]})
+    assert err.value.field == "program[1].to"
