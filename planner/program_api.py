@@ -63,13 +63,13 @@ def plan_and_time_program(program: Program, *, progress: Progress | None = None,
             turns = after.Q[0] - before.Q[0]
             for st in run_stretches[k]:
                 st.timed.q = st.timed.q + turns
-    results = taken
-    offsets = [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in runs[:-1]])]
-    notes = [shifted(n, off) for res, off in zip(results, offsets, strict=True) for n in res.notes]
-    planned = ProgramPlan(program, runs, results, moves, rows, notes + move_notes(moves))
-    if _timed_problem(runs) is None:
+    planned = ProgramPlan(program, runs, taken, moves, rows)
+    planned.notes = [*(shifted(n, off) for res, off in zip(taken, planned.offsets, strict=True) for n in res.notes),
+                     *move_notes(moves)]
+    problem = _timed_problem(runs)
+    if problem is None:
         return planned, None, None
-    timed, which = _timed(planned, run_stretches)
+    timed, which = _timed(planned, problem, run_stretches)
     _check_clearance(planned, timed, which)
     return planned, timed, which
 
@@ -81,11 +81,12 @@ def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, 
     for attempt in range(REFINEMENTS + 1):
         result = plan(run.problem, progress=progress, verbose=verbose)
         result = dataclasses.replace(result, notes=[*result.notes, *refined])
-        if timing_limits(run.problem) is None:  # no time law, or a point alone
+        limits = timing_limits(run.problem)
+        if limits is None:  # no time law, or a point alone
             return run, result, []
         stretches = stretches_of_run(result, run.pieces, list(range(len(run.pieces))))
         _measure(run.problem, stretches)
-        whole = joined(stretches, timing_limits(run.problem)).timed  # type: ignore[arg-type]
+        whole = joined(stretches, limits).timed
         why = _between_samples(result, whole)
         if why is None or attempt == REFINEMENTS:
             return run, result, stretches
@@ -97,11 +98,11 @@ def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, 
     raise AssertionError("unreachable")
 
 
-def _timed(planned: ProgramPlan, run_stretches: list[list[Stretch]]) -> tuple[TimedTrajectory, np.ndarray]:
-    """The program's stretches in order, joined; the table row of every sample (the table lists
-    each run's pieces, then each joint move, in the program's order)."""
-    problem = _timed_problem(planned.runs)
-    assert problem is not None
+def _timed(planned: ProgramPlan, problem: Problem, run_stretches: list[list[Stretch]]
+           ) -> tuple[TimedTrajectory, np.ndarray]:
+    """The program's stretches in order (joint moves timed with `problem`'s law), joined; the
+    table row of every sample (the table lists each run's pieces, then each joint move, in the
+    program's order)."""
     stretches: list[Stretch] = []
     row = k = m = 0
     for part in planned.program.parts:

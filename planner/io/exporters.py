@@ -204,10 +204,11 @@ def _write_bag(plan: PlanFile, out: Path) -> None:
 
 def _write_segments(w: Any, ts: Any, plan: PlanFile, t0: int) -> None:
     """A program's segments: `/program/segment` at each segment's first sample, and the table."""
-    w.set_custom_data("redplan.program", json.dumps(program_table(plan)))
+    table = program_table(plan)
+    w.set_custom_data("redplan.program", json.dumps(table))
     c_seg = w.add_connection("/program/segment", "std_msgs/msg/String", typestore=ts)
     t = plan.data["trajectory/t"]
-    for row in program_table(plan):
+    for row in table:
         if row["trajectory_first"] >= 0:
             msg = ts.types["std_msgs/msg/String"](data=row["name"])
             w.write(c_seg, t0 + int(round(float(t[row["trajectory_first"]]) * 1e9)),

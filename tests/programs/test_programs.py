@@ -191,12 +191,17 @@ def test_a_move_ompl_cannot_solve_is_exit_1_naming_it(tmp_path):
 
 
 # ---- the problems -----------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def glue(tmp_path_factory):
-    out = tmp_path_factory.mktemp("glue") / "glue.h5"
-    res = CliRunner().invoke(cli, ["plan", str(PROGRAMS / "panda_glue_bead.yaml"), "-o", str(out)])
+def _planned_problem(tmp_path_factory, stem: str):
+    """The plan file of `problems/programs/<stem>.yaml`, planned by `redplan plan`."""
+    out = tmp_path_factory.mktemp(stem) / f"{stem}.h5"
+    res = CliRunner().invoke(cli, ["plan", str(PROGRAMS / f"{stem}.yaml"), "-o", str(out)])
     assert res.exit_code == 0, res.output
     return read_plan(out)
+
+
+@pytest.fixture(scope="module")
+def glue(tmp_path_factory):
+    return _planned_problem(tmp_path_factory, "panda_glue_bead")
 
 
 @pytest.mark.robots
@@ -216,10 +221,7 @@ def test_the_glue_bead_meets_the_program_conditions(glue):
 
 @pytest.fixture(scope="module")
 def weld(tmp_path_factory):
-    out = tmp_path_factory.mktemp("weld") / "weld.h5"
-    res = CliRunner().invoke(cli, ["plan", str(PROGRAMS / "panda_weld_job.yaml"), "-o", str(out)])
-    assert res.exit_code == 0, res.output
-    return read_plan(out)
+    return _planned_problem(tmp_path_factory, "panda_weld_job")
 
 
 @pytest.mark.robots
