@@ -51,7 +51,12 @@ class ProgramPlan:
     @property
     def offsets(self) -> list[int]:
         """Each run's first sample among the program's path samples."""
-        return [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in self.runs[:-1]])]
+        return run_offsets(self.runs)
+
+
+def run_offsets(runs: list[Run]) -> list[int]:
+    """Each run's first sample among the program's path samples (the runs' samples one after the other)."""
+    return [int(x) for x in np.cumsum([0] + [r.problem.samples.N for r in runs[:-1]])]
 
 
 def plan_moves(program: Program, runs: list[Run], results: list[PlanResult]
@@ -95,16 +100,13 @@ def plan_moves(program: Program, runs: list[Run], results: list[PlanResult]
 def table(program: Program, runs: list[Run]) -> list[Row]:
     """The program's rows in order: every run's pieces, every joint move."""
     rows: list[Row] = []
-    offset = 0
-    k = 0
+    placed = iter(zip(runs, run_offsets(runs), strict=True))
     for part in program.parts:
         if isinstance(part, JointMove):
             rows.append(Row(part.name, "joint", part.index, -1, -1))
             continue
-        run = runs[k]
-        k += 1
+        run, offset = next(placed)
         rows += [Row(p.name, p.kind, p.index, offset + p.first, offset + p.last) for p in run.pieces]
-        offset += run.problem.samples.N
     return rows
 
 
