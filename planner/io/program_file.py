@@ -38,8 +38,7 @@ def write_program(path: str | Path, planned: ProgramPlan, timed: TimedTrajectory
     buffer = io.BytesIO()
     with h5py.File(buffer, "w") as f:
         _write_root(f, first, {})
-        status = PlanStatus.FALLBACK if any(r.status == PlanStatus.FALLBACK for r in planned.results) \
-            else PlanStatus.OPTIMAL
+        status = planned.status
         f.attrs["name"] = planned.program.name
         f.attrs["status"] = status.value
         notes = [*planned.notes, *(timed.notes if timed else [])]

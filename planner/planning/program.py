@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner import tolerances
-from planner.diagnostics import Note, NoteKind, PlanResult
+from planner.diagnostics import Note, NoteKind, PlanResult, PlanStatus
 from planner.errors import JointMoveError
 from planner.planning.joint_move import JointPath, plan_joint_move
 from planner.task.program import JointMove, Program, Run
@@ -47,6 +47,12 @@ class ProgramPlan:
     moves: list[JointPath]
     rows: list[Row]
     notes: list[Note] = field(default_factory=list)
+
+    @property
+    def status(self) -> PlanStatus:
+        """Fallback where any run's plan is, else optimal."""
+        fallback = any(r.status == PlanStatus.FALLBACK for r in self.results)
+        return PlanStatus.FALLBACK if fallback else PlanStatus.OPTIMAL
 
     @property
     def offsets(self) -> list[int]:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.diagnostics import PlanStatus, sample_ranges
+from planner.diagnostics import sample_ranges
 from planner.errors import PlannerError
 from planner.io.viewer import view_plan
 from planner.program_api import run_program
@@ -27,7 +27,6 @@ def plan_program_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
     first = pl.runs[0].problem
     top = first.levels[0].first
     vals = np.concatenate([top.values(r.Q) for r in pl.results])
-    status = PlanStatus.FALLBACK if any(r.status == PlanStatus.FALLBACK for r in pl.results) else PlanStatus.OPTIMAL
     fallback = [k + off for r, off in zip(pl.results, pl.offsets, strict=True) for k in r.fallback]
     planned = [m.name for m in pl.moves if m.how == "planned"]
     straight = [m.name for m in pl.moves if m.how == "straight"]
@@ -40,7 +39,7 @@ def plan_program_problem(task: Path, out_dir: Path, group: str) -> ProblemRow:
                 + (f"; joint moves around the obstacles by RRT-Connect: {', '.join(planned)}" if planned else "")
                 + (f"; straight in joint space: {', '.join(straight)}" if straight else "") + clear)
     return ProblemRow(group=group, name=task.stem, robot=first.robot.name,
-               criteria="; ".join(f"{lv.priority}: {', '.join(lv.names)}" for lv in first.levels), status=status,
+               criteria="; ".join(f"{lv.priority}: {', '.join(lv.names)}" for lv in first.levels), status=pl.status,
                task_error=bound(max(r.worst_task_error for r in pl.results)),
                residual=bound(max(r.worst_residual for r in pl.results)),
                duration=sig(tm.duration, 4) if tm else "-", start=f"{sig(vals[0])} {top.criterion.unit}",
