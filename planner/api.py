@@ -55,7 +55,7 @@ def plan_and_time(problem: Problem, *, progress: Callable[[str, int, int], None]
     result = plan(problem, progress=progress, verbose=verbose)
     timed = time_plan(result)
     for _ in range(REFINEMENTS):
-        why = _between_samples(result, timed)
+        why = between_samples(result, timed)
         if why is None:
             return result, timed
         N = 2 * problem.samples.N - 1
@@ -80,7 +80,7 @@ def plan_and_time(problem: Problem, *, progress: Callable[[str, int, int], None]
     return result, timed
 
 
-def _between_samples(result: PlanResult, timed: TimedTrajectory | None) -> tuple[str, dict] | None:
+def between_samples(result: PlanResult, timed: TimedTrajectory | None) -> tuple[str, dict] | None:
     """Why the path must be planned with more samples (a sentence and the note's data), or None."""
     dip = trajectory_dip(result, timed)
     if dip is not None:

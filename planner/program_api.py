@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from planner import tolerances
-from planner.api import REFINEMENTS, _between_samples
+from planner.api import REFINEMENTS, between_samples
 from planner.diagnostics import Note, NoteKind, PlanResult
 from planner.errors import ClearanceError
 from planner.io.destination import check_destination
@@ -30,7 +30,7 @@ from planner.planning import plan
 from planner.planning.program import ProgramPlan, move_notes, plan_moves, shifted, table
 from planner.task.problem import Problem
 from planner.task.program import JointMove, Program, Run
-from planner.timing import TimedTrajectory, timing_limits
+from planner.timing import TimedTrajectory, timing_limits, trajectory_dip
 from planner.timing.program import Stretch, joined, stretches_of_run, time_joint_move
 
 log = logging.getLogger(__name__)
@@ -87,7 +87,7 @@ def _plan_run(run: Run, progress: Progress | None, verbose: bool) -> tuple[Run, 
         stretches = stretches_of_run(result, run.pieces, list(range(len(run.pieces))))
         _measure(run.problem, stretches)
         whole = joined(stretches, limits).timed
-        why = _between_samples(result, whole)
+        why = between_samples(result, whole)
         if why is None or attempt == REFINEMENTS:
             return run, result, stretches
         run = run.refine(2)
@@ -134,16 +134,17 @@ def _measure(problem: Problem, stretches: list[Stretch]) -> None:
 
 
 def _check_clearance(planned: ProgramPlan, timed: TimedTrajectory, which: np.ndarray) -> None:
-    margin = planned.runs[0].problem.margin
-    if timed.clearance is None or not len(timed.clearance):
+    """A ClearanceError naming the segment where the joined trajectory passes too far inside the
+    margin (`trajectory_dip`, the single path's rule)."""
+    dip = trajectory_dip(planned.results[0], timed)
+    if dip is None:
         return
-    k = int(np.argmin(timed.clearance))
-    if timed.clearance[k] >= margin - tolerances.TRAJECTORY_CLEARANCE:
-        return
-    name = planned.rows[int(which[k])].name
-    raise ClearanceError(f"the program's trajectory comes to {timed.clearance[k]:.4g} m in segment {name}, more "
+    assert timed.clearance is not None
+    name = planned.rows[int(which[int(np.argmin(timed.clearance))])].name
+    margin = planned.results[0].problem.margin
+    raise ClearanceError(f"the program's trajectory comes to {dip[0]:.4g} m in segment {name}, more "
                          f"than {tolerances.TRAJECTORY_CLEARANCE:g} m inside environment.margin ({margin:g} m)",
-                         pair="", distance=float(timed.clearance[k]), time=float(timed.t[k]))
+                         pair="", distance=dip[0], time=dip[1])
 
 
 def run_program(task_path: Path, program: Program, *, output: str | Path | None = None,
