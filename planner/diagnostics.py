@@ -61,6 +61,7 @@ class NoteKind(str, Enum):
     JERK_LIMITED = "jerk_limited"  # the time law is the jerk-limited one
     TOLERANCE_HELD = "tolerance_held"  # a bound of the tolerance region holds the optimum at these samples
     JOINT_MOVE = "joint_move"  # how a program's joint move was found: straight, or planned around the obstacles
+    EXACT_CLEARANCE = "exact_clearance"  # the samples a clearance constraint holds, solved on the exact distance
 
 
 NOTE_DATA: dict[NoteKind, dict[str, str]] = {
@@ -84,6 +85,10 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
     NoteKind.RESIDUAL_MISSED: {"count": "samples"},
     NoteKind.FALLBACK: {"count": "samples"},
     NoteKind.TASK_ERROR: {"worst": "m | rad"},
+    NoteKind.EXACT_CLEARANCE: {"polished": "samples on the exact constraint", "released": "samples it does not "
+                               "hold (solved free)", "kept": "samples left on the cover's solution",
+                               "slack_before": "m, the largest exact clearance over the margin at a held sample "
+                               "before", "slack_after": "m, the same after"},
     NoteKind.TIMING_RETRY: {"over": "limit name -> peak use over the limit (ratio)"},
     NoteKind.TIMING_LIMITS: {"limit": "velocity | acceleration | torque", "ratio": "peak use over the limit"},
     NoteKind.CYCLIC: {"before": "cyclic error |q_N - q_0| before [rad | m]", "after": "after",
@@ -101,7 +106,8 @@ NOTE_DATA: dict[NoteKind, dict[str, str]] = {
                        "chord": "m|rad, the exact rows' chordal error between samples",
                        "time": "s, where", "samples": "samples planned"},
     NoteKind.BRANCH_BLOCKED: {"clearance": "m, the local plan's smallest", "pair": "link|obstacle there",
-                              "sample": "where", "taken": "local | global", "reason": "why the global search failed"},
+                              "sample": "where", "taken": "local | global", "reason": "why the global search failed",
+                              "evidence": "where it found every branch blocked (the failure is the search's own)"},
     NoteKind.HELD_AT_LIMIT: {"largest": "rad | m, the largest overshoot", "samples": "trajectory samples held",
                              "joints": "the joints held"},
     NoteKind.FEED_SLOWED: {"feed": "m/s", "held": "share of the duration at the feed",
@@ -398,6 +404,9 @@ def checked_clearance(result: PlanResult) -> PlanResult:
                    f"({pr.scene.link_radius + pr.margin:g} m): no configuration keeps the margin there")
         stopped = [n.text for n in result.notes if n.kind is NoteKind.NLP_FAILED and "budget" in n.data]
         why += "".join(f"; {text}" for text in stopped[:1])
+        searched = [n.data["evidence"] for n in result.notes
+                    if n.kind is NoteKind.BRANCH_BLOCKED and "evidence" in n.data]
+        why += "".join(f"; {text}" for text in searched[:1])
         raise ClearanceError(
             f"the plan brings {link} within {c.distance[k]:.3g} m of {other}, closer than environment.margin "
             f"({pr.margin:g} m), at {bad.size} sample(s) ({sample_ranges(bad.tolist())}); {why}",

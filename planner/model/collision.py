@@ -116,6 +116,8 @@ class CollisionScene:
         self.geom = geom
         self.data = robot.model.createData()
         self.gdata = geom.createData()
+        for request in self.gdata.distanceRequests:  # witness points precise enough for a gradient
+            request.gjk_tolerance = tolerances.GJK
         self._last: tuple[tuple, Clearance] | None = None  # the last configurations measured, and what
 
     def _may_touch(self, geom: pin.GeometryModel, i: int, j: int) -> bool:
@@ -320,6 +322,10 @@ class CollisionScene:
             dist[k] = best
             which.append(self._pair_name(arg))
         return Clearance(dist, which)
+
+    def pair_index(self, name: str) -> int:
+        """The index in `pairs` of the checked pair 'link|obstacle' or 'link|link' (`Clearance.pair`)."""
+        return [self._pair_name(m) for m in range(len(self.pairs))].index(name)
 
     def _pair_name(self, m: int) -> str:
         """'link|obstacle' or 'link|link' of checked pair m."""

@@ -23,7 +23,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind
-from planner.errors import PlanningError
+from planner.errors import ClearanceError, PlanningError
 from planner.planning.obstacles import DETOUR_HINT
 from planner.planning.state import Run, Solution, Stepped
 
@@ -83,9 +83,10 @@ def _blocked(sol: Solution, run: Run) -> Stepped | None:
         other = run.plan(sol.origin.global_planner, run.settings, run.progress)
     except PlanningError as exc:
         local.times.compared += time.perf_counter() - t0
+        searched = {} if isinstance(exc, ClearanceError) else {"evidence": str(exc)}  # the search's own finding
         note = Note(NoteKind.BRANCH_BLOCKED, f"the start's branch comes to {c.distance[k]:.3g} m ({c.pair[k]}) at "
                     f"sample {k}, and the global branch search found no plan either: {exc}", (k,),
-                    {**data, "taken": "local", "reason": str(exc)})
+                    {**data, "taken": "local", "reason": str(exc), **searched})
         return Stepped(sol, (note,))
     other.times.compared += local.times.total
     note = Note(NoteKind.BRANCH_BLOCKED, f"the start's branch comes to {c.distance[k]:.3g} m ({c.pair[k]}) at sample "

@@ -16,12 +16,13 @@ A path is planned by `PIPELINES["path"]`:
    would leave it;
 5. `cycle`: `redundancy.cyclic` closes a closed path's plan;
 6. `obstacles`: clearance constraints where the plan comes too close;
-7. `tolerance_held`: the samples a bound of the tolerance region holds;
-8. `accept`: the solution stands, or the continuation is kept, or planning fails;
-9. `report`: per-sample diagnostics, fallback samples and status;
-10. `compare`: a costly detour, or a branch that cannot keep the margin (one free
+7. `exact`: the samples a clearance constraint holds, solved on the exact distance;
+8. `tolerance_held`: the samples a bound of the tolerance region holds;
+9. `accept`: the solution stands, or the continuation is kept, or planning fails;
+10. `report`: per-sample diagnostics, fallback samples and status;
+11. `compare`: a costly detour, or a branch that cannot keep the margin (one free
     direction), weighed against the global branch search;
-11. `verify`: the clearance measured on the collision geometry.
+12. `verify`: the clearance measured on the collision geometry.
 
 A repeated path (`path.repeat: k`) is planned by `PIPELINES["repeated"]`:
 `repeat` (its first run through the path pipeline, run k times), then `verify`.
@@ -37,6 +38,7 @@ from planner.planning.accept import accept
 from planner.planning.branch import branch
 from planner.planning.compare import compare
 from planner.planning.cycle import cycle
+from planner.planning.exact import exact
 from planner.planning.obstacles import obstacles
 from planner.planning.planner import Planner, PlanSettings, Progress, planner_for
 from planner.planning.repeat import repeat
@@ -58,12 +60,13 @@ def register_step(name: str, step: Step) -> None:
 
 for _name, _step in (("start", start), ("branch", branch), ("solve", solve), ("tolerance", tolerance),
                      ("cycle", cycle), ("obstacles", obstacles), ("accept", accept), ("report", report),
-                     ("compare", compare), ("verify", verify), ("repeat", repeat), ("tolerance_held", held)):
+                     ("compare", compare), ("verify", verify), ("repeat", repeat), ("tolerance_held", held),
+                     ("exact", exact)):
     register_step(_name, _step)
 
 PIPELINES: dict[str, tuple[str, ...]] = {
-    "path": ("start", "branch", "solve", "tolerance", "cycle", "obstacles", "tolerance_held", "accept", "report",
-             "compare", "verify"),
+    "path": ("start", "branch", "solve", "tolerance", "cycle", "obstacles", "exact", "tolerance_held", "accept",
+             "report", "compare", "verify"),
     "repeated": ("repeat", "verify"),
 }
 

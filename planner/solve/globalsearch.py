@@ -194,25 +194,51 @@ def node_costs(form: Formulation, nodes: list[np.ndarray], *, extra: float | Non
     return np.split(cost, np.cumsum([len(K) for K in nodes])[:-1])
 
 
+Admissible = Callable[[int, np.ndarray], np.ndarray]  # (sample, its nodes K x n) -> keeps the margin (K,)
+
+
 def dynamic_programming(nodes: list[np.ndarray], costs: list[np.ndarray], max_step: float,
-                        wrap: np.ndarray) -> list[int]:
-    """Index of the chosen node at every sample: least summed cost, steps <= max_step."""
-    acc = costs[0].copy()
+                        wrap: np.ndarray, admissible: Admissible | None = None,
+                        times: np.ndarray | None = None) -> list[int]:
+    """Index of the chosen node at every sample: least summed cost, steps <= max_step.
+
+    `admissible` (where given) is asked only about the nodes a continuous branch reaches (a
+    finite cost, within max_step of a node reached at the sample before): the others are off
+    every branch whatever it answers. The pass stops at the first sample no admissible node
+    reaches (PlanningError naming it, and its time where `times` are given): the collision
+    checks of a blocked path end there."""
+    acc, reached = _admitted(costs[0], nodes[0], 0, admissible)
     back: list[np.ndarray] = []
     for k in range(1, len(nodes)):
+        if not np.isfinite(acc).any():
+            break
         D = _dist(nodes[k], nodes[k - 1], wrap)  # K_k x K_{k-1}
         tot = np.where(max_step >= D, acc[None, :], np.inf)
         j = np.argmin(tot, axis=1)
         best = tot[np.arange(len(j)), j]
         back.append(j)
-        acc = best + costs[k]
+        acc, reached = _admitted(best + costs[k], nodes[k], k, admissible)
     if not np.isfinite(acc).any():
-        raise PlanningError("global search: no continuous branch connects the path's samples; "
-                            "raise redundancy.max_step or the number of samples")
+        k = len(back)  # the last sample reached, by no admissible node
+        why = ("raise redundancy.max_step or the number of samples" if admissible is None or not reached else
+               f"each of the {reached} configuration(s) on the self-motion manifold that a branch reaches there "
+               "comes closer than environment.margin")
+        raise PlanningError(f"the global branch search found no continuous branch to this sample: {why}",
+                            sample=k, time=None if times is None else float(times[k]))
     path = [int(np.argmin(acc))]
     for j in reversed(back):
         path.append(int(j[path[-1]]))
     return path[::-1]
+
+
+def _admitted(acc: np.ndarray, X: np.ndarray, k: int, admissible: Admissible | None) -> tuple[np.ndarray, int]:
+    """acc with +inf at the reached nodes (finite acc) that `admissible` refuses; the number reached."""
+    reached = np.flatnonzero(np.isfinite(acc))
+    if admissible is None or not reached.size:
+        return acc, len(reached)
+    out = acc.copy()
+    out[reached[~admissible(k, X[reached])]] = np.inf
+    return out, len(reached)
 
 
 def global_continuation(solver: SampleSolver, *, grid: int = 120,
@@ -233,9 +259,11 @@ def global_continuation(solver: SampleSolver, *, grid: int = 120,
                 and pr.scene.keeps(pr.q_start[None], pr.margin)[0]:
             first = None  # the stationary point next to a clear start is not: the branch starts at the start
         nodes[0] = (first.q if first is not None else pr.q_start)[None]
-    costs = node_costs(form, nodes)
+    costs = node_costs(form, nodes, extra=None)
     wrap = robot.periodic
-    choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap)
+    scene = pr.scene
+    clear = None if scene is None else (lambda _k, X: scene.keeps(X, pr.margin))
+    choice = dynamic_programming(nodes, costs, 2 * pr.options.max_step, wrap, clear, pr.samples.t)
     Qdp = np.array([nodes[k][i] for k, i in enumerate(choice)])
     # unwrap so the path has no 2 pi jumps
     Qdp[:, wrap] = np.unwrap(Qdp[:, wrap], axis=0)

@@ -63,6 +63,26 @@ def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWT
     return w, norm < tol * 10
 
 
+def plain_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWTON,
+                 max_iterations: int = 12) -> tuple[np.ndarray, bool]:
+    """Newton's method with full steps, for a start next to the root (the residual's rows in
+    different units may grow at first, which step halving on its max-norm would refuse):
+    converged below `tol` within `max_iterations`, or not."""
+    w = w0.copy()
+    for _ in range(max_iterations):
+        F, J = fun(w)
+        if np.abs(F).max(initial=0.0) < tol:
+            return w, True
+        try:
+            dw = np.linalg.solve(J, -F)
+        except np.linalg.LinAlgError:
+            return w, False
+        if not np.all(np.isfinite(dw)):
+            return w, False
+        w = w + dw
+    return w, bool(np.abs(fun(w)[0]).max(initial=0.0) < tol)
+
+
 class KKTSystem:
     """F, dF/dz, multipliers and the second-order test of one problem's top level."""
 
@@ -115,6 +135,10 @@ class KKTSystem:
         """Newton on the KKT system with the clearance constraint g(q) >= 0 active, unknowns
         w = [q; mu; nu]: [dL/dq - C^T mu - nu dg/dq; c; g] = 0, L the objective or,
         without one, |q - q_prev|^2 / 2. `clearance`: q -> (g, dg/dq, d2g/dq2)."""
+        return damped_newton(self.clear_residual(p, q_prev, clearance), w0)
+
+    def clear_residual(self, p: np.ndarray, q_prev: np.ndarray, clearance: Residual2) -> Residual:
+        """w = [q; mu; nu] -> (F, dF/dw) of `newton_clear`'s system."""
         n, nz = self.n, self.z_size
         kkt = self.at(p, q_prev)
 
@@ -130,7 +154,7 @@ class KKTSystem:
             J[nz, :n] = dg
             return np.concatenate([F, [g]]), J
 
-        return damped_newton(fun, w0)
+        return fun
 
     def multipliers(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """z = [q; mu] with the least-squares multipliers of dL/dq = C^T mu at q."""

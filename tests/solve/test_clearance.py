@@ -145,8 +145,8 @@ def test_the_global_branch_search_keeps_to_collision_free_nodes(tmp_path, monkey
     chosen = []
     dp = gs.dynamic_programming
 
-    def recording(nodes, costs, max_step, wrap):
-        choice = dp(nodes, costs, max_step, wrap)
+    def recording(nodes, costs, max_step, wrap, *rest):
+        choice = dp(nodes, costs, max_step, wrap, *rest)
         chosen.append(np.array([nodes[k][i] for k, i in enumerate(choice)]))
         return choice
 
