@@ -115,9 +115,7 @@ class CollisionScene:
         self.pairs = [(int(p.first), int(p.second)) for p in geom.collisionPairs]
         self.geom = geom
         self.data = robot.model.createData()
-        self.gdata = geom.createData()
-        for request in self.gdata.distanceRequests:  # witness points precise enough for a gradient
-            request.gjk_tolerance = tolerances.GJK
+        self.gdata = _precise(geom.createData())
         self._last: tuple[tuple, Clearance] | None = None  # the last configurations measured, and what
 
     def _may_touch(self, geom: pin.GeometryModel, i: int, j: int) -> bool:
@@ -323,10 +321,6 @@ class CollisionScene:
             which.append(self._pair_name(arg))
         return Clearance(dist, which)
 
-    def pair_index(self, name: str) -> int:
-        """The index in `pairs` of the checked pair 'link|obstacle' or 'link|link' (`Clearance.pair`)."""
-        return [self._pair_name(m) for m in range(len(self.pairs))].index(name)
-
     def _pair_name(self, m: int) -> str:
         """'link|obstacle' or 'link|link' of checked pair m."""
         i, j = self.pairs[m]
@@ -345,6 +339,14 @@ class CollisionScene:
             dist[k] = values[m]
             which.append(self._pair_name(m))
         return Clearance(dist, which)
+
+
+def _precise(gdata: pin.GeometryData) -> pin.GeometryData:
+    """`gdata` with coal's GJK tolerance at `tolerances.GJK` on every pair: witness points
+    precise enough for a distance gradient (`planner.model.witness`)."""
+    for request in gdata.distanceRequests:
+        request.gjk_tolerance = tolerances.GJK
+    return gdata
 
 
 def _srdf(robot: Robot) -> Path | None:

@@ -57,3 +57,10 @@ def _point_jacobian(scene: CollisionScene, obj: int, p: np.ndarray) -> np.ndarra
         return np.zeros((3, model.nv))
     J = pin.getJointJacobian(model, data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
     return J[:3] - pin.skew(p - data.oMi[joint].translation) @ J[3:]
+
+
+def pair_index(scene: CollisionScene, name: str) -> int:
+    """The index in `scene.pairs` of the checked pair 'link|obstacle' or 'link|link' (as
+    `Clearance.pair` names it)."""
+    names = scene.names
+    return [f"{names[i]}|{names[j]}" for i, j in scene.pairs].index(name)

@@ -44,7 +44,7 @@ def exact(sol: Solution, run: Run) -> Stepped:
 
 
 def _note(done: Polished, after: np.ndarray) -> Note:
-    text = (f"{len(done.held)} sample(s) held by a clearance constraint solved on the exact distance "
+    text = (f"{len(done.held)} sample(s) held by a clearance constraint on the exact distance "
             f"(largest clearance over the margin {_mm(done.slack)} mm before, {_mm(after)} mm after)")
     if done.released:
         text += f"; the exact constraint does not hold {sample_ranges(done.released)} (solved free)"

@@ -18,7 +18,8 @@ not hold the optimum: the sample is solved free (`KKTSystem.newton`) and taken w
 keeps the margin. A sample changes only where Newton converges, the joint limits and
 the step bound to both neighbours hold, every checked pair keeps the margin and the
 reduced Hessian is a minimum's; else it keeps the cover's solution, which keeps the
-margin with room.
+margin with room. A held sample already within `tolerances.EXACT_SLACK` of the margin (the
+cover's row is the exact distance there: a planar arm's capsule and a ball) stays as it is.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 from planner import tolerances
 from planner.model.collision import CollisionScene
 from planner.model.limits import JointBounds
-from planner.model.witness import pair_distance
+from planner.model.witness import pair_distance, pair_index
 from planner.solve.kkt import KKTSystem, Residual2, plain_newton
 
 
@@ -38,11 +39,10 @@ class Polished(NamedTuple):
     """What `polish_held` made of the held samples."""
 
     Q: np.ndarray  # N x n: the plan, its polished samples replaced
-    held: list[int]  # on the exact constraint (nu >= 0)
+    held: list[int]  # on the exact constraint (nu >= 0), or at the margin already (`tolerances.EXACT_SLACK`)
     released: list[int]  # solved free: the exact constraint does not hold their optimum
     kept: list[int]  # left as they were (the polish did not apply or failed its checks)
     slack: np.ndarray  # exact clearance less the margin at the held samples before [m]
-    multipliers: np.ndarray  # nu at `held` (criterion units per m)
 
 
 class PolishSettings(NamedTuple):
@@ -61,12 +61,16 @@ def polish_held(kkt: KKTSystem, scene: CollisionScene, Q: np.ndarray, P: np.ndar
     neighbours it would then step too far from."""
     out = Q.copy()
     if not held:
-        return Polished(out, [], [], [], np.zeros(0), np.zeros(0))
+        return Polished(out, [], [], [], np.zeros(0))
     before_polish = scene.clearance(Q[held], remembered=False)
-    pairs = [scene.pair_index(name) for name in before_polish.pair]
+    exact = before_polish.distance - settings.margin <= tolerances.EXACT_SLACK  # the cover's row is exact there
     solved: dict[int, _Solved] = {}
     before: _Solved | None = None
-    for k, pair in zip(held, pairs, strict=True):
+    for k, name, at_margin in zip(held, before_polish.pair, exact, strict=True):
+        if at_margin:
+            before = None
+            continue
+        pair = pair_index(scene, name)
         prev = before if before is not None and before.k == k - 1 else None
         w = None if k in settings.fixed else _solve(kkt, scene, out, P[k], k, pair, settings.margin, prev)
         before = w if w is not None and _within(out, k, w.q, settings) else None
@@ -74,10 +78,10 @@ def polish_held(kkt: KKTSystem, scene: CollisionScene, Q: np.ndarray, P: np.ndar
             out[k] = before.q
             solved[k] = before
     _undo_unclear(scene, out, Q, solved, settings)
-    on = [k for k in held if k in solved and solved[k].nu is not None]
+    at = {k for k, e in zip(held, exact, strict=True) if e}
+    on = [k for k in held if (k in solved and solved[k].nu is not None) or k in at]
     return Polished(out, on, [k for k in held if k in solved and solved[k].nu is None],
-                    [k for k in held if k not in solved], before_polish.distance - settings.margin,
-                    np.array([solved[k].nu for k in on]))
+                    [k for k in held if k not in solved and k not in at], before_polish.distance - settings.margin)
 
 
 def _undo_unclear(scene: CollisionScene, out: np.ndarray, Q: np.ndarray, solved: dict[int, _Solved],

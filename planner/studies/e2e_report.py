@@ -106,11 +106,29 @@ def _collision_targets(e2e: dict[str, Any]) -> Rows:
                          "sample (a bound below every plan), or where no motion comes within 1 % of that, the "
                          "continuous one (the least over motions of steps at most max_step through a fine sweep)",
                          text, met))
+        if name.startswith("panda_pose_line_post"):
+            rows.append(_exact_target(name, c))
         if name.startswith("panda"):
             rows.append(("(issue 16) with an obstacle, a Panda task plans within 5x the obstacle-free time",
                          f"{name}: {c['with']:.2f} s / {c['without']:.2f} s = {c['with'] / c['without']:.0f}x "
                          f"({c['samples']} samples)", c["with"] <= 5 * c["without"]))
     return rows
+
+
+EXACT_WITHIN = 2e-4  # issue 34: the summed criterion within this of the exact-geometry per-sample optimiser
+HELD_WITHIN = 1e-3  # m: issue 34: the clearance at held samples within this of the margin
+
+
+def _exact_target(name: str, c: dict[str, Any]) -> tuple[str, str, bool]:
+    """(issue 34) held samples at the margin on the exact geometry, the criterion at its per-sample optimum."""
+    ratio = c["exact_plan"] / c["exact_reference"]
+    slack = c["held_slack"]
+    return (f"(issue 34) {name}: clearance at held samples within {1e3 * HELD_WITHIN:g} mm of the margin and the "
+            f"summed criterion within {100 * EXACT_WITHIN:g} % of an exact-geometry per-sample optimiser "
+            "(SLSQP on coal's distances, from the plan)",
+            f"held samples at most {1e3 * slack:.3g} mm over the margin; {ratio:.6f} x the optimiser's sum "
+            f"({c['exact_failed']} samples unsolved)",
+            bool(slack <= HELD_WITHIN and ratio <= 1 + EXACT_WITHIN and not c["exact_failed"]))
 
 
 def _panda_targets(e2e: dict[str, Any]) -> Rows:
@@ -180,13 +198,16 @@ def _collision_lines(e2e: dict[str, Any]) -> list[str]:
                   "obstacle-free plan's clearance (negative: penetration) next to the avoiding plan's; the "
                   "references (r = 1): per sample over the whole swept manifold, continuous (dynamic programming "
                   "over the sweep), and per sample over the free arc of the traced curve through the plan's "
-                  "configuration (its own branch):", "",
+                  "configuration (its own branch); and the exact-geometry per-sample optimiser (SLSQP on coal's "
+                  "distances, started from the plan; the plan's top cost summed over its), with the largest "
+                  "clearance over the margin at a sample a clearance constraint holds:", "",
                   "| task | samples | with obstacles | without | ratio | clearance check per sample [ms] | "
                   "clearance without / with [m] (margin) | integrated criterion with / without | "
                   "with / per-sample constrained reference (its steps above max_step) | "
                   "with / continuous constrained reference | with / reference on its own branch | "
-                  "without / per-sample reference |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "without / per-sample reference | with / exact-geometry per-sample optimiser | "
+                  "held samples over the margin [mm] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {name} | {c['samples']} | {c['with']:.3f} | {c['without']:.3f} | "
                   f"{c['with'] / c['without']:.1f} | {1e3 * c['check_per_sample']:.3f} | "
                   f"{c['free_clearance']:.4f} / {c['clearance']:.4f} ({c['margin']:g}) | "
@@ -196,7 +217,9 @@ def _collision_lines(e2e: dict[str, Any]) -> list[str]:
                   + (f" ({c['summed'] / c['fine_continuous_reference']:.4f} at {c['fine_grid']} values per joint)"
                      if np.isfinite(c.get("fine_continuous_reference", np.nan)) else "") + " | "
                   f"{c['summed'] / c.get('branch_reference', np.nan):.4f} | "
-                  f"{c['free_summed'] / c['free_reference']:.4f} |"
+                  f"{c['free_summed'] / c['free_reference']:.4f} | "
+                  f"{c.get('exact_plan', np.nan) / c.get('exact_reference', np.nan):.6f} | "
+                  f"{1e3 * c.get('held_slack', np.nan):.3g} |"
                   for name, c in e2e["collision"].items()]
     return lines
 

@@ -64,6 +64,7 @@ from planner.studies.e2e_references import (
     summed_cost,
     sweep_reference,
 )
+from planner.studies.exact_reference import exact_reference
 from planner.task.load import holds_program, load_problem
 from planner.task.schema import TaskEntry, TaskFile
 from planner.timing import time_plan
@@ -186,6 +187,9 @@ def _collision_case(with_env: Path, without: Path | None, samples: int | None) -
                                                     else (float("nan"), float("nan"), float("nan"), 0))
     branch = branch_reference(result) if one else float("nan")
     summed = summed_cost(result)
+    exact = exact_reference(result)
+    held = result.held_by_obstacle
+    slack = float((result.clearance[held] - result.problem.margin).max()) if held else float("nan")
     fine = float("nan")
     if one and not summed <= WITHIN_REFERENCE * reference:  # missed: measure the continuous reference
         fine = fine_continuous_reference(result)
@@ -197,7 +201,8 @@ def _collision_case(with_env: Path, without: Path | None, samples: int | None) -
             "clearance": float(result.clearance.min()), "margin": result.problem.margin,
             "free_clearance": float(scene.clearance(free.Q).distance.min()),
             "integral": criterion_sum(result), "free_integral": criterion_sum(free),
-            "samples": len(result.Q)}
+            "samples": len(result.Q), "exact_reference": exact.total, "exact_plan": exact.plan_total,
+            "exact_failed": exact.failed, "held_slack": slack}
 
 
 def _start_search(task: Path) -> dict[str, float] | None:

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
+from planner import tolerances
 from planner.api import load_problem
 from planner.diagnostics import NoteKind
 from planner.planning import plan, planner_for
-from planner.planning.avoidance import clearance_function
 from tests.helpers import PATENT, ROOT
 
 ROBOTS = ROOT / "problems" / "robots"
@@ -43,7 +43,8 @@ def _planar_post(tmp_path):
 
 def test_a_followed_sample_is_the_per_sample_constrained_optimum(tmp_path):
     """At the samples the post holds, Ipopt started a tenth of a radian away (on the path) finds
-    the same configuration: min L s.t. the task and the clearance row >= 0."""
+    the same configuration: min L s.t. the task and every capsule-ball distance row >= the margin
+    (plus the 1 um the exact polish keeps: `tolerances.EXACT_SPARE`)."""
     pr = _planar_post(tmp_path)
     planner = planner_for(pr)
     r = plan(pr)
@@ -51,29 +52,31 @@ def test_a_followed_sample_is_the_per_sample_constrained_optimum(tmp_path):
     assert held.size >= 5
     assert any(n.data.get("how") == "continuation" for n in r.notes_of(NoteKind.OBSTACLE_HELD))
     form = planner.formulation
-    g = clearance_function(planner, None)  # the planar rows' smooth minimum
+    g = pr.scene.symbolic(pr.sym, pr.margin + tolerances.EXACT_SPARE)  # every exact capsule-ball row
     x, p, hd = form.q, ca.SX.sym("p", form.p.shape[0]), form.hd
     c = ca.Function("c", [form.q, form.p, form.hd], [form.constraints])(x, p, hd)
     cost = form.top_cost(x, p)
     solver = ca.nlpsol("ref", "ipopt", {"x": x, "p": ca.vertcat(p, hd), "f": cost, "g": ca.vertcat(c, g(x))},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12})
-    nc = int(c.shape[0])
+    nc, ng = int(c.shape[0]), int(g.size1_out(0))
     for k in held[:: max(1, held.size // 6)]:
         sol = solver(x0=r.Q[k] + np.array([0.1, -0.1, 0.1]), p=np.concatenate([pr.params[k], pr.levels[0].h_target]),
-                     lbg=np.zeros(nc + 1), ubg=np.concatenate([np.zeros(nc), [np.inf]]))
+                     lbg=np.zeros(nc + ng), ubg=np.concatenate([np.zeros(nc), np.full(ng, np.inf)]))
         assert solver.stats()["success"]
         np.testing.assert_allclose(np.array(sol["x"]).ravel(), r.Q[k], atol=1e-6)
-        assert float(sol["lam_g"][-1]) <= 1e-9  # Ipopt's sign: an active lower bound has lam <= 0
+        assert float(np.asarray(sol["lam_g"])[nc:].max()) <= 1e-9  # Ipopt's sign: active lower bounds have lam <= 0
 
 
 def test_the_constraint_lets_go_and_the_continuation_goes_on():
-    """Panda self-collision: link 5 is held 4.5 cm from link 1 from sample 1; where the
-    multiplier would turn negative the plan leaves the constraint, and every sample after is the
-    continuation's (stationary: the plan is optimal, no sample on the fallback list)."""
+    """Panda self-collision: link 5 is held 4.5 cm from link 1 from the first samples on (on the
+    exact distance from sample 3: the samples before are free optima that keep the margin);
+    where the multiplier would turn negative the plan leaves the constraint, and every sample
+    after is the continuation's (stationary: the plan is optimal, no sample on the fallback
+    list)."""
     pr = load_problem(ROBOTS / "panda_self_collision.yaml")
     r = plan(pr)
     held = np.asarray(r.held_by_obstacle)
-    assert held.size >= 5 and held[0] == 1 and held[-1] < len(r.Q) - 10
+    assert held.size >= 5 and 1 <= held[0] <= 3 and held[-1] < len(r.Q) - 10
     assert np.array_equal(held, np.arange(held[0], held[-1] + 1))  # one stretch
     assert r.clearance.min() >= pr.margin - 1e-9
     assert r.status.value == "optimal" and not r.fallback

@@ -37,7 +37,10 @@ def test_a_clearance_constraint_names_the_samples_an_obstacle_holds():
     g = cs.Clearance(clearance_function(planner_for(pr).rebound(r.Q[0]), None))
     active = g.active(r.Q, np.arange(len(r.Q)))
     assert set(r.held_by_obstacle) <= set(active.tolist()) and len(active) >= len(r.held_by_obstacle) > 10
-    assert np.all(g.values(r.Q) >= -1e-6)  # the rows >= 0: the margin kept on the capsules
+    # the rows (capsules against spheres along the post's axis, at most its distance) may be
+    # below 0 at held samples solved on the exact distance; the capsules themselves keep the margin
+    assert np.all(g.values(r.Q) >= -1e-3)
+    assert pr.scene.clearance(r.Q, remembered=False).distance.min() >= pr.margin - 1e-9
 
 
 def test_a_registered_box_constraint_reaches_the_nlps(monkeypatch):

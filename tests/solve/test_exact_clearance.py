@@ -12,7 +12,7 @@ import yaml
 
 from planner.api import load_problem
 from planner.diagnostics import NoteKind
-from planner.model.witness import pair_distance
+from planner.model.witness import pair_distance, pair_index
 from planner.planning import plan, planner_for
 from planner.studies.exact_reference import exact_reference
 from tests.helpers import ROOT
@@ -83,7 +83,7 @@ def test_held_samples_keep_the_margin_exactly_and_the_multiplier_pushes_away(pos
         q, p = r.Q[k], pr.params[k]
         C = np.asarray(jac_e(q, p))
         t = np.linalg.svd(C)[2][-1]  # the null direction of the task rows
-        dd = _fd(scene, q, scene.pair_index(pair))
+        dd = _fd(scene, q, pair_index(scene, pair))
         nu = float(np.asarray(grad_L(q, p)).ravel() @ t) / float(dd @ t)
         assert nu >= -1e-6 * max(1.0, abs(nu))
 
