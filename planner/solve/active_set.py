@@ -93,7 +93,26 @@ class ActiveSetSolver:
     def solve(self, z0: np.ndarray, nu0: np.ndarray, p: np.ndarray, q_prev: np.ndarray,
               active: np.ndarray) -> BoundedPoint:
         """The KKT point with its active set settled (module docstring), from z0 and the
-        guess `active`."""
+        guess `active`. Where that does not end at a minimum (Newton does not converge with a
+        bound far from z0 held, or with two that cannot hold together; or it ends at a saddle
+        of the criterion), the guess is made again: from z0 itself (the bounds within
+        `tolerances.TOLERANCE_ACTIVE` of 0 there), none, then each bound alone."""
+        near = self.values(z0[: self.n], p) < tolerances.TOLERANCE_ACTIVE
+        point = self._settled(z0, nu0, p, q_prev, active)
+        tried = [active]
+        for guess in (near, np.zeros_like(active), *np.eye(self.rows, dtype=bool)):
+            if point.ok:
+                break
+            if any(np.array_equal(guess, g) for g in tried):
+                continue
+            tried.append(guess)
+            point = self._settled(z0, np.where(guess, nu0, 0.0), p, q_prev, guess)
+        return point
+
+    def _settled(self, z0: np.ndarray, nu0: np.ndarray, p: np.ndarray, q_prev: np.ndarray,
+                 active: np.ndarray) -> BoundedPoint:
+        """`solve` from one guess of the active set: a bound whose multiplier has the wrong sign
+        released, a broken bound held, until neither happens (at most ROUNDS changes)."""
         active = active.copy()
         for _ in range(ROUNDS):
             z, nu, ok = self.newton(z0, nu0, p, q_prev, active)

@@ -143,6 +143,35 @@ def test_multipliers_at_an_active_bound_have_the_right_sign(planned):
     assert np.abs(F[: pr.n]).max() > 1e3 * np.abs(point_residual(aset, point, pr.params[k], Q[k - 1])).max()
 
 
+def test_the_active_set_is_found_from_a_far_off_wrong_guess(planned):
+    """At samples a bound holds, from the plan's configuration five samples back (with its own
+    least-squares multipliers) and every wrong guess of the active set (none, all, each single
+    row but the right one): the active-set solve ends at the plan's point with the plan's
+    active set. A guess Newton cannot converge under (the opposite bound of the twist held:
+    60 deg away) is made again from the start point."""
+    pr, plan, _ = planned
+    Q = plan["path/q"]
+    pl = planner_for(pr).rebound(Q[0])
+    pr = pl.problem
+    aset = ActiveSetSolver(pl.solver.kkt, ToleranceBounds(pr).sample_rows())
+    rows = aset.rows
+    guesses = [np.zeros(rows, dtype=bool), np.ones(rows, dtype=bool)] + list(np.eye(rows, dtype=bool))
+    tried = 0
+    for k in range(12, len(Q), max(1, len(Q) // 8)):
+        active = aset.values(Q[k], pr.params[k]) < 1e-8
+        if not active.any():
+            continue
+        for guess in guesses:
+            if np.array_equal(guess, active):
+                continue
+            z0, nu0 = aset.multipliers(Q[k - 5], pr.params[k], guess)
+            point = aset.solve(z0, nu0, pr.params[k], Q[k - 1], guess)
+            assert point.ok and np.array_equal(point.active, active), (k, guess)
+            assert np.abs(point.z[: pr.n] - Q[k]).max() < 1e-7
+            tried += 1
+    assert tried >= 4
+
+
 def point_residual(aset, point, p, q_prev):
     """The KKT residual with the active bounds held."""
     F = aset.kkt.at(p, q_prev)(point.z)[0].copy()
