@@ -8,7 +8,8 @@ The first of these strategies that applies and succeeds repairs the plan:
   the clearance constraint (`planner.planning.obstacle_nlps.window`);
 - priorities or direct minimisation: the whole-path NLP with it (`whole_path`).
 Where a constraint is active the stationarity holds with respect to the obstacle.
-The exact clearance is checked afterwards (step `verify`). With one free direction,
+The held samples are then solved on the exact distance (step `exact`), and the exact
+clearance is checked at the end (step `verify`). With one free direction,
 where keeping clear raises the top criterion summed over the samples by more than
 `DETOUR_HINT` over the obstacle-free plan, a note says so (step `compare` then
 weighs the plan against the global branch search's).
