@@ -20,6 +20,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.errors import ClearanceError
+from planner.model.collision import frame_clearance
 from planner.solve.conditions import SampleClass, StationarityModel
 from planner.solve.constraints import JointLimits
 from planner.solve.continuation import ContinuationResult
@@ -398,7 +399,7 @@ def checked_clearance(result: PlanResult) -> PlanResult:
         why = ("no collision-free continuous branch was found near the plan (avoidance keeps a cover of the links "
                "clear: exact capsules for the planar arms, spheres around a URDF robot's collision meshes, larger "
                "than the links, so a gap narrower than the cover is refused)")
-        tip = pr.scene.frame_clearance(result.Q[bad], other) if pr.robot.source is None else None
+        tip = frame_clearance(pr.scene, result.Q[bad], other) if pr.robot.source is None else None
         if tip is not None and tip < pr.scene.link_radius + pr.margin:
             why = (f"the path itself passes {tip:.3g} m from {other}, closer than robot.link_radius plus the margin "
                    f"({pr.scene.link_radius + pr.margin:g} m): no configuration keeps the margin there")

@@ -188,22 +188,6 @@ class CollisionScene:
         return [(a + t * (b - a), float(r)) for t, r in zip(np.linspace(0.0, 1.0, len(cover.radii)), cover.radii,
                                                             strict=True)]
 
-    def frame_clearance(self, Q: np.ndarray, name: str) -> float | None:
-        """Smallest distance [m] from the robot's task frame, at the configurations Q, to the
-        obstacle `name` (a sphere, capsule or box: exact; None for a cylinder or a mesh, whose
-        point distances here are bounds). Where it is below a planar arm's link radius plus the
-        margin, no configuration on the path keeps the margin."""
-        spec = next((o for o in self.specs if o.name == name), None)
-        if spec is None or spec.kind not in ("sphere", "capsule", "box"):
-            return None
-        fid = self.robot.frame_id()
-        out = np.inf
-        for q in np.atleast_2d(Q):
-            pin.framesForwardKinematics(self.robot.model, self.data, self.robot.pin_q(q))
-            p = self.data.oMf[fid].translation
-            out = min(out, float(spec.distance_from(ca.DM(p))))
-        return out
-
     def obstacle_index(self, names: list[str] | None, field: str) -> list[int]:
         """Indices of the obstacles `names` (None: all); UnknownNameError lists those that exist."""
         if names is None:
@@ -261,6 +245,11 @@ class CollisionScene:
             self._last = (key, self._clearance_all(Q) if self.robot.source is None or not self.pairs
                           else self._clearance_ordered(Q))
         return self._last[1]
+
+    def remember(self, Q: np.ndarray, measured: Clearance) -> None:
+        """Answer `clearance(Q)` from `measured` (coal's measurement of Q's rows, made in parts)."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        self._last = ((Q.shape, Q.tobytes()), measured)
 
     def keeps(self, Q: np.ndarray, margin: float) -> np.ndarray:
         """Per row of Q: whether its clearance (`clearance`, coal on the collision geometry) is at
@@ -339,6 +328,23 @@ class CollisionScene:
             dist[k] = values[m]
             which.append(self._pair_name(m))
         return Clearance(dist, which)
+
+
+def frame_clearance(scene: CollisionScene, Q: np.ndarray, name: str) -> float | None:
+    """Smallest distance [m] from the robot's task frame, at the configurations Q, to the
+    obstacle `name` of `scene` (a sphere, capsule or box: exact; None for a cylinder or a mesh,
+    whose point distances here are bounds). Where it is below a planar arm's link radius plus
+    the margin, no configuration on the path keeps the margin."""
+    spec = next((o for o in scene.specs if o.name == name), None)
+    if spec is None or spec.kind not in ("sphere", "capsule", "box"):
+        return None
+    fid = scene.robot.frame_id()
+    out = np.inf
+    for q in np.atleast_2d(Q):
+        pin.framesForwardKinematics(scene.robot.model, scene.data, scene.robot.pin_q(q))
+        p = scene.data.oMf[fid].translation
+        out = min(out, float(spec.distance_from(ca.DM(p))))
+    return out
 
 
 def _precise(gdata: pin.GeometryData) -> pin.GeometryData:

@@ -35,23 +35,21 @@ def exact(sol: Solution, run: Run) -> Stepped:
     done = polish_held(planner.solver.kkt, pr.scene, nlp.Q, pr.params, branch.held_by_obstacle, settings)
     sol.times.solve += time.perf_counter() - t0
     if not done.held and not done.released:
-        return Stepped(sol, (_note(done, pr.scene.clearance(nlp.Q[done.kept], remembered=False).distance - pr.margin),))
-    after = pr.scene.clearance(done.Q[[*done.held, *done.kept]], remembered=False).distance - pr.margin
-    held = sorted(done.held + done.kept)
-    new_branch = dataclasses.replace(branch, held_by_obstacle=held)
+        return Stepped(sol, (_note(done),))
+    new_branch = dataclasses.replace(branch, held_by_obstacle=sorted(done.held + done.kept))
     return Stepped(dataclasses.replace(sol, nlp=planner.with_integrals(nlp, done.Q), branch=new_branch),
-                   (_note(done, after),))
+                   (_note(done),))
 
 
-def _note(done: Polished, after: np.ndarray) -> Note:
+def _note(done: Polished) -> Note:
     text = (f"{len(done.held)} sample(s) held by a clearance constraint on the exact distance "
-            f"(largest clearance over the margin {_mm(done.slack)} mm before, {_mm(after)} mm after)")
+            f"(largest clearance over the margin {_mm(done.slack)} mm before, {_mm(done.after)} mm after)")
     if done.released:
         text += f"; the exact constraint does not hold {sample_ranges(done.released)} (solved free)"
     if done.kept:
         text += f"; {sample_ranges(done.kept)} keep the cover's solution"
     data = {"polished": len(done.held), "released": len(done.released), "kept": len(done.kept),
-            "slack_before": float(done.slack.max(initial=0.0)), "slack_after": float(after.max(initial=0.0))}
+            "slack_before": float(done.slack.max(initial=0.0)), "slack_after": float(done.after.max(initial=0.0))}
     return Note(NoteKind.EXACT_CLEARANCE, text, tuple(done.held), data)
 
 

@@ -29,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planner import tolerances
-from planner.model.collision import CollisionScene
+from planner.model.collision import Clearance, CollisionScene
 from planner.model.limits import JointBounds
 from planner.model.witness import pair_distance, pair_index
 from planner.solve.kkt import KKTSystem, Residual2, plain_newton
@@ -43,6 +43,7 @@ class Polished(NamedTuple):
     released: list[int]  # solved free: the exact constraint does not hold their optimum
     kept: list[int]  # left as they were (the polish did not apply or failed its checks)
     slack: np.ndarray  # exact clearance less the margin at the held samples before [m]
+    after: np.ndarray  # the same after, at `held` and `kept`
 
 
 class PolishSettings(NamedTuple):
@@ -61,8 +62,9 @@ def polish_held(kkt: KKTSystem, scene: CollisionScene, Q: np.ndarray, P: np.ndar
     neighbours it would then step too far from."""
     out = Q.copy()
     if not held:
-        return Polished(out, [], [], [], np.zeros(0))
-    before_polish = scene.clearance(Q[held], remembered=False)
+        return Polished(out, [], [], [], np.zeros(0), np.zeros(0))
+    whole = scene.clearance(Q)  # the plan's, measured by the obstacle pass
+    before_polish = Clearance(whole.distance[held], [whole.pair[k] for k in held])
     exact = before_polish.distance - settings.margin <= tolerances.EXACT_SLACK  # the cover's row is exact there
     solved: dict[int, _Solved] = {}
     before: _Solved | None = None
@@ -72,33 +74,41 @@ def polish_held(kkt: KKTSystem, scene: CollisionScene, Q: np.ndarray, P: np.ndar
             continue
         pair = pair_index(scene, name)
         prev = before if before is not None and before.k == k - 1 else None
-        w = None if k in settings.fixed else _solve(kkt, scene, out, P[k], k, pair, settings.margin, prev)
+        w = None if k in settings.fixed else _solve(kkt, scene, out, P[k], k, pair, settings.margin, prev,
+                                                    _trend(prev, solved.get(k - 2)))
         before = w if w is not None and _within(out, k, w.q, settings) else None
         if before is not None:
             out[k] = before.q
             solved[k] = before
-    _undo_unclear(scene, out, Q, solved, settings)
+    now = _undo_unclear(scene, out, Q, whole, solved, settings)
     at = {k for k, e in zip(held, exact, strict=True) if e}
     on = [k for k in held if (k in solved and solved[k].nu is not None) or k in at]
-    return Polished(out, on, [k for k in held if k in solved and solved[k].nu is None],
-                    [k for k in held if k not in solved and k not in at], before_polish.distance - settings.margin)
+    kept = [k for k in held if k not in solved and k not in at]
+    return Polished(out, on, [k for k in held if k in solved and solved[k].nu is None], kept,
+                    before_polish.distance - settings.margin, now.distance[sorted(on + kept)] - settings.margin)
 
 
-def _undo_unclear(scene: CollisionScene, out: np.ndarray, Q: np.ndarray, solved: dict[int, _Solved],
-                  settings: PolishSettings) -> None:
+def _undo_unclear(scene: CollisionScene, out: np.ndarray, Q: np.ndarray, whole: Clearance,
+                  solved: dict[int, _Solved], settings: PolishSettings) -> Clearance:
     """The changed samples that do not keep the margin (every checked pair, one batched
     measurement) back at Q, and then every changed sample a joint step above max_step from a
-    neighbour, until none is."""
+    neighbour, until none is. Returns the clearance of the plan `out` (Q's, `whole`, where
+    unchanged) and has the scene remember it."""
     changed = sorted(solved)
-    if not changed:
-        return
-    bad = [k for k, d in zip(changed, scene.clearance(out[changed], remembered=False).distance, strict=True)
-           if d < settings.margin - tolerances.TASK]
+    measured = scene.clearance(out[changed], remembered=False) if changed else Clearance(np.zeros(0), [])
+    dist, pair = whole.distance.copy(), list(whole.pair)
+    for k, d, name in zip(changed, measured.distance, measured.pair, strict=True):
+        dist[k], pair[k] = d, name
+    bad = [k for k in changed if dist[k] < settings.margin - tolerances.TASK]
     while bad:
         for k in bad:
             out[k] = Q[k]
+            dist[k], pair[k] = whole.distance[k], whole.pair[k]
             solved.pop(k)
         bad = [k for k in sorted(solved) if not _within(out, k, out[k], settings)]
+    now = Clearance(dist, pair)
+    scene.remember(out, now)
+    return now
 
 
 class _Solved(NamedTuple):
@@ -116,18 +126,28 @@ def _exact_row(scene: CollisionScene, pair: int, margin: float, n: int) -> Resid
     return g
 
 
+def _trend(before: _Solved | None, two_back: _Solved | None) -> np.ndarray | None:
+    """The constrained start extrapolated from the two samples before (the one before alone,
+    where the other is not on the constraint); None where the sample before is not on it."""
+    if before is None or before.nu is None:
+        return None
+    if two_back is None or two_back.nu is None or two_back.k != before.k - 1:
+        return before.w
+    return 2.0 * before.w - two_back.w
+
+
 def _solve(kkt: KKTSystem, scene: CollisionScene, Q: np.ndarray, p: np.ndarray, k: int, pair: int, margin: float,
-           before: _Solved | None) -> _Solved | None:
-    """Sample k on the exact constraint of `pair` (from the sample before's solution on it,
-    else from the cover's), or free where that lets go or fails and the free optimum (from the
-    sample before's, else the cover's) keeps the margin from `pair`."""
+           before: _Solved | None, trend: np.ndarray | None) -> _Solved | None:
+    """Sample k on the exact constraint of `pair` (from `trend`, the samples before's solutions
+    on it, else from the cover's), or free where that lets go or fails and the free optimum
+    (from the sample before's, else the cover's) keeps the margin from `pair`."""
     n = kkt.n
     q, q_prev = Q[k], Q[max(k - 1, 0)]
     g = _exact_row(scene, pair, margin + tolerances.EXACT_SPARE, n)
-    starts = [before.w] if before is not None and before.nu is not None else []
-    starts.append(_constrained_start(kkt, g, q, p, q_prev))
-    for w0 in starts:
-        w, ok = plain_newton(kkt.clear_residual(p, q_prev, g), w0)
+    starts = [] if trend is None else [lambda: trend]
+    starts.append(lambda: _constrained_start(kkt, g, q, p, q_prev))  # made only where needed
+    for start in starts:
+        w, ok = plain_newton(kkt.clear_residual(p, q_prev, g), start())
         if ok and w[-1] >= -tolerances.MULTIPLIER_SIGN:
             return _Solved(k, w[:n], w, float(w[-1])) if kkt.is_minimum_clear(w, p, g) else None
         if ok:
