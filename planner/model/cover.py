@@ -25,6 +25,7 @@ from planner.numerics.codegen import compiled
 
 _COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a cover takes a fraction of a second
 INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
+MAPS_KEPT = 16  # mapped cover functions kept per cover, by batch size
 
 
 @dataclass(frozen=True)
@@ -86,18 +87,24 @@ class SphereCover:
                 obst[k, o] = ob.distance_from(c) - sp.radii[k]
         return compiled(ca.Function("sphere_centres", [self.sym().q], [ca.horzcat(*world), obst]))
 
+    def _mapped(self, N: int) -> ca.Function:
+        """`_centres` mapped over N configurations (kept per N: building a map costs more than
+        a small call)."""
+        maps = self.__dict__.setdefault("_maps", {})
+        if N not in maps:
+            if len(maps) >= MAPS_KEPT:
+                maps.pop(next(iter(maps)))
+            maps[N] = self._centres.map(N)
+        return maps[N]
+
     def _cover(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`_centres` at every row of Q: N x K x 3 and N x K x O, in one mapped call."""
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
         N, K, O = len(Q), len(self.spheres.radii), len(self.specs)
         if not N:
             return np.zeros((0, K, 3)), np.zeros((0, K, O))
-        C, obst = (np.asarray(v) for v in self._centres.map(N)(Q.T))
+        C, obst = (np.asarray(v) for v in self._mapped(N)(Q.T))
         return C.T.reshape(N, K, 3), obst.reshape(K, N, O).transpose(1, 0, 2)
-
-    def sphere_centres(self, Q: np.ndarray) -> np.ndarray:
-        """World centres of the cover's spheres at every row of Q (N x K x 3, m)."""
-        return self._cover(Q)[0]
 
     def cover_distances(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Cover distances [m] at every row of Q: spheres to obstacles (N x K x O) and the
@@ -137,19 +144,32 @@ class SphereCover:
                 + [tuple(sorted((int(g[a]), int(g[b])))) for a, b in rows.self_pairs])  # type: ignore[misc]
 
     @cached_property
-    def pair_rows(self) -> list[tuple[bool, np.ndarray]]:
-        """Per checked pair: whether it is link-obstacle, and the cover columns that bound it
-        (the link's spheres, or the self-collision sphere pairs between the two links)."""
+    def _pair_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The columns of [obstacle distances (K x O flattened) | sphere pairs] that bound each
+        checked pair, concatenated pair after pair; each pair's first column there; and which
+        pairs have none."""
         g = self.spheres.geometry
+        O = len(self.specs)
+        K = len(g)
         a, b = (self.sphere_pairs.T if self.sphere_pairs.size else (np.zeros(0, int), np.zeros(0, int)))
-        return [(True, np.flatnonzero(g == i)) if j >= self.link_count else
-                (False, np.flatnonzero((g[a] == i) & (g[b] == j))) for i, j in self.pairs]
+        cols = [np.flatnonzero(g == i) * O + (j - self.link_count) if j >= self.link_count else
+                K * O + np.flatnonzero((g[a] == i) & (g[b] == j)) for i, j in self.pairs]
+        counts = np.array([len(c) for c in cols], dtype=int)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if len(counts) else np.zeros(0, dtype=int)
+        flat = np.concatenate(cols) if cols else np.zeros(0, dtype=int)
+        return flat.astype(int), starts, counts == 0
 
     def pair_lower_bounds(self, Q: np.ndarray) -> np.ndarray:
-        """Cover distances of every checked pair at every row of Q (N x pairs), at most coal's."""
+        """Cover distances of every checked pair at every row of Q (N x pairs), at most coal's;
+        -inf for a pair without cover columns."""
         obst, pairs = self.cover_distances(Q)
-        out = np.empty((len(Q), len(self.pairs)))
-        for m, ((_, j), (to_obstacle, cols)) in enumerate(zip(self.pairs, self.pair_rows, strict=True)):
-            values = obst[:, cols, j - self.link_count] if to_obstacle else pairs[:, cols]
-            out[:, m] = values.min(axis=1) if values.shape[1] else -np.inf
+        flat, starts, empty = self._pair_columns
+        N = len(obst)
+        if not len(self.pairs):
+            return np.zeros((N, 0))
+        # one +inf column closes the last pair's range (reduceat's ranges end at the next start)
+        allcols = np.hstack([obst.reshape(N, -1), pairs, np.full((N, 1), np.inf)])
+        gathered = allcols[:, np.append(flat, allcols.shape[1] - 1)]
+        out = np.minimum.reduceat(gathered, starts, axis=1)
+        out[:, empty] = -np.inf
         return out
