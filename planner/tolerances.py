@@ -60,6 +60,7 @@ AXIS_SPHERES_INSIDE = 0.008  # m: the spheres along a capsule's axis lie this fa
 ROW_RELAX_SPARE = 1e-3  # m: a relaxed cover row sits this much below its value at the held configuration
 GJK = 1e-10  # coal's GJK tolerance on every distance (a witness point normal's error is ~GJK / distance)
 EXACT_SPARE = 1e-6  # m: a sample polished on the exact distance keeps the margin plus this
+EXACT_NEWTON = 1e-9  # max-norm of the KKT residual on the exact distance (its gradient's precision, GJK / distance)
 EXACT_SLACK = 1e-5  # m: a held sample this close to the margin on the exact distance is not polished
 BOUND_SKIP = 1e-3  # m: a pair whose lower bound is this far above the best is not measured exactly
 SMALLEST_SPHERE = 1e-6  # m: a cover sphere's smallest radius

@@ -147,9 +147,11 @@ def _solve(kkt: KKTSystem, scene: CollisionScene, Q: np.ndarray, p: np.ndarray, 
     starts = [] if trend is None else [lambda: trend]
     starts.append(lambda: _constrained_start(kkt, g, q, p, q_prev))  # made only where needed
     for start in starts:
-        w, ok = plain_newton(kkt.clear_residual(p, q_prev, g), start())
+        w, ok = plain_newton(kkt.clear_residual(p, q_prev, g), start(), tol=tolerances.EXACT_NEWTON)
         if ok and w[-1] >= -tolerances.MULTIPLIER_SIGN:
-            return _Solved(k, w[:n], w, float(w[-1])) if kkt.is_minimum_clear(w, p, g) else None
+            if kkt.is_minimum_clear(w, p, g):
+                return _Solved(k, w[:n], w, float(w[-1]))
+            continue  # not a minimum: from the next start
         if ok:
             break  # the exact constraint lets go
     free_from = before.w[:kkt.z_size] if before is not None else kkt.multipliers(q, p)
