@@ -1,6 +1,6 @@
 """The timed trajectory between path samples against the tolerance region.
 
-Between two samples the trajectory follows the joint path's cubic spline over s (the curve
+Between two samples the trajectory follows the joint path's natural cubic spline over s (the curve
 TOPP-RA times), and the task frame there is off its exact rows by the chordal error that
 every sampled path has. The region is held there too when its excess (how far the frame lies
 outside it) is at most that chordal error or `tolerances.TRAJECTORY_REGION`, whichever is
@@ -12,10 +12,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from planner import tolerances
 from planner.diagnostics import PlanResult
+from planner.numerics.spline import natural_cubic_spline
 from planner.solve.constraints import ToleranceBounds
 
 BETWEEN = 4  # points per step the trajectory is measured at (the samples themselves included)
@@ -37,7 +37,7 @@ def region_excursion(result: PlanResult) -> Excursion | None:
         return None
     N = pr.samples.N
     fine = pr.resampled(BETWEEN * (N - 1) + 1)
-    Qf = CubicSpline(pr.samples.s, result.Q, axis=0)(fine.samples.s)
+    Qf = natural_cubic_spline(pr.samples.s, result.Q)(fine.samples.s)
     between = np.arange(len(Qf)) % BETWEEN != 0
     excess = np.maximum(-ToleranceBounds(fine).values(Qf).min(axis=1, initial=np.inf), 0.0)[between]
     e_pos, e_rot = fine.task_errors(Qf)

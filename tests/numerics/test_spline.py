@@ -40,7 +40,9 @@ def test_bad_knots_are_refused():
 
 
 def test_timing_a_plan_leaves_scipy_splines_and_pyplot_unimported():
-    code = ("import sys; from planner import load_problem, plan, time_plan; from tests.helpers import PATENT\n"
+    """Nor does the command line's `plan` import them (the library's whole API and every command)."""
+    code = ("import sys, cli.main, planner.api; from planner import load_problem, plan, time_plan\n"
+            "from tests.helpers import PATENT\n"
             "t = time_plan(plan(load_problem(PATENT / 'case_3_2_gravity.yaml', samples=30)))\n"
             "print(t.duration > 0, *(m in sys.modules for m in ('scipy.interpolate', 'matplotlib', "
             "'matplotlib.pyplot', 'scipy.sparse')))\n"
