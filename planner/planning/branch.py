@@ -9,7 +9,9 @@ optimiser meets only on another branch, beyond max_step), the next optima's
 branches are followed up to the first that reaches the end regularly
 (`FOLDED_BRANCHES` in all at most), and the plan takes the branch of least
 criterion summed over the samples (a folded branch's sum with its jump made, which
-the NLP then spreads), in the unbound problem's scales. A note says which. The
+the NLP then spreads), in the unbound problem's scales. Inside a tolerance region the
+best optima at s_0 lie close together, and the branches of the first `FOLDED_BRANCHES` are
+all followed and weighed so. A note says which. The
 problem is then rebound to the chosen start: scales and targets refer to it.
 """
 
@@ -26,6 +28,7 @@ from planner.errors import UnreachablePathError
 from planner.planning.clear_starts import ClearStart
 from planner.planning.planner import Planner, Progress
 from planner.planning.state import Branch, Run, Solution, Stepped
+from planner.solve.constraints import tolerance_of
 from planner.solve.globalsearch import global_continuation
 from planner.solve.initial import Candidate
 from planner.solve.windows import step_windows
@@ -99,6 +102,7 @@ def _reached(sol: Solution, progress: Progress | None) -> tuple[list[Followed], 
     reached: list[Followed] = []
     ended: Ended | None = None
     one_branch = pr.options.search == "global"  # the branch does not follow the start
+    weigh = tolerance_of(sol.planner.constraints) is not None and not one_branch  # the region's optima: by their sums
     for cand in sol.candidates:
         planner = sol.origin.rebound(cand.q)  # scales and targets refer to the initial configuration
         t0 = time.perf_counter()
@@ -118,7 +122,7 @@ def _reached(sol: Solution, progress: Progress | None) -> tuple[list[Followed], 
             ended = ended or Ended("fold", k, float(pr.samples.t[k]), (
                 f"ends in a fold at sample {k} (t = {pr.samples.t[k]:.6g} s): the per-sample optimum lies on "
                 "another branch there, or the criterion has no strict minimum on the self-motion manifold"))
-        if not folded or len(reached) == FOLDED_BRANCHES:
+        if (not folded and not weigh) or len(reached) == FOLDED_BRANCHES:
             break  # the first branch that reaches the end regularly, or enough followed
     if not reached:
         assert first_error is not None
@@ -130,7 +134,8 @@ def _start_note(best: Candidate, cand: Candidate, ended: Ended | None, sums: lis
     text = "initial configuration: global optimum at s_0 over the self-motion manifold"
     if cand is not best:
         text = (f"initial configuration: the optimum at s_0 of objective {cand.value:.6g}; the branch of the "
-                f"global optimum ({best.value:.6g}) {ended.text if ended else ''}")
+                f"global optimum ({best.value:.6g}) "
+                f"{ended.text if ended else 'has the larger criterion summed over the samples'}")
     elif ended:
         text += f"; its branch {ended.text}"
     data: dict[str, object] = {"value": cand.value, "global_value": best.value, "branches": len(sums),

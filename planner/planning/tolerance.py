@@ -18,16 +18,18 @@ import numpy as np
 
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind, sample_ranges
-from planner.errors import PlanningError
+from planner.errors import InputError, PlanningError
 from planner.planning.obstacle_pass import GROW
-from planner.planning.planner import Planner
+from planner.planning.planner import Planner, planner_for
 from planner.planning.solve import solve_levels
 from planner.planning.state import Branch, Run, Solution, Stepped
 from planner.solve.constraints import tolerance_of
 from planner.solve.initial import Candidate, StartSearch
 from planner.solve.transcription import NLPSolution
+from planner.task.problem import build_problem
 
 REGION_STARTS = 8  # random starts of the optimal start's search inside the region (at most initial.starts)
+TWIN_STARTS = 3  # the exact twin's optima at s_0 that start the region's optimiser
 
 
 def tolerance(sol: Solution, run: Run) -> Stepped:
@@ -94,7 +96,8 @@ def _followed_again(planner: Planner, branch: Branch, Q: np.ndarray, first: int)
 def region_starts(planner: Planner, search: StartSearch, *, seed: int = 0) -> StartSearch:
     """`initial: optimal` inside the tolerance region: the search's optima that lie inside it,
     and the per-sample optimiser's optimum with the region's bounds (Ipopt) from each one that
-    does not and from `initial.starts` random starts, best first."""
+    does not, from `initial.starts` random starts and from the exact twin's best optima
+    (`_exact_twin`), best first."""
     pr = planner.problem
     bounds = tolerance_of(planner.constraints)
     assert bounds is not None
@@ -105,22 +108,49 @@ def region_starts(planner: Planner, search: StartSearch, *, seed: int = 0) -> St
 
     found = [c for c in search.candidates if inside(c.q)]
     lo, hi = pr.robot.bounds.start_box()
-    seeds = [c.q for c in search.candidates if not inside(c.q)]
-    seeds += list(np.random.default_rng(seed).uniform(lo, hi, size=(min(pr.options.starts, REGION_STARTS), pr.n)))
+    randoms = list(np.random.default_rng(seed).uniform(lo, hi, size=(min(pr.options.starts, REGION_STARTS), pr.n)))
+    seeds = [c.q for c in search.candidates if not inside(c.q)] + randoms
+    tried = len(seeds)
+    seeds += _exact_twin(planner)
     for x in seeds:
         q, ok = opt.optimise(opt.onto_path(x, p0), p0, x, 0.0)
-        e_pos, e_rot = pr.task_errors(q[None], slice(0, 1))
-        if ok and max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH and inside(q):
+        if ok and _on_first_point(planner, q) and inside(q):
             found.append(Candidate(q, opt.objective(q, p0)))
     if not found:
         raise PlanningError("no configuration at the path's first point inside its tolerance region was found "
-                            f"({len(seeds)} starts); widen path.tolerance or give initial.angles", sample=0,
+                            f"({tried} starts); widen path.tolerance or give initial.angles", sample=0,
                             time=float(pr.samples.t[0]))
     kept: list[Candidate] = []
     for c in sorted(found, key=lambda c: c.value):
         if all(np.abs(c.q - o.q).max() > tolerances.POLISH_DISTANCE for o in kept):
             kept.append(c)
     return search._replace(candidates=tuple(kept), polished_by_ipopt=search.polished_by_ipopt + len(seeds))
+
+
+def _on_first_point(planner: Planner, q: np.ndarray) -> bool:
+    e_pos, e_rot = planner.problem.task_errors(q[None], slice(0, 1))
+    return max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH
+
+
+def _exact_twin(planner: Planner) -> list[np.ndarray]:
+    """The best optima at s_0 (`TWIN_STARTS` at most) of the exact twin: the task with every row
+    exact and without its environment, by its own start search. They start the exact task's
+    branches; the region's own optima at s_0 may all lie on branches that fold where an exact
+    one runs on, and the region's optimiser from these finds optima on (or next to) them. None
+    for a program's run, where the exact task has no redundancy, or where its first sample
+    differs."""
+    pr = planner.problem
+    if pr.refined is not None:
+        return []
+    task = pr.task
+    exact = task.model_copy(update={"path": task.path.model_copy(update={"tolerance": None}), "environment": None})
+    try:
+        twin = build_problem(exact, pr.text, pr.base_dir)
+    except InputError:
+        return []
+    if twin.params.shape != pr.params.shape or not np.allclose(twin.params[0], pr.params[0]):
+        return []
+    return [c.q for c in planner_for(twin).initial_search().candidates[:TWIN_STARTS]]
 
 
 def held_note(names: list[str]) -> Note:

@@ -18,6 +18,7 @@ from planner.io.planfile import read_plan
 from planner.planning.planner import planner_for
 from planner.solve.active_set import ActiveSetSolver
 from planner.solve.constraints import ToleranceBounds
+from planner.studies.tolerance_study import exact_against_tolerant
 from planner.task.load import load_problem
 from tests.helpers import ROOT
 from tests.tolerance import reference
@@ -286,3 +287,11 @@ def test_priorities_keep_the_region(tmp_path):
         assert np.abs(eq["fun"](q)).max() < 1e-9
         assert ineq["fun"](q).min() > -1e-9
     assert any(plan["path/tolerance_active"])
+
+
+def test_the_pick_box_beats_its_exact_twin():
+    """The box around the post: the region's optima at s_0 lie close together and the best one's
+    branch folds; the exact twin's start and the weighing of the best branches by their sums
+    give a plan below the exact task's (every row exact, the same samples and obstacles)."""
+    r = exact_against_tolerant(TASKS / "panda_pick_box_post.yaml", samples=60)
+    assert r.tolerant < r.exact * (1 - 0.005), r.sentence()
