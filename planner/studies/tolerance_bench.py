@@ -34,6 +34,7 @@ from planner.planning.planner import planner_for
 from planner.studies.tolerance_study import exact_against_tolerant
 from planner.task.load import load_problem
 from planner.task.problem import Problem
+from planner.task.schema import TaskFile
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = (("UR5 seam, about_axis +-30 deg", ROOT / "problems" / "tolerance" / "ur5_seam_about_axis.yaml"),
@@ -135,6 +136,7 @@ def run_tolerance_bench(repeats: int = 3, progress: Callable[[str], None] | None
         t_exact = statistics.median(p.exact_seconds for p in pairs)
         problem = load_problem(path, samples=SAMPLES)
         start = plan(problem).Q[0]  # the sampling reference starts where redplan does
+        t_given = _from_start(path, start, repeats)
         ref = SampledRegion(problem)
         for level in range(1, LEVELS + 1):
             if progress:
@@ -146,16 +148,40 @@ def run_tolerance_bench(repeats: int = 3, progress: Callable[[str], None] | None
                      "exact_s": t_exact, "exact": ours.exact, "exact_twin": ours.twin,
                      "sampled_s": seconds, "sampled": value, "grid": len(ref.offsets(level)),
                      "sampled_gap": (value - ours.tolerant) / max(abs(ours.tolerant), 1e-300),
-                     "speedup": seconds / t_tol})
+                     "speedup": seconds / t_tol, "given_s": t_given, "speedup_given": seconds / t_given})
     return rows
+
+
+def _from_start(path: Path, start: np.ndarray, repeats: int) -> float:
+    """The median time of redplan's whole plan of `path` from the given start `start` (as the
+    sampling reference is given it: no start search)."""
+
+    def given(task: TaskFile) -> TaskFile:
+        unit = 180 / np.pi if task.angle_unit == "deg" else 1.0
+        return task.model_copy(update={"initial": task.initial.model_copy(
+            update={"angles": [float(x * unit) for x in start]})})
+
+    problem = load_problem(path, samples=SAMPLES, overrides=given)
+    plan(problem)  # its functions built
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        plan(problem)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
 
 def tolerance_markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["## Tolerance regions (whole plan in process; median of the repeats)", "",
              "| task | N | redplan tolerant [s] | objective | exact [s] | exact objective (twin) | "
-             "sampling reference [s] | grid points | its objective (gap) | redplan faster |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "sampling reference [s] | grid points | its objective (gap) | redplan faster | "
+             "redplan from the reference's start [s] | faster, same start |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['task']} | {r['samples']} | {r['tolerant_s']:.3g} | {r['tolerant']:.6g} | {r['exact_s']:.3g} | "
               f"{r['exact']:.6g} ({r['exact_twin']}) | {r['sampled_s']:.3g} | {r['grid']} | "
-              f"{r['sampled']:.6g} ({100 * r['sampled_gap']:+.3g} %) | {r['speedup']:.3g}x |" for r in rows]
+              f"{r['sampled']:.6g} ({100 * r['sampled_gap']:+.3g} %) | {r['speedup']:.3g}x | "
+              f"{r['given_s']:.3g} | {r['speedup_given']:.3g}x |" for r in rows]
+    lines += ["", "redplan's tolerant plan searches its start (`initial: optimal`, the disk cache of earlier "
+              "answers off); the sampling reference is given redplan's start, as is the plan in the last two "
+              "columns."]
     return "\n".join(lines) + "\n"
