@@ -11,6 +11,7 @@ and the distance, instead of searching branches and solving windows for minutes.
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
@@ -21,8 +22,19 @@ from planner.errors import ClearanceError
 from planner.task.problem import Problem
 
 
+_CLEAR: weakref.WeakSet[Problem] = weakref.WeakSet()  # problems whose fixed links keep the margin
+
+
 def check_fixed_links(problem: Problem) -> None:
-    """ClearanceError where a link fixed to the prescribed task frame breaks the margin."""
+    """ClearanceError where a link fixed to the prescribed task frame breaks the margin (the
+    answer depends on the problem alone: a problem found clear is not measured again)."""
+    if problem in _CLEAR:
+        return
+    _check(problem)
+    _CLEAR.add(problem)
+
+
+def _check(problem: Problem) -> None:
     pr = problem
     spec = pr.taskspace.spec
     if pr.scene is None or spec.orientation != "full" or tuple(spec.positions) != ("x", "y", "z") \
