@@ -18,16 +18,16 @@ import time
 import numpy as np
 
 from planner.diagnostics import Note, NoteKind, sample_ranges
+from planner.planning.follow import follows_constraint
 from planner.planning.state import Run, Solution, Stepped
 from planner.solve.exact_clearance import Polished, PolishSettings, polish_held
 
 
 def exact(sol: Solution, run: Run) -> Stepped:
     planner, branch, nlp = sol.planner, sol.branch, sol.nlp
-    pr, form = planner.problem, planner.formulation
+    pr = planner.problem
     if (pr.scene is None or branch is None or nlp is None or not nlp.success or not branch.held_by_obstacle
-            or pr.options.method != "stationarity" or len(pr.levels) != 1 or form.z_size <= form.n
-            or pr.taskspace.region is not None):
+            or not follows_constraint(planner)):
         return Stepped(sol)
     t0 = time.perf_counter()
     fixed = frozenset({0}) if pr.q_start is not None else frozenset()

@@ -21,7 +21,6 @@ from planner import tolerances
 from planner.errors import ClearanceError
 from planner.task.problem import Problem
 
-
 _CLEAR: weakref.WeakSet[Problem] = weakref.WeakSet()  # problems whose fixed links keep the margin
 
 

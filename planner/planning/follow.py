@@ -21,6 +21,7 @@ from planner.errors import UnreachablePathError
 from planner.numerics.codegen import NumpyFunction
 from planner.planning.avoidance import holding
 from planner.planning.obstacle_pass import Avoided, ObstaclePass, with_derivatives
+from planner.planning.planner import Planner
 from planner.solve.clearance import follow_clearance
 from planner.solve.windows import step_windows
 
@@ -29,6 +30,15 @@ log = logging.getLogger(__name__)
 
 class ClearanceDerivativesKey(NamedTuple):
     rows: object  # as `ClearanceFunctionKey`
+
+
+def follows_constraint(planner: Planner) -> bool:
+    """Whether the continuation can follow a clearance constraint: one level solved by
+    stationarity, a free direction to move along the constraint (z has more than the joints)
+    and no tolerance region (its bounds are the continuation's active set already)."""
+    pr, form = planner.problem, planner.formulation
+    return (pr.options.method == "stationarity" and len(pr.levels) == 1 and form.z_size > form.n
+            and pr.taskspace.region is None)
 
 
 def follow(ob: ObstaclePass) -> Avoided | None:

@@ -24,7 +24,7 @@ import numpy as np
 from planner import tolerances
 from planner.diagnostics import Note, NoteKind
 from planner.planning.avoidance import clearance_function, relaxed
-from planner.planning.follow import follow
+from planner.planning.follow import follow, follows_constraint
 from planner.planning.obstacle_nlps import branch_start_applies, whole_path, window
 from planner.planning.obstacle_pass import ObstaclePass
 from planner.planning.state import Run, Solution, Stepped
@@ -37,11 +37,9 @@ def obstacles(sol: Solution, run: Run) -> Stepped:
     ob = _pass(sol, run)
     if ob is None:
         return Stepped(sol)
-    pr, form = ob.planner.problem, ob.planner.formulation
+    pr = ob.planner.problem
     one_level = pr.options.method == "stationarity" and len(pr.levels) == 1
-    avoided = None
-    if one_level and form.z_size > form.n and pr.taskspace.region is None:  # a free direction to move along it
-        avoided = follow(ob)
+    avoided = follow(ob) if follows_constraint(ob.planner) else None
     if avoided is None:
         avoided = window(ob) if one_level else whole_path(ob)
     if avoided is None:
