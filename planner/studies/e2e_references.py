@@ -168,14 +168,18 @@ def branch_reference(result: Any) -> float:
 
 
 
-def sweep_reference(solver: Any) -> float:
+def sweep_reference(solver: Any, region: Any = None) -> float:
     """The least objective at s_0 over the global search's sweep of the self-motion manifold
-    (`sweep_manifold`, every joint fixed at 120 values), its best nodes within the limits polished
-    by the per-sample optimiser: a reference for one free direction that no start search draws."""
+    (`sweep_manifold`, every joint fixed at 120 values), its best nodes within the limits (and
+    inside the tolerance region's bounds `region`, where given) polished by the per-sample
+    optimiser: a reference for one free direction that no start search draws."""
     pr = solver.form.problem
     p0 = pr.params[0]
     nodes = sweep_manifold(solver.form, grid=120)[0]
     nodes = nodes[pr.robot.bounds.contains(nodes)]
+    if region is not None and len(nodes):
+        inside = region.values(nodes, np.repeat(p0[None], len(nodes), axis=0)).min(axis=1, initial=np.inf)
+        nodes = nodes[inside >= -tolerances.IN_REGION]
     values = np.array([solver.optimiser.objective(q, p0) for q in nodes])
     best = float(values.min()) if len(values) else float("nan")
     for i in np.argsort(values)[:4]:

@@ -54,7 +54,9 @@ from planner.criteria.base import Sense
 from planner.io.hdf5 import write_plan
 from planner.numerics.codegen import DEFERRED_MARKER
 from planner.planning import plan, planner_for
-from planner.solve.initial import initial_optimum_reference, initial_search
+from planner.planning.tolerance import region_starts
+from planner.solve.constraints import tolerance_of
+from planner.solve.initial import StartSearch, initial_optimum_reference, initial_search
 from planner.studies.e2e_references import (
     branch_reference,
     constrained_reference,
@@ -211,21 +213,28 @@ def _start_search(task: Path) -> dict[str, float] | None:
     problem = load_problem(task, samples=5)
     if problem.q_start is not None:
         return None
-    solver = planner_for(problem).solver
+    planner = planner_for(problem)
+    solver, region = planner.solver, tolerance_of(planner.constraints)
     starts = problem.options.starts
-    initial_search(solver, starts=starts)  # builds the mapped functions
+
+    def search(count: int, seed: int = 0) -> StartSearch:
+        """The batched search, inside the tolerance region where the task has one (as the plan)."""
+        found = initial_search(solver, starts=count, seed=seed)
+        return found if region is None else region_starts(planner, found, seed=seed)
+
+    search(starts)  # builds the mapped functions
     t0 = time.perf_counter()
-    fast = initial_search(solver, starts=starts)
+    fast = search(starts)
     t_fast = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ref = initial_optimum_reference(solver, starts=starts)
+    ref = initial_optimum_reference(solver, starts=starts)  # the per-sample optimiser: the region's bounds too
     t_ref = time.perf_counter() - t0
-    dense = initial_search(solver, starts=DENSE * starts, seed=1)
+    dense = search(DENSE * starts, seed=1)
     out = {"batched": fast.value, "batched_time": t_fast, "per_start": ref.value, "per_start_time": t_ref,
            "dense": dense.value, "starts": starts}
     if fast.certificate is not None:
         cert = fast.certificate
-        out.update(sweep=sweep_reference(solver), curves=cert.curves, closed=cert.closed, traced=cert.nodes)
+        out.update(sweep=sweep_reference(solver, region), curves=cert.curves, closed=cert.closed, traced=cert.nodes)
     return out
 
 

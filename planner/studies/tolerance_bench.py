@@ -17,7 +17,10 @@ Per task (the UR5 seam turning about its torch axis, the Panda spray line inside
 
 from __future__ import annotations
 
+import copy
 import statistics
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,12 +29,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 import pinocchio as pin
+import yaml
 from scipy.optimize import minimize
 
+from planner.errors import InputError
 from planner.numerics.codegen import numpy_function
 from planner.planning import plan
 from planner.planning.planner import planner_for
-from planner.studies.tolerance_study import exact_against_tolerant
+from planner.studies.endtoend import _alternating
+from planner.studies.tolerance_study import NEAR_EXACT_TWIST, exact_against_tolerant
 from planner.task.load import load_problem
 from planner.task.problem import Problem
 from planner.task.schema import TaskFile
@@ -42,6 +48,7 @@ TASKS = (("UR5 seam, about_axis +-30 deg", ROOT / "problems" / "tolerance" / "ur
 SAMPLES = 100
 EQUAL = 1e-3  # relative: the sampling reference's summed objective this close to redplan's counts as equal
 LEVELS = 3  # the finest grid level tried
+WHOLE_REPEATS = 3  # rounds of the whole commands
 
 
 class SampledRegion:
@@ -137,6 +144,7 @@ def run_tolerance_bench(repeats: int = 3, progress: Callable[[str], None] | None
         problem = load_problem(path, samples=SAMPLES)
         start = plan(problem).Q[0]  # the sampling reference starts where redplan does
         t_given = _from_start(path, start, repeats)
+        whole = whole_commands(path)
         ref = SampledRegion(problem)
         for level in range(1, LEVELS + 1):
             if progress:
@@ -148,7 +156,8 @@ def run_tolerance_bench(repeats: int = 3, progress: Callable[[str], None] | None
                      "exact_s": t_exact, "exact": ours.exact, "exact_twin": ours.twin,
                      "sampled_s": seconds, "sampled": value, "grid": len(ref.offsets(level)),
                      "sampled_gap": (value - ours.tolerant) / max(abs(ours.tolerant), 1e-300),
-                     "speedup": seconds / t_tol, "given_s": t_given, "speedup_given": seconds / t_given})
+                     "speedup": seconds / t_tol, "given_s": t_given, "speedup_given": seconds / t_given,
+                     "whole": whole})
     return rows
 
 
@@ -171,6 +180,44 @@ def _from_start(path: Path, start: np.ndarray, repeats: int) -> float:
     return statistics.median(times)
 
 
+def whole_commands(path: Path, repeats: int = WHOLE_REPEATS) -> dict[str, float]:
+    """`redplan -q plan` of the task (`SAMPLES` samples) and of its exact twin as whole
+    processes, in turn (`planner.studies.endtoend._alternating`): as written (a task planned
+    again: the start search's answer reused from the disk cache) and with `initial.reuse: false`
+    (the start searched in every run)."""
+    raw = yaml.safe_load(path.read_text())
+    raw.pop("output", None)
+    raw["path"]["samples"] = SAMPLES
+    exact = copy.deepcopy(raw)
+    exact["path"].pop("tolerance", None)
+    commands: dict[str, list[str]] = {}
+    with tempfile.TemporaryDirectory() as d:
+        for name, task in (("tolerant", raw), ("exact", exact)):
+            for reuse in (True, False):
+                key = name if reuse else f"{name}, searched"
+                file = Path(d) / f"{name}_{int(reuse)}.yaml"
+                _write_task(file, task, reuse)
+                commands[key] = [sys.executable, "-m", "cli.main", "-q", "plan", str(file), "-o",
+                                 str(file.with_suffix(".h5"))]
+        return _alternating(commands, repeats)
+
+
+def _write_task(file: Path, task: dict[str, Any], reuse: bool) -> None:
+    """The task as a file, `initial.reuse` set; an exact twin that leaves no redundancy (a 6-joint
+    arm's 6-D pose) keeps the twist within `NEAR_EXACT_TWIST`, as `exact_against_tolerant` does."""
+    task = copy.deepcopy(task)
+    initial = task.get("initial")
+    task["initial"] = {**(initial if isinstance(initial, dict) else {"optimal": True}), "reuse": reuse}
+    file.write_text(yaml.safe_dump(task, sort_keys=False))
+    try:
+        load_problem(file)
+    except InputError:
+        if "tolerance" in task["path"]:
+            raise
+        task["path"]["tolerance"] = {"about_axis": list(NEAR_EXACT_TWIST)}
+        file.write_text(yaml.safe_dump(task, sort_keys=False))
+
+
 def tolerance_markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["## Tolerance regions (whole plan in process; median of the repeats)", "",
              "| task | N | redplan tolerant [s] | objective | exact [s] | exact objective (twin) | "
@@ -183,5 +230,17 @@ def tolerance_markdown(rows: list[dict[str, Any]]) -> str:
               f"{r['given_s']:.3g} | {r['speedup_given']:.3g}x |" for r in rows]
     lines += ["", "redplan's tolerant plan searches its start (`initial: optimal`, the disk cache of earlier "
               "answers off); the sampling reference is given redplan's start, as is the plan in the last two "
-              "columns."]
+              "columns.", "",
+              f"`redplan -q plan` of the task and of its exact twin, whole processes in turn (median of "
+              f"{WHOLE_REPEATS}) [s]: as written (planned again, the start search's answer reused) and with "
+              "`initial.reuse: false` (the start searched in every run):", "",
+              "| task | tolerant | exact | ratio | tolerant, searched | exact, searched | ratio |",
+              "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        w = r.get("whole")
+        if w:
+            lines.append(f"| {r['task']} | {w['tolerant']:.2f} | {w['exact']:.2f} | "
+                         f"{w['tolerant'] / w['exact']:.2f}x | "
+                         f"{w['tolerant, searched']:.2f} | {w['exact, searched']:.2f} | "
+                         f"{w['tolerant, searched'] / w['exact, searched']:.2f}x |")
     return "\n".join(lines) + "\n"
