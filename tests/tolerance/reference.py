@@ -78,15 +78,25 @@ def objective(pr, q) -> float:
     return float(sum(t.sign * t.weight * t.bound.values(q[None])[0] / t.scale for t in pr.levels[0].objectives))
 
 
-def per_sample(pr, q0: np.ndarray, samples) -> dict[int, tuple[float, np.ndarray]]:
+def clearance_row(pr):
+    """The environment's margin as one more inequality: coal's smallest distance over every
+    checked pair (Pinocchio's geometry model, not redplan's sphere cover) less the margin."""
+    def fun(q):
+        return np.array([min(pr.scene.pair_distances(q).values()) - pr.margin])
+
+    return {"type": "ineq", "fun": fun}
+
+
+def per_sample(pr, q0: np.ndarray, samples, *, clearance: bool = False) -> dict[int, tuple[float, np.ndarray]]:
     """{sample: (objective, q)}: SLSQP at each of `samples` in order, warm-started from the
-    previous optimum (the first from q0)."""
+    previous optimum (the first from q0); with `clearance`, the environment's margin too."""
     lo, hi = pr.robot.bounds.lower, pr.robot.bounds.upper
     out = {}
     q = q0.copy()
     unit = max(abs(objective(pr, q0)), 1e-12)  # a positive factor: the same minimiser, a well-scaled objective
     for k in samples:
-        res = minimize(lambda x: objective(pr, x) / unit, q, constraints=constraints(pr, k),
+        extra = [clearance_row(pr)] if clearance else []
+        res = minimize(lambda x: objective(pr, x) / unit, q, constraints=constraints(pr, k) + extra,
                        bounds=list(zip(lo, hi, strict=True)), method="SLSQP",
                        options={"ftol": 1e-12, "maxiter": 500})
         cons = constraints(pr, k)

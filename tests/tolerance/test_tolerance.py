@@ -18,7 +18,6 @@ from planner.io.planfile import read_plan
 from planner.planning.planner import planner_for
 from planner.solve.active_set import ActiveSetSolver
 from planner.solve.constraints import ToleranceBounds
-from planner.studies.tolerance_study import exact_against_tolerant
 from planner.task.load import load_problem
 from tests.helpers import ROOT
 from tests.tolerance import reference
@@ -289,9 +288,32 @@ def test_priorities_keep_the_region(tmp_path):
     assert any(plan["path/tolerance_active"])
 
 
-def test_the_pick_box_beats_its_exact_twin():
-    """The box around the post: the region's optima at s_0 lie close together and the best one's
-    branch folds; the exact twin's start and the weighing of the best branches by their sums
-    give a plan below the exact task's (every row exact, the same samples and obstacles)."""
-    r = exact_against_tolerant(TASKS / "panda_pick_box_post.yaml", samples=60)
-    assert r.tolerant < r.exact * (1 - 0.005), r.sentence()
+def test_the_pick_box_keeps_the_post_and_beats_its_exact_twin(tmp_path):
+    """The box around the post: every sample inside the box and on the exact rows, the summed
+    criterion within 1 % of the per-sample reference with the same box and the post (coal's
+    distances), and below the exact twin's (every row exact, the same samples and post). The
+    region's best optimum at s_0 folds; the exact twin's start and the weighing of the best
+    branches give the plan below the exact one."""
+    task = _write(tmp_path, "panda_pick_box_post", samples=60)
+    code, out = _plan(tmp_path, task)
+    assert code == 0, out
+    d = yaml.safe_load(task.read_text())
+    d["path"].pop("tolerance")
+    exact = tmp_path / "exact.yaml"
+    exact.write_text(yaml.safe_dump(d))
+    code, out = _plan(tmp_path, exact)
+    assert code == 0, out
+    plan, Qe = read_plan(task.with_suffix(".h5")), read_plan(exact.with_suffix(".h5"))["path/q"]
+    pr = load_problem(task, samples=len(plan["path/q"]))
+    Q = plan["path/q"]
+    for k in range(len(Q)):
+        eq, ineq = reference.constraints(pr, k)
+        assert np.abs(eq["fun"](Q[k])).max() < 1e-9 and ineq["fun"](Q[k]).min() > -1e-9
+    assert min(pr.scene.clearance(Q, remembered=False).distance) >= pr.margin - 1e-6
+    ks = list(range(0, len(Q), 6))
+    ref = reference.per_sample(pr, Q[0], ks, clearance=True)
+    ours = sum(reference.objective(pr, Q[k]) for k in ks)
+    assert ours <= sum(ref[k][0] for k in ks) * 1.01
+    # the mean over the samples (either plan may have been planned again with more samples)
+    mean = np.mean([reference.objective(pr, q) for q in Q])
+    assert mean < (1 - 0.005) * np.mean([reference.objective(pr, q) for q in Qe])
