@@ -21,7 +21,7 @@ from planner import tolerances
 from planner.model.robots import Robot
 from planner.model.spheres import RobotSpheres
 from planner.model.symbolic import SymbolicModel
-from planner.numerics.codegen import compiled
+from planner.numerics.codegen import NumpyFunction, compiled
 
 _COVERS: dict[tuple, RobotSpheres] = {}  # by URDF and locked joints: fitting a cover takes a fraction of a second
 INFLUENCE = 0.05  # m: cover pairs farther apart than margin + this along a plan get no avoidance row
@@ -87,14 +87,14 @@ class SphereCover:
                 obst[k, o] = ob.distance_from(c) - sp.radii[k]
         return compiled(ca.Function("sphere_centres", [self.sym().q], [ca.horzcat(*world), obst]))
 
-    def _mapped(self, N: int) -> ca.Function:
-        """`_centres` mapped over N configurations (kept per N: building a map costs more than
-        a small call)."""
+    def _mapped(self, N: int) -> NumpyFunction:
+        """`_centres` mapped over N configurations, on numpy buffers (kept per N: building a map
+        costs more than a small call)."""
         maps = self.__dict__.setdefault("_maps", {})
         if N not in maps:
             if len(maps) >= MAPS_KEPT:
                 maps.pop(next(iter(maps)))
-            maps[N] = self._centres.map(N)
+            maps[N] = NumpyFunction(self._centres.map(N))
         return maps[N]
 
     def _cover(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,7 +103,7 @@ class SphereCover:
         N, K, O = len(Q), len(self.spheres.radii), len(self.specs)
         if not N:
             return np.zeros((0, K, 3)), np.zeros((0, K, O))
-        C, obst = (np.asarray(v) for v in self._mapped(N)(Q.T))
+        C, obst = self._mapped(N)(Q.T)
         return C.T.reshape(N, K, 3), obst.reshape(K, N, O).transpose(1, 0, 2)
 
     def cover_distances(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
