@@ -36,6 +36,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.model.limits import JointBounds
+from planner.numerics.codegen import NumpyFunction
 from planner.task.problem import Problem
 
 
@@ -218,11 +219,11 @@ class ToleranceBounds:
         P = self.problem.params if P is None else P
         if not len(Q):
             return np.zeros((0, len(self.names)))
-        return np.asarray(self._mapped(len(Q))(Q.T, P.T)).T.reshape(len(Q), -1)
+        return self._mapped(len(Q))(Q.T, P.T)[0].T.reshape(len(Q), -1)
 
     @functools.cache  # noqa: B019 - a few sample counts per problem, which the constraint lives with
-    def _mapped(self, N: int) -> ca.Function:
-        return self.sample_rows().map(N)
+    def _mapped(self, N: int) -> NumpyFunction:
+        return NumpyFunction(self.sample_rows().map(N))
 
     def held(self, Q: np.ndarray) -> list[str]:
         """Per sample: the bounds active there, joined by '|' ('' where none is)."""

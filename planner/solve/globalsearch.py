@@ -23,7 +23,7 @@ import numpy as np
 
 from planner import tolerances
 from planner.errors import PlanningError
-from planner.numerics.codegen import compiled_lazily
+from planner.numerics.codegen import NumpyFunction, compiled_lazily
 from planner.solve.continuation import ContinuationResult
 from planner.solve.formulation import Formulation
 from planner.solve.sample import SampleSolver
@@ -113,7 +113,7 @@ class _BatchedNewton:
     def __init__(self, form: Formulation, joint: int) -> None:
         self.f, self.n = _newton_round(form), form.n
         self.sel = np.eye(self.n)[joint]
-        self._maps: dict[int, ca.Function] = {}  # by batch size
+        self._maps: dict[int, NumpyFunction] = {}  # by batch size
 
     def __call__(self, X: np.ndarray, pk: np.ndarray, V: np.ndarray, *, rounds: int = NEWTON_ROUNDS) -> np.ndarray:
         """The converged rows; rows that fail come back as NaN. After the first round, a round
@@ -122,12 +122,13 @@ class _BatchedNewton:
         K = len(X)
         fm = self._maps.get(K)
         if fm is None:
-            fm = self._maps[K] = self.f.map(K)
+            fm = self._maps[K] = NumpyFunction(self.f.map(K))
         X = X.T.copy()
+        P, S = np.repeat(pk[:, None], K, axis=1), np.repeat(self.sel[:, None], K, axis=1)  # every input mapped
         done = np.zeros(K, dtype=bool)
         for i in range(rounds):
-            Xn, res = fm(X, pk, V[None, :], self.sel)
-            X, res = np.array(Xn), np.array(res).ravel()
+            X, res = fm(X, P, V[None, :], S)
+            res = res.ravel()
             converged = res < CONVERGED
             if converged.all() or (i and converged.sum() == done.sum()):
                 done = converged
