@@ -19,6 +19,7 @@ from planner.io.destination import check_destination
 from planner.io.hdf5 import write_plan
 from planner.io.planfile import read_plan
 from planner.planning import plan
+from planner.planning.start_cache import one_command
 from planner.task.check import CheckReport, check, collision_parts  # noqa: F401 - the api's names
 from planner.task.load import load_problem
 from planner.task.problem import Problem
@@ -48,10 +49,16 @@ def plan_and_time(problem: Problem, *, progress: Callable[[str, int, int], None]
     """The plan and its timed trajectory. Where the trajectory passes more than
     `tolerances.TRAJECTORY_CLEARANCE` inside the margin between two path samples, or leaves the
     tolerance region there by more than its chordal slack (`planner.timing.region`), the path
-    is planned again with twice the samples (`Problem.resampled`: the same task with N samples;
-    at most `REFINEMENTS` times; a note says so). A trajectory that still comes too close is a
-    ClearanceError (the samples alone are not the plan's safety); one that still leaves the
-    region is kept, its note giving the excess."""
+    is planned again with twice the samples (`Problem.resampled`: the same task with N samples,
+    from the same start search's answer; at most `REFINEMENTS` times; a note says so). A
+    trajectory that still comes too close is a ClearanceError (the samples alone are not the
+    plan's safety); one that still leaves the region is kept, its note giving the excess."""
+    with one_command():
+        return _refined(problem, progress, verbose)
+
+
+def _refined(problem: Problem, progress: Callable[[str, int, int], None] | None,
+             verbose: bool) -> tuple[PlanResult, TimedTrajectory | None]:
     result = plan(problem, progress=progress, verbose=verbose)
     timed = time_plan(result)
     for _ in range(REFINEMENTS):

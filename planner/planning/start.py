@@ -3,7 +3,8 @@
 A given start (`initial.angles`) is the only candidate; it must not penetrate an
 obstacle or the robot itself. `initial: optimal` searches the top criterion's
 optima at s_0 over the self-motion manifold (`planner.solve.initial`; a task run
-again reuses the earlier answer, `planner.planning.start_cache`); among obstacles
+again reuses the earlier answer, and one command planning it again with more samples its
+own, `planner.planning.start_cache`); among obstacles
 the best configurations that keep the margin
 (`planner.planning.clear_starts.clear_candidates`); with a tolerance region, the optima
 inside it (`planner.planning.tolerance.region_starts`).
@@ -18,7 +19,7 @@ import time
 from planner.diagnostics import check_start_clearance
 from planner.planning.clear_starts import clear_candidates
 from planner.planning.fixed_links import check_fixed_links
-from planner.planning.start_cache import reused_search
+from planner.planning.start_cache import handed_search, reused_search
 from planner.planning.state import Run, Solution, Stepped
 from planner.planning.tolerance import region_starts
 from planner.solve.constraints import tolerance_of
@@ -39,7 +40,7 @@ def start(sol: Solution, run: Run) -> Stepped:
         if reused:
             log.info("the optimal start's search: the answer of an earlier run of the same task")
     else:
-        search = _search(sol, run)
+        search = handed_search(sol.planner, lambda: _search(sol, run))
     candidates, cleared = tuple(search.candidates), None
     if pr.scene is not None:
         found, cleared = clear_candidates(sol.planner, search)

@@ -12,10 +12,12 @@ equal to the one stored; anything else and the search runs again.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 import hashlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +79,33 @@ def reused_search(planner: Planner, search: Callable[[], StartSearch]) -> tuple[
     found = _search(arrays)
     assert found is not None  # `valid`
     return found, True
+
+
+_HANDED: contextvars.ContextVar[dict[str, StartSearch] | None] = contextvars.ContextVar("handed", default=None)
+
+
+@contextlib.contextmanager
+def one_command() -> Iterator[None]:
+    """Within: a start search's answer is handed on to a later plan of the same search (its key,
+    `search_key`) in this context, as one command plans a task again with more samples (the
+    same first sample: the same answer); `initial.reuse: false` searches once per command then.
+    Outside, nothing is kept."""
+    token = _HANDED.set({})
+    try:
+        yield
+    finally:
+        _HANDED.reset(token)
+
+
+def handed_search(planner: Planner, search: Callable[[], StartSearch]) -> StartSearch:
+    """The answer of the same search earlier in this `one_command` context, else `search()`."""
+    kept = _HANDED.get()
+    if kept is None:
+        return search()
+    key = hashlib.sha256(b"\0".join(search_key(planner))).hexdigest()
+    if key not in kept:
+        kept[key] = search()
+    return kept[key]
 
 
 def _arrays(s: StartSearch) -> dict[str, np.ndarray]:

@@ -138,3 +138,32 @@ def test_a_task_planned_again_reuses_the_start_search_and_checks_it(monkeypatch)
         "initial": pr.task.initial.model_copy(update={"reuse": False})}))
     plan(pr)
     assert len(calls) == 3
+
+
+def test_one_command_searches_the_start_once_with_reuse_off(monkeypatch):
+    """initial.reuse: false searches in every plan, except that one command planning the task again
+    with more samples (`plan_and_time`'s refinement, `start_cache.one_command`) hands the first
+    search's answer on: the same key, the same answer."""
+    import planner.planning.start as start_step
+    from planner.planning import plan
+    from planner.planning.start_cache import one_command
+
+    calls = []
+    real = start_step.reused_search.__globals__["Planner"].initial_search
+
+    def counted(self, **kw):
+        calls.append(1)
+        return real(self, **kw)
+
+    monkeypatch.setattr(start_step.reused_search.__globals__["Planner"], "initial_search", counted)
+    task = ROOT / "problems" / "patent" / "case_3_6_impact.yaml"
+    pr = load_problem(task, samples=30)
+    pr = dataclasses.replace(pr, task=pr.task.model_copy(update={
+        "initial": pr.task.initial.model_copy(update={"reuse": False})}))
+    with one_command():
+        first = plan(pr)
+        again = plan(pr.resampled(59))
+    assert len(calls) == 1
+    np.testing.assert_array_equal(first.Q[0], again.Q[0])
+    plan(pr)  # outside the command: searched again
+    assert len(calls) == 2
