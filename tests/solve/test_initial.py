@@ -102,22 +102,31 @@ def test_the_start_search_reports_its_progress():
     assert all(0 <= done <= total for _, done, total in heard)
 
 
-def test_a_task_planned_again_reuses_the_start_search_and_checks_it(monkeypatch):
-    """The second plan of a task starts from the first's search (no search runs; the same plan);
-    another criterion weight is another key; an entry damaged on disk (its start moved off the
-    path) is searched again; initial.reuse: false always searches."""
+@pytest.fixture
+def searches(monkeypatch) -> list[int]:
+    """One entry per start search run (`Planner.initial_search`) while the test runs."""
     import planner.planning.start as start_step
-    from planner.numerics.arrays_cache import array_cache_dir
-    from planner.planning import plan
 
-    calls = []
-    real = start_step.reused_search.__globals__["Planner"].initial_search
+    calls: list[int] = []
+    planner_class = start_step.reused_search.__globals__["Planner"]
+    real = planner_class.initial_search
 
     def counted(self, **kw):
         calls.append(1)
         return real(self, **kw)
 
-    monkeypatch.setattr(start_step.reused_search.__globals__["Planner"], "initial_search", counted)
+    monkeypatch.setattr(planner_class, "initial_search", counted)
+    return calls
+
+
+def test_a_task_planned_again_reuses_the_start_search_and_checks_it(searches):
+    """The second plan of a task starts from the first's search (no search runs; the same plan);
+    another criterion weight is another key; an entry damaged on disk (its start moved off the
+    path) is searched again; initial.reuse: false always searches."""
+    from planner.numerics.arrays_cache import array_cache_dir
+    from planner.planning import plan
+
+    calls = searches
     task = ROOT / "problems" / "patent" / "case_3_6_impact.yaml"
     first = plan(load_problem(task, samples=30))
     again = plan(load_problem(task, samples=40))  # the sample count is not part of the key
@@ -140,22 +149,14 @@ def test_a_task_planned_again_reuses_the_start_search_and_checks_it(monkeypatch)
     assert len(calls) == 3
 
 
-def test_one_command_searches_the_start_once_with_reuse_off(monkeypatch):
+def test_one_command_searches_the_start_once_with_reuse_off(searches):
     """initial.reuse: false searches in every plan, except that one command planning the task again
     with more samples (`plan_and_time`'s refinement, `start_cache.one_command`) hands the first
     search's answer on: the same key, the same answer."""
-    import planner.planning.start as start_step
     from planner.planning import plan
     from planner.planning.start_cache import one_command
 
-    calls = []
-    real = start_step.reused_search.__globals__["Planner"].initial_search
-
-    def counted(self, **kw):
-        calls.append(1)
-        return real(self, **kw)
-
-    monkeypatch.setattr(start_step.reused_search.__globals__["Planner"], "initial_search", counted)
+    calls = searches
     task = ROOT / "problems" / "patent" / "case_3_6_impact.yaml"
     pr = load_problem(task, samples=30)
     pr = dataclasses.replace(pr, task=pr.task.model_copy(update={
