@@ -27,6 +27,15 @@ SHORT_STEP = 1.0 / 16  # a Newton step halved to this or less is "short"
 MAX_SHORT = 3  # consecutive short steps after which Newton gives up
 
 
+def _newton_step(F: np.ndarray, J: np.ndarray) -> np.ndarray | None:
+    """The Newton step dw = -J^-1 F; None where J is singular or the step is not finite."""
+    try:
+        dw = np.linalg.solve(J, -F)
+    except np.linalg.LinAlgError:
+        return None
+    return dw if np.all(np.isfinite(dw)) else None
+
+
 def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWTON,
                   max_iterations: int = 25, max_short: int | None = MAX_SHORT) -> tuple[np.ndarray, bool]:
     """Newton's method with step halving on the max-norm of the residual. It gives up after
@@ -40,11 +49,8 @@ def damped_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWT
     for _ in range(max_iterations):
         if norm < tol:
             return w, True
-        try:
-            dw = np.linalg.solve(J, -F)
-        except np.linalg.LinAlgError:
-            return w, False
-        if not np.all(np.isfinite(dw)):
+        dw = _newton_step(F, J)
+        if dw is None:
             return w, False
         step = 1.0
         for _ in range(12):
@@ -73,11 +79,8 @@ def plain_newton(fun: Residual, w0: np.ndarray, *, tol: float = tolerances.NEWTO
         F, J = fun(w)
         if np.abs(F).max(initial=0.0) < tol:
             return w, True
-        try:
-            dw = np.linalg.solve(J, -F)
-        except np.linalg.LinAlgError:
-            return w, False
-        if not np.all(np.isfinite(dw)):
+        dw = _newton_step(F, J)
+        if dw is None:
             return w, False
         w = w + dw
     return w, bool(np.abs(fun(w)[0]).max(initial=0.0) < tol)
