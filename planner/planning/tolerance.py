@@ -24,7 +24,7 @@ from planner.planning.planner import Planner, planner_for
 from planner.planning.solve import solve_levels
 from planner.planning.state import Branch, Run, Solution, Stepped
 from planner.solve.constraints import tolerance_of
-from planner.solve.initial import Candidate, StartSearch
+from planner.solve.initial import Candidate, StartSearch, on_first_point
 from planner.solve.transcription import NLPSolution
 from planner.task.problem import build_problem
 
@@ -114,7 +114,7 @@ def region_starts(planner: Planner, search: StartSearch, *, seed: int = 0) -> St
     seeds += _exact_twin(planner)
     for x in seeds:
         q, ok = opt.optimise(opt.onto_path(x, p0), p0, x, 0.0)
-        if ok and _on_first_point(planner, q) and inside(q):
+        if ok and on_first_point(pr, q) and inside(q):
             found.append(Candidate(q, opt.objective(q, p0)))
     if not found:
         raise PlanningError("no configuration at the path's first point inside its tolerance region was found "
@@ -125,11 +125,6 @@ def region_starts(planner: Planner, search: StartSearch, *, seed: int = 0) -> St
         if all(np.abs(c.q - o.q).max() > tolerances.POLISH_DISTANCE for o in kept):
             kept.append(c)
     return search._replace(candidates=tuple(kept), polished_by_ipopt=search.polished_by_ipopt + len(seeds))
-
-
-def _on_first_point(planner: Planner, q: np.ndarray) -> bool:
-    e_pos, e_rot = planner.problem.task_errors(q[None], slice(0, 1))
-    return max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH
 
 
 def _exact_twin(planner: Planner) -> list[np.ndarray]:

@@ -401,9 +401,14 @@ def _ipopt_optimum(solver: SampleSolver, q0: np.ndarray, p0: np.ndarray) -> np.n
     return _on_path(solver.form.problem, solver.form.problem.robot.wrap(q)) if ok else None
 
 
-def _on_path(problem, q: np.ndarray) -> np.ndarray | None:
+def on_first_point(problem: Problem, q: np.ndarray) -> bool:
+    """q meets the task at the path's first point (`tolerances.START_ON_PATH`)."""
     e_pos, e_rot = problem.task_errors(q[None], slice(0, 1))
-    return q if max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH else None
+    return max(e_pos[0], e_rot[0]) <= tolerances.START_ON_PATH
+
+
+def _on_path(problem: Problem, q: np.ndarray) -> np.ndarray | None:
+    return q if on_first_point(problem, q) else None
 
 
 def _no_start(problem: Problem, singular: bool = False) -> PlanningError:

@@ -114,7 +114,7 @@ def _wall(args: list[str], env: dict[str, str] | None = None, cwd: Path = ROOT) 
     return time.perf_counter() - t0
 
 
-def _alternating(commands: dict[str, list[str]], repeats: int = PROCESS_REPEATS) -> dict[str, float]:
+def alternating(commands: dict[str, list[str]], repeats: int = PROCESS_REPEATS) -> dict[str, float]:
     """Median wall time of each command over `repeats` rounds that run every command once, in
     turn, after one untimed round: a ratio of two of them sees the same machine state (this
     machine's bare import drifts by a fifth between minutes)."""
@@ -376,7 +376,7 @@ def _processes() -> dict[str, float]:
     case = str(ROOT / "problems" / "patent" / "case_3_2_gravity.yaml")
     with tempfile.TemporaryDirectory() as d:
         target = str(Path(d) / "p.h5")
-        proc = _alternating({"import casadi, pinocchio": [sys.executable, "-c", "import casadi, pinocchio"],
+        proc = alternating({"import casadi, pinocchio": [sys.executable, "-c", "import casadi, pinocchio"],
                              "redplan check 3.2": [*redplan, "check", case],
                              "redplan plan 3.2 (warm cache)": [*redplan, "-q", "plan", case, "-o", target]})
         cold = {**os.environ, "REDPLAN_CACHE": str(Path(d) / "cold")}

@@ -36,7 +36,7 @@ from planner.errors import InputError
 from planner.numerics.codegen import numpy_function
 from planner.planning import plan
 from planner.planning.planner import planner_for
-from planner.studies.endtoend import _alternating
+from planner.studies.endtoend import alternating
 from planner.studies.tolerance_study import NEAR_EXACT_TWIST, exact_against_tolerant
 from planner.task.load import load_problem
 from planner.task.problem import Problem
@@ -182,7 +182,7 @@ def _from_start(path: Path, start: np.ndarray, repeats: int) -> float:
 
 def whole_commands(path: Path, repeats: int = WHOLE_REPEATS) -> dict[str, float]:
     """`redplan -q plan` of the task (`SAMPLES` samples) and of its exact twin as whole
-    processes, in turn (`planner.studies.endtoend._alternating`): as written (a task planned
+    processes, in turn (`planner.studies.endtoend.alternating`): as written (a task planned
     again: the start search's answer reused from the disk cache) and with `initial.reuse: false`
     (the start searched in every run)."""
     raw = yaml.safe_load(path.read_text())
@@ -199,7 +199,7 @@ def whole_commands(path: Path, repeats: int = WHOLE_REPEATS) -> dict[str, float]
                 _write_task(file, task, reuse)
                 commands[key] = [sys.executable, "-m", "cli.main", "-q", "plan", str(file), "-o",
                                  str(file.with_suffix(".h5"))]
-        return _alternating(commands, repeats)
+        return alternating(commands, repeats)
 
 
 def _write_task(file: Path, task: dict[str, Any], reuse: bool) -> None:
